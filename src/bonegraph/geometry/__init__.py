@@ -1,0 +1,1 @@
+"""bonegraph.geometry."""
