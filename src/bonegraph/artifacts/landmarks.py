@@ -15,6 +15,7 @@ import numpy as np
 
 from bonegraph.artifacts.base import Artifact
 from bonegraph.errors import InputDataError
+from bonegraph.geometry.rigid_transform import apply_transform
 
 
 @dataclass(frozen=True, eq=False)
@@ -127,8 +128,7 @@ class Landmarks(Artifact, kind="landmarks"):
     def transformed(self, name: str, matrix: np.ndarray) -> Landmarks:
         """A copy with fragment ``name``'s points mapped by the 4×4 rigid ``matrix``."""
         i = self.names.index(name)
-        matrix = np.asarray(matrix, dtype=np.float64)
-        moved = self.points[i] @ matrix[:3, :3].T + matrix[:3, 3]
+        moved = apply_transform(matrix, self.points[i])
         points = self.points[:i] + (moved,) + self.points[i + 1 :]
         return Landmarks(self.names, self.labels, points, self.weights)
 
