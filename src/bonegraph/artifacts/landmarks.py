@@ -35,7 +35,7 @@ class Landmarks(Artifact, kind="landmarks"):
         if len(set(names)) != len(names):
             raise ValueError(f"landmark fragment names must be unique, got {names}")
         points, weights = [], []
-        for name, group, xyz, w in zip(names, labels, self.points, self.weights):
+        for name, group, xyz, w in zip(names, labels, self.points, self.weights, strict=True):
             xyz = np.array(xyz, dtype=np.float64).reshape(-1, 3) if np.size(xyz) else np.zeros((0, 3))
             w = np.array(w, dtype=np.float64).reshape(-1)
             if len(xyz) != len(group) or len(w) != len(group):
@@ -80,8 +80,8 @@ class Landmarks(Artifact, kind="landmarks"):
     def to_dict(self) -> dict[str, dict[str, tuple[float, float, float]]]:
         """Inverse of ``from_dict`` (points only)."""
         return {
-            name: {label: tuple(map(float, p)) for label, p in zip(group, xyz)}
-            for name, group, xyz in zip(self.names, self.labels, self.points)
+            name: {label: tuple(map(float, p)) for label, p in zip(group, xyz, strict=True)}
+            for name, group, xyz in zip(self.names, self.labels, self.points, strict=True)
         }
 
     def __len__(self) -> int:
@@ -118,8 +118,8 @@ class Landmarks(Artifact, kind="landmarks"):
     def unpaired(self) -> dict[str, tuple[str, ...]]:
         """Per fragment, the labels that no other fragment has (empty entries omitted)."""
         out = {}
-        for name, group in zip(self.names, self.labels):
-            others = {x for n, g in zip(self.names, self.labels) if n != name for x in g}
+        for name, group in zip(self.names, self.labels, strict=True):
+            others = {x for n, g in zip(self.names, self.labels, strict=True) if n != name for x in g}
             lonely = tuple(x for x in group if x not in others)
             if lonely:
                 out[name] = lonely

@@ -30,7 +30,7 @@ class Transforms(Artifact, kind="transforms"):
         if len(set(names)) != len(names):
             raise ValueError(f"transform names must be unique, got {names}")
         matrices = []
-        for name, matrix in zip(names, self.matrices):
+        for name, matrix in zip(names, self.matrices, strict=True):
             matrix = checked_matrix(matrix, f"transform of fragment {name!r}")
             matrix.setflags(write=False)
             matrices.append(matrix)
@@ -42,7 +42,7 @@ class Transforms(Artifact, kind="transforms"):
         return cls(tuple(matrices), tuple(matrices.values()))
 
     def to_dict(self) -> dict[str, np.ndarray]:
-        return dict(zip(self.names, self.matrices))
+        return dict(zip(self.names, self.matrices, strict=True))
 
     def __len__(self) -> int:
         return len(self.names)
@@ -60,7 +60,7 @@ class Transforms(Artifact, kind="transforms"):
         return np.eye(4)
 
     def items(self) -> Iterator[tuple[str, np.ndarray]]:
-        return zip(self.names, self.matrices)
+        return zip(self.names, self.matrices, strict=True)
 
     def summary(self) -> str:
         return f"transforms for {len(self)} fragments"
