@@ -1,0 +1,246 @@
+"""geometry/gap_distance.py — gap and overlap between two fragments across their fracture zone.
+
+For every vertex of fragment A the signed distance to fragment B's closed surface
+(negative = the vertex lies inside B: overlap; positive = gap). The *fracture zone* of A
+is the set of vertices within ``zone_mm`` of B (or a label given by the caller). From the
+per-vertex field come the statistics the reference study reports and better ones:
+
+- gap mean / median / 95th percentile / max over zone vertices with a gap (d > 0),
+- max overlap depth (max of -d), overlap area (exact area of the zone surface where the
+  linearly interpolated d < 0), overlap volume (exact Boolean A ∩ B, manifold3d),
+- coverage: share of the zone *area* with |d| <= ``coverage_mm`` (0.5 mm by default),
+- the reference protocol: the local gap sd_A(p) + sd_B(p) at ``n_locations`` points spread
+  along the fracture line (a given polyline, or the zone boundary of A).
+
+All lengths mm, areas mm², volumes mm³.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from bonegraph.geometry.signed_distance import SurfaceQuery
+
+
+def face_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(m,) float64 mm² area of each face of ``vertices`` (n, 3) mm, ``faces`` (m, 3) int."""
+    tri = vertices[faces]
+    return 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+
+
+def vertex_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(n,) float64 mm²: one third of the area of every face around each vertex."""
+    areas = np.repeat(face_areas(vertices, faces) / 3.0, 3)
+    return np.bincount(faces.ravel(), weights=areas, minlength=len(vertices))
+
+
+def area_fraction_below(values: np.ndarray, level: float) -> np.ndarray:
+    """(m,) share of each triangle where the linear interpolant of ``values`` (m, 3) < ``level``.
+
+    Exact for a linear field: a triangle cut by the level line keeps a corner triangle whose
+    area ratio is ``t1 * t2`` (the edge parameters of the two cut points).
+    """
+    s = np.sort(np.asarray(values, dtype=np.float64) - level, axis=1)
+    a, b, c = s[:, 0], s[:, 1], s[:, 2]
+    out = np.zeros(len(s))
+    out[c < 0] = 1.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        one_below = (a < 0) & (b >= 0)  # corner at a is below
+        out[one_below] = (a * a / ((a - b) * (a - c)))[one_below]
+        two_below = (b < 0) & (c >= 0)  # corner at c is above
+        out[two_below] = 1.0 - (c * c / ((c - a) * (c - b)))[two_below]
+    return np.nan_to_num(out, nan=0.0)
+
+
+def zone_boundary_vertices(faces: np.ndarray, zone: np.ndarray) -> np.ndarray:
+    """(k,) int64 ids of zone vertices joined by an edge to a vertex outside ``zone`` (n,) bool."""
+    edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    inside = zone[edges]
+    crossing = edges[inside[:, 0] != inside[:, 1]]
+    ids = crossing[zone[crossing]]
+    return np.unique(ids).astype(np.int64)
+
+
+def farthest_point_sample(points: np.ndarray, count: int) -> np.ndarray:
+    """(min(count, k),) int64 indices of ``points`` (k, 3) spread by farthest-point sampling.
+
+    Deterministic: starts at the point farthest from the centroid.
+    """
+    if len(points) == 0 or count <= 0:
+        return np.zeros(0, dtype=np.int64)
+    count = min(count, len(points))
+    chosen = np.empty(count, dtype=np.int64)
+    chosen[0] = int(np.argmax(np.linalg.norm(points - points.mean(axis=0), axis=1)))
+    nearest = np.linalg.norm(points - points[chosen[0]], axis=1)
+    for i in range(1, count):  # loop over the few samples, each step vectorised over points
+        chosen[i] = int(np.argmax(nearest))
+        np.minimum(nearest, np.linalg.norm(points - points[chosen[i]], axis=1), out=nearest)
+    return chosen
+
+
+def polyline_samples(line: np.ndarray, count: int) -> np.ndarray:
+    """(count, 3) points equally spaced by arc length along the polyline ``line`` (k, 3) mm."""
+    line = np.asarray(line, dtype=np.float64)
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(line, axis=0), axis=1))])
+    targets = np.linspace(0.0, arc[-1], count)
+    return np.column_stack([np.interp(targets, arc, line[:, k]) for k in range(3)])
+
+
+GAP_KEYS = ("gap_mean_mm", "gap_median_mm", "gap_p95_mm", "gap_max_mm")
+
+
+@dataclass(frozen=True)
+class SideGap:
+    """Gap field of one fragment against its counterpart.
+
+    ``distance_mm`` (n,) signed distance of every vertex to the counterpart, ``zone`` (n,)
+    bool fracture-zone vertices, plus the statistics over the zone (see module doc).
+    """
+
+    distance_mm: np.ndarray
+    zone: np.ndarray
+    stats: dict[str, float] = field(default_factory=dict)
+
+
+def gap_summary(gaps: np.ndarray) -> dict[str, float]:
+    """Mean / median / 95th percentile / max of positive gaps (k,) mm; zeros when there are none."""
+    if len(gaps) == 0:
+        return dict.fromkeys(GAP_KEYS, 0.0)
+    return {
+        "gap_mean_mm": float(gaps.mean()),
+        "gap_median_mm": float(np.median(gaps)),
+        "gap_p95_mm": float(np.percentile(gaps, 95)),
+        "gap_max_mm": float(gaps.max()),
+    }
+
+
+def side_statistics(
+    vertices: np.ndarray, faces: np.ndarray, distance: np.ndarray, zone: np.ndarray, coverage_mm: float
+) -> dict[str, float]:
+    """Zone statistics of one side: counts, gap stats, overlap depth/area, coverage."""
+    zone_d = distance[zone]
+    gaps = zone_d[zone_d > 0]
+    zone_faces = zone[faces].all(axis=1)
+    areas = face_areas(vertices, faces)
+    face_d = distance[faces]
+    zone_area = float(areas[zone_faces].sum())
+    overlap_area = float((areas * area_fraction_below(face_d, 0.0)).sum())
+    within = area_fraction_below(face_d[zone_faces], coverage_mm) - area_fraction_below(
+        face_d[zone_faces], -coverage_mm
+    )
+    return {
+        "zone_vertices": int(zone.sum()),
+        "zone_area_mm2": zone_area,
+        "gap_vertices": int(len(gaps)),
+        **gap_summary(gaps),
+        "signed_mean_mm": float(zone_d.mean()) if len(zone_d) else 0.0,
+        "max_overlap_depth_mm": float(max(0.0, -zone_d.min())) if len(zone_d) else 0.0,
+        "overlap_area_mm2": overlap_area,
+        "coverage": float((areas[zone_faces] * within).sum() / zone_area) if zone_area > 0 else 0.0,
+    }
+
+
+def side_gap(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    counterpart: SurfaceQuery,
+    zone_mm: float,
+    coverage_mm: float = 0.5,
+    zone: np.ndarray | None = None,
+) -> SideGap:
+    """Signed distance of every vertex (n, 3) mm to ``counterpart``; zone = d <= ``zone_mm``.
+
+    ``zone`` (n,) bool overrides the distance rule (e.g. fracture-surface labels).
+    """
+    distance = counterpart.signed_distance(vertices)
+    zone = distance <= zone_mm if zone is None else np.asarray(zone, dtype=bool)
+    return SideGap(distance, zone, side_statistics(vertices, faces, distance, zone, coverage_mm))
+
+
+def overlap_volume(va: np.ndarray, fa: np.ndarray, vb: np.ndarray, fb: np.ndarray) -> float:
+    """Volume mm³ of A ∩ B by exact Boolean (manifold3d); NaN if either is not a closed manifold."""
+    import manifold3d
+
+    def solid(v: np.ndarray, f: np.ndarray) -> manifold3d.Manifold:
+        mesh = manifold3d.Mesh(
+            vert_properties=np.ascontiguousarray(v, dtype=np.float32),
+            tri_verts=np.ascontiguousarray(f, dtype=np.uint32),
+        )
+        return manifold3d.Manifold(mesh)
+
+    a, b = solid(va, fa), solid(vb, fb)
+    if a.status() != manifold3d.Error.NoError or b.status() != manifold3d.Error.NoError:
+        return float("nan")
+    return float((a ^ b).volume())
+
+
+def local_gap(query_a: SurfaceQuery, query_b: SurfaceQuery, points: np.ndarray) -> np.ndarray:
+    """(k,) mm local gap sd_A(p) + sd_B(p) at ``points`` (k, 3): > 0 gap, < 0 overlap width."""
+    return query_a.signed_distance(points) + query_b.signed_distance(points)
+
+
+@dataclass(frozen=True)
+class PairGap:
+    """Both sides of one fragment pair plus the pooled pair statistics and the protocol samples."""
+
+    a: SideGap
+    b: SideGap
+    stats: dict[str, float]
+    protocol_points: np.ndarray
+    protocol_gap_mm: np.ndarray
+
+
+def pair_gap(
+    va: np.ndarray,
+    fa: np.ndarray,
+    vb: np.ndarray,
+    fb: np.ndarray,
+    *,
+    zone_mm: float = 1.0,
+    coverage_mm: float = 0.5,
+    n_locations: int = 10,
+    zone_a: np.ndarray | None = None,
+    zone_b: np.ndarray | None = None,
+    fracture_line: np.ndarray | None = None,
+    exact_volume: bool = True,
+) -> PairGap:
+    """Gap/overlap evaluation of fragments A (va (n,3) mm, fa (m,3)) and B across their zones.
+
+    Pair statistics pool the zone vertices of both sides (gap stats), take the deeper overlap
+    and add the areas; ``overlap_volume_mm3`` is the exact A ∩ B volume (NaN when a mesh is not
+    a closed manifold or ``exact_volume`` is off). The protocol samples ``n_locations`` points
+    along ``fracture_line`` (k, 3) mm, else along the zone boundary of A, and reports the local
+    gap there.
+    """
+    query_a, query_b = SurfaceQuery(va, fa), SurfaceQuery(vb, fb)
+    side_a = side_gap(va, fa, query_b, zone_mm, coverage_mm, zone_a)
+    side_b = side_gap(vb, fb, query_a, zone_mm, coverage_mm, zone_b)
+    pooled = np.concatenate([side_a.distance_mm[side_a.zone], side_b.distance_mm[side_b.zone]])
+    gaps = pooled[pooled > 0]
+    zone_area = side_a.stats["zone_area_mm2"] + side_b.stats["zone_area_mm2"]
+    stats = {
+        "zone_vertices": int(len(pooled)),
+        "zone_area_mm2": zone_area,
+        **gap_summary(gaps),
+        "max_overlap_depth_mm": max(side_a.stats["max_overlap_depth_mm"],
+                                    side_b.stats["max_overlap_depth_mm"]),
+        "overlap_area_mm2": side_a.stats["overlap_area_mm2"] + side_b.stats["overlap_area_mm2"],
+        "coverage": (
+            (side_a.stats["coverage"] * side_a.stats["zone_area_mm2"]
+             + side_b.stats["coverage"] * side_b.stats["zone_area_mm2"]) / zone_area
+            if zone_area > 0 else 0.0
+        ),
+        "overlap_volume_mm3": overlap_volume(va, fa, vb, fb) if exact_volume else float("nan"),
+    }
+    if fracture_line is not None and len(fracture_line) >= 2:
+        points = polyline_samples(fracture_line, n_locations)
+    else:
+        boundary = zone_boundary_vertices(fa, side_a.zone)
+        points = va[boundary[farthest_point_sample(va[boundary], n_locations)]]
+    protocol = local_gap(query_a, query_b, points) if len(points) else np.zeros(0)
+    stats["protocol_locations"] = int(len(points))
+    stats["protocol_gap_mean_mm"] = float(protocol.mean()) if len(protocol) else 0.0
+    stats["protocol_gap_max_mm"] = float(protocol.max()) if len(protocol) else 0.0
+    return PairGap(side_a, side_b, stats, points, protocol)
