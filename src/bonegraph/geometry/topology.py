@@ -1,0 +1,274 @@
+"""geometry/topology.py — edge and vertex incidence of a triangle mesh, in linear time.
+
+Everything here works on ``faces`` (m, 3) int indices (and ``vertices`` (n, 3) float64 mm
+where geometry is needed) with sorting and sparse graphs only: no loop over triangles and
+no quadratic test. A *closed* (watertight) mesh has every edge shared by exactly two
+faces; it is *consistently oriented* when each such edge is traversed once in each
+direction; a *non-manifold vertex* has more than one fan of faces around it.
+
+Main entry points: ``edge_topology(faces)``, ``is_watertight(faces)``,
+``connected_components(faces)``, ``orient_faces(vertices, faces)``, ``mesh_report(V, F)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components as _csgraph_components
+
+
+@dataclass(frozen=True)
+class EdgeTopology:
+    """Undirected edges of a mesh and how faces use them.
+
+    ``edges`` (e, 2) int64 sorted vertex pairs (lo < hi); ``face_count`` (e,) faces per edge;
+    ``face_edge`` (m, 3) edge id of face corner-edge k (from corner k to corner k+1);
+    ``same_direction`` (e,) bool: some two faces traverse the edge the same way.
+    """
+
+    edges: np.ndarray
+    face_count: np.ndarray
+    face_edge: np.ndarray
+    same_direction: np.ndarray
+
+    @property
+    def boundary_edges(self) -> np.ndarray:
+        """(b, 2) edges used by exactly one face (the rims of holes)."""
+        return self.edges[self.face_count == 1]
+
+    @property
+    def nonmanifold_edges(self) -> np.ndarray:
+        """(k, 2) edges used by three or more faces."""
+        return self.edges[self.face_count > 2]
+
+    @property
+    def n_boundary_edges(self) -> int:
+        return int(np.count_nonzero(self.face_count == 1))
+
+    @property
+    def n_nonmanifold_edges(self) -> int:
+        return int(np.count_nonzero(self.face_count > 2))
+
+    @property
+    def n_misoriented_edges(self) -> int:
+        """Manifold edges whose two faces traverse them the same way (orientation flips)."""
+        return int(np.count_nonzero(self.same_direction & (self.face_count == 2)))
+
+
+def directed_edges(faces: np.ndarray) -> np.ndarray:
+    """(3m, 2) int64 half-edges ``(f[k], f[k+1])``, face-major: row 3*i+k belongs to face i."""
+    faces = np.asarray(faces, dtype=np.int64)
+    return np.stack([faces, np.roll(faces, -1, axis=1)], axis=2).reshape(-1, 2)
+
+
+def _edge_keys(pairs: np.ndarray, n: int) -> np.ndarray:
+    """(k,) int64 key of each unordered vertex pair, ``lo * n + hi``."""
+    lo = pairs.min(axis=1)
+    hi = pairs.max(axis=1)
+    return lo * np.int64(n) + hi
+
+
+def edge_topology(faces: np.ndarray) -> EdgeTopology:
+    """Undirected edges of ``faces`` (m, 3) int with face counts and orientation agreement."""
+    faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    half = directed_edges(faces)
+    n = int(faces.max()) + 1 if faces.size else 1
+    keys = _edge_keys(half, n)
+    unique, inverse, count = np.unique(keys, return_inverse=True, return_counts=True)
+    edges = np.stack([unique // n, unique % n], axis=1)
+    # a directed half-edge key (from * n + to) repeated means two faces run the edge the same way
+    directed_keys = half[:, 0] * np.int64(n) + half[:, 1]
+    order = np.argsort(directed_keys, kind="stable")
+    repeated = np.zeros(len(half), dtype=bool)
+    if len(half) > 1:
+        dup = directed_keys[order[1:]] == directed_keys[order[:-1]]
+        repeated[order[1:][dup]] = True
+        repeated[order[:-1][dup]] = True
+    same_direction = np.zeros(len(unique), dtype=bool)
+    same_direction[inverse[repeated]] = True
+    return EdgeTopology(edges, count.astype(np.int64), inverse.reshape(-1, 3), same_direction)
+
+
+def is_watertight(faces: np.ndarray) -> bool:
+    """True when every edge of ``faces`` (m, 3) is shared by exactly two faces (and m > 0)."""
+    faces = np.asarray(faces).reshape(-1, 3)
+    if len(faces) == 0:
+        return False
+    return bool(np.all(edge_topology(faces).face_count == 2))
+
+
+def connected_components(faces: np.ndarray, n_vertices: int | None = None) -> tuple[int, np.ndarray]:
+    """Components of faces connected through shared vertices.
+
+    Returns ``(count, labels)`` with ``labels`` (m,) int64 in ``0..count-1``, numbered by
+    decreasing face count (label 0 is the largest component; ties by first face).
+    """
+    faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    if len(faces) == 0:
+        return 0, np.zeros(0, dtype=np.int64)
+    n = max(int(faces.max()) + 1, n_vertices or 0)
+    half = directed_edges(faces)
+    graph = sp.coo_matrix((np.ones(len(half), dtype=np.int8), (half[:, 0], half[:, 1])), shape=(n, n))
+    _, vertex_labels = _csgraph_components(graph, directed=False)
+    raw = vertex_labels[faces[:, 0]]
+    _, raw = np.unique(raw, return_inverse=True)
+    sizes = np.bincount(raw)
+    first = np.full(len(sizes), len(faces), dtype=np.int64)
+    np.minimum.at(first, raw, np.arange(len(faces)))
+    rank = np.lexsort((first, -sizes))
+    relabel = np.empty_like(rank)
+    relabel[rank] = np.arange(len(rank))
+    return len(sizes), relabel[raw].astype(np.int64)
+
+
+def nonmanifold_vertices(faces: np.ndarray, n_vertices: int | None = None) -> np.ndarray:
+    """(k,) int64 vertices whose incident faces form more than one edge-connected fan.
+
+    Corners (face, vertex) are joined when their faces share an edge through the vertex;
+    a vertex with several corner groups is a pinch point (e.g. two cones touching at a tip).
+    """
+    faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    if len(faces) == 0:
+        return np.zeros(0, dtype=np.int64)
+    n = max(int(faces.max()) + 1, n_vertices or 0)
+    topo = edge_topology(faces)
+    m = len(faces)
+    corner = np.arange(3 * m).reshape(m, 3)
+    # each face corner-edge k joins corners k and k+1 of its face to the matching corners of
+    # the next face (in edge-sorted order) using the same edge
+    edge_of = topo.face_edge.reshape(-1)
+    start_corner = corner.reshape(-1)
+    end_corner = np.roll(corner, -1, axis=1).reshape(-1)
+    start_vertex = faces.reshape(-1)
+    order = np.lexsort((start_vertex, edge_of))
+    same_edge = edge_of[order[1:]] == edge_of[order[:-1]]
+    a, b = order[:-1][same_edge], order[1:][same_edge]
+    # match corners by vertex id: corners of a sharing the vertex with corners of b
+    a_corners = np.stack([start_corner[a], end_corner[a]], axis=1)
+    b_corners = np.stack([start_corner[b], end_corner[b]], axis=1)
+    a_vertex = faces.reshape(-1)[a_corners]
+    b_vertex = faces.reshape(-1)[b_corners]
+    swap = a_vertex[:, 0] != b_vertex[:, 0]
+    b_corners[swap] = b_corners[swap][:, ::-1]
+    rows = np.concatenate([a_corners[:, 0], a_corners[:, 1]])
+    cols = np.concatenate([b_corners[:, 0], b_corners[:, 1]])
+    graph = sp.coo_matrix((np.ones(len(rows), dtype=np.int8), (rows, cols)), shape=(3 * m, 3 * m))
+    _, corner_labels = _csgraph_components(graph, directed=False)
+    fans = np.unique(np.stack([start_vertex, corner_labels], axis=1), axis=0)
+    fans_per_vertex = np.bincount(fans[:, 0], minlength=n)
+    return np.flatnonzero(fans_per_vertex > 1).astype(np.int64)
+
+
+def orientation_flips(faces: np.ndarray) -> tuple[np.ndarray, bool]:
+    """Per-face flips that make every component coherently oriented, and orientability.
+
+    Solves the orientation as a 2-colouring over manifold edges: face ``f`` and its mirror
+    ``f'`` are graph nodes; neighbours that agree join ``f-g``, neighbours that disagree join
+    ``f-g'``. Returns ``(flip (m,) bool, orientable)``; ``orientable`` is False when some
+    component forces a face to equal its own mirror (a Moebius-like band), in which case the
+    flips are still the best effort from the spanning labelling.
+    """
+    faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    m = len(faces)
+    if m == 0:
+        return np.zeros(0, dtype=bool), True
+    topo = edge_topology(faces)
+    edge_of = topo.face_edge.reshape(-1)
+    face_of = np.repeat(np.arange(m), 3)
+    half = directed_edges(faces)
+    manifold = topo.face_count[edge_of] == 2
+    order = np.argsort(edge_of[manifold], kind="stable")
+    idx = np.flatnonzero(manifold)[order]
+    first, second = idx[0::2], idx[1::2]
+    f, g = face_of[first], face_of[second]
+    agree = half[first, 0] != half[second, 0]  # opposite traversal = consistent
+    rows = np.concatenate([f, f + m])
+    cols = np.concatenate([np.where(agree, g, g + m), np.where(agree, g + m, g)])
+    graph = sp.coo_matrix((np.ones(len(rows), dtype=np.int8), (rows, cols)), shape=(2 * m, 2 * m))
+    _, labels = _csgraph_components(graph, directed=False)
+    plus, minus = labels[:m], labels[m:]
+    orientable = bool(np.all(plus != minus))
+    return plus > minus, orientable
+
+
+def signed_volumes(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(m,) float64 mm³ signed tetra volume of each face with the origin (sum = mesh volume).
+
+    Vertices are centred on their bounding box first so the sum is accurate far from origin.
+    """
+    vertices = np.asarray(vertices, dtype=np.float64)
+    centre = 0.5 * (vertices.min(axis=0) + vertices.max(axis=0)) if len(vertices) else 0.0
+    tri = (vertices - centre)[np.asarray(faces, dtype=np.int64)]
+    return np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0
+
+
+def signed_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
+    """Enclosed volume in mm³ of a closed mesh (positive when normals point outward)."""
+    return float(signed_volumes(vertices, faces).sum())
+
+
+def face_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(m,) float64 mm² area of each face."""
+    tri = np.asarray(vertices, dtype=np.float64)[np.asarray(faces, dtype=np.int64)]
+    return 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+
+
+def surface_area(vertices: np.ndarray, faces: np.ndarray) -> float:
+    """Total surface area in mm²."""
+    return float(face_areas(vertices, faces).sum())
+
+
+def orient_faces(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, int]:
+    """Faces (m, 3) int32 made coherent per component and outward (positive volume per shell).
+
+    Returns ``(faces, n_flipped)``. Shells with zero volume (open sheets) keep the majority
+    orientation of their original faces.
+    """
+    faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    flip, _ = orientation_flips(faces)
+    # keep the orientation most faces already had, then fix the sign of each shell's volume
+    count, labels = connected_components(faces, len(vertices))
+    flipped_share = np.bincount(labels, weights=flip, minlength=count) / np.bincount(labels, minlength=count)
+    flip ^= (flipped_share > 0.5)[labels]
+    oriented = np.where(flip[:, None], faces[:, ::-1], faces)
+    volume = np.bincount(labels, weights=signed_volumes(vertices, oriented), minlength=count)
+    inward = volume < 0
+    flip ^= inward[labels]
+    oriented = np.where(flip[:, None], faces[:, ::-1], faces)
+    return oriented.astype(np.int32), int(np.count_nonzero(flip))
+
+
+def mesh_report(vertices: np.ndarray, faces: np.ndarray) -> dict:
+    """Print-readiness numbers of (V, F): counts, holes, non-manifold parts, volume, area, bbox.
+
+    ``vertices`` (n, 3) float64 mm, ``faces`` (m, 3) int. Keys: faces, vertices, components,
+    boundary_edges, nonmanifold_edges, nonmanifold_vertices, misoriented_edges, watertight,
+    orientable, consistently_oriented, volume_mm3, area_mm2, bbox_min_mm, bbox_max_mm.
+    """
+    vertices = np.asarray(vertices, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    topo = edge_topology(faces)
+    count, _ = connected_components(faces, len(vertices))
+    _, orientable = orientation_flips(faces)
+    watertight = len(faces) > 0 and bool(np.all(topo.face_count == 2))
+    used = np.unique(faces) if len(faces) else np.zeros(0, dtype=np.int64)
+    bbox = vertices[used] if len(used) else np.zeros((1, 3))
+    return {
+        "faces": len(faces),
+        "vertices": len(vertices),
+        "unreferenced_vertices": len(vertices) - len(used),
+        "components": count,
+        "boundary_edges": topo.n_boundary_edges,
+        "nonmanifold_edges": topo.n_nonmanifold_edges,
+        "nonmanifold_vertices": len(nonmanifold_vertices(faces, len(vertices))),
+        "misoriented_edges": topo.n_misoriented_edges,
+        "watertight": watertight,
+        "orientable": orientable,
+        "consistently_oriented": not np.any(topo.same_direction),
+        "volume_mm3": signed_volume(vertices, faces) if len(faces) else 0.0,
+        "area_mm2": surface_area(vertices, faces),
+        "bbox_min_mm": bbox.min(axis=0).tolist(),
+        "bbox_max_mm": bbox.max(axis=0).tolist(),
+    }
