@@ -5,13 +5,15 @@ its declaration: a namespaced type (``mesh.clean``), a version (bump it when res
 change), typed input and output ports, a ``Params`` model, an optional *interface*
 shared by interchangeable variants, and the libraries whose versions enter the
 cache key. Built-in nodes live in the ``bonegraph_nodes`` package (``nodes/``);
-third-party packages register modules under the entry-point group ``bonegraph.nodes``.
+third-party packages register modules under the entry-point group ``bonegraph.nodes``,
+and ``$BONEGRAPH_NODE_MODULES`` names extra modules to import.
 """
 
 from __future__ import annotations
 
 import difflib
 import importlib
+import os
 import pkgutil
 import types
 import typing
@@ -23,6 +25,8 @@ from bonegraph.artifacts.base import Artifact
 from bonegraph.params import NoParams, Params
 
 ENTRY_POINT_GROUP = "bonegraph.nodes"
+# Extra node modules to import (comma-separated), e.g. a lab's private nodes or test nodes.
+EXTRA_MODULES_ENV = "BONEGRAPH_NODE_MODULES"
 
 # Node types provided by optional packages, for the "unknown node type" hint.
 KNOWN_EXTERNAL_TYPES: dict[str, str] = {}
@@ -147,6 +151,8 @@ def discover() -> None:
         importlib.import_module(info.name)
     for entry in metadata.entry_points(group=ENTRY_POINT_GROUP):
         importlib.import_module(entry.value.split(":")[0])
+    for name in filter(None, os.environ.get(EXTRA_MODULES_ENV, "").split(",")):
+        importlib.import_module(name.strip())
 
 
 def catalogue() -> dict[str, NodeSpec]:

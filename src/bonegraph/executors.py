@@ -1,0 +1,184 @@
+"""executors.py — where node tasks run: in-process (serial), a local process pool, Dask.
+
+A *task* is a small JSON-able dict (node type, params, input references, key, cache
+root). ``execute_task`` runs it anywhere the cache directory is reachable: it takes
+the per-key lock, re-checks the cache (another run may have finished it meanwhile),
+loads and verifies inputs, calls the node, commits outputs, and returns a JSON-able
+result. Artefacts never travel between processes except through the cache.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import json
+import multiprocessing
+import os
+import time
+import traceback
+from pathlib import Path
+
+from bonegraph.artifacts.base import Artifact
+from bonegraph.artifacts.paths import InputPath
+from bonegraph.cache import Cache, CorruptEntry
+from bonegraph.errors import BonegraphError
+from bonegraph.registry import discover, get_node
+
+
+def _load_input(cache: Cache, ref: dict) -> Artifact:
+    if "input_path" in ref:
+        return InputPath.from_payload(ref["input_path"], {})
+    return cache.get(ref["hash"])
+
+
+def execute_task(task: dict) -> dict:
+    """Run one node task against the cache at ``task["cache_root"]`` (see module doc)."""
+    started = time.perf_counter()
+    discover()
+    cache = Cache(Path(task["cache_root"]))
+    spec = get_node(task["type"])
+    try:
+        with cache.lock(task["key"]):
+            if not task.get("force"):
+                record = cache.lookup(task["key"])
+                if record is not None:
+                    return {"status": "hit", "outputs": record.outputs, "seconds": 0.0, "waited": True}
+            inputs = {}
+            for port, ref in task["inputs"].items():
+                try:
+                    inputs[port] = _load_input(cache, ref)
+                except CorruptEntry as exc:
+                    return {"status": "corrupt-input", "hash": ref["hash"], "error": str(exc)}
+            for port in spec.inputs:
+                inputs.setdefault(port, None)
+            params = spec.params.model_validate_json(json.dumps(task["params"]))
+            compute_start = time.perf_counter()
+            result = spec.function(params=params, **inputs)
+            seconds = time.perf_counter() - compute_start
+            _check_result(spec, result)
+            hashes = cache.commit(task["key"], task["type"], result, seconds)
+            summaries = {port: artifact.summary() for port, artifact in result.items()}
+            return {"status": "miss", "outputs": hashes, "seconds": seconds, "summaries": summaries}
+    except BonegraphError as exc:
+        return _failure(str(exc), exc.exit_code, started)
+    except Exception as exc:  # a node's own bug or a library error: report, never crash the run
+        return _failure(f"{type(exc).__name__}: {exc}", 1, started)
+
+
+def _failure(message: str, exit_code: int, started: float) -> dict:
+    return {
+        "status": "failed",
+        "error": message.splitlines()[0] if message else "failed",
+        "exit_code": exit_code,
+        "traceback": traceback.format_exc(),
+        "seconds": time.perf_counter() - started,
+    }
+
+
+def _check_result(spec, result: object) -> None:
+    if not isinstance(result, dict) or set(result) != set(spec.outputs):
+        got = sorted(result) if isinstance(result, dict) else type(result).__name__
+        raise TypeError(f"{spec.type} returned {got}, declared outputs are {sorted(spec.outputs)}")
+    for port, artifact in result.items():
+        if not isinstance(artifact, spec.outputs[port].types):
+            raise TypeError(f"{spec.type}.{port} returned {type(artifact).__name__}, declared {spec.outputs[port].type_names}")
+
+
+class SerialExecutor:
+    """Runs each task in this process at submission (for debugging: tracebacks are local)."""
+
+    name = "serial"
+
+    def submit(self, task: dict) -> cf.Future:
+        future: cf.Future = cf.Future()
+        future.set_result(execute_task(task))
+        return future
+
+    def wait(self, handles: list) -> list:
+        return [h for h in handles if h.done()]
+
+    def result(self, handle) -> dict:
+        return handle.result()
+
+    def shutdown(self) -> None:
+        pass
+
+
+class PoolExecutor:
+    """A local process pool (PyMeshLab and Python code hold the GIL); started on first use."""
+
+    name = "pool"
+
+    def __init__(self, jobs: int | None = None) -> None:
+        self.jobs = max(1, jobs or os.cpu_count() or 1)
+        self._pool: cf.ProcessPoolExecutor | None = None
+
+    def _ensure_pool(self) -> cf.ProcessPoolExecutor:
+        if self._pool is None:
+            context = multiprocessing.get_context("spawn")
+            self._pool = cf.ProcessPoolExecutor(max_workers=self.jobs, mp_context=context)
+        return self._pool
+
+    def submit(self, task: dict) -> cf.Future:
+        return self._ensure_pool().submit(execute_task, task)
+
+    def wait(self, handles: list) -> list:
+        done, _ = cf.wait(handles, return_when=cf.FIRST_COMPLETED)
+        return list(done)
+
+    def result(self, handle) -> dict:
+        try:
+            return handle.result()
+        except cf.process.BrokenProcessPool:
+            self._pool = None  # a worker died (e.g. a native library crashed); start afresh
+            return {
+                "status": "failed",
+                "error": "the worker process died (a native library crashed on this input)",
+                "exit_code": 1,
+                "traceback": "",
+                "seconds": 0.0,
+            }
+
+    def shutdown(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+
+class DaskExecutor:
+    """Tasks on a ``dask.distributed`` cluster; workers must reach the cache directory."""
+
+    name = "dask"
+
+    def __init__(self, client) -> None:
+        self.client = client
+
+    def submit(self, task: dict):
+        return self.client.submit(execute_task, task, pure=False, key=f"{task['node_id']}-{task['key'][:16]}-{time.time_ns()}")
+
+    def wait(self, handles: list) -> list:
+        from distributed import wait
+
+        done, _ = wait(handles, return_when="FIRST_COMPLETED")
+        return list(done)
+
+    def result(self, handle) -> dict:
+        try:
+            return handle.result()
+        except Exception as exc:  # a worker lost or killed: report as a node failure
+            return {"status": "failed", "error": f"dask worker failed: {exc}", "exit_code": 1, "traceback": "", "seconds": 0.0}
+
+    def shutdown(self) -> None:
+        pass
+
+
+def make_executor(name: str, jobs: int | None = None, client=None):
+    """``serial`` | ``pool`` (default) | ``dask`` (needs ``client``)."""
+    if name == "serial":
+        return SerialExecutor()
+    if name in ("pool", "local"):
+        return PoolExecutor(jobs)
+    if name == "dask":
+        if client is None:
+            raise ValueError("the dask executor needs a distributed.Client")
+        return DaskExecutor(client)
+    raise ValueError(f"unknown executor {name!r} (serial, pool, dask)")

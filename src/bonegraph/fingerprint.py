@@ -1,0 +1,95 @@
+"""fingerprint.py — the implementation identity of a node, for its cache key.
+
+A node's fingerprint hashes its module's source with comments and docstrings
+removed (``ast`` round trip), plus, transitively, every in-package module it
+imports (``bonegraph.*`` algorithms and artefacts, ``bonegraph_nodes.*``). The
+framework modules that cannot change a node's result (registry, params, errors,
+the scheduler...) are left out, so editing the scheduler keeps the cache warm.
+"""
+
+from __future__ import annotations
+
+import ast
+import functools
+import hashlib
+import importlib.util
+
+IN_PACKAGE = ("bonegraph", "bonegraph_nodes")
+FRAMEWORK_MODULES = frozenset(
+    {
+        "bonegraph",
+        "bonegraph.registry",
+        "bonegraph.params",
+        "bonegraph.errors",
+        "bonegraph.cache",
+        "bonegraph.scheduler",
+        "bonegraph.executors",
+        "bonegraph.graph",
+        "bonegraph.cli",
+        "bonegraph.fingerprint",
+        "bonegraph.filehash",
+        "bonegraph.progress",
+        "bonegraph.manifest",
+        "bonegraph_nodes",
+    }
+)
+
+
+def _strip_docstrings(tree: ast.AST) -> ast.AST:
+    for item in ast.walk(tree):
+        if isinstance(item, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)):
+            body = item.body
+            if body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant):
+                if isinstance(body[0].value.value, str):
+                    item.body = body[1:] or [ast.Pass()]
+    return tree
+
+
+@functools.cache
+def _module_info(name: str) -> tuple[str, tuple[str, ...]]:
+    """(sha256 of normalised source, in-package modules it imports) for module ``name``."""
+    spec = importlib.util.find_spec(name)
+    if spec is None or spec.origin is None or not spec.origin.endswith(".py"):
+        return "", ()
+    with open(spec.origin, encoding="utf-8") as handle:
+        tree = ast.parse(handle.read())
+    package = name if spec.submodule_search_locations else name.rpartition(".")[0]
+    imported = set()
+    for item in ast.walk(tree):
+        if isinstance(item, ast.Import):
+            imported.update(alias.name for alias in item.names)
+        elif isinstance(item, ast.ImportFrom):
+            base = item.module or ""
+            if item.level:
+                parent = package.rsplit(".", item.level - 1)[0] if item.level > 1 else package
+                base = f"{parent}.{base}" if base else parent
+            imported.add(base)
+            imported.update(f"{base}.{alias.name}" for alias in item.names)
+    own = tuple(sorted(m for m in imported if m.split(".")[0] in IN_PACKAGE and _is_module(m)))
+    digest = hashlib.sha256(ast.unparse(_strip_docstrings(tree)).encode()).hexdigest()
+    return digest, own
+
+
+@functools.cache
+def _is_module(name: str) -> bool:
+    try:
+        return importlib.util.find_spec(name) is not None
+    except (ImportError, ValueError):
+        return False
+
+
+@functools.cache
+def module_fingerprint(name: str) -> str:
+    """Hash of module ``name`` and of every non-framework in-package module it reaches."""
+    seen: set[str] = set()
+    stack = [name]
+    parts = []
+    while stack:
+        current = stack.pop()
+        if current in seen:
+            continue
+        seen.add(current)
+        digest, imports = _module_info(current)
+        parts.append(f"{current}:{digest}")
+        stack.extend(m for m in imports if m not in FRAMEWORK_MODULES)
+    return hashlib.sha256("\n".join(sorted(parts)).encode()).hexdigest()
