@@ -1,0 +1,337 @@
+"""geometry/tri_tri.py — exact-predicate triangle–triangle intersection over candidate face pairs.
+
+Devillers–Guigue ("Fast and robust triangle-triangle overlap test using orientation
+predicates", JGT 2003): every decision is the sign of a 3x3 orientation determinant, no
+intermediate construction. Triangles are *closed* sets: touching at a vertex or along an edge
+counts as intersecting; coplanar pairs are decided in 2D (edge crossings + containment).
+
+``tolerance_mm`` makes touching robust: a vertex whose distance to the other triangle's plane is
+at most ``tolerance_mm`` is treated as lying on that plane, so near-touching and near-coplanar
+configurations are decided consistently instead of by rounding noise. With ``tolerance_mm = 0``
+the plane signs are those of the float64 determinants (exact except within rounding error of
+zero, i.e. only for configurations degenerate to ~1e-12 mm).
+
+Kernels are numba ``@njit(cache=True, parallel=True)``; the first call compiles (or loads the
+on-disk cache), later calls run at compiled speed.
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+
+@nb.njit(cache=True, inline="always")
+def _orient(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz):
+    """det[b-a, c-a, d-a]: > 0 when d is on the side of (a, b, c) its normal points to."""
+    ux, uy, uz = bx - ax, by - ay, bz - az
+    vx, vy, vz = cx - ax, cy - ay, cz - az
+    wx, wy, wz = dx - ax, dy - ay, dz - az
+    return wx * (uy * vz - uz * vy) + wy * (uz * vx - ux * vz) + wz * (ux * vy - uy * vx)
+
+
+@nb.njit(cache=True, inline="always")
+def _orient_pts(a, b, c, d):
+    return _orient(a[0], a[1], a[2], b[0], b[1], b[2], c[0], c[1], c[2], d[0], d[1], d[2])
+
+
+@nb.njit(cache=True, inline="always")
+def _snap(value, scale):
+    """Sign of a plane determinant, zero within ``scale`` (= tolerance x normal length)."""
+    if value > scale:
+        return 1.0
+    if value < -scale:
+        return -1.0
+    return 0.0
+
+
+@nb.njit(cache=True, inline="always")
+def _check_min_max(p1, q1, r1, p2, q2, r2):
+    """Interval overlap on the planes' common line, as two orientation signs."""
+    if _orient_pts(q1, p2, p1, q2) > 0.0:
+        return False
+    if _orient_pts(p1, p2, r1, r2) > 0.0:
+        return False
+    return True
+
+
+@nb.njit(cache=True, inline="always")
+def _tri_tri_3d(p1, q1, r1, p2, q2, r2, dp2, dq2, dr2):
+    """T1 permuted so that p1 is alone on its side of T2's plane; permute T2 likewise."""
+    if dp2 > 0.0:
+        if dq2 > 0.0:
+            return _check_min_max(p1, r1, q1, r2, p2, q2)
+        if dr2 > 0.0:
+            return _check_min_max(p1, r1, q1, q2, r2, p2)
+        return _check_min_max(p1, q1, r1, p2, q2, r2)
+    if dp2 < 0.0:
+        if dq2 < 0.0:
+            return _check_min_max(p1, q1, r1, r2, p2, q2)
+        if dr2 < 0.0:
+            return _check_min_max(p1, q1, r1, q2, r2, p2)
+        return _check_min_max(p1, r1, q1, p2, q2, r2)
+    if dq2 < 0.0:
+        if dr2 >= 0.0:
+            return _check_min_max(p1, r1, q1, q2, r2, p2)
+        return _check_min_max(p1, q1, r1, p2, q2, r2)
+    if dq2 > 0.0:
+        if dr2 > 0.0:
+            return _check_min_max(p1, r1, q1, p2, q2, r2)
+        return _check_min_max(p1, q1, r1, q2, r2, p2)
+    if dr2 > 0.0:
+        return _check_min_max(p1, q1, r1, r2, p2, q2)
+    if dr2 < 0.0:
+        return _check_min_max(p1, r1, q1, r2, p2, q2)
+    return False  # unreachable: all-zero T2 signs mean coplanar, handled by the caller
+
+
+@nb.njit(cache=True, inline="always")
+def _orient2d(ax, ay, bx, by, cx, cy):
+    return (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+
+
+@nb.njit(cache=True, inline="always")
+def _sign2d(value, scale):
+    if value > scale:
+        return 1
+    if value < -scale:
+        return -1
+    return 0
+
+
+@nb.njit(cache=True)
+def _segments_meet_2d(ax, ay, bx, by, cx, cy, dx, dy, scale):
+    """Closed segments ab and cd share a point (signs zero within ``scale``)."""
+    o1 = _sign2d(_orient2d(ax, ay, bx, by, cx, cy), scale)
+    o2 = _sign2d(_orient2d(ax, ay, bx, by, dx, dy), scale)
+    o3 = _sign2d(_orient2d(cx, cy, dx, dy, ax, ay), scale)
+    o4 = _sign2d(_orient2d(cx, cy, dx, dy, bx, by), scale)
+    if o1 * o2 < 0 and o3 * o4 < 0:
+        return True
+    if (o1 * o2 > 0) or (o3 * o4 > 0):
+        return False
+    # at least one endpoint is (nearly) on the other segment's line: check boxes
+    return (
+        min(ax, bx) <= max(cx, dx)
+        and min(cx, dx) <= max(ax, bx)
+        and min(ay, by) <= max(cy, dy)
+        and min(cy, dy) <= max(ay, by)
+    )
+
+
+@nb.njit(cache=True)
+def _point_in_triangle_2d(px, py, ax, ay, bx, by, cx, cy, scale):
+    s1 = _sign2d(_orient2d(ax, ay, bx, by, px, py), scale)
+    s2 = _sign2d(_orient2d(bx, by, cx, cy, px, py), scale)
+    s3 = _sign2d(_orient2d(cx, cy, ax, ay, px, py), scale)
+    has_neg = s1 < 0 or s2 < 0 or s3 < 0
+    has_pos = s1 > 0 or s2 > 0 or s3 > 0
+    return not (has_neg and has_pos)
+
+
+@nb.njit(cache=True)
+def _coplanar_2d(t1, t2, normal, scale):
+    """Coplanar closed triangles overlap: project on the plane dropping normal's largest axis."""
+    nx, ny, nz = abs(normal[0]), abs(normal[1]), abs(normal[2])
+    if nx >= ny and nx >= nz:
+        i, j = 1, 2
+    elif ny >= nz:
+        i, j = 0, 2
+    else:
+        i, j = 0, 1
+    for e in range(3):
+        a, b = t1[e], t1[(e + 1) % 3]
+        for f in range(3):
+            c, d = t2[f], t2[(f + 1) % 3]
+            if _segments_meet_2d(a[i], a[j], b[i], b[j], c[i], c[j], d[i], d[j], scale):
+                return True
+    if _point_in_triangle_2d(
+        t1[0][i], t1[0][j], t2[0][i], t2[0][j], t2[1][i], t2[1][j], t2[2][i], t2[2][j], scale
+    ):
+        return True
+    return _point_in_triangle_2d(
+        t2[0][i], t2[0][j], t1[0][i], t1[0][j], t1[1][i], t1[1][j], t1[2][i], t1[2][j], scale
+    )
+
+
+@nb.njit(cache=True)
+def _normal(a, b, c):
+    n = np.empty(3)
+    ux, uy, uz = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+    vx, vy, vz = c[0] - a[0], c[1] - a[1], c[2] - a[2]
+    n[0] = uy * vz - uz * vy
+    n[1] = uz * vx - ux * vz
+    n[2] = ux * vy - uy * vx
+    return n
+
+
+@nb.njit(cache=True)
+def triangle_pair_intersects(t1, t2, tolerance):
+    """(hit, coplanar) for closed triangles ``t1``, ``t2`` (3, 3) float64 mm."""
+    p1, q1, r1 = t1[0], t1[1], t1[2]
+    p2, q2, r2 = t2[0], t2[1], t2[2]
+    n2 = _normal(p2, q2, r2)
+    scale2 = tolerance * np.sqrt(n2[0] * n2[0] + n2[1] * n2[1] + n2[2] * n2[2])
+    dp1 = _snap(_orient_pts(p2, q2, r2, p1), scale2)
+    dq1 = _snap(_orient_pts(p2, q2, r2, q1), scale2)
+    dr1 = _snap(_orient_pts(p2, q2, r2, r1), scale2)
+    if dp1 * dq1 > 0.0 and dp1 * dr1 > 0.0:
+        return False, False
+    n1 = _normal(p1, q1, r1)
+    scale1 = tolerance * np.sqrt(n1[0] * n1[0] + n1[1] * n1[1] + n1[2] * n1[2])
+    dp2 = _snap(_orient_pts(p1, q1, r1, p2), scale1)
+    dq2 = _snap(_orient_pts(p1, q1, r1, q2), scale1)
+    dr2 = _snap(_orient_pts(p1, q1, r1, r2), scale1)
+    if dp2 * dq2 > 0.0 and dp2 * dr2 > 0.0:
+        return False, False
+    if (dp1 == 0.0 and dq1 == 0.0 and dr1 == 0.0) or (dp2 == 0.0 and dq2 == 0.0 and dr2 == 0.0):
+        # tolerance in the 2D test: orient2d is an area, so scale by the longest edge
+        scale = tolerance * np.sqrt(max(_sq_len(p1, q1), _sq_len(q1, r1), _sq_len(r1, p1)))
+        return _coplanar_2d(t1, t2, n1 if (n1**2).sum() >= (n2**2).sum() else n2, scale), True
+    if dp1 > 0.0:
+        if dq1 > 0.0:
+            return _tri_tri_3d(r1, p1, q1, p2, r2, q2, dp2, dr2, dq2), False
+        if dr1 > 0.0:
+            return _tri_tri_3d(q1, r1, p1, p2, r2, q2, dp2, dr2, dq2), False
+        return _tri_tri_3d(p1, q1, r1, p2, q2, r2, dp2, dq2, dr2), False
+    if dp1 < 0.0:
+        if dq1 < 0.0:
+            return _tri_tri_3d(r1, p1, q1, p2, q2, r2, dp2, dq2, dr2), False
+        if dr1 < 0.0:
+            return _tri_tri_3d(q1, r1, p1, p2, q2, r2, dp2, dq2, dr2), False
+        return _tri_tri_3d(p1, q1, r1, p2, r2, q2, dp2, dr2, dq2), False
+    if dq1 < 0.0:
+        if dr1 >= 0.0:
+            return _tri_tri_3d(q1, r1, p1, p2, r2, q2, dp2, dr2, dq2), False
+        return _tri_tri_3d(p1, q1, r1, p2, q2, r2, dp2, dq2, dr2), False
+    if dq1 > 0.0:
+        if dr1 > 0.0:
+            return _tri_tri_3d(p1, q1, r1, p2, r2, q2, dp2, dr2, dq2), False
+        return _tri_tri_3d(q1, r1, p1, p2, q2, r2, dp2, dq2, dr2), False
+    if dr1 > 0.0:
+        return _tri_tri_3d(r1, p1, q1, p2, q2, r2, dp2, dq2, dr2), False
+    return _tri_tri_3d(r1, p1, q1, p2, r2, q2, dp2, dr2, dq2), False
+
+
+@nb.njit(cache=True, inline="always")
+def _sq_len(a, b):
+    return (a[0] - b[0]) ** 2 + (a[1] - b[1]) ** 2 + (a[2] - b[2]) ** 2
+
+
+@nb.njit(cache=True, parallel=True)
+def _test_pairs(va, fa, vb, fb, pairs, tolerance, hit, coplanar):
+    for k in nb.prange(len(pairs)):
+        t1 = np.empty((3, 3))
+        t2 = np.empty((3, 3))
+        ia, ib = pairs[k, 0], pairs[k, 1]
+        for c in range(3):
+            for d in range(3):
+                t1[c, d] = va[fa[ia, c], d]
+                t2[c, d] = vb[fb[ib, c], d]
+        h, cp = triangle_pair_intersects(t1, t2, tolerance)
+        hit[k] = h
+        coplanar[k] = cp
+
+
+def triangles_intersect(
+    va: np.ndarray,
+    fa: np.ndarray,
+    vb: np.ndarray,
+    fb: np.ndarray,
+    pairs: np.ndarray,
+    tolerance_mm: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Exact test of candidate pairs between mesh A (``va`` (na, 3) mm, ``fa`` (ma, 3) int32)
+    and mesh B; ``pairs`` (k, 2) int32 face ids (into fa, fb).
+
+    Returns ``hit`` (k,) bool and ``coplanar`` (k,) bool (the pair was decided in 2D).
+    """
+    pairs = np.ascontiguousarray(pairs, dtype=np.int32).reshape(-1, 2)
+    hit = np.zeros(len(pairs), dtype=np.bool_)
+    coplanar = np.zeros(len(pairs), dtype=np.bool_)
+    if len(pairs):
+        _test_pairs(
+            np.ascontiguousarray(va, dtype=np.float64),
+            np.ascontiguousarray(fa, dtype=np.int32),
+            np.ascontiguousarray(vb, dtype=np.float64),
+            np.ascontiguousarray(fb, dtype=np.int32),
+            pairs,
+            float(tolerance_mm),
+            hit,
+            coplanar,
+        )
+    return hit, coplanar
+
+
+@nb.njit(cache=True)
+def _plane_crossing(t, d, direction, lo_hi_points):
+    """Extent of triangle ``t`` ∩ other plane along ``direction``: (tmin, tmax) and points."""
+    tmin, tmax = np.inf, -np.inf
+    for e in range(3):
+        a, b = e, (e + 1) % 3
+        candidates = 0
+        point = np.empty(3)
+        if d[a] == 0.0:
+            point[:] = t[a]
+            candidates = 1
+        elif d[a] * d[b] < 0.0:
+            s = d[a] / (d[a] - d[b])
+            point[:] = t[a] + s * (t[b] - t[a])
+            candidates = 1
+        if candidates:
+            value = point[0] * direction[0] + point[1] * direction[1] + point[2] * direction[2]
+            if value < tmin:
+                tmin = value
+                lo_hi_points[0] = point
+            if value > tmax:
+                tmax = value
+                lo_hi_points[1] = point
+    return tmin, tmax
+
+
+@nb.njit(cache=True, parallel=True)
+def _segments(va, fa, vb, fb, pairs, segments):
+    for k in nb.prange(len(pairs)):
+        t1 = np.empty((3, 3))
+        t2 = np.empty((3, 3))
+        for c in range(3):
+            for d in range(3):
+                t1[c, d] = va[fa[pairs[k, 0], c], d]
+                t2[c, d] = vb[fb[pairs[k, 1], c], d]
+        n1 = _normal(t1[0], t1[1], t1[2])
+        n2 = _normal(t2[0], t2[1], t2[2])
+        direction = np.cross(n1, n2)
+        d1 = np.empty(3)  # T1 vertices vs plane 2
+        d2 = np.empty(3)
+        for c in range(3):
+            d1[c] = ((t1[c] - t2[0]) * n2).sum()
+            d2[c] = ((t2[c] - t1[0]) * n1).sum()
+        ends1 = np.zeros((2, 3))
+        ends2 = np.zeros((2, 3))
+        lo1, hi1 = _plane_crossing(t1, d1, direction, ends1)
+        lo2, hi2 = _plane_crossing(t2, d2, direction, ends2)
+        segments[k, 0] = ends1[0] if lo1 >= lo2 else ends2[0]
+        segments[k, 1] = ends1[1] if hi1 <= hi2 else ends2[1]
+
+
+def intersection_segments(
+    va: np.ndarray, fa: np.ndarray, vb: np.ndarray, fb: np.ndarray, pairs: np.ndarray, coplanar: np.ndarray
+) -> np.ndarray:
+    """(k, 2, 3) float64 mm end points of the intersection segment of each *intersecting* pair.
+
+    ``pairs`` (k, 2) int32 must be pairs the exact test reported; coplanar pairs (``coplanar``
+    (k,) bool) overlap in an area, not a segment, and get NaN.
+    """
+    pairs = np.ascontiguousarray(pairs, dtype=np.int32).reshape(-1, 2)
+    segments = np.zeros((len(pairs), 2, 3))
+    if len(pairs):
+        _segments(
+            np.ascontiguousarray(va, dtype=np.float64),
+            np.ascontiguousarray(fa, dtype=np.int32),
+            np.ascontiguousarray(vb, dtype=np.float64),
+            np.ascontiguousarray(fb, dtype=np.int32),
+            pairs,
+            segments,
+        )
+    segments[np.asarray(coplanar, dtype=bool)] = np.nan
+    return segments
