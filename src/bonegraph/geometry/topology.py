@@ -156,8 +156,8 @@ def nonmanifold_vertices(faces: np.ndarray, n_vertices: int | None = None) -> np
     cols = np.concatenate([b_corners[:, 0], b_corners[:, 1]])
     graph = sp.coo_matrix((np.ones(len(rows), dtype=np.int8), (rows, cols)), shape=(3 * m, 3 * m))
     _, corner_labels = _csgraph_components(graph, directed=False)
-    fans = np.unique(np.stack([start_vertex, corner_labels], axis=1), axis=0)
-    fans_per_vertex = np.bincount(fans[:, 0], minlength=n)
+    fans = np.unique(start_vertex * np.int64(3 * m) + corner_labels)
+    fans_per_vertex = np.bincount(fans // (3 * m), minlength=n)
     return np.flatnonzero(fans_per_vertex > 1).astype(np.int64)
 
 
