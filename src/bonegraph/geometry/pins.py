@@ -1,0 +1,287 @@
+"""geometry/pins.py — cylindrical pins across fracture interfaces, and the holes they need.
+
+For a pair of assembled fragments A, B the *contact zone* is the part of A within
+``contact_mm`` of B (signed distance, overlap included). Pins are placed at the
+area-weighted centroid(s) of that zone (k-means clusters when the area asks for several),
+the axis along the zone's mean outward normal of A (so from A into B), half the pin in each
+fragment. Before anything is cut, the hole surface (diameter + diametral tolerance) is
+sampled and its signed distance to both fragments checked: every sample must lie in bone
+(or in the fracture gap) at least ``min_wall_mm`` from the outer cortex (the surface of the
+fragment outside its contact zone); otherwise the pin is refused with a clear message.
+Holes are cut by exact Boolean difference (manifold3d); the pins are closed cylinders.
+
+Shapes: vertices (n, 3) float64 mm, faces (m, 3) int; axis unit (3,).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from bonegraph.errors import InputDataError
+from bonegraph.geometry.gap_distance import vertex_areas
+from bonegraph.geometry.signed_distance import SurfaceQuery
+
+
+def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(n, 3) unit area-weighted vertex normals (zero rows for isolated vertices)."""
+    tri = vertices[faces]
+    face_n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])  # length = 2 * area
+    ids = faces.ravel()
+    normals = np.column_stack([
+        np.bincount(ids, weights=np.repeat(face_n[:, k], 3), minlength=len(vertices)) for k in range(3)
+    ])
+    length = np.linalg.norm(normals, axis=1, keepdims=True)
+    return np.divide(normals, length, out=np.zeros_like(normals), where=length > 0)
+
+
+def frame_along(axis: np.ndarray) -> np.ndarray:
+    """(3, 3) rotation whose third column is the unit ``axis`` (3,) (right-handed)."""
+    z = np.asarray(axis, dtype=np.float64) / np.linalg.norm(axis)
+    helper = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    x = np.cross(helper, z)
+    x /= np.linalg.norm(x)
+    return np.column_stack([x, np.cross(z, x), z])
+
+
+@dataclass(frozen=True)
+class PinPlacement:
+    """One pin: ``centre`` (3,) mm on the interface, unit ``axis`` (3,) from A into B."""
+
+    name: str
+    fragment_a: str
+    fragment_b: str
+    centre: np.ndarray
+    axis: np.ndarray
+    contact_area_mm2: float
+
+
+def contact_clusters(
+    vertices: np.ndarray, faces: np.ndarray, distance: np.ndarray, contact_mm: float, count: int, seed: int
+) -> list[tuple[np.ndarray, np.ndarray, float]]:
+    """(centre (3,), axis (3,), area mm²) per cluster of A's contact zone (``distance`` (n,) to B)."""
+    from scipy.cluster.vq import kmeans2
+
+    zone = np.flatnonzero(distance <= contact_mm)
+    areas = vertex_areas(vertices, faces)[zone]
+    normals = vertex_normals(vertices, faces)[zone]
+    points = vertices[zone]
+    if count > 1 and len(zone) > count:
+        _, labels = kmeans2(points, count, minit="++", seed=seed)
+    else:
+        labels = np.zeros(len(zone), dtype=np.int64)
+    clusters = []
+    for k in np.unique(labels):  # one iteration per pin
+        mine = labels == k
+        w = areas[mine]
+        centroid = (points[mine] * w[:, None]).sum(axis=0) / w.sum()
+        axis = (normals[mine] * w[:, None]).sum(axis=0)
+        if np.linalg.norm(axis) < 1e-6 * w.sum():
+            continue  # a zone folded onto itself has no direction to drill along
+        axis /= np.linalg.norm(axis)
+        nearest = int(np.argmin(np.linalg.norm(points[mine] - centroid, axis=1)))
+        on_a = points[mine][nearest]
+        # centre halfway across the local gap/overlap, on the zone point nearest the centroid
+        centre = on_a + 0.5 * distance[zone][mine][nearest] * axis
+        clusters.append((centre, axis, float(w.sum())))
+    return clusters
+
+
+def hole_surface_samples(
+    centre: np.ndarray, axis: np.ndarray, radius: float, half_depth: float, spacing_mm: float = 0.5
+) -> np.ndarray:
+    """(k, 3) mm points on the closed hole cylinder: rings every ``spacing_mm`` plus both end discs."""
+    rotation = frame_along(axis)
+    n_around = max(12, int(np.ceil(2 * np.pi * radius / spacing_mm)))
+    angles = np.linspace(0.0, 2 * np.pi, n_around, endpoint=False)
+    stations = np.linspace(-half_depth, half_depth, max(3, int(np.ceil(2 * half_depth / spacing_mm)) + 1))
+    ring = np.column_stack([np.cos(angles), np.sin(angles)]) * radius
+    side = np.column_stack([np.tile(ring, (len(stations), 1)), np.repeat(stations, n_around)])
+    radii = np.linspace(0.0, radius, max(2, int(np.ceil(radius / spacing_mm)) + 1))
+    disc = (radii[:, None, None] * np.column_stack([np.cos(angles), np.sin(angles)])[None]).reshape(-1, 2)
+    caps = np.concatenate([np.column_stack([disc, np.full(len(disc), z)]) for z in (-half_depth, half_depth)])
+    local = np.concatenate([side, caps])
+    return centre + local @ rotation.T
+
+
+@dataclass(frozen=True)
+class InterfaceSurfaces:
+    """Queries for one pair: full closed surfaces of A and B and their cortex (outside contact)."""
+
+    a: SurfaceQuery
+    b: SurfaceQuery
+    cortex_a: SurfaceQuery | None
+    cortex_b: SurfaceQuery | None
+
+
+def cortex_query(vertices: np.ndarray, faces: np.ndarray, distance: np.ndarray, contact_mm: float):
+    """SurfaceQuery of the faces not wholly in the contact zone (None if there are none)."""
+    keep = ~(distance[faces] <= contact_mm).all(axis=1)
+    return SurfaceQuery(vertices, faces[keep]) if keep.any() else None
+
+
+def cortex_wall(points: np.ndarray, surfaces: InterfaceSurfaces, contact_mm: float) -> np.ndarray:
+    """(k,) mm wall between each hole-surface point (k, 3) and the outer cortex.
+
+    A point in A (or B) gets its distance to that fragment's cortex; a point in the fracture
+    gap (sd_A + sd_B <= 2 contact_mm) gets +inf; a point outside the bone gets minus its
+    distance to the bone, so any negative value is a breakthrough.
+    """
+    sd_a = surfaces.a.signed_distance(points)
+    sd_b = surfaces.b.signed_distance(points)
+    in_a = sd_a <= 0
+    in_b = (sd_b <= 0) & ~in_a
+    wall = np.full(len(points), np.inf)
+    for mask, cortex in ((in_a, surfaces.cortex_a), (in_b, surfaces.cortex_b)):
+        if cortex is not None and mask.any():
+            wall[mask] = np.abs(cortex.signed_distance(points[mask]))
+    outside = ~in_a & ~in_b & (sd_a + sd_b > 2 * contact_mm)
+    wall[outside] = -np.minimum(sd_a, sd_b)[outside]
+    return wall
+
+
+def to_manifold(vertices: np.ndarray, faces: np.ndarray, name: str):
+    """manifold3d.Manifold of a closed oriented mesh; InputDataError naming ``name`` otherwise."""
+    import manifold3d
+
+    solid = manifold3d.Manifold(
+        manifold3d.Mesh(
+            vert_properties=np.ascontiguousarray(vertices, dtype=np.float32),
+            tri_verts=np.ascontiguousarray(faces, dtype=np.uint32),
+        )
+    )
+    if solid.status() != manifold3d.Error.NoError:
+        raise InputDataError(
+            f"fragment {name!r} is not a closed manifold ({solid.status().name}); "
+            "repair it (mesh.clean / fill holes) before cutting pin holes"
+        )
+    return solid
+
+
+def from_manifold(solid) -> tuple[np.ndarray, np.ndarray]:
+    """(V (n, 3) float64 mm, F (m, 3) int32) of a manifold3d.Manifold."""
+    mesh = solid.to_mesh()
+    vertices = np.asarray(mesh.vert_properties[:, :3], dtype=np.float64)
+    return vertices, np.asarray(mesh.tri_verts, dtype=np.int32)
+
+
+def cylinder(centre: np.ndarray, axis: np.ndarray, diameter: float, length: float, segments: int):
+    """manifold3d.Manifold closed cylinder centred on ``centre`` along unit ``axis``."""
+    import manifold3d
+
+    body = manifold3d.Manifold.cylinder(length, diameter / 2, diameter / 2, segments, True)
+    affine = np.column_stack([frame_along(axis), centre])  # (3, 4)
+    return body.transform(affine)
+
+
+@dataclass(frozen=True)
+class PinSettings:
+    """Pin geometry and placement rules (lengths mm, areas mm²)."""
+
+    diameter_mm: float = 3.0
+    length_mm: float = 10.0
+    tolerance_mm: float = 0.2
+    min_wall_mm: float = 1.0
+    contact_mm: float = 0.5
+    count: int = 0
+    area_per_pin_mm2: float = 150.0
+    max_count: int = 3
+    min_contact_area_mm2: float = 20.0
+    segments: int = 48
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class PinResult:
+    """Fragments with holes, the pins as closed meshes, and one row per pin."""
+
+    fragments: dict[str, tuple[np.ndarray, np.ndarray]]
+    pins: dict[str, tuple[np.ndarray, np.ndarray]]
+    rows: list[dict]
+
+
+def interface_name(a: str, b: str) -> str:
+    return f"{a}-{b}"
+
+
+def _boxes_touch(va: np.ndarray, vb: np.ndarray, margin: float) -> bool:
+    """True if the bounding boxes of two vertex sets overlap once grown by ``margin`` mm."""
+    return bool(np.all(va.min(axis=0) - margin <= vb.max(axis=0))
+                and np.all(vb.min(axis=0) - margin <= va.max(axis=0)))
+
+
+def plan_interface(
+    name_a: str, va: np.ndarray, fa: np.ndarray, name_b: str, vb: np.ndarray, fb: np.ndarray, s: PinSettings
+) -> list[tuple[PinPlacement, float]]:
+    """Checked placements (with their measured wall mm) for the interface A|B; [] if no contact."""
+    qa, qb = SurfaceQuery(va, fa), SurfaceQuery(vb, fb)
+    d_ab = qb.signed_distance(va)
+    contact = d_ab <= s.contact_mm
+    area = float(vertex_areas(va, fa)[contact].sum())
+    if area < s.min_contact_area_mm2:
+        return []
+    count = s.count or int(np.clip(round(area / s.area_per_pin_mm2), 1, s.max_count))
+    d_ba = qa.signed_distance(vb)
+    surfaces = InterfaceSurfaces(
+        qa, qb, cortex_query(va, fa, d_ab, s.contact_mm), cortex_query(vb, fb, d_ba, s.contact_mm)
+    )
+    hole_radius = (s.diameter_mm + s.tolerance_mm) / 2
+    half_depth = s.length_mm / 2 + s.tolerance_mm / 2
+    placed = []
+    clusters = contact_clusters(va, fa, d_ab, s.contact_mm, count, s.seed)
+    for n, (centre, axis, cluster_area) in enumerate(clusters, start=1):
+        name = f"pin_{interface_name(name_a, name_b)}_{n}"
+        samples = hole_surface_samples(centre, axis, hole_radius, half_depth)
+        wall = float(cortex_wall(samples, surfaces, s.contact_mm).min())
+        if wall < s.min_wall_mm:
+            where = ", ".join(f"{c:.1f}" for c in centre)
+            what = (f"breaks through the cortex by {-wall:.2f} mm" if wall < 0
+                    else f"leaves {wall:.2f} mm of wall")
+            raise InputDataError(
+                f"{name} at ({where}) mm between {name_a!r} and {name_b!r}: its hole {what} "
+                f"(min_wall_mm {s.min_wall_mm}); lower length_mm / diameter_mm or min_wall_mm"
+            )
+        placed.append((PinPlacement(name, name_a, name_b, centre, axis, cluster_area), wall))
+    return placed
+
+
+def place_pins(fragments: dict[str, tuple[np.ndarray, np.ndarray]], settings: PinSettings) -> PinResult:
+    """Pins across every interface of ``fragments`` {name: (V, F)}; holes cut in both sides."""
+    import manifold3d
+
+    names = list(fragments)
+    placed: list[tuple[PinPlacement, float]] = []
+    for i, a in enumerate(names):  # loops over fragment pairs (a handful), never over triangles
+        for b in names[i + 1 :]:
+            (va, fa), (vb, fb) = fragments[a], fragments[b]
+            if _boxes_touch(va, vb, settings.contact_mm):
+                placed.extend(plan_interface(a, va, fa, b, vb, fb, settings))
+    hole_d = settings.diameter_mm + settings.tolerance_mm
+    hole_len = settings.length_mm + settings.tolerance_mm
+    holes: dict[str, list] = {name: [] for name in names}
+    pins, rows = {}, []
+    for pin, wall in placed:
+        hole = cylinder(pin.centre, pin.axis, hole_d, hole_len, settings.segments)
+        holes[pin.fragment_a].append(hole)
+        holes[pin.fragment_b].append(hole)
+        pins[pin.name] = from_manifold(
+            cylinder(pin.centre, pin.axis, settings.diameter_mm, settings.length_mm, settings.segments)
+        )
+        rows.append({
+            "pin": pin.name, "fragment_a": pin.fragment_a, "fragment_b": pin.fragment_b,
+            "x_mm": pin.centre[0], "y_mm": pin.centre[1], "z_mm": pin.centre[2],
+            "axis_x": pin.axis[0], "axis_y": pin.axis[1], "axis_z": pin.axis[2],
+            "diameter_mm": settings.diameter_mm, "hole_diameter_mm": hole_d,
+            "length_mm": settings.length_mm, "contact_area_mm2": pin.contact_area_mm2,
+            "min_wall_mm": wall,
+        })
+    out = {}
+    for name in names:
+        if holes[name]:
+            solid = to_manifold(*fragments[name], name)
+            cut = manifold3d.Manifold.batch_boolean([solid, *holes[name]], manifold3d.OpType.Subtract)
+            out[name] = from_manifold(cut)
+        else:
+            out[name] = fragments[name]
+    return PinResult(out, pins, rows)

@@ -1,0 +1,152 @@
+"""Pins across a fracture interface: placement, cortex check, holes and assembly by Boolean."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from bonegraph.errors import InputDataError
+from bonegraph.geometry.pins import (
+    PinSettings,
+    frame_along,
+    hole_surface_samples,
+    place_pins,
+    to_manifold,
+    vertex_normals,
+)
+
+
+def box(lo, hi, edge_mm=1.25):
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    mesh = trimesh.creation.box(extents=hi - lo)
+    mesh.apply_translation((lo + hi) / 2)
+    v, f = trimesh.remesh.subdivide_to_size(mesh.vertices, mesh.faces, edge_mm)
+    mesh = trimesh.Trimesh(v, f, process=True)
+    return np.asarray(mesh.vertices), np.asarray(mesh.faces)
+
+
+def volume(solid) -> float:
+    return float(solid.volume())
+
+
+def test_frame_and_normals():
+    for axis in ([0, 0, 1], [1, 0, 0], [0.3, -0.4, 0.87]):
+        r = frame_along(np.array(axis, float))
+        np.testing.assert_allclose(r.T @ r, np.eye(3), atol=1e-12)
+        np.testing.assert_allclose(r[:, 2], np.array(axis) / np.linalg.norm(axis))
+        assert np.linalg.det(r) == pytest.approx(1.0)
+    v, f = box([0, 0, 0], [2, 2, 2])
+    n = vertex_normals(v, f)
+    top = np.isclose(v[:, 2], 2) & (v[:, 0] > 0.1) & (v[:, 0] < 1.9) & (v[:, 1] > 0.1) & (v[:, 1] < 1.9)
+    np.testing.assert_allclose(n[top], [[0, 0, 1]] * top.sum(), atol=1e-12)
+
+
+def test_hole_samples_lie_on_the_cylinder():
+    centre, axis = np.array([1.0, 2.0, 3.0]), np.array([0.0, 0.6, 0.8])
+    p = hole_surface_samples(centre, axis, 1.6, 5.1) - centre
+    t = p @ axis
+    radial = np.linalg.norm(p - t[:, None] * axis, axis=1)
+    on_side = np.isclose(radial, 1.6)
+    on_cap = np.isclose(np.abs(t), 5.1)
+    assert np.all(on_side | on_cap) and np.all(np.abs(t) <= 5.1 + 1e-9) and np.all(radial <= 1.6 + 1e-9)
+    assert on_cap.sum() > 20 and on_side.sum() > 200
+
+
+def two_blocks(gap=0.1, bottom=0.0):
+    return {
+        "lower": box([0, 0, bottom], [20, 20, 10]),
+        "upper": box([0, 0, 10 + gap], [20, 20, 20]),
+    }
+
+
+def test_pin_goes_through_both_blocks_and_assembles():
+    fragments = two_blocks()
+    settings = PinSettings(diameter_mm=3.0, length_mm=10.0, tolerance_mm=0.2, min_wall_mm=1.0, count=1)
+    result = place_pins(fragments, settings)
+    assert list(result.pins) == ["pin_lower-upper_1"]
+    row = result.rows[0]
+    np.testing.assert_allclose([row["x_mm"], row["y_mm"], row["z_mm"]], [10, 10, 10.05], atol=1e-6)
+    np.testing.assert_allclose([row["axis_x"], row["axis_y"], row["axis_z"]], [0, 0, 1], atol=1e-9)
+    # the deepest wall is under the hole bottoms: 20 - (10.05 + 5.1) = 4.85 mm in the upper block
+    assert row["min_wall_mm"] == pytest.approx(4.85, abs=0.01)
+
+    pin = to_manifold(*result.pins["pin_lower-upper_1"], "pin")
+    r = 1.5
+    assert volume(pin) == pytest.approx(24 * np.sin(2 * np.pi / 48) * r * r * 10, rel=1e-4)
+    for name, (v, f) in fragments.items():
+        original = to_manifold(v, f, name)
+        holed = to_manifold(*result.fragments[name], name)
+        assert volume(pin ^ holed) == pytest.approx(0.0, abs=1e-3)  # the pin fits: no interference
+        # the pin sits in this fragment's hole: (10 - 0.1) / 2 mm of its length is inside each block
+        assert volume(pin ^ original) == pytest.approx(volume(pin) * 4.95 / 10, rel=1e-3)
+        hole_r, hole_depth = 1.6, 5.1 - 0.05
+        removed = volume(original) - volume(holed)
+        assert removed == pytest.approx(24 * np.sin(2 * np.pi / 48) * hole_r**2 * hole_depth, rel=1e-3)
+        assert holed.genus() == 0  # a blind hole, not a tunnel
+
+
+def test_pin_that_would_break_through_is_refused():
+    fragments = two_blocks(bottom=7.0)  # the lower block is 3 mm thick, the hole 5.05 mm deep
+    with pytest.raises(InputDataError, match=r"pin_lower-upper_1 .*breaks through the cortex"):
+        place_pins(fragments, PinSettings(count=1))
+
+
+def test_thin_wall_is_refused_with_the_measured_wall():
+    fragments = two_blocks(bottom=4.0)  # hole bottom at 4.95 mm: 0.95 mm of wall
+    with pytest.raises(InputDataError, match=r"leaves 0\.9\d mm of wall"):
+        place_pins(fragments, PinSettings(min_wall_mm=1.0, count=1))
+    row = place_pins(fragments, PinSettings(min_wall_mm=0.5, count=1)).rows[0]
+    assert row["min_wall_mm"] == pytest.approx(0.95, abs=0.01)
+
+
+def test_contact_area_sets_the_pin_count():
+    fragments = two_blocks()
+    result = place_pins(fragments, PinSettings(area_per_pin_mm2=150.0, max_count=2))
+    assert len(result.pins) == 2  # 400 mm² of contact
+    centres = np.array([[r["x_mm"], r["y_mm"]] for r in result.rows])
+    assert np.linalg.norm(centres[0] - centres[1]) > 5.0
+    holed = to_manifold(*result.fragments["lower"], "lower")
+    for name in result.pins:
+        assert volume(to_manifold(*result.pins[name], name) ^ holed) == pytest.approx(0.0, abs=1e-3)
+
+
+def test_separate_fragments_get_no_pin():
+    fragments = {"a": box([0, 0, 0], [5, 5, 5]), "b": box([0, 0, 8], [5, 5, 12])}
+    result = place_pins(fragments, PinSettings())
+    assert result.pins == {} and result.rows == []
+    assert result.fragments["a"] is fragments["a"]
+
+
+def test_open_fragment_is_rejected_by_name():
+    v, f = box([0, 0, 0], [20, 20, 10])
+    fragments = {"lower": (v, f[:-2]), "upper": box([0, 0, 10.1], [20, 20, 20])}
+    with pytest.raises(InputDataError, match="'lower' is not a closed manifold"):
+        place_pins(fragments, PinSettings())
+
+
+def real_case(shared_data, case):
+    scene = trimesh.load(shared_data / f"fracture_insights_tibial_pcl/stl/{case}.stl", process=True)
+    parts = sorted(scene.split(only_watertight=False), key=lambda m: -len(m.faces))
+    host, fragment = parts[0], parts[1]
+    return {"host": (np.asarray(host.vertices), np.asarray(host.faces)),
+            "fragment": (np.asarray(fragment.vertices), np.asarray(fragment.faces))}
+
+
+@pytest.mark.shared_data
+def test_real_avulsion_fragment_pin_fits(shared_data):
+    fragments = real_case(shared_data, "462844")
+    result = place_pins(fragments, PinSettings(diameter_mm=1.5, length_mm=4.0, min_wall_mm=0.5))
+    assert list(result.pins) == ["pin_host-fragment_1"]
+    assert result.rows[0]["min_wall_mm"] >= 0.5
+    pin = to_manifold(*result.pins["pin_host-fragment_1"], "pin")
+    for name in fragments:
+        assert volume(pin ^ to_manifold(*result.fragments[name], name)) == pytest.approx(0.0, abs=1e-3)
+        assert volume(pin ^ to_manifold(*fragments[name], name)) > 0.4 * volume(pin)  # it reaches into both
+
+
+@pytest.mark.shared_data
+def test_real_thin_fragment_refuses_a_long_pin(shared_data):
+    fragments = real_case(shared_data, "104375")
+    with pytest.raises(InputDataError, match=r"pin_host-fragment_1 at .* breaks through the cortex by"):
+        place_pins(fragments, PinSettings(diameter_mm=2.0, length_mm=6.0, min_wall_mm=0.8))
