@@ -1,0 +1,213 @@
+"""geometry/laplacian_flatten.py — overlap removal by iterative umbrella-Laplacian flattening.
+
+The reference method: the vertices of both fragments that lie inside the other fragment or
+closer to it than the clearance (the *overlap region*), plus their one-ring, are *free*; every
+other vertex is fixed, so the region boundary stays put. The free vertices take umbrella
+steps ``x ← x + step · (mean of neighbours − x)`` (scipy.sparse, all free vertices at once) in
+batches; after each batch the free vertices of each fragment are re-tested against the other
+fragment's current surface, until every one is at least the clearance outside it or the
+iteration cap is hit. Flattening pulls the penetrating caps back onto the membrane spanned by
+the region boundary; where that membrane still crosses the other fragment (twisted fracture
+surfaces, deep overlaps) the method stops at the cap and the remaining regions are reported.
+
+Also home of the mesh-neighbourhood helpers the other removal methods share:
+``vertex_adjacency``, ``grow`` (k-ring dilation) and ``umbrella_smooth``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+
+from bonegraph.geometry.overlap_check import MovingSurface, clearance_field
+from bonegraph.geometry.signed_distance import SurfaceQuery
+
+
+def vertex_adjacency(faces: np.ndarray, n_vertices: int) -> sp.csr_matrix:
+    """(n, n) float64 CSR with 1 where two vertices share an edge of ``faces`` (m, 3) int."""
+    faces = np.asarray(faces, dtype=np.int64)
+    rows = np.concatenate([faces[:, 0], faces[:, 1], faces[:, 2]])
+    cols = np.concatenate([faces[:, 1], faces[:, 2], faces[:, 0]])
+    graph = sp.coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n_vertices, n_vertices)).tocsr()
+    graph = graph + graph.T
+    graph.data[:] = 1.0
+    return graph
+
+
+def grow(mask: np.ndarray, adjacency: sp.csr_matrix, rings: int) -> np.ndarray:
+    """(n,) bool ``mask`` dilated by ``rings`` edge rings over ``adjacency`` (n, n)."""
+    out = np.asarray(mask, dtype=bool).copy()
+    for _ in range(rings):  # a few rings, each a sparse product over all vertices
+        out |= (adjacency @ out.astype(np.float64)) > 0
+    return out
+
+
+def faces_touching(faces: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """(m,) bool faces of ``faces`` (m, 3) with at least one vertex in ``mask`` (n,) bool."""
+    return mask[faces].any(axis=1)
+
+
+class UmbrellaOperator:
+    """Umbrella steps restricted to the ``free`` vertices of a mesh, the others held fixed.
+
+    ``adjacency`` (n, n) CSR, ``free`` (n,) bool. ``step(vertices, iterations, weight)`` updates
+    the free rows of ``vertices`` (n, 3) mm in place with ``x ← x + weight · (mean nbr − x)``.
+    """
+
+    def __init__(self, adjacency: sp.csr_matrix, free: np.ndarray) -> None:
+        self.free = np.flatnonzero(free)
+        self.fixed = np.flatnonzero(~np.asarray(free, dtype=bool))
+        rows = adjacency[self.free]
+        degree = np.asarray(rows.sum(axis=1)).ravel()
+        scale = sp.diags(1.0 / np.maximum(degree, 1.0))
+        self.free_part = (scale @ rows[:, self.free]).tocsr()
+        self.fixed_part = (scale @ rows[:, self.fixed]).tocsr()
+
+    def step(self, vertices: np.ndarray, iterations: int, weight: float) -> None:
+        if len(self.free) == 0 or iterations <= 0:
+            return
+        pinned = self.fixed_part @ vertices[self.fixed]
+        x = vertices[self.free]
+        for _ in range(iterations):  # each iteration is one sparse product over all free vertices
+            x += weight * (self.free_part @ x + pinned - x)
+        vertices[self.free] = x
+
+
+def umbrella_smooth(
+    vertices: np.ndarray, faces: np.ndarray, free: np.ndarray, iterations: int, weight: float = 0.5
+) -> np.ndarray:
+    """(n, 3) mm copy of ``vertices`` after umbrella steps on the ``free`` (n,) bool vertices."""
+    out = np.array(vertices, dtype=np.float64)
+    UmbrellaOperator(vertex_adjacency(faces, len(out)), free).step(out, iterations, weight)
+    return out
+
+
+def label_regions(adjacency: sp.csr_matrix, mask: np.ndarray) -> tuple[int, np.ndarray]:
+    """Edge-connected groups of the ``mask`` (n,) vertices: ``(count, labels (n,) int, -1 off)``."""
+    ids = np.flatnonzero(mask)
+    labels = np.full(len(mask), -1, dtype=np.int64)
+    if len(ids) == 0:
+        return 0, labels
+    count, sub = connected_components(adjacency[ids][:, ids], directed=False)
+    labels[ids] = sub
+    return int(count), labels
+
+
+@dataclass(frozen=True)
+class PairRemoval:
+    """Outcome of one removal method on one fragment pair.
+
+    ``va``/``vb`` (n, 3) mm new vertex positions (faces unchanged); ``region_a``/``_b`` (n,) bool
+    vertices that had to change (inside or nearer than the clearance); ``free_a``/``_b`` (n,)
+    bool vertices allowed to move (region + one ring); ``remaining_a``/``_b`` (n,) bool free
+    vertices still nearer than the clearance when the method stopped; ``iterations`` done;
+    ``converged`` True only when nothing remains.
+    """
+
+    va: np.ndarray
+    vb: np.ndarray
+    region_a: np.ndarray
+    region_b: np.ndarray
+    free_a: np.ndarray
+    free_b: np.ndarray
+    remaining_a: np.ndarray
+    remaining_b: np.ndarray
+    iterations: int
+    converged: bool
+
+
+@dataclass
+class PairSetup:
+    """What every removal method needs about a pair before moving anything.
+
+    ``sd_a`` (na,) / ``sd_b`` (nb,) mm signed distance of each vertex to the other input
+    fragment (``inf`` beyond the clearance box); ``region_*`` (n,) bool ``sd < clearance``;
+    ``free_*`` region + one ring; ``adj_*`` vertex adjacency; ``surface_a``/``_b`` the
+    ``MovingSurface`` of each fragment (its free vertices may move).
+    """
+
+    sd_a: np.ndarray
+    sd_b: np.ndarray
+    region_a: np.ndarray
+    region_b: np.ndarray
+    free_a: np.ndarray
+    free_b: np.ndarray
+    adj_a: sp.csr_matrix
+    adj_b: sp.csr_matrix
+    surface_a: MovingSurface
+    surface_b: MovingSurface
+
+
+def pair_setup(
+    va: np.ndarray, fa: np.ndarray, vb: np.ndarray, fb: np.ndarray, clearance_mm: float
+) -> PairSetup:
+    """Regions, free sets and queries of fragments A (``va`` (na, 3) mm, ``fa``) and B."""
+    query_a, query_b = SurfaceQuery(va, fa), SurfaceQuery(vb, fb)
+    sd_a = clearance_field(va, query_b, vb, clearance_mm)
+    sd_b = clearance_field(vb, query_a, va, clearance_mm)
+    region_a, region_b = sd_a < clearance_mm, sd_b < clearance_mm
+    adj_a, adj_b = vertex_adjacency(fa, len(va)), vertex_adjacency(fb, len(vb))
+    free_a, free_b = grow(region_a, adj_a, 1), grow(region_b, adj_b, 1)
+
+    def moving(query, v, f, adj, free) -> MovingSurface:
+        return MovingSurface(query, v, f, faces_touching(f, free), faces_touching(f, grow(free, adj, 2)))
+
+    return PairSetup(
+        sd_a,
+        sd_b,
+        region_a,
+        region_b,
+        free_a,
+        free_b,
+        adj_a,
+        adj_b,
+        moving(query_a, va, fa, adj_a, free_a),
+        moving(query_b, vb, fb, adj_b, free_b),
+    )
+
+
+def laplacian_flatten_pair(
+    va: np.ndarray,
+    fa: np.ndarray,
+    vb: np.ndarray,
+    fb: np.ndarray,
+    clearance_mm: float = 0.2,
+    iterations: int = 5000,
+    batch: int = 25,
+    weight: float = 1.0,
+) -> PairRemoval:
+    """Flatten the overlap of fragments A (``va`` (na, 3) mm, ``fa`` (ma, 3)) and B in place of
+    both: umbrella steps on region + one ring of each, re-tested every ``batch`` iterations,
+    until every free vertex is ≥ ``clearance_mm`` outside the other or ``iterations`` is hit."""
+    va, vb = np.array(va, dtype=np.float64), np.array(vb, dtype=np.float64)
+    setup = pair_setup(va, fa, vb, fb, clearance_mm)
+    free_a, free_b = setup.free_a, setup.free_b
+    smooth_a, smooth_b = UmbrellaOperator(setup.adj_a, free_a), UmbrellaOperator(setup.adj_b, free_b)
+    done = 0
+    remaining_a, remaining_b = setup.region_a.copy(), setup.region_b.copy()
+    while (remaining_a.any() or remaining_b.any()) and done < iterations:
+        steps = min(batch, iterations - done)
+        smooth_a.step(va, steps, weight)
+        smooth_b.step(vb, steps, weight)
+        done += steps
+        remaining_a = violating(va, free_a, setup.surface_b, vb, clearance_mm)
+        remaining_b = violating(vb, free_b, setup.surface_a, va, clearance_mm)
+    converged = not (remaining_a.any() or remaining_b.any())
+    return PairRemoval(
+        va, vb, setup.region_a, setup.region_b, free_a, free_b, remaining_a, remaining_b, done, converged
+    )
+
+
+def violating(
+    vertices: np.ndarray, free: np.ndarray, other: MovingSurface, other_now: np.ndarray, clearance_mm: float
+) -> np.ndarray:
+    """(n,) bool free vertices of one fragment nearer than ``clearance_mm`` to the other's
+    current surface (``other_now`` (n_other, 3) mm)."""
+    out = np.zeros(len(vertices), dtype=bool)
+    ids = np.flatnonzero(free)
+    sd, _ = other.signed_distance(vertices[ids], other_now, clearance_mm)
+    out[ids] = sd < clearance_mm
+    return out
