@@ -1,0 +1,190 @@
+"""geometry/icp.py — refine a coarse fragment pose by ICP on the fracture zone (Open3D).
+
+The *fracture zone* of a fragment is the set of its faces whose centroid lies within
+``zone_mm`` of the counterpart surface once the fragment sits at its coarse pose: there the
+two fracture surfaces face each other. ICP runs only on zone samples (face centroids with
+face normals), so the rest of the bone never enters the fit; a robust kernel (Tukey or
+Huber, point-to-plane) and the correspondence cut-off ``max_distance_mm`` keep the outer
+cortex near the fracture line from dragging it. All inputs are mm, LPS, float64.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from bonegraph.errors import InputDataError
+from bonegraph.geometry.rigid_transform import (
+    apply_transform,
+    compose,
+    from_rotation_translation,
+    invert,
+    rotation_angle_deg,
+)
+from bonegraph.geometry.signed_distance import SurfaceQuery
+
+Method = Literal["point_to_plane", "point_to_point"]
+Kernel = Literal["tukey", "huber", "none"]
+
+
+@dataclass(frozen=True)
+class IcpResult:
+    """Refined pose ``matrix`` (4, 4) and what ICP reported (Open3D fitness and inlier RMSE mm)."""
+
+    matrix: np.ndarray
+    fitness: float
+    inlier_rmse_mm: float
+    correspondences: int
+
+
+@dataclass(frozen=True)
+class ZoneSamples:
+    """Fracture-zone samples of one surface: ``points`` (z, 3) mm, unit ``normals`` (z, 3), ``faces`` (z,)."""
+
+    points: np.ndarray
+    normals: np.ndarray
+    faces: np.ndarray
+
+
+def face_samples(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Centroids (m, 3) mm, unit normals (m, 3) and a (m,) mask of faces with non-zero area."""
+    corners = np.asarray(vertices, dtype=np.float64)[np.asarray(faces)]
+    centroids = corners.mean(axis=1)
+    normals = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    length = np.linalg.norm(normals, axis=1)
+    valid = length > 0
+    normals[valid] /= length[valid, None]
+    return centroids, normals, valid
+
+
+def zone_samples(
+    vertices: np.ndarray, faces: np.ndarray, counterpart: SurfaceQuery, zone_mm: float, facing_deg: float
+) -> ZoneSamples:
+    """Samples of the faces of (``vertices`` (n, 3), ``faces`` (m, 3)) that face ``counterpart``.
+
+    A face is in the zone when its centroid is within ``zone_mm`` of the counterpart surface
+    and its normal is within ``facing_deg`` of the reversed normal there (the two fracture
+    surfaces face each other; the cortex next to the fracture line runs across instead).
+    """
+    centroids, normals, valid = face_samples(vertices, faces)
+    ids = np.flatnonzero(valid)
+    closest, _, closest_normals = counterpart.closest_points(centroids[ids])
+    near = np.linalg.norm(closest - centroids[ids], axis=1) <= zone_mm
+    facing = np.einsum("ij,ij->i", normals[ids], closest_normals) <= -np.cos(np.radians(facing_deg))
+    ids = ids[near & facing]
+    return ZoneSamples(centroids[ids], normals[ids], ids)
+
+
+def fracture_zones(
+    moving: tuple[np.ndarray, np.ndarray],
+    coarse: np.ndarray,
+    fixed: tuple[np.ndarray, np.ndarray],
+    zone_mm: float,
+    facing_deg: float = 60.0,
+) -> tuple[ZoneSamples, ZoneSamples]:
+    """Zone samples of ``moving`` (in its own frame) and ``fixed`` (as given), at the ``coarse`` pose.
+
+    ``moving``/``fixed`` are (vertices (n, 3) mm, faces (m, 3)); ``coarse`` (4, 4) places moving
+    against fixed. The moving samples stay in moving's own frame so ICP can start from ``coarse``.
+    """
+    moving_vertices, moving_faces = moving
+    fixed_vertices, fixed_faces = fixed
+    placed = apply_transform(coarse, moving_vertices)
+    moving_zone = zone_samples(placed, moving_faces, SurfaceQuery(fixed_vertices, fixed_faces), zone_mm,
+                               facing_deg)
+    fixed_zone = zone_samples(fixed_vertices, fixed_faces, SurfaceQuery(placed, moving_faces), zone_mm,
+                              facing_deg)
+    back = invert(coarse)
+    own = ZoneSamples(apply_transform(back, moving_zone.points), moving_zone.normals @ back[:3, :3].T,
+                      moving_zone.faces)
+    return own, fixed_zone
+
+
+def icp(
+    source: ZoneSamples,
+    target: ZoneSamples,
+    init: np.ndarray,
+    *,
+    method: Method = "point_to_plane",
+    max_distance_mm: float = 2.0,
+    iterations: int = 50,
+    kernel: Kernel = "tukey",
+    kernel_scale_mm: float = 1.0,
+    tolerance: float = 1e-7,
+) -> IcpResult:
+    """Open3D ICP of ``source`` samples onto ``target`` samples starting from ``init`` (4, 4).
+
+    ``kernel`` applies to point-to-plane (Open3D's point-to-point estimator has none: there
+    ``max_distance_mm`` alone trims outliers). Returns the pose mapping source onto target.
+    """
+    from bonegraph.backends import open3d
+
+    o3d = open3d()
+    registration = o3d.pipelines.registration
+    if method == "point_to_plane":
+        loss = {"tukey": registration.TukeyLoss, "huber": registration.HuberLoss}.get(kernel)
+        estimation = (registration.TransformationEstimationPointToPlane(loss(kernel_scale_mm)) if loss
+                      else registration.TransformationEstimationPointToPlane())
+    else:
+        estimation = registration.TransformationEstimationPointToPoint(False)
+    criteria = registration.ICPConvergenceCriteria(
+        relative_fitness=tolerance, relative_rmse=tolerance, max_iteration=iterations
+    )
+    # Open3D linearises rotations about the origin: centre both clouds so that a patient
+    # frame hundreds of mm away does not turn a weakly constrained slide into a huge step.
+    source_shift = translation(-source.points.mean(axis=0))
+    target_shift = translation(-target.points.mean(axis=0))
+    result = registration.registration_icp(
+        point_cloud(o3d, source, source_shift), point_cloud(o3d, target, target_shift), max_distance_mm,
+        compose(target_shift, init, invert(source_shift)), estimation, criteria,
+    )
+    return IcpResult(
+        compose(invert(target_shift), np.asarray(result.transformation, dtype=np.float64), source_shift),
+        float(result.fitness),
+        float(result.inlier_rmse),
+        len(result.correspondence_set),
+    )
+
+
+def translation(shift: np.ndarray) -> np.ndarray:
+    """(4, 4) transform translating by ``shift`` (3,) mm."""
+    return from_rotation_translation(np.eye(3), shift)
+
+
+def point_cloud(o3d, samples: ZoneSamples, shift: np.ndarray):
+    """Open3D legacy point cloud (float64) of zone samples translated by ``shift`` (4, 4), with normals."""
+    points = apply_transform(shift, samples.points)
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.ascontiguousarray(points)))
+    cloud.normals = o3d.utility.Vector3dVector(np.ascontiguousarray(samples.normals))
+    return cloud
+
+
+def refine_pose(
+    moving: tuple[np.ndarray, np.ndarray],
+    coarse: np.ndarray,
+    fixed: tuple[np.ndarray, np.ndarray],
+    *,
+    zone_mm: float,
+    facing_deg: float = 60.0,
+    where: str = "fragment",
+    **icp_options,
+) -> tuple[IcpResult, ZoneSamples, ZoneSamples]:
+    """Fracture-zone ICP of ``moving`` onto ``fixed`` from ``coarse``; see ``icp`` for options.
+
+    Raises ``InputDataError`` naming ``where`` when the zones hold fewer than 3 samples.
+    """
+    source, target = fracture_zones(moving, coarse, fixed, zone_mm, facing_deg)
+    if len(source.points) < 3 or len(target.points) < 3:
+        raise InputDataError(f"{where}: only {len(source.points)}/{len(target.points)} faces lie within "
+                             f"{zone_mm} mm of the counterpart after the coarse pose; check the landmarks "
+                             "or raise zone_mm")
+    return icp(source, target, coarse, **icp_options), source, target
+
+
+def pose_change(before: np.ndarray, after: np.ndarray, points: np.ndarray) -> tuple[float, float, float]:
+    """(RMS mm, max mm) displacement of ``points`` (n, 3) between two poses, and the rotation (deg)."""
+    moved = np.linalg.norm(apply_transform(after, points) - apply_transform(before, points), axis=1)
+    angle = rotation_angle_deg(compose(after, invert(before)))
+    return float(np.sqrt(np.mean(moved**2))), float(moved.max()), angle

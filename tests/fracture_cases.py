@@ -1,0 +1,95 @@
+"""Test helper: a closed bone surface broken in two along a rough surface, one part displaced.
+
+``break_bone`` cuts (V, F) with a rough height field ``z = z_cut + h(x, y)`` (exact Booleans,
+manifold3d), so both parts are closed and share the fracture surface exactly. The upper
+part is then moved by a known rigid pose about its fracture centre; landmarks are picked on
+the fracture surface and seen from both sides with Gaussian noise.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from bonegraph.geometry.rigid_transform import apply_transform, compose, from_rotation_translation
+from bonegraph.geometry.signed_distance import SurfaceQuery
+
+
+@dataclass(frozen=True)
+class BrokenBone:
+    fixed: tuple[np.ndarray, np.ndarray]       # lower part (V, F), in place
+    moving: tuple[np.ndarray, np.ndarray]      # upper part (V, F), displaced by ``pose``
+    pose: np.ndarray                           # (4, 4) displacement; its inverse reduces ``moving``
+    fracture_vertices: np.ndarray              # (k, 3) mm: moving's fracture surface, in place
+    fixed_landmarks: dict[str, np.ndarray]     # label -> (3,) mm (noisy)
+    moving_landmarks: dict[str, np.ndarray]    # label -> (3,) mm (noisy, displaced)
+
+
+def _arrays(manifold) -> tuple[np.ndarray, np.ndarray]:
+    mesh = manifold.to_mesh64()
+    return np.asarray(mesh.vert_properties, dtype=np.float64)[:, :3].copy(), np.asarray(
+        mesh.tri_verts, dtype=np.int32)
+
+
+def break_bone(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    *,
+    seed: int = 1,
+    angles_deg: tuple[float, float, float] = (6.0, -4.0, 9.0),
+    shift_mm: tuple[float, float, float] = (4.0, -3.0, 6.0),
+    n_landmarks: int = 5,
+    noise_mm: float = 1.0,
+    refine: int = 60,
+) -> BrokenBone:
+    """Break (V (n, 3) mm, F (m, 3)) across the middle of its z extent; see the module doc."""
+    import manifold3d
+
+    bone = manifold3d.Manifold(manifold3d.Mesh64(
+        vert_properties=np.ascontiguousarray(vertices, dtype=np.float64),
+        tri_verts=np.ascontiguousarray(faces, dtype=np.uint64)))
+    lo, hi = vertices.min(axis=0) - 5.0, vertices.max(axis=0) + 5.0
+    z_cut = 0.5 * (lo[2] + hi[2])
+    size = hi - lo
+
+    def rough_top(p: np.ndarray) -> np.ndarray:
+        p = p.copy()
+        top = p[:, 2] > z_cut - 1e-6
+        x, y = p[top, 0] - lo[0], p[top, 1] - lo[1]
+        p[top, 2] += (3.0 * np.sin(x / 4.0) * np.cos(y / 5.0) + 1.5 * np.sin((x + y) / 2.5)
+                      + 0.06 * x)
+        return p
+
+    cutter = manifold3d.Manifold.cube([size[0], size[1], z_cut - lo[2]]).translate(
+        lo.tolist()).refine(refine).warp_batch(rough_top)
+    fixed = _arrays(bone ^ cutter)
+    upper = _arrays(bone - cutter)
+    on_fracture = np.abs(SurfaceQuery(*fixed).signed_distance(upper[0])) < 1e-4
+    fracture = upper[0][on_fracture]
+    centre = fracture.mean(axis=0)
+    rotation = Rotation.from_euler("xyz", angles_deg, degrees=True).as_matrix()
+    pose = compose(from_rotation_translation(np.eye(3), centre + np.asarray(shift_mm)),
+                   from_rotation_translation(rotation, np.zeros(3)),
+                   from_rotation_translation(np.eye(3), -centre))
+    rng = np.random.default_rng(seed)
+    picks = fracture[rng.choice(len(fracture), n_landmarks, replace=False)]
+    labels = [f"L{i + 1}" for i in range(n_landmarks)]
+    fixed_lm = picks + rng.normal(scale=noise_mm, size=picks.shape)
+    moving_lm = apply_transform(pose, picks) + rng.normal(scale=noise_mm, size=picks.shape)
+    return BrokenBone(
+        fixed=fixed,
+        moving=(apply_transform(pose, upper[0]), upper[1]),
+        pose=pose,
+        fracture_vertices=fracture,
+        fixed_landmarks=dict(zip(labels, fixed_lm, strict=True)),
+        moving_landmarks=dict(zip(labels, moving_lm, strict=True)),
+    )
+
+
+def fracture_tre_mm(estimate: np.ndarray, case: BrokenBone) -> float:
+    """RMS target registration error (mm) of ``estimate`` (4, 4) on moving's fracture surface."""
+    displaced = apply_transform(case.pose, case.fracture_vertices)
+    error = apply_transform(estimate, displaced) - case.fracture_vertices
+    return float(np.sqrt(np.mean(np.sum(error**2, axis=1))))
