@@ -215,7 +215,7 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE")
         p.add_argument("--input", action="append", default=[], metavar="NAME=PATH")
         p.add_argument("--cache-dir", help="cache folder (default $BONEGRAPH_CACHE or .bonegraph-cache beside the graph)")
-        p.add_argument("--debug", action="store_true", help="show tracebacks")
+        p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help="show tracebacks")
         return p
 
     p = graph_command("run", "run a graph")

@@ -293,11 +293,11 @@ def _check_node(node_id: str, raw: object, problems: list[str]) -> NodeDecl | No
     if not isinstance(params_raw, dict):
         problems.append(f"{loc}.params: must be an object of name -> value (params are always named)")
         params_raw = {}
+    params = None  # on a parameter problem the wires are still checked, then the graph is refused
     try:
         params = validate_params(spec.params, params_raw, f"{loc}.params")
     except ParamError as exc:
         problems.extend(str(exc).split("; "))
-        return None
     wires = raw.get("inputs", {})
     if not isinstance(wires, dict):
         problems.append(f"{loc}.inputs: must be an object of port -> 'node.port' or '$inputs.name'")

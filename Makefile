@@ -1,0 +1,34 @@
+# bonegraph — make demo | make test | make bench. Each target sets up .venv first.
+PYTHON ?= python3
+VENV   ?= .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+
+.PHONY: demo test bench setup browser lint
+
+$(STAMP): pyproject.toml
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e ".[test,bench]"
+	@touch $(STAMP)
+
+setup: $(STAMP)
+
+# Headless Chromium for the report's browser test (Debian package; needs root, else the test skips).
+browser:
+	@command -v chromium >/dev/null 2>&1 || { [ "$$(id -u)" = 0 ] && \
+	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null) || \
+	  echo "chromium not installed: the browser test will be skipped"; }
+
+demo: $(STAMP)
+	$(VENV)/bin/bonegraph run graphs/demo.json --out out/demo
+
+test: $(STAMP) browser
+	$(VENV)/bin/pytest -q
+
+bench: $(STAMP)
+	@mkdir -p bench/results
+	@for script in bench/bench_*.py; do echo "== $$script"; $(PY) $$script || exit 1; done
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check src nodes tests bench
