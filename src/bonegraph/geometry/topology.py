@@ -272,3 +272,21 @@ def mesh_report(vertices: np.ndarray, faces: np.ndarray) -> dict:
         "bbox_min_mm": bbox.min(axis=0).tolist(),
         "bbox_max_mm": bbox.max(axis=0).tolist(),
     }
+
+
+def boundary_loops(faces: np.ndarray) -> tuple[int, np.ndarray]:
+    """Holes of a mesh: ``(count, sizes)`` of connected rims of boundary edges.
+
+    ``sizes`` (count,) int64 number of boundary edges per rim, largest first.
+    """
+    rim = edge_topology(faces).boundary_edges
+    if len(rim) == 0:
+        return 0, np.zeros(0, dtype=np.int64)
+    used, pairs = np.unique(rim, return_inverse=True)
+    pairs = pairs.reshape(-1, 2)
+    graph = sp.coo_matrix(
+        (np.ones(len(pairs), dtype=np.int8), (pairs[:, 0], pairs[:, 1])), shape=(len(used),) * 2
+    )
+    count, labels = _csgraph_components(graph, directed=False)
+    sizes = np.sort(np.bincount(labels[pairs[:, 0]], minlength=count))[::-1]
+    return count, sizes.astype(np.int64)

@@ -1,0 +1,82 @@
+"""Sparse Laplacian / Taubin / HC smoothing: noise reduction, volume behaviour, exact masks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+import trimesh
+
+from bonegraph.geometry import smoothing, topology
+
+
+@pytest.fixture(scope="module")
+def noisy_sphere():
+    s = trimesh.creation.icosphere(subdivisions=4, radius=20.0)
+    vertices, faces = np.asarray(s.vertices), np.asarray(s.faces)
+    radial = np.random.default_rng(7).normal(0.0, 0.3, (len(vertices), 1))
+    return vertices + vertices / 20.0 * radial, faces
+
+
+def roughness(vertices):
+    return float(np.std(np.linalg.norm(vertices, axis=1)))
+
+
+@pytest.mark.parametrize("variant", ["laplacian", "taubin", "hc"])
+def test_every_variant_reduces_noise(noisy_sphere, variant):
+    vertices, faces = noisy_sphere
+    out = smoothing.SMOOTHERS[variant](vertices, faces, 10)
+    assert roughness(out) < 0.5 * roughness(vertices)
+
+
+def test_hc_keeps_volume_within_half_percent_and_laplacian_shrinks(noisy_sphere):
+    vertices, faces = noisy_sphere
+    before = topology.signed_volume(vertices, faces)
+    hc = topology.signed_volume(smoothing.hc_smooth(vertices, faces, 10), faces)
+    taubin = topology.signed_volume(smoothing.taubin_smooth(vertices, faces, 10), faces)
+    lap = topology.signed_volume(smoothing.laplacian_smooth(vertices, faces, 10), faces)
+    assert abs(hc / before - 1) < 0.005
+    assert abs(taubin / before - 1) < 0.01
+    assert lap / before < 0.95
+
+
+@pytest.mark.parametrize("variant", ["laplacian", "taubin", "hc"])
+def test_vertices_outside_mask_never_move(noisy_sphere, variant):
+    vertices, faces = noisy_sphere
+    mask = vertices[:, 2] > 5.0
+    out = smoothing.SMOOTHERS[variant](vertices, faces, 10, mask=mask)
+    assert np.array_equal(out[~mask], vertices[~mask])
+    assert np.all(np.linalg.norm(out[mask] - vertices[mask], axis=1).max() > 0.05)
+
+
+def test_operator_identity_rows_outside_mask_and_rim_neighbours_only():
+    grid = trimesh.creation.box().subdivide().subdivide()
+    vertices, faces = np.asarray(grid.vertices), np.asarray(grid.faces)
+    keep = vertices[faces].mean(axis=1)[:, 2] < 0.49  # open the top: a rim around z = 0.5
+    open_faces = faces[keep]
+    operator = smoothing.umbrella_operator(open_faces, len(vertices))
+    rim = np.unique(topology.edge_topology(open_faces).boundary_edges)
+    flat = smoothing.laplacian_smooth(vertices, open_faces, 5)
+    # rim vertices average rim neighbours only, so the planar rim stays in its plane
+    assert np.allclose(flat[rim, 2], vertices[rim, 2])
+    assert np.allclose(operator.sum(axis=1), 1.0)
+    mask = np.zeros(len(vertices), dtype=bool)
+    masked = smoothing.umbrella_operator(open_faces, len(vertices), mask)
+    assert (masked != sp.identity(len(vertices), format="csr")).nnz == 0
+
+
+def test_displacement_summary():
+    before = np.zeros((4, 3))
+    after = before.copy()
+    after[0, 0] = 3.0
+    after[1, 1] = 4.0
+    summary = smoothing.displacement_summary(before, after)
+    assert summary["displacement_max_mm"] == 4.0
+    assert summary["displacement_rms_mm"] == pytest.approx(np.sqrt(25 / 4))
+    assert summary["moved_vertices"] == 2
+
+
+def test_bad_mask_shape_rejected(noisy_sphere):
+    vertices, faces = noisy_sphere
+    with pytest.raises(ValueError, match="mask"):
+        smoothing.hc_smooth(vertices, faces, 1, mask=np.ones(3, dtype=bool))
