@@ -7,12 +7,12 @@ import pytest
 import trimesh
 
 from bonegraph.errors import InputDataError
+from bonegraph.geometry.boolean_ops import manifold_solid
 from bonegraph.geometry.pins import (
     PinSettings,
     frame_along,
     hole_surface_samples,
     place_pins,
-    to_manifold,
     vertex_normals,
 )
 
@@ -71,12 +71,12 @@ def test_pin_goes_through_both_blocks_and_assembles():
     # the deepest wall is under the hole bottoms: 20 - (10.05 + 5.1) = 4.85 mm in the upper block
     assert row["min_wall_mm"] == pytest.approx(4.85, abs=0.01)
 
-    pin = to_manifold(*result.pins["pin_lower-upper_1"], "pin")
+    pin = manifold_solid(*result.pins["pin_lower-upper_1"], "pin")
     r = 1.5
     assert volume(pin) == pytest.approx(24 * np.sin(2 * np.pi / 48) * r * r * 10, rel=1e-4)
     for name, (v, f) in fragments.items():
-        original = to_manifold(v, f, name)
-        holed = to_manifold(*result.fragments[name], name)
+        original = manifold_solid(v, f, name)
+        holed = manifold_solid(*result.fragments[name], name)
         assert volume(pin ^ holed) == pytest.approx(0.0, abs=1e-3)  # the pin fits: no interference
         # the pin sits in this fragment's hole: (10 - 0.1) / 2 mm of its length is inside each block
         assert volume(pin ^ original) == pytest.approx(volume(pin) * 4.95 / 10, rel=1e-3)
@@ -106,9 +106,9 @@ def test_contact_area_sets_the_pin_count():
     assert len(result.pins) == 2  # 400 mm² of contact
     centres = np.array([[r["x_mm"], r["y_mm"]] for r in result.rows])
     assert np.linalg.norm(centres[0] - centres[1]) > 5.0
-    holed = to_manifold(*result.fragments["lower"], "lower")
+    holed = manifold_solid(*result.fragments["lower"], "lower")
     for name in result.pins:
-        assert volume(to_manifold(*result.pins[name], name) ^ holed) == pytest.approx(0.0, abs=1e-3)
+        assert volume(manifold_solid(*result.pins[name], name) ^ holed) == pytest.approx(0.0, abs=1e-3)
 
 
 def test_separate_fragments_get_no_pin():
@@ -121,7 +121,7 @@ def test_separate_fragments_get_no_pin():
 def test_open_fragment_is_rejected_by_name():
     v, f = box([0, 0, 0], [20, 20, 10])
     fragments = {"lower": (v, f[:-2]), "upper": box([0, 0, 10.1], [20, 20, 20])}
-    with pytest.raises(InputDataError, match="'lower' is not a closed manifold"):
+    with pytest.raises(InputDataError, match="lower: not a closed 2-manifold"):
         place_pins(fragments, PinSettings())
 
 
@@ -139,10 +139,10 @@ def test_real_avulsion_fragment_pin_fits(shared_data):
     result = place_pins(fragments, PinSettings(diameter_mm=1.5, length_mm=4.0, min_wall_mm=0.5))
     assert list(result.pins) == ["pin_host-fragment_1"]
     assert result.rows[0]["min_wall_mm"] >= 0.5
-    pin = to_manifold(*result.pins["pin_host-fragment_1"], "pin")
+    pin = manifold_solid(*result.pins["pin_host-fragment_1"], "pin")
     for name in fragments:
-        assert volume(pin ^ to_manifold(*result.fragments[name], name)) == pytest.approx(0.0, abs=1e-3)
-        assert volume(pin ^ to_manifold(*fragments[name], name)) > 0.4 * volume(pin)  # it reaches into both
+        assert volume(pin ^ manifold_solid(*result.fragments[name], name)) == pytest.approx(0.0, abs=1e-3)
+        assert volume(pin ^ manifold_solid(*fragments[name], name)) > 0.4 * volume(pin)  # in both
 
 
 @pytest.mark.shared_data

@@ -21,13 +21,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from bonegraph.errors import InputDataError
+from bonegraph.geometry.boolean_ops import manifold_solid
 from bonegraph.geometry.signed_distance import SurfaceQuery
-
-
-def face_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """(m,) float64 mm² area of each face of ``vertices`` (n, 3) mm, ``faces`` (m, 3) int."""
-    tri = vertices[faces]
-    return 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+from bonegraph.geometry.topology import face_areas
 
 
 def vertex_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
@@ -161,19 +158,10 @@ def side_gap(
 
 def overlap_volume(va: np.ndarray, fa: np.ndarray, vb: np.ndarray, fb: np.ndarray) -> float:
     """Volume mm³ of A ∩ B by exact Boolean (manifold3d); NaN if either is not a closed manifold."""
-    import manifold3d
-
-    def solid(v: np.ndarray, f: np.ndarray) -> manifold3d.Manifold:
-        mesh = manifold3d.Mesh(
-            vert_properties=np.ascontiguousarray(v, dtype=np.float32),
-            tri_verts=np.ascontiguousarray(f, dtype=np.uint32),
-        )
-        return manifold3d.Manifold(mesh)
-
-    a, b = solid(va, fa), solid(vb, fb)
-    if a.status() != manifold3d.Error.NoError or b.status() != manifold3d.Error.NoError:
+    try:
+        return float((manifold_solid(va, fa, "A") ^ manifold_solid(vb, fb, "B")).volume())
+    except InputDataError:
         return float("nan")
-    return float((a ^ b).volume())
 
 
 def local_gap(query_a: SurfaceQuery, query_b: SurfaceQuery, points: np.ndarray) -> np.ndarray:

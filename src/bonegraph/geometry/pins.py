@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from bonegraph.errors import InputDataError
+from bonegraph.geometry.boolean_ops import manifold_solid, solid_arrays
 from bonegraph.geometry.gap_distance import vertex_areas
 from bonegraph.geometry.signed_distance import SurfaceQuery
 
@@ -141,31 +142,6 @@ def cortex_wall(points: np.ndarray, surfaces: InterfaceSurfaces, contact_mm: flo
     return wall
 
 
-def to_manifold(vertices: np.ndarray, faces: np.ndarray, name: str):
-    """manifold3d.Manifold of a closed oriented mesh; InputDataError naming ``name`` otherwise."""
-    import manifold3d
-
-    solid = manifold3d.Manifold(
-        manifold3d.Mesh(
-            vert_properties=np.ascontiguousarray(vertices, dtype=np.float32),
-            tri_verts=np.ascontiguousarray(faces, dtype=np.uint32),
-        )
-    )
-    if solid.status() != manifold3d.Error.NoError:
-        raise InputDataError(
-            f"fragment {name!r} is not a closed manifold ({solid.status().name}); "
-            "repair it (mesh.clean / fill holes) before cutting pin holes"
-        )
-    return solid
-
-
-def from_manifold(solid) -> tuple[np.ndarray, np.ndarray]:
-    """(V (n, 3) float64 mm, F (m, 3) int32) of a manifold3d.Manifold."""
-    mesh = solid.to_mesh()
-    vertices = np.asarray(mesh.vert_properties[:, :3], dtype=np.float64)
-    return vertices, np.asarray(mesh.tri_verts, dtype=np.int32)
-
-
 def cylinder(centre: np.ndarray, axis: np.ndarray, diameter: float, length: float, segments: int):
     """manifold3d.Manifold closed cylinder centred on ``centre`` along unit ``axis``."""
     import manifold3d
@@ -265,7 +241,7 @@ def place_pins(fragments: dict[str, tuple[np.ndarray, np.ndarray]], settings: Pi
         hole = cylinder(pin.centre, pin.axis, hole_d, hole_len, settings.segments)
         holes[pin.fragment_a].append(hole)
         holes[pin.fragment_b].append(hole)
-        pins[pin.name] = from_manifold(
+        pins[pin.name] = solid_arrays(
             cylinder(pin.centre, pin.axis, settings.diameter_mm, settings.length_mm, settings.segments)
         )
         rows.append({
@@ -279,9 +255,9 @@ def place_pins(fragments: dict[str, tuple[np.ndarray, np.ndarray]], settings: Pi
     out = {}
     for name in names:
         if holes[name]:
-            solid = to_manifold(*fragments[name], name)
+            solid = manifold_solid(*fragments[name], name)
             cut = manifold3d.Manifold.batch_boolean([solid, *holes[name]], manifold3d.OpType.Subtract)
-            out[name] = from_manifold(cut)
+            out[name] = solid_arrays(cut)
         else:
             out[name] = fragments[name]
     return PinResult(out, pins, rows)
