@@ -123,7 +123,7 @@ class Cache:
         try:
             for sub in ("objects", "keys", "locks", "tmp", "memo", "history"):
                 (self.root / sub).mkdir(parents=True, exist_ok=True)
-            probe = self.root / "tmp" / f".probe-{os.getpid()}"
+            probe = self.root / "tmp" / f"{os.getpid()}-probe-{uuid.uuid4().hex}"
             probe.write_bytes(b"")
             probe.unlink()
         except OSError as exc:

@@ -13,6 +13,7 @@ import ast
 import functools
 import hashlib
 import importlib.util
+import threading
 
 IN_PACKAGE = ("bonegraph", "bonegraph_nodes")
 FRAMEWORK_MODULES = frozenset(
@@ -78,9 +79,17 @@ def _is_module(name: str) -> bool:
         return False
 
 
-@functools.cache
+_PARSE_LOCK = threading.Lock()  # ast.parse is not thread-safe on CPython 3.11 (batch runs use threads)
+
+
 def module_fingerprint(name: str) -> str:
     """Hash of module ``name`` and of every non-framework in-package module it reaches."""
+    with _PARSE_LOCK:
+        return _fingerprint(name)
+
+
+@functools.cache
+def _fingerprint(name: str) -> str:
     seen: set[str] = set()
     stack = [name]
     parts = []

@@ -398,7 +398,7 @@ def prepare_out_dir(out: Path) -> Path:
     out = Path(out)
     try:
         out.mkdir(parents=True, exist_ok=True)
-        probe = out / f".bonegraph-probe-{os.getpid()}"
+        probe = out / f".bonegraph-probe-{uuid.uuid4().hex}"
         probe.write_bytes(b"")
         probe.unlink()
     except OSError as exc:
