@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import traceback
 from pathlib import Path
@@ -74,18 +75,20 @@ def cmd_run(args) -> int:
 
 
 def _after_run(result, out: Path) -> None:
-    """Hooks run after a successful run: inject the run section into report.html, print the summary."""
+    """After a successful run: add the run section to report.html, print the summary table."""
+    if not result.ok:
+        return
+    from bonegraph.summary import print_run_summary
+
+    print_run_summary(out)
     report = out / "report.html"
-    if result.ok and report.is_file():
-        try:
-            from bonegraph.report.html import add_run_section
-        except ImportError:
-            return
-        report.write_text(add_run_section(report.read_text(), result.manifest))
+    if report.is_file():
+        from bonegraph.report.html import add_run_section
+
+        staged = report.with_name(f".{report.name}.tmp")
+        staged.write_text(add_run_section(report.read_text(), result.manifest))
+        os.replace(staged, report)
         print(f"report: {report.resolve()}")
-    summary = out / "summary.txt"
-    if result.ok and summary.is_file():
-        print(summary.read_text().rstrip())
 
 
 def _print_explain(rows: list[dict]) -> int:
