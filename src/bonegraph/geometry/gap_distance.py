@@ -232,3 +232,65 @@ def pair_gap(
     stats["protocol_gap_mean_mm"] = float(protocol.mean()) if len(protocol) else 0.0
     stats["protocol_gap_max_mm"] = float(protocol.max()) if len(protocol) else 0.0
     return PairGap(side_a, side_b, stats, points, protocol)
+
+
+def boxes_touch(va: np.ndarray, vb: np.ndarray, margin: float) -> bool:
+    """True if the bounding boxes of vertex sets (n, 3), (k, 3) overlap once grown by ``margin`` mm."""
+    return bool(np.all(va.min(axis=0) - margin <= vb.max(axis=0))
+                and np.all(vb.min(axis=0) - margin <= va.max(axis=0)))
+
+
+@dataclass(frozen=True)
+class FragmentsGap:
+    """Every touching pair's ``PairGap`` (key ``"a|b"``) and the per-fragment fields.
+
+    ``gap_mm[name]`` (n,) signed distance to the counterpart of the zone a vertex belongs to
+    (NaN outside every zone; the most overlapping value where zones meet); ``partner[name]``
+    (n,) index of that counterpart in the input order (NaN outside).
+    """
+
+    pairs: dict[str, PairGap]
+    gap_mm: dict[str, np.ndarray]
+    partner: dict[str, np.ndarray]
+
+
+def fragments_gap(
+    meshes: dict[str, tuple[np.ndarray, np.ndarray]],
+    *,
+    labels: dict[str, np.ndarray] | None = None,
+    label_reach_mm: float = 5.0,
+    min_zone_vertices: int = 3,
+    **pair_options,
+) -> FragmentsGap:
+    """``pair_gap`` over every pair of ``meshes`` {name: (V, F)} whose zones hold vertices.
+
+    ``labels`` {name: (n,) bool} are fracture-surface labels: when given, a zone is the
+    labelled vertices within ``label_reach_mm`` of the counterpart instead of the distance rule.
+    """
+    names = list(meshes)
+    gap_mm = {n: np.full(len(meshes[n][0]), np.nan) for n in names}
+    partner = {n: np.full(len(meshes[n][0]), np.nan) for n in names}
+    pairs: dict[str, PairGap] = {}
+    labels = labels or {}
+    zone_mm = pair_options.get("zone_mm", 1.0)
+    for i, a in enumerate(names):  # loops over fragment pairs (a handful), never over vertices
+        for j in range(i + 1, len(names)):
+            b = names[j]
+            (va, fa), (vb, fb) = meshes[a], meshes[b]
+            if not boxes_touch(va, vb, max(zone_mm, label_reach_mm if labels else 0.0)):
+                continue
+            zones = {}
+            for own, other in ((a, b), (b, a)):
+                if own in labels:
+                    reach = SurfaceQuery(*meshes[other]).signed_distance(meshes[own][0]) <= label_reach_mm
+                    zones[own] = np.asarray(labels[own], dtype=bool) & reach
+            result = pair_gap(va, fa, vb, fb, zone_a=zones.get(a), zone_b=zones.get(b), **pair_options)
+            if result.a.zone.sum() < min_zone_vertices and result.b.zone.sum() < min_zone_vertices:
+                continue
+            pairs[f"{a}|{b}"] = result
+            for own, side, other_index in ((a, result.a, j), (b, result.b, i)):
+                field_ = gap_mm[own]
+                better = side.zone & ~(field_ <= side.distance_mm)  # NaN compares False: first zone wins
+                field_[better] = side.distance_mm[better]
+                partner[own][better] = other_index
+    return FragmentsGap(pairs, gap_mm, partner)

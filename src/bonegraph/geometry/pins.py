@@ -21,7 +21,7 @@ import numpy as np
 
 from bonegraph.errors import InputDataError
 from bonegraph.geometry.boolean_ops import manifold_solid, solid_arrays
-from bonegraph.geometry.gap_distance import vertex_areas
+from bonegraph.geometry.gap_distance import boxes_touch, vertex_areas
 from bonegraph.geometry.signed_distance import SurfaceQuery
 
 
@@ -181,12 +181,6 @@ def interface_name(a: str, b: str) -> str:
     return f"{a}-{b}"
 
 
-def _boxes_touch(va: np.ndarray, vb: np.ndarray, margin: float) -> bool:
-    """True if the bounding boxes of two vertex sets overlap once grown by ``margin`` mm."""
-    return bool(np.all(va.min(axis=0) - margin <= vb.max(axis=0))
-                and np.all(vb.min(axis=0) - margin <= va.max(axis=0)))
-
-
 def plan_interface(
     name_a: str, va: np.ndarray, fa: np.ndarray, name_b: str, vb: np.ndarray, fb: np.ndarray, s: PinSettings
 ) -> list[tuple[PinPlacement, float]]:
@@ -231,7 +225,7 @@ def place_pins(fragments: dict[str, tuple[np.ndarray, np.ndarray]], settings: Pi
     for i, a in enumerate(names):  # loops over fragment pairs (a handful), never over triangles
         for b in names[i + 1 :]:
             (va, fa), (vb, fb) = fragments[a], fragments[b]
-            if _boxes_touch(va, vb, settings.contact_mm):
+            if boxes_touch(va, vb, settings.contact_mm):
                 placed.extend(plan_interface(a, va, fa, b, vb, fb, settings))
     hole_d = settings.diameter_mm + settings.tolerance_mm
     hole_len = settings.length_mm + settings.tolerance_mm

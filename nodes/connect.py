@@ -1,0 +1,61 @@
+"""Connector nodes: cylindrical pins across the fracture interfaces, holes cut in both fragments."""
+
+from __future__ import annotations
+
+from bonegraph.artifacts import Fragments, Mesh, Table
+from bonegraph.params import Params, param
+from bonegraph.registry import node
+
+
+class PinParams(Params):
+    diameter_mm: float = param(3.0, "Pin diameter", unit="mm", gt=0, le=20)
+    length_mm: float = param(10.0, "Pin length (half in each fragment)", unit="mm", gt=0, le=100)
+    tolerance_mm: float = param(
+        0.2, "Diametral print tolerance: the hole is this much wider (and deeper)", unit="mm", ge=0, le=2
+    )
+    min_wall_mm: float = param(
+        1.0, "Least bone between a hole and the outer cortex; closer pins are refused", unit="mm", ge=0, le=20
+    )
+    contact_mm: float = param(
+        0.5,
+        "Vertices this close to the counterpart (or inside it) form the contact zone",
+        unit="mm",
+        gt=0,
+        le=10,
+    )
+    count: int = param(0, "Pins per interface; 0 = one per area_per_pin_mm2 of contact", ge=0, le=20)
+    area_per_pin_mm2: float = param(150.0, "Contact area per pin when count is 0", unit="mm2", gt=0)
+    max_count: int = param(3, "Most pins per interface when count is 0", ge=1, le=20)
+    min_contact_area_mm2: float = param(20.0, "Interfaces with less contact get no pin", unit="mm2", ge=0)
+    segments: int = param(48, "Facets around a pin or hole", ge=8, le=512)
+    seed: int = param(0, "Seed of the k-means split of a contact zone into several pins", ge=0)
+
+
+@node(
+    "connect.pins",
+    version=1,
+    inputs={"fragments": Fragments},
+    outputs={"fragments": Fragments, "pins": Fragments, "table": Table},
+    params=PinParams,
+    libraries=("manifold3d", "open3d-cpu", "scipy"),
+)
+def pins(*, fragments: Fragments, params: PinParams) -> dict:
+    """Pin channels at the contact-zone centroid(s) of each interface, along the mean fracture normal.
+
+    Holes (diameter + tolerance) are cut in both fragments by exact Boolean; each pin is a
+    closed cylinder ``pin_<a>-<b>_<n>``. A pin whose hole would come closer than
+    ``min_wall_mm`` to the outer cortex (or break through it) stops the run with its position.
+    """
+    from bonegraph.geometry.pins import PinSettings, place_pins
+
+    settings = PinSettings(**params.model_dump())
+    result = place_pins({name: (m.vertices, m.faces) for name, m in fragments.items()}, settings)
+    holed = {}
+    for name, mesh in fragments.items():
+        vertices, faces = result.fragments[name]
+        holed[name] = mesh if vertices is mesh.vertices else Mesh(vertices, faces)
+    return {
+        "fragments": Fragments.from_dict(holed),
+        "pins": Fragments.from_dict({name: Mesh(v, f) for name, (v, f) in result.pins.items()}),
+        "table": Table(tuple(result.rows), "pins"),
+    }

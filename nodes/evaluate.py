@@ -1,0 +1,169 @@
+"""Evaluation nodes: gap/overlap across the fracture zones, deviation from the input surfaces."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from bonegraph.artifacts import Fragments, Record, Table
+from bonegraph.errors import InputDataError
+from bonegraph.params import Params, param
+from bonegraph.registry import node
+
+
+class GapOverlapParams(Params):
+    zone_mm: float = param(
+        1.0,
+        "A vertex within this distance of the counterpart (or inside it) is in the fracture zone",
+        unit="mm",
+        gt=0,
+        le=20,
+    )
+    coverage_mm: float = param(
+        0.5, "Coverage counts the zone area within this distance", unit="mm", gt=0, le=10
+    )
+    n_locations: int = param(
+        10, "Points along the fracture line for the reference study's protocol", ge=1, le=1000
+    )
+    zone_label: str = param(
+        "fracture_zone",
+        "Vertex scalar (> 0.5 = fracture surface) that replaces the distance rule when present",
+    )
+    label_reach_mm: float = param(
+        5.0,
+        "With labels: labelled vertices farther than this from the counterpart are ignored",
+        unit="mm",
+        gt=0,
+    )
+    exact_volume: bool = param(True, "Exact overlap volume by Boolean intersection (manifold3d)")
+
+
+def checked_fragments(fragments: Fragments, where: str) -> None:
+    """InputDataError naming the fragment if any mesh is empty."""
+    for name, mesh in fragments.items():
+        if mesh.n_faces == 0 or mesh.n_vertices == 0:
+            raise InputDataError(f"{where}: fragment {name!r} has no faces; drop it or fix the step before")
+
+
+@node(
+    "evaluate.gap_overlap",
+    version=1,
+    inputs={"fragments": Fragments},
+    outputs={"fragments": Fragments, "table": Table, "metrics": Record},
+    params=GapOverlapParams,
+    libraries=("open3d-cpu", "manifold3d"),
+)
+def gap_overlap(*, fragments: Fragments, params: GapOverlapParams) -> dict:
+    """Signed gap of every fracture-zone vertex to its counterpart: gap/overlap/coverage statistics per pair.
+
+    Adds vertex scalars ``gap_mm`` (NaN outside the zones) and ``gap_partner`` (index of the
+    counterpart) to the fragments; the record holds {"pairs": {"a|b": statistics}}.
+    """
+    from bonegraph.geometry.gap_distance import fragments_gap
+
+    checked_fragments(fragments, "evaluate.gap_overlap")
+    labels = {
+        name: mesh.vertex_scalars[params.zone_label] > 0.5
+        for name, mesh in fragments.items()
+        if params.zone_label in mesh.vertex_scalars
+    }
+    result = fragments_gap(
+        {name: (mesh.vertices, mesh.faces) for name, mesh in fragments.items()},
+        labels=labels,
+        label_reach_mm=params.label_reach_mm,
+        zone_mm=params.zone_mm,
+        coverage_mm=params.coverage_mm,
+        n_locations=params.n_locations,
+        exact_volume=params.exact_volume,
+    )
+    pairs = {}
+    for key, pair in result.pairs.items():
+        a, b = key.split("|")
+        pairs[key] = {
+            **pair.stats,
+            "sides": {a: pair.a.stats, b: pair.b.stats},
+            "protocol_points_mm": pair.protocol_points.tolist(),
+            "protocol_gap_mm": pair.protocol_gap_mm.tolist(),
+        }
+    out = Fragments.from_dict(
+        {
+            name: mesh.replace(
+                vertex_scalars={
+                    **mesh.vertex_scalars,
+                    "gap_mm": result.gap_mm[name],
+                    "gap_partner": result.partner[name],
+                }
+            )
+            for name, mesh in fragments.items()
+        }
+    )
+    rows = tuple(
+        {"pair": key, **{k: v for k, v in entry.items() if np.isscalar(v)}} for key, entry in pairs.items()
+    )
+    record = {"zone_mm": params.zone_mm, "coverage_mm": params.coverage_mm, "pairs": pairs}
+    return {"fragments": out, "table": Table(rows, "gap and overlap per pair"), "metrics": Record(record)}
+
+
+class DeviationParams(Params):
+    zone_label: str = param(
+        "fracture_zone", "Vertex scalar of the output (> 0.5 = fracture zone) excluded from 'outside zone'"
+    )
+    max_mm: float = param(1.0, "Histogram range (beyond it falls into the last bin)", unit="mm", gt=0)
+    bins: int = param(20, "Histogram bins", ge=1, le=1000)
+
+
+@node(
+    "evaluate.deviation",
+    version=1,
+    inputs={"fragments": Fragments, "reference": Fragments},
+    outputs={"fragments": Fragments, "table": Table, "metrics": Record},
+    params=DeviationParams,
+    libraries=("open3d-cpu",),
+)
+def deviation(*, fragments: Fragments, reference: Fragments, params: DeviationParams) -> dict:
+    """Distance of each output fragment to its input: max, RMS, mean, histogram; overall and off the zone.
+
+    Adds the signed vertex scalar ``deviation_mm`` (negative = material removed). Zone
+    vertices come from ``zone_label``, else from ``gap_mm`` (set by evaluate.gap_overlap).
+    """
+    from bonegraph.geometry.deviation import deviation as measure
+
+    checked_fragments(fragments, "evaluate.deviation")
+    missing = [n for n in fragments.names if n not in reference.names]
+    if missing:
+        raise InputDataError(
+            f"evaluate.deviation: fragments {missing} have no reference "
+            f"(reference has {list(reference.names)}); "
+            "wire the same fragments before and after the step"
+        )
+    edges = np.linspace(0.0, params.max_mm, params.bins + 1)
+    meshes, entries, rows = {}, {}, []
+    for name, mesh in fragments.items():
+        scalars = mesh.vertex_scalars
+        if params.zone_label in scalars:
+            zone = scalars[params.zone_label] > 0.5
+        elif "gap_mm" in scalars:
+            zone = np.isfinite(scalars["gap_mm"])
+        else:
+            zone = None
+        ref = reference[name]
+        result = measure(mesh.vertices, mesh.faces, ref.vertices, ref.faces, zone=zone, bin_edges=edges)
+        meshes[name] = mesh.replace(vertex_scalars={**scalars, "deviation_mm": result.deviation_mm})
+        entries[name] = {
+            "overall": result.overall,
+            "outside_zone": result.outside_zone,
+            "hausdorff_mm": result.hausdorff_mm,
+            "bin_edges": edges.tolist(),
+        }
+        rows.append(
+            {
+                "fragment": name,
+                **{k: v for k, v in result.overall.items() if k != "histogram"},
+                **{f"outside_zone_{k}": v for k, v in result.outside_zone.items() if k != "histogram"},
+                "hausdorff_mm": result.hausdorff_mm,
+            }
+        )
+    return {
+        "fragments": Fragments.from_dict(meshes),
+        "table": Table(tuple(rows), "deviation from the input"),
+        "metrics": Record({"fragments": entries}),
+    }

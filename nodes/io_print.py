@@ -1,0 +1,113 @@
+"""Print export: binary STL per part, one 3MF with every part, metrics.json, print-readiness check."""
+
+from __future__ import annotations
+
+import json
+import re
+from typing import Literal
+
+from bonegraph.artifacts import Files, Fragments, Record, Table
+from bonegraph.errors import InputDataError
+from bonegraph.params import Params, param
+from bonegraph.registry import node
+
+
+class ExportPrintParams(Params):
+    min_wall_mm: float = param(
+        0.8, "Thinnest printable wall (1st percentile of the ray thickness)", unit="mm", ge=0
+    )
+    min_volume_mm3: float = param(1.0, "Smallest printable part", unit="mm3", ge=0)
+    on_problem: Literal["error", "warn"] = param(
+        "error", "A part that is not print-ready stops the run (error) or is listed in metrics.json (warn)"
+    )
+
+
+def safe_name(name: str) -> str:
+    """File-name-safe part name: letters, digits, '-', '_' and '.' kept, anything else '_'."""
+    cleaned = re.sub(r"[^A-Za-z0-9._-]+", "_", name).strip("._")
+    return cleaned or "part"
+
+
+def unique_safe_names(names: list[str]) -> dict[str, str]:
+    """{name: safe file stem}, suffixed _2, _3... where two names clean to the same stem."""
+    out, used = {}, set()
+    for name in names:
+        stem, n = safe_name(name), 1
+        candidate = stem
+        while candidate.lower() in used:
+            n += 1
+            candidate = f"{stem}_{n}"
+        used.add(candidate.lower())
+        out[name] = candidate
+    return out
+
+
+@node(
+    "io.export_print",
+    version=1,
+    inputs={
+        "fragments": Fragments,
+        "pins": Fragments | None,
+        "gap": Record | None,
+        "gap_before": Record | None,
+        "deviation": Record | None,
+        "pin_table": Table | None,
+        "reference": Fragments | None,
+    },
+    outputs={"files": Files},
+    params=ExportPrintParams,
+    libraries=("open3d-cpu",),
+)
+def export_print(
+    *,
+    fragments: Fragments,
+    pins: Fragments | None,
+    gap: Record | None,
+    gap_before: Record | None,
+    deviation: Record | None,
+    pin_table: Table | None,
+    reference: Fragments | None,
+    params: ExportPrintParams,
+) -> dict:
+    """fragments/<name>.stl (pins beside), assembly.3mf with every part, metrics.json; checks printability.
+
+    metrics.json keys are documented in bonegraph.report.metrics (fragments.<name>.faces /
+    watertight / volume_mm3, pairs.<a>|<b>.overlap_volume_before_mm3 ..., deviation.<name>.max_mm /
+    rms_mm) plus ``print.<part>`` with the readiness numbers and ``print_problems``.
+    """
+    from bonegraph.artifacts.stl import write_binary_stl
+    from bonegraph.exporters.threemf import threemf_bytes
+    from bonegraph.report.metrics import collect_metrics
+    from bonegraph.report.print_check import print_readiness
+
+    parts = list(fragments.items()) + (list(pins.items()) if pins is not None else [])
+    stems = unique_safe_names([name for name, _ in parts])
+    readiness, problems = {}, []
+    for name, mesh in parts:
+        numbers, found = print_readiness(
+            name, mesh.vertices, mesh.faces, params.min_wall_mm, params.min_volume_mm3
+        )
+        readiness[stems[name]] = numbers
+        problems += found
+    if problems and params.on_problem == "error":
+        raise InputDataError(
+            "io.export_print: not print-ready: "
+            + "; ".join(problems)
+            + " (or set on_problem='warn' to export anyway)"
+        )
+    metrics = collect_metrics(
+        fragments,
+        reference=reference,
+        gap=gap.data if gap else None,
+        gap_before=gap_before.data if gap_before else None,
+        deviation=deviation.data if deviation else None,
+        pins=list(pin_table.rows) if pin_table else None,
+    )
+    metrics["print"] = readiness
+    metrics["print_problems"] = problems
+    files = {
+        f"fragments/{stems[name]}.stl": write_binary_stl(mesh.vertices, mesh.faces) for name, mesh in parts
+    }
+    files["assembly.3mf"] = threemf_bytes((stems[name], mesh.vertices, mesh.faces) for name, mesh in parts)
+    files["metrics.json"] = (json.dumps(Record(metrics).data, indent=2, sort_keys=True) + "\n").encode()
+    return {"files": Files(files)}

@@ -1,0 +1,116 @@
+"""report/figures.py — the pictures of the report, as (caption, PNG bytes) pairs.
+
+- the assembled fragments from two sides, fracture zones coloured by signed gap
+  (vertex scalar ``gap_mm`` written by ``evaluate.gap_overlap``; red = overlap, blue = gap),
+- each fracture zone seen face-on (the zone of the first fragment of each pair, taken from
+  the vertex scalar ``gap_partner`` = index of the counterpart fragment),
+- a histogram of the signed gap per pair and of the deviation per fragment.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from bonegraph.artifacts import Fragments
+from bonegraph.report.render import (
+    GREYS,
+    Layer,
+    render_counts,
+    render_histogram,
+    render_layers,
+    rotation_looking_along,
+    view_rotation,
+)
+
+GAP = "gap_mm"
+PARTNER = "gap_partner"
+
+
+def assembled_figures(fragments: Fragments, limit_mm: float) -> list[tuple[str, bytes]]:
+    """Two views of all fragments with their zones coloured by signed gap."""
+    layers = [
+        Layer(mesh.vertices, mesh.faces, mesh.vertex_scalars.get(GAP), GREYS[i % len(GREYS)])
+        for i, mesh in enumerate(fragments.meshes)
+    ]
+    out = []
+    for caption, azimuth in (("Assembled fragments, front", -60.0), ("Assembled fragments, back", 120.0)):
+        png = render_layers(layers, rotation=view_rotation(azimuth, 20.0), title=caption, limit_mm=limit_mm)
+        out.append((caption + " (fracture zones coloured by signed gap: red = overlap, blue = gap)", png))
+    return out
+
+
+def zone_layer(fragments: Fragments, a: str, b: str) -> tuple[Layer, np.ndarray] | None:
+    """A's faces facing B (gap_partner == index of B) and their mean outward normal; None if none."""
+    mesh = fragments[a]
+    if GAP not in mesh.vertex_scalars or PARTNER not in mesh.vertex_scalars:
+        return None
+    partner = mesh.vertex_scalars[PARTNER] == fragments.names.index(b)
+    faces = mesh.faces[partner[mesh.faces].all(axis=1)]
+    if len(faces) == 0:
+        return None
+    tri = mesh.vertices[faces]
+    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]).sum(axis=0)
+    if np.linalg.norm(normal) == 0:
+        return None
+    return Layer(mesh.vertices, faces, mesh.vertex_scalars[GAP]), normal / np.linalg.norm(normal)
+
+
+def zone_figures(fragments: Fragments, pairs: list[str], limit_mm: float) -> list[tuple[str, bytes]]:
+    """Face-on view of each pair's fracture zone (on its first fragment)."""
+    out = []
+    for pair in pairs:
+        a, b = pair.split("|")
+        found = zone_layer(fragments, a, b) if a in fragments.names and b in fragments.names else None
+        if found is None:
+            continue
+        layer, normal = found
+        caption = f"Fracture zone of {a} facing {b}"
+        png = render_layers(
+            [layer], rotation=rotation_looking_along(-normal), title=caption, limit_mm=limit_mm
+        )
+        out.append((caption + ", seen face-on (signed gap to " + b + ")", png))
+    return out
+
+
+def gap_histogram(fragments: Fragments, pairs: list[str]) -> list[tuple[str, bytes]]:
+    """One histogram of the signed gap of both zones, per pair."""
+    series = {}
+    for pair in pairs:
+        a, b = pair.split("|")
+        values = []
+        for own, other in ((a, b), (b, a)):
+            if own in fragments.names and other in fragments.names:
+                scalars = fragments[own].vertex_scalars
+                if GAP in scalars and PARTNER in scalars:
+                    values.append(scalars[GAP][scalars[PARTNER] == fragments.names.index(other)])
+        if values:
+            series[pair] = np.concatenate(values)
+    if not series:
+        return []
+    png = render_histogram(
+        series, xlabel="signed gap (mm): < 0 overlap, > 0 gap", title="Signed gap per pair"
+    )
+    return [("Signed gap over the fracture zones, per pair", png)]
+
+
+def deviation_histogram(deviation: dict | None) -> list[tuple[str, bytes]]:
+    """Deviation histogram per fragment from the ``evaluate.deviation`` record."""
+    entries = (deviation or {}).get("fragments", {})
+    if not entries:
+        return []
+    edges = np.asarray(next(iter(entries.values()))["bin_edges"], dtype=np.float64)
+    counts = {name: np.asarray(e["overall"]["histogram"], dtype=np.float64) for name, e in entries.items()}
+    png = render_counts(
+        edges, counts, xlabel="distance to the input surface (mm)", title="Deviation per fragment"
+    )
+    return [("Deviation of each output fragment from its input (last bin holds everything beyond)", png)]
+
+
+def report_figures(fragments: Fragments, pairs: list[str], deviation: dict | None, limit_mm: float = 1.0):
+    """Every picture of the report, in order."""
+    return (
+        assembled_figures(fragments, limit_mm)
+        + zone_figures(fragments, pairs, limit_mm)
+        + gap_histogram(fragments, pairs)
+        + deviation_histogram(deviation)
+    )

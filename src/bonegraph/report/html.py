@@ -1,0 +1,190 @@
+"""report/html.py — one self-contained HTML report (opens offline: inline CSS, base64 PNGs).
+
+``build_report(metrics, figures, warnings)`` writes the summary tables per fragment and per
+pair, the pins, the pictures and the warnings. It holds no patient identifier: only fragment
+names and numbers go in.
+
+The run manifest (per-node timings, cache hits) exists only after the scheduler has run
+every node, so a node cannot include it. After a run, call
+``add_run_section(html_text, manifest_dict)``: it puts the graph's node table (id, type,
+upstream nodes, cache status, seconds) at the ``RUN_MARKER`` comment (or before ``</body>``),
+replacing any run section added before, and returns the new text.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import re
+
+RUN_MARKER = "<!-- bonegraph:run-section -->"
+RUN_SECTION = re.compile(r"<section id=\"run\">.*?</section>", re.DOTALL)
+
+STYLE = """
+body{font-family:system-ui,-apple-system,"Segoe UI",sans-serif;margin:2em auto;max-width:1100px;color:#222}
+h1{font-size:1.6em;margin-bottom:.2em}h2{font-size:1.25em;margin-top:1.6em;border-bottom:1px solid #ccc}
+table{border-collapse:collapse;margin:.6em 0;font-size:.9em}
+th,td{border:1px solid #ccc;padding:.25em .6em;text-align:right}th{background:#f2f2f2}
+td:first-child,th:first-child{text-align:left}
+.warn{background:#fff4e0;border-left:4px solid #e69500;padding:.4em .8em;margin:.3em 0}
+.ok{color:#2a7a2a}.bad{color:#b00020;font-weight:600}
+figure{display:inline-block;margin:.6em;vertical-align:top}figcaption{font-size:.85em;max-width:640px}
+img{max-width:100%;border:1px solid #ddd}
+"""
+
+
+def _cell(value: object) -> str:
+    if value is None:
+        return "<td>–</td>"
+    if isinstance(value, bool):
+        return f'<td class="{"ok" if value else "bad"}">{"yes" if value else "no"}</td>'
+    if isinstance(value, float):
+        return f"<td>{value:.3f}</td>" if abs(value) < 1e5 else f"<td>{value:.4g}</td>"
+    return f"<td>{html.escape(str(value))}</td>"
+
+
+def table_html(rows: list[dict], columns: list[tuple[str, str]]) -> str:
+    """<table> of ``rows`` showing ``columns`` [(key, header)]; missing values show as –."""
+    head = "".join(f"<th>{html.escape(title)}</th>" for _, title in columns)
+    body = "".join("<tr>" + "".join(_cell(row.get(key)) for key, _ in columns) + "</tr>" for row in rows)
+    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+
+
+def image_html(caption: str, png: bytes) -> str:
+    """<figure> with the PNG inlined as a base64 data URI."""
+    data = base64.b64encode(png).decode("ascii")
+    text = html.escape(caption)
+    img = f'<img alt="{text}" src="data:image/png;base64,{data}">'
+    return f"<figure>{img}<figcaption>{text}</figcaption></figure>"
+
+
+FRAGMENT_COLUMNS = [
+    ("name", "fragment"),
+    ("faces_before", "faces before"),
+    ("faces", "faces after"),
+    ("watertight", "watertight"),
+    ("manifold", "manifold"),
+    ("volume_mm3", "volume mm³"),
+    ("max_mm", "deviation max mm"),
+    ("rms_mm", "deviation RMS mm"),
+    ("outside_zone_max_mm", "max outside zone mm"),
+]
+PAIR_COLUMNS = [
+    ("pair", "pair"),
+    ("overlap_volume_before_mm3", "overlap before mm³"),
+    ("overlap_volume_after_mm3", "overlap after mm³"),
+    ("max_overlap_depth_mm", "max overlap depth mm"),
+    ("overlap_area_mm2", "overlap area mm²"),
+    ("gap_mean_mm", "gap mean mm"),
+    ("gap_median_mm", "gap median mm"),
+    ("gap_p95_mm", "gap p95 mm"),
+    ("gap_max_mm", "gap max mm"),
+    ("coverage", "coverage ≤0.5 mm"),
+    ("protocol_gap_mean_mm", "line protocol gap mm"),
+]
+PIN_COLUMNS = [
+    ("pin", "pin"),
+    ("fragment_a", "from"),
+    ("fragment_b", "into"),
+    ("diameter_mm", "Ø mm"),
+    ("hole_diameter_mm", "hole Ø mm"),
+    ("length_mm", "length mm"),
+    ("min_wall_mm", "min wall mm"),
+    ("contact_area_mm2", "contact area mm²"),
+]
+
+
+def build_report(
+    metrics: dict, figures: list[tuple[str, bytes]], warnings: list[str], title: str = "bonegraph report"
+) -> str:
+    """The report as one HTML string (see module doc)."""
+    fragment_rows = [
+        {"name": name, **entry, **metrics["deviation"].get(name, {})}
+        for name, entry in metrics["fragments"].items()
+    ]
+    pair_rows = [{"pair": pair, **entry} for pair, entry in metrics["pairs"].items()]
+    parts = [
+        "<!DOCTYPE html>",
+        '<html lang="en"><head><meta charset="utf-8">',
+        '<meta name="viewport" content="width=device-width, initial-scale=1">',
+        f"<title>{html.escape(title)}</title><style>{STYLE}</style></head><body>",
+        f"<h1>{html.escape(title)}</h1>",
+        f"<p>{len(metrics['fragments'])} fragments, {len(metrics['pairs'])} fracture interfaces, "
+        f"{len(metrics['pins'])} pins.</p>",
+        '<section id="warnings"><h2>Warnings</h2>',
+        "".join(f'<div class="warn">{html.escape(w)}</div>' for w in warnings) or '<p class="ok">None.</p>',
+        "</section>",
+        '<section id="fragments"><h2>Fragments</h2>',
+        table_html(fragment_rows, FRAGMENT_COLUMNS),
+        "</section>",
+        '<section id="pairs"><h2>Fracture interfaces</h2>',
+        table_html(pair_rows, PAIR_COLUMNS) if pair_rows else "<p>No fragments touch.</p>",
+        "<p>Gap statistics over the fracture-zone vertices with a gap; overlap depth and area "
+        "where a zone lies inside its counterpart; coverage = share of the zone area within "
+        "0.5 mm of the counterpart; overlap volumes are exact Boolean intersections.</p></section>",
+    ]
+    if metrics["pins"]:
+        parts += [
+            '<section id="pins"><h2>Pins</h2>',
+            table_html(list(metrics["pins"].values()), PIN_COLUMNS),
+            "</section>",
+        ]
+    parts += [
+        '<section id="pictures"><h2>Pictures</h2>',
+        "".join(image_html(c, p) for c, p in figures),
+        "</section>",
+        RUN_MARKER,
+        "</body></html>",
+    ]
+    return "\n".join(parts) + "\n"
+
+
+def _upstream(node: dict) -> list[str]:
+    """Upstream node ids of a graph-file node entry (``"node.port"`` references)."""
+    refs = []
+    for value in (node.get("inputs") or {}).values():
+        for ref in value if isinstance(value, list) else [value]:
+            if isinstance(ref, str):
+                refs.append(ref.split(".")[0] if not ref.startswith("$") else ref)
+    return sorted(set(refs))
+
+
+def add_run_section(html_text: str, manifest: dict) -> str:
+    """``html_text`` with the run's node table (timings, cache hits) from ``manifest`` inserted."""
+    graph_nodes = ((manifest.get("graph") or {}).get("resolved") or {}).get("nodes", {})
+    rows = []
+    for entry in manifest.get("nodes", []):
+        rows.append(
+            {
+                "id": entry.get("id"),
+                "type": entry.get("type"),
+                "upstream": ", ".join(_upstream(graph_nodes.get(entry.get("id"), {}))),
+                "status": entry.get("status"),
+                "seconds": entry.get("seconds"),
+            }
+        )
+    hits = sum(1 for r in rows if r["status"] == "hit")
+    graph_name = (manifest.get("graph") or {}).get("name") or ""
+    section = (
+        '<section id="run"><h2>Run</h2>'
+        f"<p>Graph {html.escape(str(graph_name))}: {len(rows)} nodes, {hits} cache hits, "
+        f"{float(manifest.get('seconds') or 0.0):.2f} s in total "
+        f"({html.escape(str(manifest.get('executor', '')))} executor, status "
+        f"{html.escape(str(manifest.get('status', '')))}).</p>"
+        + table_html(
+            rows,
+            [
+                ("id", "node"),
+                ("type", "type"),
+                ("upstream", "inputs from"),
+                ("status", "cache"),
+                ("seconds", "seconds"),
+            ],
+        )
+        + "</section>"
+    )
+    if RUN_SECTION.search(html_text):
+        return RUN_SECTION.sub(lambda _: section, html_text, count=1)
+    if RUN_MARKER in html_text:
+        return html_text.replace(RUN_MARKER, section + "\n" + RUN_MARKER, 1)
+    return html_text.replace("</body>", section + "\n</body>", 1)

@@ -1,0 +1,129 @@
+"""report/metrics.py — the one metrics document behind report.html and metrics.json.
+
+Stable keys (documented; tools may rely on them, new keys may be added beside them):
+
+- ``fragments.<name>.faces`` int, ``.watertight`` bool, ``.volume_mm3`` float, plus ``vertices``,
+  ``manifold``, ``components``, ``area_mm2`` and, when the input fragments are given,
+  ``faces_before``.
+- ``pairs.<a>|<b>.overlap_volume_before_mm3``, ``.overlap_volume_after_mm3`` (exact A ∩ B),
+  ``.max_overlap_depth_mm``, ``.gap_mean_mm``, ``.gap_max_mm`` (after), plus ``gap_median_mm``,
+  ``gap_p95_mm``, ``coverage``, ``overlap_area_mm2``, ``protocol_gap_mean_mm``,
+  ``protocol_gap_max_mm``. A value is ``null`` when that evaluation was not given.
+- ``deviation.<name>.max_mm``, ``.rms_mm``, plus ``mean_mm``, ``outside_zone_max_mm``,
+  ``outside_zone_rms_mm``, ``hausdorff_mm``.
+- ``pins.<pin>``: the row of ``connect.pins`` (position, axis, diameters, wall).
+
+Inputs are the ``Record`` documents of ``evaluate.gap_overlap`` ({"pairs": {"a|b": stats}})
+and ``evaluate.deviation`` ({"fragments": {name: {"overall": ..., "outside_zone": ...}}}).
+"""
+
+from __future__ import annotations
+
+from bonegraph.artifacts import Fragments
+
+PAIR_KEYS_AFTER = (
+    "max_overlap_depth_mm",
+    "gap_mean_mm",
+    "gap_max_mm",
+    "gap_median_mm",
+    "gap_p95_mm",
+    "coverage",
+    "overlap_area_mm2",
+    "protocol_gap_mean_mm",
+    "protocol_gap_max_mm",
+)
+
+
+def fragment_metrics(fragments: Fragments, reference: Fragments | None) -> dict:
+    """``fragments.<name>`` entries: topology and size of each output mesh."""
+    from bonegraph.geometry.topology import mesh_report
+
+    out = {}
+    for name, mesh in fragments.items():
+        report = mesh_report(mesh.vertices, mesh.faces)
+        entry = {
+            "faces": report["faces"],
+            "vertices": report["vertices"],
+            "watertight": report["watertight"],
+            "manifold": report["nonmanifold_edges"] == 0 and report["nonmanifold_vertices"] == 0,
+            "components": report["components"],
+            "volume_mm3": report["volume_mm3"],
+            "area_mm2": report["area_mm2"],
+        }
+        if reference is not None and name in reference.names:
+            entry["faces_before"] = reference[name].n_faces
+        out[name] = entry
+    return out
+
+
+def pair_metrics(gap: dict | None, gap_before: dict | None) -> dict:
+    """``pairs.<a>|<b>`` entries from the after (and before) gap/overlap evaluations."""
+    after = (gap or {}).get("pairs", {})
+    before = (gap_before or {}).get("pairs", {})
+    out = {}
+    for key in sorted(set(after) | set(before)):
+        now, then = after.get(key), before.get(key)
+        entry = {
+            "overlap_volume_before_mm3": then.get("overlap_volume_mm3") if then else None,
+            "overlap_volume_after_mm3": now.get("overlap_volume_mm3") if now else None,
+        }
+        entry.update({k: (now.get(k) if now else None) for k in PAIR_KEYS_AFTER})
+        if then:
+            entry["max_overlap_depth_before_mm"] = then.get("max_overlap_depth_mm")
+        out[key] = entry
+    return out
+
+
+def deviation_metrics(deviation: dict | None) -> dict:
+    """``deviation.<name>`` entries from the ``evaluate.deviation`` record."""
+    out = {}
+    for name, entry in (deviation or {}).get("fragments", {}).items():
+        overall, outside = entry["overall"], entry["outside_zone"]
+        out[name] = {
+            "max_mm": overall["max_mm"],
+            "rms_mm": overall["rms_mm"],
+            "mean_mm": overall["mean_mm"],
+            "outside_zone_max_mm": outside["max_mm"],
+            "outside_zone_rms_mm": outside["rms_mm"],
+            "hausdorff_mm": entry["hausdorff_mm"],
+        }
+    return out
+
+
+def collect_metrics(
+    fragments: Fragments,
+    *,
+    reference: Fragments | None = None,
+    gap: dict | None = None,
+    gap_before: dict | None = None,
+    deviation: dict | None = None,
+    pins: list[dict] | None = None,
+) -> dict:
+    """The metrics document (see module doc for the keys)."""
+    return {
+        "fragments": fragment_metrics(fragments, reference),
+        "pairs": pair_metrics(gap, gap_before),
+        "deviation": deviation_metrics(deviation),
+        "pins": {row["pin"]: dict(row) for row in (pins or [])},
+    }
+
+
+def metric_warnings(metrics: dict, deviation_warn_mm: float = 0.5) -> list[str]:
+    """Plain-language warnings: open or non-manifold parts, residual overlap, large deviation."""
+    warnings = []
+    for name, entry in metrics["fragments"].items():
+        if not entry["watertight"]:
+            warnings.append(f"fragment {name!r} is not watertight: it cannot be printed as a solid")
+        if not entry["manifold"]:
+            warnings.append(f"fragment {name!r} has non-manifold edges or vertices")
+    for pair, entry in metrics["pairs"].items():
+        volume = entry["overlap_volume_after_mm3"]
+        if volume is not None and volume > 1e-3:
+            warnings.append(f"pair {pair}: {volume:.3f} mm³ of overlap remain (the parts will not assemble)")
+    for name, entry in metrics["deviation"].items():
+        if entry["outside_zone_max_mm"] > deviation_warn_mm:
+            warnings.append(
+                f"fragment {name!r} moved up to {entry['outside_zone_max_mm']:.2f} mm outside the fracture "
+                f"zone (more than {deviation_warn_mm} mm)"
+            )
+    return warnings
