@@ -168,19 +168,26 @@ def refine_pose(
     *,
     zone_mm: float,
     facing_deg: float = 60.0,
+    rounds: int = 3,
     where: str = "fragment",
     **icp_options,
 ) -> tuple[IcpResult, ZoneSamples, ZoneSamples]:
     """Fracture-zone ICP of ``moving`` onto ``fixed`` from ``coarse``; see ``icp`` for options.
 
-    Raises ``InputDataError`` naming ``where`` when the zones hold fewer than 3 samples.
+    The zones are re-extracted at the current pose before each of ``rounds`` ICP runs (a
+    coarse pose a few mm off picks a zone that is partly wrong). Returns the last result and
+    zones. Raises ``InputDataError`` naming ``where`` when a zone holds fewer than 3 samples.
     """
-    source, target = fracture_zones(moving, coarse, fixed, zone_mm, facing_deg)
-    if len(source.points) < 3 or len(target.points) < 3:
-        raise InputDataError(f"{where}: only {len(source.points)}/{len(target.points)} faces lie within "
-                             f"{zone_mm} mm of the counterpart after the coarse pose; check the landmarks "
-                             "or raise zone_mm")
-    return icp(source, target, coarse, **icp_options), source, target
+    pose = np.asarray(coarse, dtype=np.float64)
+    for _ in range(rounds):
+        source, target = fracture_zones(moving, pose, fixed, zone_mm, facing_deg)
+        if len(source.points) < 3 or len(target.points) < 3:
+            raise InputDataError(f"{where}: only {len(source.points)}/{len(target.points)} faces lie "
+                                 f"within {zone_mm} mm of the counterpart after the coarse pose; check the "
+                                 "landmarks or raise zone_mm")
+        result = icp(source, target, pose, **icp_options)
+        pose = result.matrix
+    return result, source, target
 
 
 def pose_change(before: np.ndarray, after: np.ndarray, points: np.ndarray) -> tuple[float, float, float]:

@@ -1,0 +1,221 @@
+"""Fracture reduction: landmarks in, paired-point (SVD) poses, fracture-zone ICP, moved fragments out.
+
+Transforms flow in *reduction order*: the reference first (identity), then each fragment
+in the order it was put back, so a later step knows what was already in place.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+
+from bonegraph.artifacts import Files, Fragments, InputPath, Table
+from bonegraph.artifacts.landmarks import Landmarks
+from bonegraph.artifacts.transform import Transforms
+from bonegraph.errors import InputDataError, ParamError
+from bonegraph.params import Params, param
+from bonegraph.registry import node
+
+
+@node("io.load_landmarks", version=1, inputs={"path": InputPath}, outputs={"landmarks": Landmarks})
+def load_landmarks(*, path: InputPath, params) -> dict:
+    """Read landmarks: a Slicer .mrk.json / .fcsv or our JSON per fragment (named after it), or one JSON."""
+    from bonegraph.landmark_io import read_landmarks
+
+    return {"landmarks": read_landmarks(path.files)}
+
+
+class PairedPointsParams(Params):
+    reference: str = param("", "Fragment that stays in place (empty: the largest by volume)")
+    order: tuple[str | tuple[str, str], ...] = param(
+        (),
+        "Reduction order: fragment names (each onto the reduced fragment it shares most labels with) "
+        "or [moving, fixed] pairs; a fixed fragment must already be reduced. Empty: by shared labels",
+    )
+    allow_reflection: bool = param(False, "Allow a mirror-image fit (det -1); off = proper rotation only")
+
+
+@node("reduce.paired_points", version=1, inputs={"fragments": Fragments, "landmarks": Landmarks},
+      outputs={"transforms": Transforms, "fre": Table}, params=PairedPointsParams)
+def paired_points(*, fragments: Fragments, landmarks: Landmarks, params: PairedPointsParams) -> dict:
+    """Rigid least-squares (SVD) pose of each fragment from landmarks paired by label, onto a reference."""
+    from bonegraph.geometry.rigid_fit import fit_rigid
+    from bonegraph.geometry.rigid_transform import apply_transform
+
+    reference = params.reference or largest_fragment(fragments)
+    if reference not in fragments.names:
+        raise ParamError(f"reduce.paired_points.reference: no fragment {reference!r}; "
+                         f"have {list(fragments.names)}")
+    matrices = {reference: np.eye(4)}
+    rows = []
+    for moving, fixed in reduction_plan(fragments, landmarks, reference, params.order):
+        labels, moving_pts, fixed_pts, weights = landmarks.pairs(moving, fixed)
+        fit = fit_rigid(moving_pts, apply_transform(matrices[fixed], fixed_pts), weights,
+                        allow_reflection=params.allow_reflection,
+                        where=f"fragment {moving!r} onto {fixed!r}", labels=labels)
+        matrices[moving] = fit.matrix
+        rows += [{"fragment": moving, "onto": fixed, "label": label, "fre_mm": error,
+                  "fragment_fre_rms_mm": fit.fre_rms_mm, "reflection": fit.reflection}
+                 for label, error in zip(labels, fit.fre_mm, strict=True)]
+    fre = Table(tuple(rows), "fiducial registration error")
+    return {"transforms": Transforms.from_dict(matrices), "fre": fre}
+
+
+def largest_fragment(fragments: Fragments) -> str:
+    """Name of the fragment enclosing the largest volume."""
+    from bonegraph.geometry.topology import signed_volume
+
+    volumes = [abs(signed_volume(m.vertices, m.faces)) for m in fragments.meshes]
+    return fragments.names[max(range(len(volumes)), key=volumes.__getitem__)]
+
+
+def reduction_plan(
+    fragments: Fragments, landmarks: Landmarks, reference: str, order: tuple
+) -> list[tuple[str, str]]:
+    """(moving, fixed) steps: each fixed is the reference or reduced by an earlier step."""
+    available = [n for n in fragments.names if n in landmarks]
+    shared = {(a, b): len(landmarks.pairs(a, b)[0]) for a in available for b in available if a != b}
+    done = [reference]
+
+    def best_fixed(moving: str) -> str:
+        return max(done, key=lambda f: shared.get((moving, f), 0))
+
+    steps = []
+    if order:
+        for entry in order:
+            moving, fixed = (entry, None) if isinstance(entry, str) else entry
+            for name in (moving, fixed):
+                if name is not None and name not in fragments.names:
+                    raise ParamError(f"reduce.paired_points.order: no fragment {name!r}; "
+                                     f"have {list(fragments.names)}")
+            if moving in done:
+                raise ParamError(f"reduce.paired_points.order: {moving!r} is reduced twice "
+                                 "(or is the reference)")
+            if fixed is not None and fixed not in done:
+                raise ParamError(f"reduce.paired_points.order: {moving!r} onto {fixed!r}, but {fixed!r} "
+                                 "is not reduced yet; list it earlier")
+            steps.append((moving, fixed or best_fixed(moving)))
+            done.append(moving)
+        return steps
+    pending = [n for n in available if n != reference]
+    while pending:
+        moving = max(pending, key=lambda m: max(shared.get((m, f), 0) for f in done))
+        fixed = best_fixed(moving)
+        if shared.get((moving, fixed), 0) == 0:
+            raise InputDataError(f"fragments {pending} share no landmark label with {done}; "
+                                 "label the same points on both sides of each fracture")
+        steps.append((moving, fixed))
+        done.append(moving)
+        pending.remove(moving)
+    return steps
+
+
+class IcpParams(Params):
+    zone_mm: float = param(3.0, "Fracture zone: faces within this distance of the counterpart after the "
+                           "coarse pose", unit="mm", gt=0, le=50)
+    facing_deg: float = param(60.0, "Fracture zone: faces whose normal is within this angle of facing "
+                              "the counterpart (excludes the cortex along the fracture line)",
+                              unit="deg", gt=0, le=180)
+    rounds: int = param(3, "ICP runs, the fracture zone re-extracted at the current pose before each",
+                        ge=1, le=20)
+    max_distance_mm: float = param(2.0, "Maximum correspondence distance", unit="mm", gt=0, le=50)
+    iterations: int = param(50, "Maximum ICP iterations", ge=1, le=10000)
+    tolerance: float = param(1e-7, "Stop when fitness and RMSE change less than this (relative)",
+                             gt=0, le=0.1)
+
+
+class PointToPlaneParams(IcpParams):
+    kernel: Literal["tukey", "huber", "none"] = param("tukey", "Robust kernel on point-to-plane residuals")
+    kernel_scale_mm: float = param(1.0, "Robust kernel scale k", unit="mm", gt=0, le=50)
+
+
+ICP_PORTS = {"inputs": {"fragments": Fragments, "transforms": Transforms},
+             "outputs": {"transforms": Transforms, "report": Table}}
+
+
+@node("reduce.icp.point_to_plane", version=1, interface="reduce.icp", params=PointToPlaneParams,
+      libraries=("open3d-cpu",), **ICP_PORTS)
+def icp_point_to_plane(*, fragments: Fragments, transforms: Transforms, params: PointToPlaneParams) -> dict:
+    """Refine poses by point-to-plane ICP (Open3D, robust kernel) on each fragment's fracture zone."""
+    return refine_in_order(fragments, transforms, params, method="point_to_plane",
+                           kernel=params.kernel, kernel_scale_mm=params.kernel_scale_mm)
+
+
+@node("reduce.icp.point_to_point", version=1, interface="reduce.icp", params=IcpParams,
+      libraries=("open3d-cpu",), **ICP_PORTS)
+def icp_point_to_point(*, fragments: Fragments, transforms: Transforms, params: IcpParams) -> dict:
+    """Refine poses by point-to-point ICP (Open3D) on each fragment's fracture zone."""
+    return refine_in_order(fragments, transforms, params, method="point_to_point", kernel="none")
+
+
+def refine_in_order(fragments: Fragments, transforms: Transforms, params: IcpParams, **options) -> dict:
+    """ICP of each fragment (after the first) onto the union of those placed before it."""
+    from bonegraph.geometry.icp import pose_change, refine_pose
+    from bonegraph.geometry.rigid_transform import apply_transform
+
+    missing = [n for n in transforms.names if n not in fragments.names]
+    if missing:
+        raise InputDataError(f"transforms name fragments {missing} that are not in the input; "
+                             f"have {list(fragments.names)}")
+    placed = {}
+    refined = {}
+    rows = []
+    for name in transforms.names:
+        mesh, coarse = fragments[name], transforms[name]
+        if not placed:
+            refined[name] = coarse
+        else:
+            offsets = np.cumsum([0] + [len(v) for v, _ in placed.values()])
+            union = (np.concatenate([v for v, _ in placed.values()]),
+                     np.concatenate([f + o for (_, f), o in zip(placed.values(), offsets, strict=False)]))
+            where = f"fragment {name!r} onto {'+'.join(placed)}"
+            result, source, target = refine_pose(
+                (mesh.vertices, mesh.faces), coarse, union, zone_mm=params.zone_mm,
+                facing_deg=params.facing_deg, rounds=params.rounds, where=where,
+                max_distance_mm=params.max_distance_mm, iterations=params.iterations,
+                tolerance=params.tolerance, **options,
+            )
+            refined[name] = result.matrix
+            change_rms, change_max, angle = pose_change(coarse, result.matrix, mesh.vertices)
+            rows.append({"fragment": name, "onto": "+".join(placed), "zone_faces": len(source.faces),
+                         "counterpart_zone_faces": len(target.faces), "fitness": result.fitness,
+                         "inlier_rmse_mm": result.inlier_rmse_mm, "correspondences": result.correspondences,
+                         "change_rms_mm": change_rms, "change_max_mm": change_max,
+                         "change_rotation_deg": angle})
+        placed[name] = (apply_transform(refined[name], mesh.vertices), mesh.faces)
+    return {"transforms": Transforms.from_dict(refined), "report": Table(tuple(rows), "ICP refinement")}
+
+
+@node("reduce.apply", version=1, inputs={"fragments": Fragments, "transforms": Transforms},
+      outputs={"fragments": Fragments})
+def apply(*, fragments: Fragments, transforms: Transforms, params) -> dict:
+    """Move every fragment by its transform (exact float64; fragments without one stay put)."""
+    from bonegraph.geometry.rigid_transform import apply_transform
+
+    def moved(name, mesh):
+        matrix = transforms[name]
+        faces = mesh.faces if np.linalg.det(matrix[:3, :3]) > 0 else mesh.faces[:, ::-1]
+        return mesh.replace(vertices=apply_transform(matrix, mesh.vertices), faces=faces)
+
+    return {"fragments": fragments.map(moved)}
+
+
+@node("io.export_transforms", version=1, inputs={"transforms": Transforms}, outputs={"files": Files})
+def export_transforms(*, transforms: Transforms, params) -> dict:
+    """Write transforms.json (4x4 per fragment, LPS mm) and transforms/<fragment>.tfm for 3D Slicer."""
+    import json
+
+    from bonegraph.geometry.rigid_transform import itk_transform_text
+
+    document = {
+        "coordinate_system": "LPS",
+        "units": "mm",
+        "convention": "p_reduced = M[:3, :3] @ p + M[:3, 3] (moves each fragment into place)",
+        "order": list(transforms.names),
+        "transforms": {name: matrix.tolist() for name, matrix in transforms.items()},
+    }
+    files = {"transforms.json": (json.dumps(document, indent=2) + "\n").encode()}
+    files.update({f"transforms/{name}.tfm": itk_transform_text(matrix).encode()
+                  for name, matrix in transforms.items()})
+    return {"files": Files(files)}

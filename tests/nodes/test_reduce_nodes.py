@@ -1,0 +1,163 @@
+"""Reduction nodes on the imaging phantom (ground-truth poses) and on Slicer landmark files."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from bonegraph_nodes import reduce
+
+from bonegraph.artifacts import Fragments, Mesh
+from bonegraph.artifacts.landmarks import Landmarks
+from bonegraph.artifacts.transform import Transforms
+from bonegraph.errors import InputDataError, ParamError
+from bonegraph.filehash import FileHashMemo, hash_input
+from bonegraph.geometry.rigid_transform import apply_transform, invert, parse_itk_transform_text
+from bonegraph.geometry.signed_distance import SurfaceQuery
+from bonegraph.params import validate_params
+
+LANDMARK_DATA = Path(__file__).parents[1] / "data" / "landmarks"
+
+
+def phantom_meshes(phantom) -> Fragments:
+    """Marching-cubes surface (patient mm, outward) of every fragment's exact occupancy."""
+    from skimage.measure import marching_cubes
+
+    from bonegraph.imaging.phantom import truth_occupancy
+
+    meshes = {}
+    for name in sorted(phantom.poses):
+        occupancy, box = truth_occupancy(phantom, name)
+        vertices, faces, _, _ = marching_cubes(occupancy, 0.5)
+        start = np.array([s.start for s in box])
+        points = phantom.origin_mm + ((vertices + start) * phantom.spacing_mm) @ phantom.direction.T
+        # marching cubes winds for an index frame; the (S, P, L) axes are left-handed
+        faces = faces[:, ::-1] if np.linalg.det(phantom.direction) > 0 else faces
+        meshes[name] = Mesh(points, faces)
+    return Fragments.from_dict(meshes)
+
+
+@pytest.fixture(scope="module")
+def phantom():
+    from bonegraph.imaging.phantom import render_phantom
+
+    rendered = render_phantom(seed=3, n_fragments=3, landmark_noise_mm=0.0)
+    return rendered, phantom_meshes(rendered)
+
+
+def reductions(phantom) -> dict[str, np.ndarray]:
+    return {name: invert(pose) for name, pose in phantom.poses.items()}
+
+
+def noisy(landmarks: dict, sigma_mm: float, seed: int) -> dict:
+    rng = np.random.default_rng(seed)
+    return {f: {label: np.asarray(p) + rng.normal(scale=sigma_mm, size=3) for label, p in group.items()}
+            for f, group in landmarks.items()}
+
+
+def fracture_tre_mm(phantom, fragments: Fragments, name: str, estimate: np.ndarray) -> float:
+    """RMS error (mm) of ``estimate`` on ``name``'s vertices that touch a neighbour when reduced."""
+    truth = reductions(phantom)
+    reduced = apply_transform(truth[name], fragments[name].vertices)
+    touching = np.zeros(len(reduced), dtype=bool)
+    for other in fragments.names:
+        if other != name:
+            other_reduced = apply_transform(truth[other], fragments[other].vertices)
+            query = SurfaceQuery(other_reduced, fragments[other].faces)
+            touching |= np.abs(query.signed_distance(reduced)) < 0.25
+    assert touching.sum() > 100
+    error = apply_transform(estimate, fragments[name].vertices[touching]) - reduced[touching]
+    return float(np.sqrt(np.mean(np.sum(error**2, axis=1))))
+
+
+def test_phantom_exact_landmarks_recover_every_pose_to_1e9_mm(phantom):
+    rendered, fragments = phantom
+    landmarks = Landmarks.from_dict(rendered.landmarks)
+    out = reduce.paired_points(fragments=fragments, landmarks=landmarks, params=reduce.PairedPointsParams())
+    transforms = out["transforms"]
+    assert transforms.names[0] == "fragment_1"  # the largest stays in place
+    assert sorted(transforms.names) == sorted(rendered.poses)
+    for name, truth in reductions(rendered).items():
+        mesh = fragments[name].vertices
+        assert np.abs(apply_transform(transforms[name], mesh) - apply_transform(truth, mesh)).max() < 1e-9
+    assert max(row["fre_mm"] for row in out["fre"].rows) < 1e-9
+
+
+@pytest.mark.parametrize("variant", ["point_to_plane", "point_to_point"])
+def test_phantom_noisy_landmarks_then_icp_below_0_3_mm_on_the_fracture(phantom, variant):
+    rendered, fragments = phantom
+    landmarks = Landmarks.from_dict(noisy(rendered.landmarks, 1.0, seed=5))
+    coarse = reduce.paired_points(fragments=fragments, landmarks=landmarks,
+                                  params=reduce.PairedPointsParams())
+    # the FRE table is the distance of every fitted landmark pair, in mm
+    for row in coarse["fre"].rows:
+        moved = apply_transform(coarse["transforms"][row["fragment"]],
+                                landmarks.fragment(row["fragment"])[1][
+                                    landmarks.fragment(row["fragment"])[0].index(row["label"])])
+        fixed_labels, fixed_points, _ = landmarks.fragment(row["onto"])
+        target = apply_transform(coarse["transforms"][row["onto"]],
+                                 fixed_points[fixed_labels.index(row["label"])])
+        assert row["fre_mm"] == pytest.approx(np.linalg.norm(moved - target), abs=1e-9)
+    node, params = {"point_to_plane": (reduce.icp_point_to_plane, reduce.PointToPlaneParams()),
+                    "point_to_point": (reduce.icp_point_to_point, reduce.IcpParams())}[variant]
+    refined = node(fragments=fragments, transforms=coarse["transforms"], params=params)
+    assert [row["fragment"] for row in refined["report"].rows] == list(coarse["transforms"].names[1:])
+    for name in coarse["transforms"].names[1:]:
+        before = fracture_tre_mm(rendered, fragments, name, coarse["transforms"][name])
+        after = fracture_tre_mm(rendered, fragments, name, refined["transforms"][name])
+        assert before > 0.3 and after < 0.3, (name, before, after)
+    for row in refined["report"].rows:
+        assert row["fitness"] > 0.5 and row["change_rms_mm"] > 0 and row["zone_faces"] > 100
+
+
+def test_explicit_order_reduces_onto_an_already_reduced_fragment(phantom):
+    rendered, fragments = phantom
+    landmarks = Landmarks.from_dict(rendered.landmarks)
+    params = validate_params(reduce.PairedPointsParams,
+                             {"reference": "fragment_1",
+                              "order": ["fragment_3", ["fragment_2", "fragment_3"]]}, "reduce")
+    transforms = reduce.paired_points(fragments=fragments, landmarks=landmarks, params=params)["transforms"]
+    assert transforms.names == ("fragment_1", "fragment_3", "fragment_2")
+    np.testing.assert_allclose(transforms["fragment_2"], reductions(rendered)["fragment_2"], atol=1e-9)
+
+
+def test_bad_orders_and_unpaired_fragments_are_named(phantom):
+    rendered, fragments = phantom
+    landmarks = Landmarks.from_dict(rendered.landmarks)
+
+    def run(**values):
+        params = validate_params(reduce.PairedPointsParams, values, "reduce")
+        return reduce.paired_points(fragments=fragments, landmarks=landmarks, params=params)
+
+    with pytest.raises(ParamError, match="'fragment_3' is not reduced yet"):
+        run(reference="fragment_1", order=[["fragment_2", "fragment_3"]])
+    with pytest.raises(InputDataError, match="fragment 'fragment_2' onto 'fragment_1': 0 paired points"):
+        run(reference="fragment_1", order=[["fragment_2", "fragment_1"]])
+    with pytest.raises(ParamError, match="no fragment 'tibia'"):
+        run(reference="tibia")
+
+
+def test_apply_is_exact_and_export_round_trips(phantom):
+    rendered, fragments = phantom
+    transforms = Transforms.from_dict(reductions(rendered))
+    moved = reduce.apply(fragments=fragments, transforms=transforms, params=None)["fragments"]
+    for name in fragments.names:
+        np.testing.assert_array_equal(moved[name].vertices,
+                                      apply_transform(transforms[name], fragments[name].vertices))
+        np.testing.assert_array_equal(moved[name].faces, fragments[name].faces)
+    files = reduce.export_transforms(transforms=transforms, params=None)["files"].files
+    document = json.loads(files["transforms.json"])
+    assert document["coordinate_system"] == "LPS" and document["order"] == list(transforms.names)
+    for name, matrix in transforms.items():
+        np.testing.assert_array_equal(np.array(document["transforms"][name]), matrix)
+        tfm = parse_itk_transform_text(files[f"transforms/{name}.tfm"].decode())
+        np.testing.assert_allclose(tfm, matrix, atol=1e-12)
+
+
+def test_load_landmarks_from_a_slicer_folder():
+    path = hash_input(str(LANDMARK_DATA / "slicer_ras"), FileHashMemo(None))
+    landmarks = reduce.load_landmarks(path=path, params=None)["landmarks"]
+    assert sorted(landmarks.names) == ["distal", "proximal"]
+    assert landmarks.pairs("distal", "proximal")[0] == ("L1", "L2", "L3", "L4")
