@@ -1,0 +1,199 @@
+"""report.html and io.export_print: content of the HTML, metrics.json keys, print check, run section."""
+
+from __future__ import annotations
+
+import base64
+import json
+import re
+
+import numpy as np
+import pytest
+import trimesh
+from bonegraph_nodes.evaluate import DeviationParams, GapOverlapParams, deviation, gap_overlap
+from bonegraph_nodes.io_print import ExportPrintParams, export_print, unique_safe_names
+from bonegraph_nodes.report import ReportParams, report_html
+
+from bonegraph.artifacts import Fragments, Mesh
+from bonegraph.artifacts.stl import write_binary_stl
+from bonegraph.errors import InputDataError
+from bonegraph.report.html import RUN_MARKER, add_run_section, build_report
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def box(lo, hi, edge_mm=1.25) -> Mesh:
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    mesh = trimesh.creation.box(extents=hi - lo)
+    mesh.apply_translation((lo + hi) / 2)
+    v, f = trimesh.remesh.subdivide_to_size(mesh.vertices, mesh.faces, edge_mm)
+    mesh = trimesh.Trimesh(v, f, process=True)
+    return Mesh(mesh.vertices, mesh.faces)
+
+
+def blocks(gap: float) -> Fragments:
+    """Two 20 x 20 x 10 mm blocks stacked with ``gap`` mm between them (negative = overlap)."""
+    return Fragments.from_dict(
+        {"lower": box([0, 0, 0], [20, 20, 10]), "upper": box([0, 0, 10 + gap], [20, 20, 20])}
+    )
+
+
+@pytest.fixture(scope="module")
+def evaluated():
+    before, after = blocks(-0.4), blocks(0.2)
+    gap_before = gap_overlap(fragments=before, params=GapOverlapParams())
+    gap_after = gap_overlap(fragments=after, params=GapOverlapParams(zone_mm=0.5))
+    dev = deviation(fragments=gap_after["fragments"], reference=before, params=DeviationParams())
+    return before, gap_before, gap_after, dev
+
+
+def test_gap_node_reports_the_known_gap_and_overlap(evaluated):
+    _, gap_before, gap_after, _ = evaluated
+    (row,) = gap_after["table"].rows
+    assert row["pair"] == "lower|upper"
+    assert row["gap_mean_mm"] == pytest.approx(0.2, abs=1e-4)
+    assert row["gap_max_mm"] == pytest.approx(0.2, abs=1e-4)
+    assert row["overlap_volume_mm3"] == pytest.approx(0.0, abs=1e-6)
+    before = gap_before["metrics"].data["pairs"]["lower|upper"]
+    assert before["overlap_volume_mm3"] == pytest.approx(400 * 0.4, rel=1e-5)
+    assert before["max_overlap_depth_mm"] == pytest.approx(0.4, abs=1e-4)
+    lower = gap_after["fragments"]["lower"].vertex_scalars
+    on_top = np.isclose(gap_after["fragments"]["lower"].vertices[:, 2], 10.0)
+    np.testing.assert_allclose(lower["gap_mm"][on_top], 0.2, atol=1e-4)
+    assert np.all(lower["gap_partner"][on_top] == 1) and np.isnan(lower["gap_mm"][~on_top]).all()
+
+
+def test_deviation_node_measures_the_moved_block(evaluated):
+    _, _, _, dev = evaluated
+    rows = {r["fragment"]: r for r in dev["table"].rows}
+    assert rows["lower"]["max_mm"] == pytest.approx(0.0, abs=1e-4)
+    # the upper block's bottom face moved up by 0.6 mm (its zone); the rest stayed on the input
+    assert rows["upper"]["max_mm"] == pytest.approx(0.6, abs=1e-4)
+    assert rows["upper"]["outside_zone_max_mm"] == pytest.approx(0.0, abs=1e-4)
+    assert "deviation_mm" in dev["fragments"]["upper"].vertex_scalars
+
+
+def test_report_is_self_contained_with_tables_and_pictures(evaluated):
+    before, gap_before, gap_after, dev = evaluated
+    files = report_html(
+        fragments=dev["fragments"],
+        reference=before,
+        gap=gap_after["metrics"],
+        gap_before=gap_before["metrics"],
+        deviation=dev["metrics"],
+        pins=None,
+        params=ReportParams(),
+    )["files"].files
+    text = files["report.html"].decode()
+    assert text.startswith("<!DOCTYPE html>") and RUN_MARKER in text
+    images = re.findall(r'<img alt="[^"]*" src="data:image/png;base64,([A-Za-z0-9+/=]+)">', text)
+    assert len(images) >= 4  # two assembled views, a fracture zone, histograms
+    assert all(base64.b64decode(i).startswith(PNG_SIGNATURE) for i in images)
+    assert not re.search(r"(src|href)=\"(https?:|//|file:)", text)  # nothing fetched from outside
+    assert "<script" not in text
+    assert "lower|upper" in text and "160.000" in text  # pair row with the overlap volume before
+    assert '<section id="warnings"><h2>Warnings</h2>\n<p class="ok">None.</p>' in text
+
+
+def test_run_section_is_added_and_replaced():
+    metrics = {"fragments": {}, "pairs": {}, "deviation": {}, "pins": {}}
+    text = build_report(metrics, [], [])
+    manifest = {
+        "graph": {
+            "name": "demo",
+            "resolved": {
+                "nodes": {
+                    "load": {"type": "io.load_fragments", "inputs": {"path": "$inputs.fragments"}},
+                    "gap": {"type": "evaluate.gap_overlap", "inputs": {"fragments": "load.fragments"}},
+                }
+            },
+        },
+        "status": "ok",
+        "seconds": 1.5,
+        "executor": "serial",
+        "nodes": [
+            {"id": "load", "type": "io.load_fragments", "status": "hit", "seconds": 0.01},
+            {"id": "gap", "type": "evaluate.gap_overlap", "status": "miss", "seconds": 1.25},
+        ],
+    }
+    once = add_run_section(text, manifest)
+    assert "1 cache hits" in once and "<td>load</td>" in once and "1.250" in once
+    manifest["nodes"][1]["status"] = "hit"
+    twice = add_run_section(once, manifest)
+    assert twice.count('<section id="run">') == 1 and "2 cache hits" in twice
+
+
+def test_export_print_files_and_metrics_keys(evaluated):
+    before, gap_before, gap_after, dev = evaluated
+    pins = Fragments.from_dict({"pin_lower-upper_1": box([9, 9, 5], [11, 11, 15], 0.5)})
+    files = export_print(
+        fragments=dev["fragments"],
+        pins=pins,
+        gap=gap_after["metrics"],
+        gap_before=gap_before["metrics"],
+        deviation=dev["metrics"],
+        pin_table=None,
+        reference=before,
+        params=ExportPrintParams(),
+    )["files"].files
+    assert set(files) == {
+        "fragments/lower.stl",
+        "fragments/upper.stl",
+        "fragments/pin_lower-upper_1.stl",
+        "assembly.3mf",
+        "metrics.json",
+    }
+    lower = dev["fragments"]["lower"]
+    assert files["fragments/lower.stl"] == write_binary_stl(lower.vertices, lower.faces)
+    metrics = json.loads(files["metrics.json"])
+    assert metrics["fragments"]["lower"]["faces"] == lower.n_faces
+    assert metrics["fragments"]["lower"]["watertight"] is True
+    assert metrics["fragments"]["upper"]["volume_mm3"] == pytest.approx(20 * 20 * 9.8)
+    pair = metrics["pairs"]["lower|upper"]
+    assert pair["overlap_volume_before_mm3"] == pytest.approx(160.0, rel=1e-5)
+    assert pair["overlap_volume_after_mm3"] == pytest.approx(0.0, abs=1e-6)
+    assert pair["max_overlap_depth_mm"] == pytest.approx(0.0, abs=1e-4)
+    assert pair["gap_mean_mm"] == pytest.approx(0.2, abs=1e-4) and pair["gap_max_mm"] == pytest.approx(
+        0.2, abs=1e-4
+    )
+    assert metrics["deviation"]["upper"]["max_mm"] == pytest.approx(0.6, abs=1e-4)
+    assert set(metrics["deviation"]["upper"]) >= {"max_mm", "rms_mm"}
+    assert metrics["print"]["lower"]["wall_mm"] == pytest.approx(10.0, abs=0.01)
+    assert metrics["print_problems"] == []
+
+
+def test_export_print_fails_loudly_on_an_open_or_thin_part():
+    open_box = box([0, 0, 0], [5, 5, 5])
+    open_box = Mesh(open_box.vertices, open_box.faces[:-3])
+    thin = box([0, 0, 0], [10, 10, 0.3], 0.5)
+    fragments = Fragments.from_dict({"open": open_box, "thin": thin})
+    with pytest.raises(InputDataError, match=r"open: not watertight .*thin: walls down to 0\.30 mm"):
+        export_print(
+            fragments=fragments,
+            pins=None,
+            gap=None,
+            gap_before=None,
+            deviation=None,
+            pin_table=None,
+            reference=None,
+            params=ExportPrintParams(min_wall_mm=0.8),
+        )
+    files = export_print(
+        fragments=fragments,
+        pins=None,
+        gap=None,
+        gap_before=None,
+        deviation=None,
+        pin_table=None,
+        reference=None,
+        params=ExportPrintParams(min_wall_mm=0.8, on_problem="warn"),
+    )["files"].files
+    assert len(json.loads(files["metrics.json"])["print_problems"]) == 2
+
+
+def test_part_names_are_sanitised_and_unique():
+    assert unique_safe_names(["left femur", "left/femur", "../x", "ok-1.a"]) == {
+        "left femur": "left_femur",
+        "left/femur": "left_femur_2",
+        "../x": "x",
+        "ok-1.a": "ok-1.a",
+    }
