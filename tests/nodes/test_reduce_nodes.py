@@ -161,3 +161,52 @@ def test_load_landmarks_from_a_slicer_folder():
     landmarks = reduce.load_landmarks(path=path, params=None)["landmarks"]
     assert sorted(landmarks.names) == ["distal", "proximal"]
     assert landmarks.pairs("distal", "proximal")[0] == ("L1", "L2", "L3", "L4")
+
+
+def write_slicer_landmarks(folder: Path, name: str, points: dict, suffix: str) -> None:
+    """Landmarks as 3D Slicer saves them: .mrk.json in LPS, or .fcsv in RAS."""
+    if suffix == ".mrk.json":
+        schema = ("https://raw.githubusercontent.com/slicer/slicer/master/Modules/Loadable/Markups/"
+                  "Resources/Schema/markups-schema-v1.0.3.json#")
+        points = [{"label": k, "position": [float(v) for v in p], "positionStatus": "defined"}
+                  for k, p in points.items()]
+        markup = {"type": "Fiducial", "coordinateSystem": "LPS", "coordinateUnits": "mm",
+                  "controlPoints": points}
+        (folder / f"{name}.mrk.json").write_text(json.dumps({"@schema": schema, "markups": [markup]}))
+    else:
+        lines = ["# Markups fiducial file version = 4.11", "# CoordinateSystem = RAS",
+                 "# columns = id,x,y,z,ow,ox,oy,oz,vis,sel,lock,label,desc,associatedNodeID"]
+        lines += [f"{i + 1},{-p[0]:.6f},{-p[1]:.6f},{p[2]:.6f},0,0,0,1,1,1,0,{k},,"
+                  for i, (k, p) in enumerate(points.items())]
+        (folder / f"{name}.fcsv").write_text("\n".join(lines) + "\n")
+
+
+@pytest.mark.shared_data
+def test_reduce_graph_on_a_broken_femur(shared_data, tmp_path):
+    from scipy.spatial import cKDTree
+
+    import bonegraph.scheduler
+    from bonegraph.artifacts.stl import write_binary_stl
+    from bonegraph.geometry.mesh_io import read_stl
+    from fracture_cases import break_bone
+
+    case = break_bone(*read_stl(shared_data / "staple_lhdl_ct_bones" / "femur_r.stl"))
+    meshes, marks = tmp_path / "fragments", tmp_path / "landmarks"
+    meshes.mkdir()
+    marks.mkdir()
+    (meshes / "distal.stl").write_bytes(write_binary_stl(*case.fixed))
+    (meshes / "proximal.stl").write_bytes(write_binary_stl(*case.moving))
+    write_slicer_landmarks(marks, "distal", case.fixed_landmarks, ".mrk.json")
+    write_slicer_landmarks(marks, "proximal", case.moving_landmarks, ".fcsv")
+    out = tmp_path / "out"
+    graph = Path(__file__).parents[2] / "graphs" / "reduce.json"
+    bonegraph.scheduler.run(graph, inputs={"fragments": str(meshes), "landmarks": str(marks)}, out=out,
+                            executor="serial", cache_dir=tmp_path / "cache")
+    document = json.loads((out / "transforms.json").read_text())
+    assert document["order"] == ["distal", "proximal"]  # the larger part is the reference
+    np.testing.assert_array_equal(document["transforms"]["distal"], np.eye(4))
+    assert sorted(p.name for p in (out / "transforms").iterdir()) == ["distal.tfm", "proximal.tfm"]
+    reduced, _ = read_stl(out / "fragments" / "proximal.stl")
+    displaced, _ = read_stl(meshes / "proximal.stl")
+    truth = apply_transform(invert(case.pose), displaced)
+    assert cKDTree(truth).query(reduced)[0].max() < 0.3
