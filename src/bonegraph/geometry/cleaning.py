@@ -83,8 +83,9 @@ def clean_mesh(
     """Clean (V, F): repaired, outward shells, without specks and internal shells.
 
     ``vertices`` (n, 3) float64 mm, ``faces`` (m, 3) int. Components with fewer than
-    ``min_faces`` faces or less than ``min_volume_mm3`` enclosed volume are dropped; the
-    largest component is always kept. Returns ``(vertices, faces int32, report)``.
+    ``min_faces`` faces or less than ``min_volume_mm3`` enclosed volume are dropped (a mesh
+    made only of such specks comes back with 0 faces). Returns ``(vertices, faces int32,
+    report)``.
     """
     vertices, faces = checked_mesh(vertices, faces, name)
     report: dict = {"faces_in": len(faces), "vertices_in": len(vertices)}
@@ -96,7 +97,6 @@ def clean_mesh(
     size = np.bincount(labels, minlength=count)
     volume = np.abs(np.bincount(labels, weights=signed_volumes(vertices, faces), minlength=count))
     small = (size < min_faces) | (volume < min_volume_mm3)
-    small[0] = False
     internal = np.zeros(count, dtype=bool)
     if remove_internal_shells and count > 1:
         internal = enclosed_components(vertices, faces, labels) & ~small

@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from bonegraph.geometry.topology import edge_topology
+from bonegraph.geometry.topology import edge_topology, face_areas, signed_volume
 
 
 def umbrella_operator(faces: np.ndarray, n_vertices: int, mask: np.ndarray | None = None) -> sp.csr_matrix:
@@ -63,6 +63,18 @@ def _pinned(result: np.ndarray, original: np.ndarray, mask: np.ndarray | None) -
     if mask is not None:
         result[~mask] = original[~mask]
     return result
+
+
+def limit_displacement(before: np.ndarray, after: np.ndarray, max_mm: float) -> np.ndarray:
+    """``after`` (n, 3) with each vertex's move from ``before`` shortened to at most ``max_mm``.
+
+    Every output vertex then lies within ``max_mm`` of its input position (on the input
+    surface) and vice versa, which bounds the vertex Hausdorff distance by ``max_mm``.
+    """
+    move = np.asarray(after) - np.asarray(before)
+    length = np.linalg.norm(move, axis=1, keepdims=True)
+    scale = np.minimum(1.0, max_mm / np.maximum(length, 1e-300))
+    return before + move * scale
 
 
 def laplacian_smooth(
@@ -123,6 +135,39 @@ def hc_smooth(
         b = p - (alpha * original + (1.0 - alpha) * q)
         q = p - (beta * b + (1.0 - beta) * (operator @ b))
     return _pinned(q, original, mask)
+
+
+def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(n, 3) unit area-weighted vertex normals (zero for unreferenced vertices)."""
+    faces = np.asarray(faces, dtype=np.int64)
+    tri = vertices[faces]
+    face_normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    corners = faces.reshape(-1)
+    normals = np.stack(
+        [np.bincount(corners, np.repeat(face_normal[:, k], 3), minlength=len(vertices)) for k in range(3)],
+        axis=1,
+    )
+    length = np.linalg.norm(normals, axis=1, keepdims=True)
+    return np.divide(normals, length, out=np.zeros_like(normals), where=length > 0)
+
+
+def restore_volume(
+    vertices: np.ndarray, faces: np.ndarray, target_mm3: float, mask: np.ndarray | None = None, steps: int = 3
+) -> np.ndarray:
+    """(n, 3) vertices moved along their normals by one common offset so that the closed mesh
+    encloses ``target_mm3`` again; only ``mask`` vertices move (Newton steps, dV/d(offset) ~ area).
+    """
+    x = np.array(vertices, dtype=np.float64)
+    movable = np.ones(len(x), dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+    for _ in range(steps):
+        normals = vertex_normals(x, faces)
+        normals[~movable] = 0.0
+        moving_faces = movable[np.asarray(faces)].any(axis=1)
+        area = face_areas(x, np.asarray(faces)[moving_faces]).sum()
+        if area <= 0:
+            break
+        x += normals * ((target_mm3 - signed_volume(x, faces)) / area)
+    return x
 
 
 SMOOTHERS = {"laplacian": laplacian_smooth, "taubin": taubin_smooth, "hc": hc_smooth}

@@ -1,0 +1,336 @@
+"""Mesh toolkit: inspect print-readiness, clean, close holes, smooth (3 variants), decimate, remesh.
+
+Every node works per fragment and reports what it found or changed in a ``Table``
+(one row per fragment). Topology-changing steps (clean, fill_holes, decimate, remesh)
+drop per-vertex scalars and colours; smoothing keeps them.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from bonegraph.artifacts import Fragments, Mesh, Record, Table
+from bonegraph.errors import InputDataError, ParamError
+from bonegraph.params import Params, param
+from bonegraph.registry import node
+
+
+class InspectParams(Params):
+    self_intersections: bool = param(True, "Count self-intersecting faces (PyMeshLab grid test)")
+
+
+@node(
+    "mesh.inspect",
+    version=1,
+    inputs={"fragments": Fragments},
+    outputs={"report": Table},
+    params=InspectParams,
+    libraries=("pymeshlab",),
+)
+def inspect(*, fragments: Fragments, params: InspectParams) -> dict:
+    """Print-readiness per fragment: counts, holes, non-manifold parts, orientation, volume, area, bbox."""
+    from bonegraph.geometry.self_intersections import self_intersecting_faces
+    from bonegraph.geometry.topology import mesh_report
+
+    rows = []
+    for name, mesh in fragments.items():
+        row = {"fragment": name, **mesh_report(mesh.vertices, mesh.faces)}
+        if params.self_intersections and mesh.n_faces:
+            row["self_intersecting_faces"] = len(self_intersecting_faces(mesh.vertices, mesh.faces, name))
+        row["print_ready"] = bool(
+            row["watertight"]
+            and row["consistently_oriented"]
+            and row["nonmanifold_vertices"] == 0
+            and row["volume_mm3"] > 0
+        )
+        rows.append(row)
+    return {"report": Table(tuple(rows), "mesh inspection")}
+
+
+class CleanParams(Params):
+    merge_tolerance_mm: float = param(
+        0.0, "Merge vertices closer than this (0: exact duplicates only)", unit="mm", ge=0
+    )
+    min_faces: int = param(20, "Drop components with fewer faces", ge=0)
+    min_volume_mm3: float = param(1.0, "Drop components enclosing less volume", unit="mm3", ge=0)
+    remove_internal_shells: bool = param(True, "Drop components enclosed by another (cancellous remnants)")
+
+
+@node(
+    "mesh.clean",
+    version=1,
+    inputs={"fragments": Fragments},
+    outputs={"fragments": Fragments, "report": Table},
+    params=CleanParams,
+    libraries=("pymeshlab", "open3d-cpu"),
+)
+def clean(*, fragments: Fragments, params: CleanParams) -> dict:
+    """Repair duplicates and non-manifold parts, orient outward, drop specks and internal shells.
+
+    A fragment made only of specks is dropped from the output (``dropped`` in the report).
+    """
+    from bonegraph.geometry.cleaning import clean_mesh
+
+    rows, out = [], {}
+    for name, mesh in fragments.items():
+        vertices, faces, report = clean_mesh(
+            mesh.vertices,
+            mesh.faces,
+            merge_tolerance_mm=params.merge_tolerance_mm,
+            min_faces=params.min_faces,
+            min_volume_mm3=params.min_volume_mm3,
+            remove_internal_shells=params.remove_internal_shells,
+            name=name,
+        )
+        if len(faces):
+            out[name] = Mesh(vertices, faces)
+        rows.append({"fragment": name, **report, "dropped": not len(faces)})
+    if not out:
+        raise InputDataError(
+            f"mesh.clean: every fragment is below min_faces={params.min_faces} / "
+            f"min_volume_mm3={params.min_volume_mm3}; lower them"
+        )
+    return {"fragments": Fragments.from_dict(out), "report": Table(tuple(rows), "mesh cleaning")}
+
+
+class FillHolesParams(Params):
+    max_hole_edges: int = param(1000, "Close holes whose rim has at most this many edges", ge=3)
+    refine: bool = param(True, "Split the patch to the mesh's median edge length")
+    fair_iterations: int = param(20, "Umbrella smoothing steps of the new patch vertices only", ge=0, le=1000)
+
+
+@node(
+    "mesh.fill_holes",
+    version=1,
+    inputs={"fragments": Fragments},
+    outputs={"fragments": Fragments, "report": Table},
+    params=FillHolesParams,
+    libraries=("pymeshlab",),
+)
+def fill_holes(*, fragments: Fragments, params: FillHolesParams) -> dict:
+    """Close boundary loops up to a size with a refined, faired patch; report holes left open."""
+    from bonegraph.geometry.hole_filling import fill_holes as close_holes
+    from bonegraph.geometry.topology import is_watertight
+
+    rows, out = [], {}
+    for name, mesh in fragments.items():
+        vertices, faces, report = close_holes(
+            mesh.vertices,
+            mesh.faces,
+            max_hole_edges=params.max_hole_edges,
+            refine=params.refine,
+            fair_iterations=params.fair_iterations,
+            name=name,
+        )
+        out[name] = mesh if report["holes_before"] == 0 else Mesh(vertices, faces)
+        watertight = is_watertight(faces)
+        warning = "" if watertight else f"not watertight: {report['holes_after']} holes left open"
+        rows.append({"fragment": name, **report, "watertight": watertight, "warning": warning})
+    return {"fragments": Fragments.from_dict(out), "report": Table(tuple(rows), "hole filling")}
+
+
+class SmoothParams(Params):
+    """What every ``mesh.smooth`` variant shares."""
+
+    iterations: int = param(10, "Smoothing steps", ge=1, le=10000)
+    mask_scalar: str = param("", "Smooth only vertices whose per-vertex scalar of this name is > 0")
+    max_displacement_mm: float = param(
+        0.0, "If > 0: no vertex moves farther than this (bounds the Hausdorff distance)", unit="mm", ge=0
+    )
+    preserve_volume: bool = param(
+        False, "Closed meshes: offset the smoothed vertices along their normals to restore the volume"
+    )
+
+
+class LaplacianParams(SmoothParams):
+    lam: float = param(1.0, "Step weight towards the neighbour mean", gt=0, le=1)
+
+
+class TaubinParams(SmoothParams):
+    lam: float = param(0.5, "Shrinking step weight", gt=0, le=1)
+    mu: float = param(-0.53, "Inflating step weight (more negative than -lam)", ge=-1, lt=0)
+
+
+class HCParams(SmoothParams):
+    alpha: float = param(0.0, "Pull towards the original positions", ge=0, le=1)
+    beta: float = param(0.5, "Own correction weight against the neighbours' mean correction", ge=0, le=1)
+    preserve_volume: bool = param(
+        True, "Closed meshes: offset the smoothed vertices along their normals to restore the volume"
+    )
+
+
+SMOOTH_PORTS = {
+    "inputs": {"fragments": Fragments, "mask": Record | None},
+    "outputs": {"fragments": Fragments, "deviation": Table},
+}
+
+
+def vertex_mask(name: str, mesh: Mesh, mask: Record | None, scalar: str) -> np.ndarray | None:
+    """(n,) bool movable vertices of one fragment, or None for the whole fragment.
+
+    ``mask`` Record: ``{fragment: [vertex ids that may move]}``; a fragment it omits does
+    not move. ``scalar``: vertices whose scalar is > 0 may move (combined by AND).
+    """
+    movable = None
+    if mask is not None:
+        ids = np.asarray(mask.data.get(name, []), dtype=np.int64)
+        if len(ids) and (ids.min() < 0 or ids.max() >= mesh.n_vertices):
+            raise InputDataError(f"smoothing mask for {name!r}: vertex ids outside 0..{mesh.n_vertices - 1}")
+        movable = np.zeros(mesh.n_vertices, dtype=bool)
+        movable[ids] = True
+    if scalar:
+        if scalar not in mesh.vertex_scalars:
+            raise ParamError(
+                f"mask_scalar: fragment {name!r} has no vertex scalar {scalar!r}; "
+                f"have {sorted(mesh.vertex_scalars)}"
+            )
+        by_scalar = mesh.vertex_scalars[scalar] > 0
+        movable = by_scalar if movable is None else movable & by_scalar
+    return movable
+
+
+def smooth_fragments(fragments: Fragments, mask: Record | None, params, variant: str, **options) -> dict:
+    """Shared body of the ``mesh.smooth`` variants: smooth, then measure what moved."""
+    from bonegraph.geometry.deviation import deviation
+    from bonegraph.geometry.smoothing import (
+        SMOOTHERS,
+        displacement_summary,
+        limit_displacement,
+        restore_volume,
+    )
+    from bonegraph.geometry.topology import is_watertight, signed_volume
+    from bonegraph.geometry.validation import checked_mesh
+
+    rows, out = [], {}
+    for name, mesh in fragments.items():
+        checked_mesh(mesh.vertices, mesh.faces, name)
+        movable = vertex_mask(name, mesh, mask, params.mask_scalar)
+        vertices = SMOOTHERS[variant](mesh.vertices, mesh.faces, params.iterations, mask=movable, **options)
+        if params.max_displacement_mm > 0:
+            vertices = limit_displacement(mesh.vertices, vertices, params.max_displacement_mm)
+        before = signed_volume(mesh.vertices, mesh.faces)
+        closed = is_watertight(mesh.faces)
+        if params.preserve_volume and closed:
+            vertices = restore_volume(vertices, mesh.faces, before, movable)
+        out[name] = mesh.replace(vertices=vertices)
+        after = signed_volume(vertices, mesh.faces)
+        surface = deviation(vertices, mesh.faces, mesh.vertices, mesh.faces)
+        rows.append(
+            {
+                "fragment": name,
+                "variant": variant,
+                "smoothed_vertices": mesh.n_vertices if movable is None else int(movable.sum()),
+                **displacement_summary(mesh.vertices, vertices),
+                "deviation_max_mm": surface.overall["max_mm"],
+                "deviation_rms_mm": surface.overall["rms_mm"],
+                "hausdorff_mm": surface.hausdorff_mm,
+                "volume_change_pct": 100.0 * (after - before) / before if before else 0.0,
+                "volume_restored": bool(params.preserve_volume and closed),
+            }
+        )
+    return {"fragments": Fragments.from_dict(out), "deviation": Table(tuple(rows), f"{variant} smoothing")}
+
+
+@node("mesh.smooth.laplacian", version=1, interface="mesh.smooth", params=LaplacianParams, **SMOOTH_PORTS)
+def smooth_laplacian(*, fragments: Fragments, mask: Record | None, params: LaplacianParams) -> dict:
+    """Umbrella-Laplacian smoothing (shrinks), optionally only inside a vertex mask; reports deviation."""
+    return smooth_fragments(fragments, mask, params, "laplacian", lam=params.lam)
+
+
+@node("mesh.smooth.taubin", version=1, interface="mesh.smooth", params=TaubinParams, **SMOOTH_PORTS)
+def smooth_taubin(*, fragments: Fragments, mask: Record | None, params: TaubinParams) -> dict:
+    """Taubin lambda/mu smoothing (no shrinking), optionally only inside a vertex mask; reports deviation."""
+    return smooth_fragments(fragments, mask, params, "taubin", lam=params.lam, mu=params.mu)
+
+
+@node("mesh.smooth.hc", version=1, interface="mesh.smooth", params=HCParams, **SMOOTH_PORTS)
+def smooth_hc(*, fragments: Fragments, mask: Record | None, params: HCParams) -> dict:
+    """HC-Laplacian smoothing (volume-preserving), optionally only inside a vertex mask; reports deviation."""
+    return smooth_fragments(fragments, mask, params, "hc", alpha=params.alpha, beta=params.beta)
+
+
+class DecimateParams(Params):
+    target_faces: int = param(100000, "Face budget per fragment (fragments already below are kept)", ge=4)
+    target_fraction: float = param(
+        0.0, "If > 0: budget as a fraction of each fragment's faces instead", ge=0, le=1
+    )
+    preserve_topology: bool = param(True, "Forbid collapses that change genus or open the surface")
+    quality_threshold: float = param(0.3, "Penalise collapses producing slivers (0..1)", ge=0, le=1)
+
+
+@node(
+    "mesh.decimate",
+    version=1,
+    inputs={"fragments": Fragments},
+    outputs={"fragments": Fragments, "report": Table},
+    params=DecimateParams,
+    libraries=("pymeshlab",),
+)
+def decimate(*, fragments: Fragments, params: DecimateParams) -> dict:
+    """Quadric edge-collapse decimation to a face budget, topology-preserving; reports faces and Hausdorff."""
+    from bonegraph.geometry.decimation import decimate as collapse
+    from bonegraph.geometry.deviation import deviation
+
+    rows, out = [], {}
+    for name, mesh in fragments.items():
+        budget = (
+            max(4, round(params.target_fraction * mesh.n_faces))
+            if params.target_fraction
+            else params.target_faces
+        )
+        vertices, faces = collapse(
+            mesh.vertices,
+            mesh.faces,
+            budget,
+            preserve_topology=params.preserve_topology,
+            quality_threshold=params.quality_threshold,
+            name=name,
+        )
+        unchanged = len(faces) == mesh.n_faces
+        out[name] = mesh if unchanged else Mesh(vertices, faces)
+        hausdorff = 0.0 if unchanged else deviation(vertices, faces, mesh.vertices, mesh.faces).hausdorff_mm
+        rows.append(
+            {"fragment": name, "faces_in": mesh.n_faces, "faces_out": len(faces), "hausdorff_mm": hausdorff}
+        )
+    return {"fragments": Fragments.from_dict(out), "report": Table(tuple(rows), "decimation")}
+
+
+class RemeshParams(Params):
+    edge_length_mm: float = param(1.0, "Target edge length", unit="mm", gt=0)
+    iterations: int = param(10, "Remeshing passes", ge=1, le=100)
+    feature_angle_deg: float = param(30.0, "Keep edges sharper than this", unit="deg", ge=0, le=180)
+    max_surface_distance_mm: float = param(
+        0.1, "Largest allowed distance from the input surface", unit="mm", gt=0
+    )
+
+
+@node(
+    "mesh.remesh",
+    version=1,
+    inputs={"fragments": Fragments},
+    outputs={"fragments": Fragments, "report": Table},
+    params=RemeshParams,
+    libraries=("pymeshlab",),
+)
+def remesh(*, fragments: Fragments, params: RemeshParams) -> dict:
+    """Isotropic explicit remeshing to a target edge length (PyMeshLab); reports faces and Hausdorff."""
+    from bonegraph.geometry.deviation import deviation
+    from bonegraph.geometry.remeshing import isotropic_remesh
+
+    rows, out = [], {}
+    for name, mesh in fragments.items():
+        vertices, faces = isotropic_remesh(
+            mesh.vertices,
+            mesh.faces,
+            params.edge_length_mm,
+            iterations=params.iterations,
+            feature_angle_deg=params.feature_angle_deg,
+            max_surface_distance_mm=params.max_surface_distance_mm,
+            name=name,
+        )
+        out[name] = Mesh(vertices, faces)
+        hausdorff = deviation(vertices, faces, mesh.vertices, mesh.faces).hausdorff_mm
+        rows.append(
+            {"fragment": name, "faces_in": mesh.n_faces, "faces_out": len(faces), "hausdorff_mm": hausdorff}
+        )
+    return {"fragments": Fragments.from_dict(out), "report": Table(tuple(rows), "remeshing")}
