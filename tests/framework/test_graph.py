@@ -106,7 +106,8 @@ def test_overrides_are_validated(tmp_path):
 
 def test_shipped_graphs_match_the_schema_and_validate():
     schema = json.loads((PROJECT / "src/bonegraph/schema/graph.schema.json").read_text())
-    graphs = sorted((PROJECT / "graphs").rglob("*.json"))
+    graphs = sorted(p for p in (PROJECT / "graphs").rglob("*.json") if not any(s.startswith(".") for s in p.parts))
+    assert graphs
     for path in graphs:
         jsonschema.validate(json.loads(path.read_text()), schema)
         load_graph(path)
