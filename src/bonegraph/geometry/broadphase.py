@@ -8,7 +8,7 @@
    overlap its own. A pair is emitted only in the cell holding the low corner of the two boxes'
    overlap, so each pair appears exactly once without a dedup pass.
 
-All loops are numba kernels (``cache=True``; the pair pass runs in parallel over B's faces).
+All loops are serial numba kernels (``cache=True, nogil=True``: fragment pairs run in threads).
 """
 
 from __future__ import annotations
@@ -36,37 +36,47 @@ class Broadphase:
     grid: tuple[int, int, int]
 
 
-@nb.njit(cache=True, parallel=True)
-def face_boxes(vertices, faces, margin):
-    """(m, 6) float64 per-face boxes [min xyz, max xyz] grown by ``margin`` mm."""
+@nb.njit(cache=True, nogil=True)
+def vertex_bounds(vertices):
+    """(lo (3,), hi (3,)) float64 bounding box of ``vertices`` (n, 3)."""
+    lo = vertices[0].copy()
+    hi = vertices[0].copy()
+    for v in range(1, len(vertices)):
+        for d in range(3):
+            x = vertices[v, d]
+            if x < lo[d]:
+                lo[d] = x
+            elif x > hi[d]:
+                hi[d] = x
+    return lo, hi
+
+
+@nb.njit(cache=True, nogil=True)
+def boxes_touching(vertices, faces, lo, hi, margin):
+    """Faces whose boxes (grown by ``margin`` mm) touch the box [lo, hi], in one pass.
+
+    Returns ``ids`` (k,) int32 and their boxes (k, 6) float64 [min xyz, max xyz].
+    """
+    ids = np.empty(len(faces), dtype=np.int32)
     boxes = np.empty((len(faces), 6))
-    for f in nb.prange(len(faces)):
+    n = 0
+    for f in range(len(faces)):
+        inside = True
         for d in range(3):
             a = vertices[faces[f, 0], d]
             b = vertices[faces[f, 1], d]
             c = vertices[faces[f, 2], d]
-            boxes[f, d] = min(a, b, c) - margin
-            boxes[f, d + 3] = max(a, b, c) + margin
-    return boxes
-
-
-@nb.njit(cache=True)
-def _faces_touching(boxes, lo, hi):
-    """Indices (int32) of the boxes that overlap the box [lo, hi]."""
-    keep = np.empty(len(boxes), dtype=np.int32)
-    n = 0
-    for f in range(len(boxes)):
-        if (
-            boxes[f, 0] <= hi[0]
-            and boxes[f, 3] >= lo[0]
-            and boxes[f, 1] <= hi[1]
-            and boxes[f, 4] >= lo[1]
-            and boxes[f, 2] <= hi[2]
-            and boxes[f, 5] >= lo[2]
-        ):
-            keep[n] = f
+            low = min(a, b, c) - margin
+            high = max(a, b, c) + margin
+            if low > hi[d] or high < lo[d]:
+                inside = False
+                break
+            boxes[n, d] = low
+            boxes[n, d + 3] = high
+        if inside:
+            ids[n] = f
             n += 1
-    return keep[:n]
+    return ids[:n].copy(), boxes[:n].copy()
 
 
 @nb.njit(cache=True, inline="always")
@@ -75,12 +85,12 @@ def _cell(value, origin, inverse, count):
     return min(max(c, 0), count - 1)
 
 
-@nb.njit(cache=True)
-def _bucket(boxes, ids, origin, inverse, dims):
-    """Counting sort of faces ``ids`` into the cells their boxes cover: (start, members)."""
+@nb.njit(cache=True, nogil=True)
+def _bucket(boxes, origin, inverse, dims):
+    """Counting sort of ``boxes`` (k, 6) into the cells they cover: (start, members)."""
     nx, ny, nz = dims[0], dims[1], dims[2]
     start = np.zeros(nx * ny * nz + 1, dtype=np.int64)
-    for f in ids:
+    for f in range(len(boxes)):
         x0, x1 = _cell(boxes[f, 0], origin[0], inverse, nx), _cell(boxes[f, 3], origin[0], inverse, nx)
         y0, y1 = _cell(boxes[f, 1], origin[1], inverse, ny), _cell(boxes[f, 4], origin[1], inverse, ny)
         z0, z1 = _cell(boxes[f, 2], origin[2], inverse, nz), _cell(boxes[f, 5], origin[2], inverse, nz)
@@ -92,7 +102,7 @@ def _bucket(boxes, ids, origin, inverse, dims):
         start[c] += start[c - 1]
     fill = start[:-1].copy()
     members = np.empty(start[-1], dtype=np.int32)
-    for f in ids:
+    for f in range(len(boxes)):
         x0, x1 = _cell(boxes[f, 0], origin[0], inverse, nx), _cell(boxes[f, 3], origin[0], inverse, nx)
         y0, y1 = _cell(boxes[f, 1], origin[1], inverse, ny), _cell(boxes[f, 4], origin[1], inverse, ny)
         z0, z1 = _cell(boxes[f, 2], origin[2], inverse, nz), _cell(boxes[f, 5], origin[2], inverse, nz)
@@ -105,7 +115,7 @@ def _bucket(boxes, ids, origin, inverse, dims):
     return start, members
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _visit(boxes_a, boxes_b, fb, start, members, origin, inverse, dims, out, offset):
     """Pairs of B face ``fb`` with the A faces sharing its cells (count only if ``out`` empty)."""
     nx, ny, nz = dims[0], dims[1], dims[2]
@@ -142,25 +152,37 @@ def _visit(boxes_a, boxes_b, fb, start, members, origin, inverse, dims, out, off
     return n
 
 
-@nb.njit(cache=True, parallel=True)
-def _pairs(boxes_a, boxes_b, ids_b, start, members, origin, inverse, dims):
-    counts = np.zeros(len(ids_b) + 1, dtype=np.int64)
+@nb.njit(cache=True, nogil=True)
+def _pairs(boxes_a, ids_a, boxes_b, ids_b, start, members, origin, inverse, dims):
+    """All overlapping (A, B) box pairs as (k, 2) int32 global face ids."""
+    counts = np.zeros(len(boxes_b) + 1, dtype=np.int64)
     none = np.empty((0, 2), dtype=np.int32)
-    for i in nb.prange(len(ids_b)):
-        counts[i + 1] = _visit(boxes_a, boxes_b, ids_b[i], start, members, origin, inverse, dims, none, 0)
+    for i in range(len(boxes_b)):
+        counts[i + 1] = _visit(boxes_a, boxes_b, i, start, members, origin, inverse, dims, none, 0)
     for i in range(1, len(counts)):
         counts[i] += counts[i - 1]
     out = np.empty((counts[-1], 2), dtype=np.int32)
-    for i in nb.prange(len(ids_b)):
-        _visit(boxes_a, boxes_b, ids_b[i], start, members, origin, inverse, dims, out, counts[i])
+    for i in range(len(boxes_b)):
+        _visit(boxes_a, boxes_b, i, start, members, origin, inverse, dims, out, counts[i])
+    for k in range(len(out)):
+        out[k, 0] = ids_a[out[k, 0]]
+        out[k, 1] = ids_b[out[k, 1]]
     return out
 
 
-def mean_edge_length(vertices: np.ndarray, faces: np.ndarray, sample: int = 20000) -> float:
-    """Mean edge length (mm) over up to ``sample`` evenly spaced faces."""
-    step = max(1, len(faces) // sample)
-    tri = vertices[faces[::step]]
-    return float(np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2).mean())
+@nb.njit(cache=True, nogil=True)
+def mean_edge_length(vertices, faces, ids):
+    """Mean edge length (mm) of the faces ``ids`` (k,) of (V, F)."""
+    total = 0.0
+    for f in ids:
+        for c in range(3):
+            a, b = faces[f, c], faces[f, (c + 1) % 3]
+            total += np.sqrt(
+                (vertices[a, 0] - vertices[b, 0]) ** 2
+                + (vertices[a, 1] - vertices[b, 1]) ** 2
+                + (vertices[a, 2] - vertices[b, 2]) ** 2
+            )
+    return total / max(3 * len(ids), 1)
 
 
 def candidate_pairs(
@@ -179,18 +201,20 @@ def candidate_pairs(
     if len(fa) == 0 or len(fb) == 0:
         return empty
     half = 0.5 * margin_mm  # each box grows by half: boxes within margin_mm overlap
-    lo = np.maximum(va.min(axis=0), vb.min(axis=0)) - margin_mm
-    hi = np.minimum(va.max(axis=0), vb.max(axis=0)) + margin_mm
+    lo_a, hi_a = vertex_bounds(va)
+    lo_b, hi_b = vertex_bounds(vb)
+    lo = np.maximum(lo_a, lo_b) - margin_mm
+    hi = np.minimum(hi_a, hi_b) + margin_mm
     if np.any(lo > hi):
         return empty
-    boxes_a, boxes_b = face_boxes(va, fa, half), face_boxes(vb, fb, half)
-    ids_a, ids_b = _faces_touching(boxes_a, lo, hi), _faces_touching(boxes_b, lo, hi)
+    ids_a, boxes_a = boxes_touching(va, fa, lo, hi, half)
+    ids_b, boxes_b = boxes_touching(vb, fb, lo, hi, half)
     if len(ids_a) == 0 or len(ids_b) == 0:
         return Broadphase(empty.pairs, len(ids_a), len(ids_b), 0.0, (0, 0, 0))
-    edge = 0.5 * (mean_edge_length(va, fa[ids_a]) + mean_edge_length(vb, fb[ids_b]))
+    edge = 0.5 * (mean_edge_length(va, fa, ids_a) + mean_edge_length(vb, fb, ids_b))
     extent = np.maximum(hi - lo, 1e-9)
     cell = max(cell_factor * edge + margin_mm, float(np.cbrt(np.prod(extent) / MAX_CELLS)), 1e-9)
     dims = np.maximum(np.ceil(extent / cell).astype(np.int64), 1)
-    start, members = _bucket(boxes_a, ids_a, lo, 1.0 / cell, dims)
-    pairs = _pairs(boxes_a, boxes_b, ids_b, start, members, lo, 1.0 / cell, dims)
+    start, members = _bucket(boxes_a, lo, 1.0 / cell, dims)
+    pairs = _pairs(boxes_a, ids_a, boxes_b, ids_b, start, members, lo, 1.0 / cell, dims)
     return Broadphase(pairs, len(ids_a), len(ids_b), cell, (int(dims[0]), int(dims[1]), int(dims[2])))

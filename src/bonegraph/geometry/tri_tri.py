@@ -11,8 +11,8 @@ configurations are decided consistently instead of by rounding noise. With ``tol
 the plane signs are those of the float64 determinants (exact except within rounding error of
 zero, i.e. only for configurations degenerate to ~1e-12 mm).
 
-Kernels are numba ``@njit(cache=True, parallel=True)``; the first call compiles (or loads the
-on-disk cache), later calls run at compiled speed.
+Kernels are serial numba ``@njit(cache=True, nogil=True)`` (pairs of fragments run in parallel
+threads instead); the first call compiles or loads the on-disk cache.
 """
 
 from __future__ import annotations
@@ -218,11 +218,11 @@ def _sq_len(a, b):
     return (a[0] - b[0]) ** 2 + (a[1] - b[1]) ** 2 + (a[2] - b[2]) ** 2
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, nogil=True)
 def _test_pairs(va, fa, vb, fb, pairs, tolerance, hit, coplanar):
-    for k in nb.prange(len(pairs)):
-        t1 = np.empty((3, 3))
-        t2 = np.empty((3, 3))
+    t1 = np.empty((3, 3))
+    t2 = np.empty((3, 3))
+    for k in range(len(pairs)):
         ia, ib = pairs[k, 0], pairs[k, 1]
         for c in range(3):
             for d in range(3):
@@ -289,11 +289,11 @@ def _plane_crossing(t, d, direction, lo_hi_points):
     return tmin, tmax
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, nogil=True)
 def _segments(va, fa, vb, fb, pairs, segments):
-    for k in nb.prange(len(pairs)):
-        t1 = np.empty((3, 3))
-        t2 = np.empty((3, 3))
+    t1 = np.empty((3, 3))
+    t2 = np.empty((3, 3))
+    for k in range(len(pairs)):
         for c in range(3):
             for d in range(3):
                 t1[c, d] = va[fa[pairs[k, 0], c], d]

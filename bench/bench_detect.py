@@ -1,0 +1,223 @@
+"""bench_detect.py — overlap detection speed vs libigl on a realistic fractured femur pair.
+
+Input (built once per size and kept in bench/results/detect_inputs/): the LHDL femur refined
+to a uniform edge length (manifold3d), cut by an oblique (35 deg) rough surface (smooth
+waves ~1 mm plus per-vertex noise at the edge length) into two closed parts, the distal part
+tilted 2 deg, pushed 0.5 mm into the proximal one along the cut normal and slid 0.5 mm along
+the cut (a reduction error). Sizes: ~50k, ~250k, ~1M faces per
+fragment.
+
+Timed (median of 3 after a warm-up that loads the numba caches):
+- ours: exact intersecting-face search (broadphase + Devillers–Guigue) and the full
+  ``detect_pair_overlap`` (search + penetration depth + regions + fracture zone);
+- libigl ``igl.predicates.find_intersections`` (AABB + exact predicates) on the same arrays.
+The face sets of both are compared. Writes bench/results/detect.json.
+
+Run: ``.venv/bin/python bench/bench_detect.py [--sizes 50000 250000 1000000] [--repeat 3]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "bench" / "results"
+FEMUR = ROOT.parent / "shared" / "data" / "staple_lhdl_ct_bones" / "femur_r.stl"
+
+
+def _rough_halfspace(centre, normal, half_width, depth, spacing, seed):
+    """Closed heightfield block: top = rough surface through ``centre`` normal to ``normal``."""
+    rng = np.random.default_rng(seed)
+    n = int(np.ceil(2 * half_width / spacing)) + 1
+    s = np.linspace(-half_width, half_width, n)
+    x, y = np.meshgrid(s, s, indexing="ij")
+    phases = rng.uniform(0, 2 * np.pi, 4)
+    height = (
+        0.6 * np.sin(x / 4.0 + phases[0]) * np.cos(y / 5.0 + phases[1])
+        + 0.4 * np.sin(x / 1.7 + y / 2.3 + phases[2])
+        + 0.25 * np.cos(y / 1.1 + phases[3])
+        + 0.25 * np.sin(x / 0.35) * np.sin(y / 0.4)
+        + rng.normal(0.0, 0.12 * spacing, x.shape)
+    )
+    top = np.column_stack([x.ravel(), y.ravel(), height.ravel()])
+    bottom = np.array([[-half_width, -half_width, -depth], [half_width, -half_width, -depth],
+                       [half_width, half_width, -depth], [-half_width, half_width, -depth]])
+    grid = np.arange(n * n).reshape(n, n)
+    a, b, c, d = grid[:-1, :-1].ravel(), grid[1:, :-1].ravel(), grid[1:, 1:].ravel(), grid[:-1, 1:].ravel()
+    faces = [np.column_stack([a, b, c]), np.column_stack([a, c, d])]
+    corner = n * n + np.arange(4)
+    # four walls: each boundary row of the top fanned to its two bottom corners
+    rims = [grid[:, 0], grid[-1, :], grid[::-1, -1], grid[0, ::-1]]
+    for side, rim in enumerate(rims):
+        c0, c1 = corner[side], corner[(side + 1) % 4]
+        faces.append(np.column_stack([rim[1:], rim[:-1], np.full(n - 1, c0)]))
+        faces.append(np.column_stack([rim[-1:], np.array([c0]), np.array([c1])]))
+    faces.append(np.array([[corner[0], corner[2], corner[1]], [corner[0], corner[3], corner[2]]]))
+    frame = _frame(normal)
+    return centre + np.vstack([top, bottom]) @ frame, np.vstack(faces)
+
+
+def _frame(normal):
+    """(3, 3) rows: x, y, z axes of a frame whose z is ``normal``."""
+    z = normal / np.linalg.norm(normal)
+    x = np.cross(z, [0.0, 1.0, 0.0])
+    x /= np.linalg.norm(x)
+    return np.vstack([x, np.cross(z, x), z])
+
+
+def _cutter(centre, normal, spacing, seed):
+    """Rough cut surface over the bone's cross-section, a plane 3 mm below it further out."""
+    import manifold3d
+
+    rough = _manifold(*_rough_halfspace(centre, normal, 60.0, 300.0, spacing, seed))
+    slab = manifold3d.Manifold.cube([800.0, 800.0, 400.0], center=True).translate([0.0, 0.0, -203.0])
+    frame = _frame(normal)
+    matrix = np.column_stack([frame.T, centre])  # (3, 4): local -> world
+    return rough + slab.transform(matrix)
+
+
+def _manifold(vertices, faces):
+    import manifold3d
+
+    mesh = manifold3d.Mesh(np.ascontiguousarray(vertices, dtype=np.float32),
+                           np.ascontiguousarray(faces, dtype=np.uint32))
+    return manifold3d.Manifold(mesh)
+
+
+def _arrays(manifold):
+    mesh = manifold.to_mesh()
+    return np.asarray(mesh.vert_properties[:, :3], dtype=np.float64), np.asarray(mesh.tri_verts, dtype=np.int32)
+
+
+def _area_median_point(vertices, faces, normal):
+    """Point on the surface's area-weighted median level along ``normal`` (centre of that ring)."""
+    triangles = vertices[faces]
+    centroids = triangles.mean(axis=1)
+    areas = 0.5 * np.linalg.norm(np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0]), axis=1)
+    level = centroids @ normal
+    order = np.argsort(level)
+    median = level[order][np.searchsorted(np.cumsum(areas[order]), 0.5 * areas.sum())]
+    ring = np.abs(level - median) < 2.0
+    return centroids[ring].mean(axis=0)
+
+
+def fractured_femur_pair(faces_per_fragment: int, push_mm: float = 0.5, seed: int = 0):
+    """Two closed parts of the refined femur, interpenetrating by ``push_mm`` across a rough cut.
+
+    Returns (va, fa, vb, fb) float64 mm / int32, cached as .npz under bench/results.
+    """
+    cache = RESULTS / "detect_inputs" / f"femur_{faces_per_fragment}_{push_mm}_{seed}.npz"
+    if cache.is_file():
+        with np.load(cache) as z:
+            return z["va"], z["fa"], z["vb"], z["fb"]
+    from bonegraph.geometry.mesh_io import read_stl
+    from bonegraph.geometry.topology import surface_area
+
+    vertices, faces = read_stl(FEMUR)
+    edge = float(np.sqrt(surface_area(vertices, faces) / (2 * faces_per_fragment) * 4 / np.sqrt(3)))
+    for _ in range(4):  # refine_to_length overshoots: correct the length until within 5 %
+        bone = _manifold(vertices, faces).refine_to_length(edge)
+        ratio = bone.num_tri() / (2 * faces_per_fragment)
+        if abs(ratio - 1) < 0.05:
+            break
+        edge *= np.sqrt(ratio)
+    normal = np.array([np.sin(np.radians(35.0)), 0.0, np.cos(np.radians(35.0))])
+    centre = _area_median_point(vertices, faces, normal)
+    cutter = _cutter(centre, normal, edge, seed)
+    va, fa = _arrays(bone ^ cutter)
+    vb, fb = _arrays(bone - cutter)
+    # reduction error: tilted 2 deg about an in-cut axis, pushed in along the normal and slid
+    # 0.5 mm along the cut, so the rough fracture surfaces cross each other, not only at the rim
+    frame = _frame(normal)
+    angle = np.radians(2.0)
+    tilt = frame.T @ np.array(
+        [[np.cos(angle), 0.0, np.sin(angle)], [0.0, 1.0, 0.0], [-np.sin(angle), 0.0, np.cos(angle)]]
+    ) @ frame
+    vb = (vb - centre) @ tilt.T + centre - push_mm * normal + 0.5 * frame[0]
+    cache.parent.mkdir(parents=True, exist_ok=True)
+    np.savez(cache, va=va, fa=fa, vb=vb, fb=fb)
+    return va, fa, vb, fb
+
+
+def _median_time(function, repeat):
+    times, result = [], None
+    for _ in range(repeat):
+        start = time.perf_counter()
+        result = function()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times), result
+
+
+def bench_size(target: int, repeat: int) -> dict:
+    import igl
+    import igl.predicates
+
+    from bonegraph.geometry.intersections import intersecting_faces
+    from bonegraph.geometry.overlap_regions import detect_pair_overlap
+
+    va, fa, vb, fb = fractured_femur_pair(target)
+    fa64, fb64 = fa.astype(np.int64), fb.astype(np.int64)
+    intersecting_faces(va, fa, vb, fb)  # warm-up: numba caches, page cache
+    search_s, ours = _median_time(lambda: intersecting_faces(va, fa, vb, fb, with_segments=False), repeat)
+    full_s, overlap = _median_time(lambda: detect_pair_overlap(va, fa, vb, fb), repeat)
+    igl.predicates.find_intersections(va, fa64, vb, fb64)
+    igl_s, (_, igl_pairs, _) = _median_time(
+        lambda: igl.predicates.find_intersections(va, fa64, vb, fb64), repeat
+    )
+    same_a = np.array_equal(ours.faces_a, np.unique(igl_pairs[:, 0]))
+    same_b = np.array_equal(ours.faces_b, np.unique(igl_pairs[:, 1]))
+    same_pairs = len(ours.pairs) == len(igl_pairs) and np.array_equal(
+        ours.pairs, igl_pairs[np.lexsort((igl_pairs[:, 1], igl_pairs[:, 0]))]
+    )
+    return {
+        "faces_a": len(fa),
+        "faces_b": len(fb),
+        "candidates": ours.candidates,
+        "intersecting_pairs": len(ours.pairs),
+        "intersecting_faces_a": len(ours.faces_a),
+        "intersecting_faces_b": len(ours.faces_b),
+        "regions": overlap.n_regions,
+        "overlap_volume_mm3": overlap.overlap_volume_mm3,
+        "search_s": search_s,
+        "full_s": full_s,
+        "full_timing": overlap.timing,
+        "igl_find_intersections_s": igl_s,
+        "igl_over_ours_search": igl_s / search_s,
+        "identical_face_sets": bool(same_a and same_b),
+        "identical_pairs": bool(same_pairs),
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sizes", type=int, nargs="+", default=[50_000, 250_000, 1_000_000])
+    parser.add_argument("--repeat", type=int, default=3)
+    args = parser.parse_args()
+    rows = []
+    for target in args.sizes:
+        row = bench_size(target, args.repeat)
+        rows.append(row)
+        print(
+            f"{row['faces_a']:>8}+{row['faces_b']:<8} cand {row['candidates']:>8} hits {row['intersecting_pairs']:>6}"
+            f"  search {row['search_s']:.3f}s  igl {row['igl_find_intersections_s']:.3f}s"
+            f"  igl/ours {row['igl_over_ours_search']:.2f}x  full {row['full_s']:.3f}s"
+            f"  identical {row['identical_face_sets']}/{row['identical_pairs']}",
+            flush=True,
+        )
+    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(f"peak RSS {peak_mb:.0f} MB")
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    out = {"python": sys.version.split()[0], "peak_rss_mb": peak_mb, "sizes": rows}
+    (RESULTS / "detect.json").write_text(json.dumps(out, indent=2, default=float) + "\n")
+
+
+if __name__ == "__main__":
+    main()
