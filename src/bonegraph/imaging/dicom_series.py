@@ -144,7 +144,7 @@ def _drop_odd_slices(chosen: list[SliceHeader], report: SeriesReport) -> list[Sl
         raise InputDataError("the series holds only localizer/scout images; choose another series_uid")
     keys = [key(h) for h in axial]
     majority = max(set(keys), key=keys.count)
-    kept = [h for h, k in zip(axial, keys) if k == majority]
+    kept = [h for h, k in zip(axial, keys, strict=True) if k == majority]
     if len(kept) < len(axial):
         report.add(f"dropped {len(axial) - len(kept)} slice(s) of another size, orientation or pixel "
                    f"spacing than the {len(kept)} {majority[0][0]}x{majority[0][1]} slices")
@@ -253,12 +253,13 @@ def read_dicom_series(
     same = np.flatnonzero(np.diff(along) < DUPLICATE_TOLERANCE_MM)
     if len(same):
         if duplicates == "refuse":
-            raise InputDataError(f"{len(same)} slice(s) share a position with another (at {along[same[0]]:.3f} mm "
-                                 "along the normal): two series with blank UIDs in one folder? give series_uid "
+            raise InputDataError(f"{len(same)} slice(s) share a position with another (at "
+                                 f"{along[same[0]]:.3f} mm along the normal): two series with blank UIDs in "
+                                 "one folder? give series_uid "
                                  "or set duplicates='keep_first'")
         keep = np.ones(len(chosen), bool)
         keep[same + 1] = False
-        chosen = [h for h, k in zip(chosen, keep) if k]
+        chosen = [h for h, k in zip(chosen, keep, strict=True) if k]
         positions3, along = positions3[keep], along[keep]
         report.add(f"dropped {len(same)} slice(s) duplicating another position")
         if len(chosen) < 2:

@@ -36,7 +36,7 @@ def write_ct_series(
     ``Volume``. Raises ``ValueError`` for HU outside [−1024, 3071] or non-integer values.
     """
     from pydicom.dataset import Dataset, FileMetaDataset
-    from pydicom.uid import CTImageStorage, ExplicitVRLittleEndian, PYDICOM_IMPLEMENTATION_UID, generate_uid
+    from pydicom.uid import PYDICOM_IMPLEMENTATION_UID, CTImageStorage, ExplicitVRLittleEndian, generate_uid
 
     voxels = np.asarray(voxels)
     if voxels.dtype.kind not in "iu" or voxels.min() < HU_MIN or voxels.max() > HU_MAX:

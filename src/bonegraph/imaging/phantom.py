@@ -33,6 +33,7 @@ MARROW_HU = 20.0
 CORTICAL_HU = (1200.0, 1800.0)
 CANCELLOUS_HU = (150.0, 400.0)
 ROUGHNESS_MM = 1.5
+FLARE = 0.15                 # radius grows by 15 % towards the ends
 CHUNK_SLICES = 24
 
 
@@ -89,15 +90,16 @@ def draw_fracture(seed: int, n_fragments: int, length_mm: float, radius_mm: floa
     cut_slopes = np.stack([np.cos(slope_angle), np.sin(slope_angle)], axis=1) * slope[:, None]
     wave_dirs = rng.uniform(0, 2 * np.pi, (n - 1, 3))
     wavelengths = rng.uniform(5.0, 11.0, (n - 1, 3))
-    wave_vectors = np.stack([np.cos(wave_dirs), np.sin(wave_dirs)], axis=-1) * (2 * np.pi / wavelengths)[..., None]
+    wave_vectors = (np.stack([np.cos(wave_dirs), np.sin(wave_dirs)], axis=-1)
+                    * (2 * np.pi / wavelengths)[..., None])
     wave_phases = rng.uniform(0, 2 * np.pi, (n - 1, 3))
     wave_amplitudes = rng.uniform(0.25, 0.5, (n - 1, 3)) * ROUGHNESS_MM
     texture_dirs = rng.normal(size=(8, 3))
     texture_dirs /= np.linalg.norm(texture_dirs, axis=1, keepdims=True)
-    texture_vectors = texture_dirs * (2 * np.pi / rng.uniform(1.6, 3.0, 8))[:, None]
+    texture_vectors = texture_dirs * (2 * np.pi / rng.uniform(1.2, 2.2, 8))[:, None]
     texture_phases = rng.uniform(0, 2 * np.pi, 8)
 
-    rim = radius_mm * 1.15
+    rim = radius_mm * (1 + FLARE)
     poses = np.repeat(np.eye(4)[None], n, axis=0)
     for side in (-1, 1):
         a = fixed + side
@@ -132,10 +134,10 @@ def _ramp(distance: np.ndarray, voxel_mm: float) -> np.ndarray:
 def piece_fields(model: FractureModel, a: int, p: np.ndarray, voxel_mm: float
                  ) -> tuple[np.ndarray, np.ndarray]:
     """Piece ``a`` at anatomical points ``p`` (m, 3) mm: (occupancy (m,), bone HU (m,))."""
-    half = model.length_mm / 2 - model.radius_mm
+    half = model.length_mm / 2 - model.radius_mm * (1 + FLARE)
     z = p[:, 2]
     axis_z = np.clip(z, -half, half)
-    flare = model.radius_mm * (1 + 0.15 * (axis_z / half) ** 2)
+    flare = model.radius_mm * (1 + FLARE * (axis_z / half) ** 2)
     d_outer = np.sqrt(p[:, 0] ** 2 + p[:, 1] ** 2 + (z - axis_z) ** 2) - flare
     d_piece = d_outer
     for j, sign in ((a - 1, -1.0), (a, 1.0)):   # below cut a-1 is outside, above cut a is outside
@@ -146,8 +148,8 @@ def piece_fields(model: FractureModel, a: int, p: np.ndarray, voxel_mm: float
     occupancy = _ramp(d_piece, voxel_mm)
     texture = np.cos(p @ model.texture_vectors.T + model.texture_phases).sum(axis=1) / np.sqrt(8 / 2)
     lo, hi = CANCELLOUS_HU
-    cancellous = np.clip((lo + hi) / 2 + (hi - lo) / 2 * texture / 1.5, lo, hi)
-    interior = np.where(texture < -1.1, MARROW_HU, cancellous)
+    cancellous = np.clip(290.0 + 70.0 * texture, lo, hi)
+    interior = np.where(texture < -1.8, MARROW_HU, cancellous)
     cortical = CORTICAL_HU[0] + (CORTICAL_HU[1] - CORTICAL_HU[0]) * (0.5 + 0.5 * np.cos(z / 9.0))
     inner = _ramp(d_outer + model.cortical_mm, voxel_mm)
     return occupancy, inner * interior + (1 - inner) * cortical
@@ -181,7 +183,7 @@ def render_phantom(
     *,
     seed: int = 0,
     n_fragments: int = 3,
-    shape: tuple[int, int, int] = (200, 112, 112),
+    shape: tuple[int, int, int] | None = None,
     spacing_mm: tuple[float, float, float] = (0.5, 0.5, 0.5),
     length_mm: float = 60.0,
     radius_mm: float = 11.0,
@@ -194,20 +196,25 @@ def render_phantom(
 ) -> Phantom:
     """Render the phantom on a grid with axes (S, P, L) centred on patient (0, 0, 0).
 
-    Raises ``ValueError`` if the displaced fragments do not fit in the grid.
+    ``shape`` None sizes the grid to the displaced bone and the soft-tissue cylinder plus
+    2 mm. Raises ``ValueError`` if the displaced fragments do not fit in a given ``shape``.
     """
     spacing = np.asarray(spacing_mm, dtype=np.float64)
-    shape = tuple(int(s) for s in shape)
     direction = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
-    origin = -direction @ ((np.array(shape) - 1) / 2 * spacing)
     model = draw_fracture(seed, n_fragments, length_mm, radius_mm, cortical_mm, gap_mm)
     voxel_mm = float(spacing.mean())
 
-    # box (in voxel indices) holding every displaced piece
-    rim = radius_mm * 1.15 + 2 * voxel_mm
+    # corners of every displaced piece's box, LPS mm
+    rim = radius_mm * (1 + FLARE) + 2 * voxel_mm
     corners = np.array([[x, y, z] for x in (-rim, rim) for y in (-rim, rim)
                         for z in (-length_mm / 2 - voxel_mm, length_mm / 2 + voxel_mm)])
     moved = np.concatenate([corners @ T[:3, :3].T + T[:3, 3] for T in model.poses])
+    if shape is None:
+        half = np.abs(moved @ direction).max(axis=0) + 2.0
+        half[1:] = np.maximum(half[1:], body_radius_mm + 2.0)
+        shape = tuple(int(n) for n in 2 * np.ceil(half / spacing) + 1)
+    shape = tuple(int(s) for s in shape)
+    origin = -direction @ ((np.array(shape) - 1) / 2 * spacing)
     index = np.linalg.solve(direction * spacing, (moved - origin).T).T
     lo = np.floor(index.min(axis=0)).astype(int)
     hi = np.ceil(index.max(axis=0)).astype(int) + 1
@@ -220,7 +227,8 @@ def render_phantom(
     labels = np.zeros(shape, dtype=np.int32)
     occupancy_sum = np.zeros(model.n_pieces)
     inverse = [np.linalg.inv(T) for T in model.poses]
-    plane = _patient_points(origin, direction, spacing, [np.zeros(1), np.arange(shape[1]), np.arange(shape[2])])
+    plane = _patient_points(origin, direction, spacing,
+                            [np.zeros(1), np.arange(shape[1]), np.arange(shape[2])])
     radial = np.hypot(plane[:, 0], plane[:, 1]).reshape(shape[1:])
     body = _ramp(radial - body_radius_mm, voxel_mm)
     background = (body * SOFT_TISSUE_HU + (1 - body) * AIR_HU).astype(np.float32)
@@ -285,3 +293,22 @@ def _landmarks(model: FractureModel, name: dict, per_cut: int, noise_mm: float, 
             for i, point in enumerate(seen):
                 out[name[a]][f"{name[j]}~{name[j + 1]}:{i + 1}"] = tuple(float(c) for c in point)
     return out
+
+
+def truth_occupancy(phantom: Phantom, name: str, margin: int = 3) -> tuple[np.ndarray, tuple[slice, ...]]:
+    """Exact partial-volume occupancy of fragment ``name`` in its label box grown by ``margin``.
+
+    Returns (occupancy (b0, b1, b2) float64 in [0, 1], index box); the 0.5 iso-surface of it is
+    the true fragment surface (to sub-voxel accuracy, no noise).
+    """
+    from bonegraph.imaging.crop import box_around
+
+    number = int(name.rsplit("_", 1)[1])
+    box = box_around(phantom.labels == number, phantom.spacing_mm, margin * float(phantom.spacing_mm.max()))
+    a = phantom.order.index(name)
+    x = _patient_points(phantom.origin_mm, phantom.direction, phantom.spacing_mm,
+                        [np.arange(s.start, s.stop) for s in box])
+    inverse = np.linalg.inv(phantom.model.poses[a])
+    occupancy, _ = piece_fields(phantom.model, a, x @ inverse[:3, :3].T + inverse[:3, 3],
+                                float(phantom.spacing_mm.mean()))
+    return occupancy.reshape([s.stop - s.start for s in box]), box

@@ -1,0 +1,122 @@
+"""imaging/marching_cubes.py — closed, outward-oriented surfaces of labelled voxels, in patient mm.
+
+Each label is meshed in its own padded bounding box (so the surface is closed at the
+volume border and other labels never leak in) with scikit-image marching cubes using the
+true voxel spacing; vertices go to patient LPS mm through origin and direction; faces are
+wound so normals point outwards (positive enclosed volume, also for left-handed grids).
+
+Two scalar fields:
+- ``mask``: the 0/1 label mask at level 0.5 (vertices on edge midpoints, never on a voxel).
+- ``half_max`` (needs the HU volume): sub-voxel surfaces where the HU crosses half-way between
+  the local bone value (maximum of the label's voxels in the 3³ neighbourhood) and the local
+  background (minimum of the other voxels there). The field is used in a two-voxel band along
+  the mask boundary only; deeper voxels are forced inside / outside, so marrow pores give no
+  internal surface and the surface moves at most one voxel from the mask boundary; specks and
+  enclosed cavities of the field are removed, so each piece is one closed shell. The
+  iso-level is offset by 0.25 HU so integer HU never puts a vertex on a voxel (zero-area faces).
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+
+PAD = 2
+HALF_MAX_OFFSET_HU = 0.25
+MIN_CONTRAST_HU = 150.0   # half-max level must exceed the threshold by this to refine the surface
+MASK_FIELD_HU = 300.0     # field magnitude where the mask decides (similar to cortical gradients)
+
+
+def _padded_box(shape: tuple[int, ...], box: tuple[slice, ...]) -> tuple[tuple[slice, ...], np.ndarray]:
+    """Box grown by PAD voxels (clipped to the volume) and the padding still missing per side (3, 2)."""
+    grown, missing = [], []
+    for s, n in zip(box, shape, strict=True):
+        a, b = s.start - PAD, s.stop + PAD
+        grown.append(slice(max(a, 0), min(b, n)))
+        missing.append((max(-a, 0), max(b - n, 0)))
+    return tuple(grown), np.array(missing)
+
+
+def _half_max_field(inside: np.ndarray, hu: np.ndarray, threshold_hu: float) -> np.ndarray:
+    """(n0, n1, n2) float32 field, > 0 inside, crossing 0 at the local half-maximum (see module)."""
+    from scipy import ndimage
+
+    hu = hu.astype(np.float32)
+    core = ndimage.binary_erosion(inside, border_value=0)
+    far = ~ndimage.binary_dilation(inside)
+    band = ~core & ~far
+    bone = ndimage.maximum_filter(np.where(inside, hu, -np.inf), size=3)
+    background = ndimage.minimum_filter(np.where(inside, np.inf, hu), size=3)
+    level = np.where(band, 0.5 * (bone + background), np.nan)
+    usable = band & np.isfinite(level)
+    # every voxel takes the level of its nearest band voxel
+    nearest = ndimage.distance_transform_edt(~usable, return_distances=False, return_indices=True)
+    level = level[tuple(nearest)]
+    field = hu - level - HALF_MAX_OFFSET_HU
+    # low contrast (cancellous fracture faces, filled pores): the mask decides, at mid-voxel
+    weak = level < threshold_hu + MIN_CONTRAST_HU
+    field[weak] = np.where(inside[weak], MASK_FIELD_HU, -MASK_FIELD_HU)
+    field[inside] = np.maximum(field[inside], 1.0)   # the surface never cuts into the mask
+    field[far] = np.minimum(field[far], -1.0)
+    return _single_solid(field)
+
+
+def _single_solid(field: np.ndarray) -> np.ndarray:
+    """Drop specks (positive parts < 1 % of the largest) and fill enclosed negative cavities."""
+    from scipy import ndimage
+
+    parts, n = ndimage.label(field > 0)
+    if n == 0:
+        return field
+    sizes = np.bincount(parts.ravel())
+    sizes[0] = 0
+    kept = (sizes >= 0.01 * sizes.max())[parts]
+    field[(parts > 0) & ~kept] = -1.0
+    field[ndimage.binary_fill_holes(kept) & ~kept] = 1.0
+    return field
+
+
+def _signed_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
+    tri = vertices[faces]
+    return float(np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])).sum() / 6.0)
+
+
+def label_surface(
+    labels: np.ndarray,
+    label: int,
+    box: tuple[slice, slice, slice],
+    index_to_patient: np.ndarray,
+    *,
+    hu: np.ndarray | None = None,
+    field: Literal["mask", "half_max"] = "mask",
+    threshold_hu: float = 200.0,
+    step_size: int = 1,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Surface of ``labels == label`` inside index ``box``.
+
+    Returns (vertices (n, 3) float64 LPS mm, faces (m, 3) int32), outward wound.
+
+    ``index_to_patient`` is the (4, 4) voxel-index → LPS affine of the grid; ``hu`` the CT on the
+    same grid (needed for ``field="half_max"``).
+    """
+    from skimage.measure import marching_cubes
+
+    grown, missing = _padded_box(labels.shape, box)
+    inside = np.pad(labels[grown] == label, missing)
+    if field == "half_max":
+        if hu is None:
+            raise ValueError("field='half_max' needs the HU volume")
+        values = _half_max_field(inside, np.pad(hu[grown], missing, mode="edge"), threshold_hu)
+        level = 0.0
+    else:
+        values = inside.astype(np.float32)
+        level = 0.5
+    vertices, faces, _, _ = marching_cubes(values, level=level, step_size=step_size,
+                                           allow_degenerate=False)
+    start = np.array([s.start for s in grown], dtype=np.float64) - missing[:, 0]
+    vertices = (vertices + start) @ index_to_patient[:3, :3].T + index_to_patient[:3, 3]
+    faces = faces.astype(np.int32)
+    if len(faces) and _signed_volume(vertices, faces) < 0:
+        faces = faces[:, ::-1].copy()
+    return vertices, faces
