@@ -154,7 +154,7 @@ def boolean_pair(
     clearance_mm: float = 0.2,
     share_a: float = 0.5,
     min_volume_mm3: float = 0.01,
-    seam_tolerance_mm: float = 1e-4,
+    seam_tolerance_mm: float = 0.0,
     names: tuple[str, str] = ("A", "B"),
 ) -> BooleanPair:
     """Remove the overlap of A (``va`` (na, 3) mm, ``fa``) and B by Boolean differences, A

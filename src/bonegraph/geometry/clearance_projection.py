@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from bonegraph.geometry.laplacian_flatten import PairRemoval, UmbrellaOperator, pair_setup, violating
+from bonegraph.geometry.laplacian_flatten import PairRemoval, UmbrellaOperator, pair_setup
 from bonegraph.geometry.overlap_check import MovingSurface, clearance_field, outward_direction
 from bonegraph.geometry.signed_distance import SurfaceQuery
 
@@ -29,7 +29,7 @@ def pulled_back(
     """(na, 3) mm: A's vertices nearer than ``clearance_mm`` to B moved by
     ``share_a · (clearance − sd)`` along B's outward normal, one shot, no relaxation."""
     query = SurfaceQuery(vb, fb)
-    sd = clearance_field(va, query, vb, clearance_mm)
+    sd = clearance_field(va, query, vb, fb, clearance_mm)
     ids = np.flatnonzero(sd < clearance_mm)
     out = np.array(va, dtype=np.float64)
     if len(ids):
@@ -39,27 +39,102 @@ def pulled_back(
     return out
 
 
-def push_out(
+def free_edges(faces: np.ndarray, free: np.ndarray) -> np.ndarray:
+    """(e, 2) int64 unique edges of ``faces`` (m, 3) with at least one ``free`` (n,) endpoint."""
+    faces = np.asarray(faces, dtype=np.int64)
+    edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    edges = np.unique(np.sort(edges[free[edges].any(axis=1)], axis=1), axis=0)
+    return edges
+
+
+class Pushes:
+    """Per-vertex push requests of one fragment: largest deficit (n,) mm and summed direction."""
+
+    def __init__(self, n: int) -> None:
+        self.deficit = np.zeros(n)
+        self.direction = np.zeros((n, 3))
+
+    def add(self, vertices: np.ndarray, deficit: np.ndarray, direction: np.ndarray) -> None:
+        """Request ``deficit`` (k,) mm along ``direction`` (k, 3) for ``vertices`` (k,) ids."""
+        np.maximum.at(self.deficit, vertices, deficit)
+        np.add.at(self.direction, vertices, direction)
+
+    def apply(self, vertices: np.ndarray, movable: np.ndarray, share: float) -> np.ndarray:
+        """Move the ``movable`` (n,) bool requested vertices by ``share ×`` their deficit (in place);
+        return (n,) bool of every vertex with a request."""
+        requested = self.deficit > 0
+        hit = np.flatnonzero(requested & movable)
+        if share > 0 and len(hit):
+            d = self.direction[hit]
+            unit = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-300)
+            vertices[hit] += (share * self.deficit[hit])[:, None] * unit
+        return requested
+
+
+def request_pushes(
     vertices: np.ndarray,
     ids: np.ndarray,
+    edges: np.ndarray,
     other: MovingSurface,
     other_now: np.ndarray,
-    share: float,
+    other_faces: np.ndarray,
+    own: Pushes,
+    theirs: Pushes,
     clearance_mm: float,
     target_mm: float,
-) -> np.ndarray:
-    """Move the ``ids`` vertices nearer than ``clearance_mm`` to the other fragment by
-    ``share · (target − sd)`` along its outward normal (in place); return (n,) bool of the
-    vertices that were too near."""
-    too_near = np.zeros(len(vertices), dtype=bool)
+) -> None:
+    """Test the ``ids`` vertices and ``edges`` (e, 2) midpoints of one fragment against the other.
+
+    Every sample nearer than ``clearance_mm`` asks its own vertices (the vertex, or both edge
+    ends) to go out along the other's outward normal by the deficit to ``target_mm``; a sample
+    outside the other but too near also asks the corners of the other's nearest face to go the
+    opposite way (so a side that may not move still gets its near misses fixed by the other);
+    the shares are applied later. Edge midpoints catch the edge-edge approaches a vertex-only test misses.
+    """
     if len(ids) == 0:
-        return too_near
-    sd, outward = other.signed_distance(vertices[ids], other_now, target_mm)
-    bad = sd < clearance_mm
-    too_near[ids[bad]] = True
-    if share > 0 and bad.any():
-        vertices[ids[bad]] += (share * (target_mm - sd[bad]))[:, None] * outward[bad]
-    return too_near
+        return
+    samples = np.vstack([vertices[ids], 0.5 * (vertices[edges[:, 0]] + vertices[edges[:, 1]])])
+    sd, outward, face = other.signed_distance(samples, other_now)
+    bad = np.flatnonzero(sd < clearance_mm)
+    if len(bad) == 0:
+        return
+    deficit, direction = target_mm - sd[bad], outward[bad]
+    is_vertex = bad < len(ids)
+    edge_rows = bad[~is_vertex] - len(ids)
+    own.add(ids[bad[is_vertex]], deficit[is_vertex], direction[is_vertex])
+    for end in (0, 1):
+        own.add(edges[edge_rows, end], deficit[~is_vertex], direction[~is_vertex])
+    outside = sd[bad] >= 0.0  # only near misses, never deep samples: their own side projects them
+    corners = other_faces[face[bad[outside]]]
+    for k in range(3):
+        theirs.add(corners[:, k], deficit[outside], -direction[outside])
+
+
+def clearance_round(
+    va: np.ndarray,
+    fa: np.ndarray,
+    vb: np.ndarray,
+    fb: np.ndarray,
+    setup,
+    samples: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    shares: tuple[float, float],
+    clearance_mm: float,
+    target_mm: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """One test-and-push round on both fragments (in place); returns the (n,) bool masks of
+    vertices of A and B that had a too-near sample (before this round's pushes)."""
+    ids_a, edges_a, ids_b, edges_b = samples
+    push_a, push_b = Pushes(len(va)), Pushes(len(vb))
+    before_a, before_b = va.copy(), vb.copy()
+    request_pushes(
+        before_a, ids_a, edges_a, setup.surface_b, before_b, fb, push_a, push_b, clearance_mm, target_mm
+    )
+    request_pushes(
+        before_b, ids_b, edges_b, setup.surface_a, before_a, fa, push_b, push_a, clearance_mm, target_mm
+    )
+    near_a = push_a.apply(va, setup.free_a, shares[0])
+    near_b = push_b.apply(vb, setup.free_b, shares[1])
+    return near_a, near_b
 
 
 def project_pair(
@@ -69,8 +144,8 @@ def project_pair(
     fb: np.ndarray,
     clearance_mm: float = 0.2,
     share_a: float = 0.5,
-    rounds: int = 10,
-    relax_rounds: int = 2,
+    rounds: int = 12,
+    relax_rounds: int = 12,
     relax_iterations: int = 3,
     tolerance_mm: float = 0.005,
 ) -> PairRemoval:
@@ -81,31 +156,36 @@ def project_pair(
     """
     va, vb = np.array(va, dtype=np.float64), np.array(vb, dtype=np.float64)
     setup = pair_setup(va, fa, vb, fb, clearance_mm + tolerance_mm)
-    share_b = 1.0 - share_a
     target = clearance_mm + tolerance_mm
-    free_a, free_b = np.flatnonzero(setup.free_a), np.flatnonzero(setup.free_b)
-    relax_a = UmbrellaOperator(setup.adj_a, setup.free_a) if share_a > 0 else None
-    relax_b = UmbrellaOperator(setup.adj_b, setup.free_b) if share_b > 0 else None
-    # first projection: both against the input surfaces at once
-    input_a, input_b = va.copy(), vb.copy()
-    push_out(va, np.flatnonzero(setup.region_a), setup.surface_b, input_b, share_a, target, target)
-    push_out(vb, np.flatnonzero(setup.region_b), setup.surface_a, input_a, share_b, target, target)
+    shares = (share_a, 1.0 - share_a)
+    relax = [
+        UmbrellaOperator(adj, free)
+        for adj, free in ((setup.adj_a, setup.free_a), (setup.adj_b, setup.free_b))
+    ]
+    no_edges = np.zeros((0, 2), dtype=np.int64)
+    region = (np.flatnonzero(setup.region_a), no_edges, np.flatnonzero(setup.region_b), no_edges)
+    full = (
+        np.flatnonzero(setup.free_a),
+        free_edges(fa, setup.free_a),
+        np.flatnonzero(setup.free_b),
+        free_edges(fb, setup.free_b),
+    )
+    # first projection: the region vertices of both against the input surfaces at once
+    clearance_round(va, fa, vb, fb, setup, region, shares, target, target)
     done = 0
-    remaining_a = remaining_b = np.ones(1, dtype=bool)
     while done < rounds:
         if done < relax_rounds:
-            for relax, vertices in ((relax_a, va), (relax_b, vb)):
-                if relax is not None:
-                    relax.step(vertices, relax_iterations, 0.5)
-        before_a, before_b = va.copy(), vb.copy()
-        remaining_a = push_out(va, free_a, setup.surface_b, before_b, share_a, clearance_mm, target)
-        remaining_b = push_out(vb, free_b, setup.surface_a, before_a, share_b, clearance_mm, target)
+            for operator, vertices, share in zip(relax, (va, vb), shares):
+                if share > 0:
+                    operator.step(vertices, relax_iterations, 0.5)
+        near_a, near_b = clearance_round(va, fa, vb, fb, setup, full, shares, clearance_mm, target)
         done += 1
-        if not (remaining_a.any() or remaining_b.any()):
+
+        if not (near_a.any() or near_b.any()):
             break
-    if remaining_a.any() or remaining_b.any():  # the last pushes moved vertices: re-test them
-        remaining_a = violating(va, setup.free_a, setup.surface_b, vb, clearance_mm)
-        remaining_b = violating(vb, setup.free_b, setup.surface_a, va, clearance_mm)
+    if near_a.any() or near_b.any():  # the last pushes moved vertices: test again, move nothing
+        near_a, near_b = clearance_round(va, fa, vb, fb, setup, full, (0.0, 0.0), clearance_mm, target)
+    remaining_a, remaining_b = near_a, near_b
     converged = not (remaining_a.any() or remaining_b.any())
     return PairRemoval(
         va,

@@ -146,8 +146,8 @@ def pair_setup(
 ) -> PairSetup:
     """Regions, free sets and queries of fragments A (``va`` (na, 3) mm, ``fa``) and B."""
     query_a, query_b = SurfaceQuery(va, fa), SurfaceQuery(vb, fb)
-    sd_a = clearance_field(va, query_b, vb, clearance_mm)
-    sd_b = clearance_field(vb, query_a, va, clearance_mm)
+    sd_a = clearance_field(va, query_b, vb, fb, clearance_mm)
+    sd_b = clearance_field(vb, query_a, va, fa, clearance_mm)
     region_a, region_b = sd_a < clearance_mm, sd_b < clearance_mm
     adj_a, adj_b = vertex_adjacency(fa, len(va)), vertex_adjacency(fb, len(vb))
     free_a, free_b = grow(region_a, adj_a, 1), grow(region_b, adj_b, 1)
@@ -208,6 +208,6 @@ def violating(
     current surface (``other_now`` (n_other, 3) mm)."""
     out = np.zeros(len(vertices), dtype=bool)
     ids = np.flatnonzero(free)
-    sd, _ = other.signed_distance(vertices[ids], other_now, clearance_mm)
+    sd, _, _ = other.signed_distance(vertices[ids], other_now)
     out[ids] = sd < clearance_mm
     return out

@@ -29,48 +29,163 @@ def in_box(points: np.ndarray, vertices: np.ndarray, reach: float) -> np.ndarray
     return np.all((points >= lo) & (points <= hi), axis=1)
 
 
-def clearance_field(
-    points: np.ndarray, counterpart: SurfaceQuery, box_vertices: np.ndarray, reach: float
-) -> np.ndarray:
-    """(k,) float64 mm signed distance of ``points`` (k, 3) to the counterpart surface.
+def near_surface(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray, reach: float) -> np.ndarray:
+    """(k,) bool: ``points`` (k, 3) that may lie within ``reach`` mm of the surface (V, F).
 
-    Only points inside the counterpart's box (``box_vertices``) grown by ``reach`` are queried;
-    the others get ``+inf`` (they are farther than ``reach`` from it).
+    A face within ``reach`` of a point has all its vertices within ``reach`` + its longest edge,
+    so a point is kept when a vertex of the surface falls in its cell of a grid with that cell
+    size or in one of the 26 neighbours (dense boolean grid over the points' box only).
     """
+    from scipy.ndimage import binary_dilation
+
+    longest = max(
+        float(np.linalg.norm(vertices[faces[:, k]] - vertices[faces[:, (k + 1) % 3]], axis=1).max())
+        for k in range(3)
+    )
+    cell = max(reach + longest, 1e-6)
+    lo = points.min(axis=0) - cell
+    dims = np.floor((points.max(axis=0) + cell - lo) / cell).astype(np.int64) + 1
+    while np.prod(dims) > 1 << 24:  # coarser cells keep the grid small on huge boxes
+        cell *= 2.0
+        dims = np.floor((points.max(axis=0) + cell - lo) / cell).astype(np.int64) + 1
+    index = np.floor((vertices - lo) / cell).astype(np.int64)
+    index = index[np.all((index >= 0) & (index < dims), axis=1)]
+    occupied = np.zeros(tuple(dims), dtype=bool)
+    occupied[index[:, 0], index[:, 1], index[:, 2]] = True
+    occupied = binary_dilation(occupied, structure=np.ones((3, 3, 3), dtype=bool))
+    cells = np.clip(np.floor((points - lo) / cell).astype(np.int64), 0, dims - 1)
+    return occupied[cells[:, 0], cells[:, 1], cells[:, 2]]
+
+
+def clearance_field(
+    points: np.ndarray, counterpart: SurfaceQuery, vertices: np.ndarray, faces: np.ndarray, reach: float
+) -> np.ndarray:
+    """(k,) float64 mm signed distance of ``points`` (k, 3) to the counterpart surface
+    (``counterpart`` the query of ``vertices`` (n, 3) mm, ``faces`` (m, 3)), exact
+    wherever it is below ``reach``; ``+inf`` for points known to be farther (outside its box
+    grown by ``reach``, outside the solid and not near its surface)."""
     out = np.full(len(points), np.inf)
-    near = np.flatnonzero(in_box(points, box_vertices, reach))
-    if len(near):
-        out[near] = counterpart.signed_distance(points[near])
+    boxed = np.flatnonzero(in_box(points, vertices, reach))
+    if len(boxed) == 0:
+        return out
+    p = points[boxed]
+    near = counterpart.occupancy(p) | near_surface(p, vertices, faces, reach)
+    ids = boxed[near]
+    if len(ids):
+        out[ids] = counterpart.signed_distance(points[ids])
     return out
+
+
+def face_neighbours(faces: np.ndarray) -> np.ndarray:
+    """(m, 3) int64: the face across corner-edge k (corner k to k+1) of each face, -1 on a rim."""
+    from bonegraph.geometry.topology import edge_topology
+
+    edge_of = edge_topology(faces).face_edge.reshape(-1)
+    order = np.argsort(edge_of, kind="stable")
+    same = edge_of[order[1:]] == edge_of[order[:-1]]
+    first, second = order[:-1][same], order[1:][same]
+    out = np.full(3 * len(faces), -1, dtype=np.int64)
+    out[first] = second // 3
+    out[second] = first // 3
+    return out.reshape(-1, 3)
+
+
+def local_face_neighbours(faces: np.ndarray, face_mask: np.ndarray) -> np.ndarray:
+    """(m, 3) int64 ``face_neighbours`` for the ``face_mask`` faces and their one-ring of faces
+    (-1 elsewhere): enough for pseudonormals on a patch, without a pass over the whole mesh."""
+    faces = np.asarray(faces)
+    touching = np.zeros(int(faces.max()) + 1, dtype=bool)
+    touching[faces[face_mask].ravel()] = True
+    local = np.flatnonzero(touching[faces].any(axis=1))
+    out = np.full((len(faces), 3), -1, dtype=np.int64)
+    if len(local):
+        sub = face_neighbours(faces[local])
+        out[local] = np.where(sub >= 0, local[np.maximum(sub, 0)], -1)
+    return out
+
+
+def _unit(vectors: np.ndarray) -> np.ndarray:
+    return vectors / np.maximum(np.linalg.norm(vectors, axis=1, keepdims=True), 1e-300)
+
+
+def angle_weighted_normals(vertices: np.ndarray, faces: np.ndarray, n_vertices: int) -> np.ndarray:
+    """(n, 3) unit angle-weighted vertex normals from ``faces`` (m, 3) at ``vertices`` (n, 3)."""
+    tri = vertices[faces]
+    face_normal = _unit(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]))
+    out = np.zeros((n_vertices, 3))
+    for k in range(3):  # the three corners of every face at once
+        u = _unit(tri[:, (k + 1) % 3] - tri[:, k])
+        w = _unit(tri[:, (k + 2) % 3] - tri[:, k])
+        angle = np.arccos(np.clip(np.einsum("ij,ij->i", u, w), -1.0, 1.0))
+        np.add.at(out, faces[:, k], face_normal * angle[:, None])
+    return _unit(out)
 
 
 class PatchQuery:
     """Closest points and signed distance against a *part* of a closed surface.
 
-    ``vertices`` (n, 3) mm, ``faces`` (m, 3) int of the whole surface, ``face_mask`` (m,) bool
-    of the part (e.g. the faces a removal step moved, plus rings). The sign comes from the
-    normal of the face holding the closest point, so it is right near the patch (the methods
-    query only vertices a few rings from the region) and wrong only behind creases sharper than
-    90°; the final proof (``pair_check``) uses the whole surface instead.
+    ``vertices`` (n, 3) mm (current positions), ``faces`` (m, 3) int of the whole surface,
+    ``face_mask`` (m,) bool of the part, ``neighbours`` (m, 3) from ``face_neighbours``. The
+    sign is that of the angle-weighted pseudonormal at the closest point (face normal inside a
+    face, the sum of the two face normals on an edge, the angle-weighted vertex normal at a
+    vertex), which is exact for a closed surface (Bærentzen & Aanæs 2005) as long as the
+    closest point of the patch is the closest point of the whole surface; the final proof
+    (``pair_check``) uses the whole surface instead.
     """
 
-    def __init__(self, vertices: np.ndarray, faces: np.ndarray, face_mask: np.ndarray) -> None:
-        self.faces = np.asarray(faces)[face_mask]
-        self.empty = len(self.faces) == 0
+    def __init__(
+        self, vertices: np.ndarray, faces: np.ndarray, face_mask: np.ndarray, neighbours: np.ndarray
+    ):
+        self.vertices = vertices
+        self.faces = np.asarray(faces)
+        self.ids = np.flatnonzero(face_mask)
+        self.neighbours = neighbours
+        self.empty = len(self.ids) == 0
         if not self.empty:
-            self.query = SurfaceQuery(vertices, self.faces)
+            self.query = SurfaceQuery(vertices, self.faces[self.ids])
 
-    def signed_distance(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(sd (k,) mm, outward (k, 3) unit)``: distance to the patch, negative behind it, and
-        the unit direction from the closest point towards outside (``+inf`` and 0 when empty)."""
+    def _pseudonormals(self, points: np.ndarray, face_ids: np.ndarray) -> np.ndarray:
+        faces = self.faces[face_ids]
+        tri = self.vertices[faces]
+        e0, e1, e2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0], points - tri[:, 0]
+        d00, d01, d11 = (e0 * e0).sum(1), (e0 * e1).sum(1), (e1 * e1).sum(1)
+        d20, d21 = (e2 * e0).sum(1), (e2 * e1).sum(1)
+        denominator = np.maximum(d00 * d11 - d01 * d01, 1e-300)
+        b1 = (d11 * d20 - d01 * d21) / denominator
+        b2 = (d00 * d21 - d01 * d20) / denominator
+        bary = np.column_stack([1.0 - b1 - b2, b1, b2])
+        small = bary < 1e-4
+        normal = _unit(np.cross(e0, e1))
+        # on an edge: the corner with a ~0 coordinate is opposite it; corner-edge (j+1) -> (j+2)
+        on_edge = small.sum(axis=1) == 1
+        if on_edge.any():
+            opposite = np.argmax(small[on_edge], axis=1)
+            across = self.neighbours[face_ids[on_edge], (opposite + 1) % 3]
+            other = self.vertices[self.faces[np.maximum(across, 0)]]
+            other_normal = _unit(np.cross(other[:, 1] - other[:, 0], other[:, 2] - other[:, 0]))
+            normal[on_edge] += np.where((across >= 0)[:, None], other_normal, 0.0)
+        at_vertex = small.sum(axis=1) >= 2
+        if at_vertex.any():
+            corner = faces[at_vertex, np.argmax(bary[at_vertex], axis=1)]
+            ring = np.isin(self.faces, corner).any(axis=1)
+            vertex_normals = angle_weighted_normals(self.vertices, self.faces[ring], len(self.vertices))
+            normal[at_vertex] = vertex_normals[corner]
+        return normal
+
+    def signed_distance(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(sd (k,) mm, outward (k, 3) unit, face (k,) int64)``: distance to the patch (negative
+        behind it), the unit direction from the closest point towards outside and the face
+        holding it (``+inf``, 0 and -1 when the patch is empty)."""
         if self.empty or len(points) == 0:
-            return np.full(len(points), np.inf), np.zeros((len(points), 3))
-        closest, _, normals = self.query.closest_points(points)
+            return np.full(len(points), np.inf), np.zeros((len(points), 3)), np.full(len(points), -1)
+        closest, local_ids, normals = self.query.closest_points(points)
         offset = points - closest
         distance = np.linalg.norm(offset, axis=1)
-        sign = np.where(np.einsum("ij,ij->i", offset, normals) < 0.0, -1.0, 1.0)
+        face_ids = self.ids[local_ids]
+        pseudo = self._pseudonormals(closest, face_ids)
+        sign = np.where(np.einsum("ij,ij->i", offset, pseudo) < 0.0, -1.0, 1.0)
         sd = sign * distance
-        return sd, outward_direction(offset, sd, normals)
+        return sd, outward_direction(offset, sd, normals), face_ids
 
 
 def outward_direction(offset: np.ndarray, sd: np.ndarray, normals: np.ndarray) -> np.ndarray:
@@ -110,26 +225,24 @@ class MovingSurface:
         self.box_vertices = np.asarray(vertices)
         self.moved_faces = np.asarray(moved_faces, dtype=bool)
         self.buffer_faces = np.asarray(buffer_faces, dtype=bool) | self.moved_faces
+        self.neighbours = local_face_neighbours(self.faces, self.buffer_faces)
 
     def signed_distance(
-        self, points: np.ndarray, current: np.ndarray, reach: float
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """``(sd (k,) mm, outward (k, 3) unit)`` of ``points`` (k, 3) to the surface whose vertices
-        are now ``current`` (n, 3) mm; points beyond ``reach`` of the box get ``+inf``."""
-        sd = np.full(len(points), np.inf)
-        outward = np.zeros((len(points), 3))
-        near = np.flatnonzero(in_box(points, np.vstack([self.box_vertices, current]), reach))
-        if len(near) == 0:
-            return sd, outward
-        p = points[near]
-        closest, face_ids, normals = self.original.closest_points(p)
-        sd_original = self.original.signed_distance(p)
-        dir_original = outward_direction(p - closest, sd_original, normals)
-        sd_patch, dir_patch = PatchQuery(current, self.faces, self.buffer_faces).signed_distance(p)
+        self, points: np.ndarray, current: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(sd (k,) mm, outward (k, 3) unit, face (k,) int64)`` of ``points`` (k, 3) mm to the
+        surface whose vertices are now ``current`` (n, 3) mm, and the face nearest each."""
+        if len(points) == 0:
+            return np.zeros(0), np.zeros((0, 3)), np.zeros(0, dtype=np.int64)
+        closest, face_ids, normals = self.original.closest_points(points)
+        sd_original = self.original.signed_distance(points)
+        dir_original = outward_direction(points - closest, sd_original, normals)
+        patch = PatchQuery(current, self.faces, self.buffer_faces, self.neighbours)
+        sd_patch, dir_patch, patch_faces = patch.signed_distance(points)
         use_original = ~self.moved_faces[face_ids] & (np.abs(sd_original) <= np.abs(sd_patch))
-        sd[near] = np.where(use_original, sd_original, sd_patch)
-        outward[near] = np.where(use_original[:, None], dir_original, dir_patch)
-        return sd, outward
+        sd = np.where(use_original, sd_original, sd_patch)
+        outward = np.where(use_original[:, None], dir_original, dir_patch)
+        return sd, outward, np.where(use_original, face_ids, patch_faces)
 
 
 def intersection_volume(va: np.ndarray, fa: np.ndarray, vb: np.ndarray, fb: np.ndarray) -> float:
@@ -157,8 +270,8 @@ def pair_check(
     (exact, searched up to 2 × clearance + 1 mm).
     """
     reach = 2.0 * clearance_mm + 1.0
-    sd_a = clearance_field(va, SurfaceQuery(vb, fb), vb, reach)
-    sd_b = clearance_field(vb, SurfaceQuery(va, fa), va, reach)
+    sd_a = clearance_field(va, SurfaceQuery(vb, fb), vb, fb, reach)
+    sd_b = clearance_field(vb, SurfaceQuery(va, fa), va, fa, reach)
     low = min(sd_a.min(), sd_b.min())
     return {
         "overlap_volume_mm3": intersection_volume(va, fa, vb, fb),
