@@ -138,7 +138,8 @@ class SmoothParams(Params):
         0.0, "If > 0: no vertex moves farther than this (bounds the Hausdorff distance)", unit="mm", ge=0
     )
     preserve_volume: bool = param(
-        False, "Closed meshes: offset the smoothed vertices along their normals to restore the volume"
+        False,
+        "Closed meshes: move smoothed vertices along their normals to restore the volume (before the limit)",
     )
 
 
@@ -155,7 +156,8 @@ class HCParams(SmoothParams):
     alpha: float = param(0.0, "Pull towards the original positions", ge=0, le=1)
     beta: float = param(0.5, "Own correction weight against the neighbours' mean correction", ge=0, le=1)
     preserve_volume: bool = param(
-        True, "Closed meshes: offset the smoothed vertices along their normals to restore the volume"
+        True,
+        "Closed meshes: move smoothed vertices along their normals to restore the volume (before the limit)",
     )
 
 
@@ -206,12 +208,12 @@ def smooth_fragments(fragments: Fragments, mask: Record | None, params, variant:
         checked_mesh(mesh.vertices, mesh.faces, name)
         movable = vertex_mask(name, mesh, mask, params.mask_scalar)
         vertices = SMOOTHERS[variant](mesh.vertices, mesh.faces, params.iterations, mask=movable, **options)
-        if params.max_displacement_mm > 0:
-            vertices = limit_displacement(mesh.vertices, vertices, params.max_displacement_mm)
         before = signed_volume(mesh.vertices, mesh.faces)
         closed = is_watertight(mesh.faces)
         if params.preserve_volume and closed:
             vertices = restore_volume(vertices, mesh.faces, before, movable)
+        if params.max_displacement_mm > 0:  # last, so the limit holds exactly
+            vertices = limit_displacement(mesh.vertices, vertices, params.max_displacement_mm)
         out[name] = mesh.replace(vertices=vertices)
         after = signed_volume(vertices, mesh.faces)
         surface = deviation(vertices, mesh.faces, mesh.vertices, mesh.faces)

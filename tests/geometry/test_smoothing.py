@@ -80,3 +80,24 @@ def test_bad_mask_shape_rejected(noisy_sphere):
     vertices, faces = noisy_sphere
     with pytest.raises(ValueError, match="mask"):
         smoothing.hc_smooth(vertices, faces, 1, mask=np.ones(3, dtype=bool))
+
+
+def test_limit_displacement_caps_every_vertex():
+    before = np.zeros((3, 3))
+    after = np.array([[3.0, 4.0, 0.0], [0.1, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    limited = smoothing.limit_displacement(before, after, 1.0)
+    assert np.allclose(limited[0], [0.6, 0.8, 0.0])
+    assert np.array_equal(limited[1:], after[1:])
+
+
+def test_restore_volume_after_laplacian_shrink(noisy_sphere):
+    vertices, faces = noisy_sphere
+    target = topology.signed_volume(vertices, faces)
+    shrunk = smoothing.laplacian_smooth(vertices, faces, 10)
+    assert topology.signed_volume(shrunk, faces) < 0.95 * target
+    restored = smoothing.restore_volume(shrunk, faces, target)
+    assert topology.signed_volume(restored, faces) == pytest.approx(target, rel=1e-6)
+    mask = vertices[:, 2] > 0
+    partial = smoothing.restore_volume(shrunk, faces, target, mask)
+    assert np.array_equal(partial[~mask], shrunk[~mask])
+    assert topology.signed_volume(partial, faces) == pytest.approx(target, rel=1e-4)
