@@ -13,9 +13,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bonegraph.errors import InputDataError
 from bonegraph.geometry.broadphase import candidate_pairs
 from bonegraph.geometry.tri_tri import intersection_segments, triangles_intersect
+from bonegraph.geometry.validation import checked_mesh
 
 
 @dataclass(frozen=True)
@@ -43,21 +43,6 @@ class Intersections:
         return np.unique(self.pairs[:, 1])
 
 
-def check_mesh(vertices: np.ndarray, faces: np.ndarray, name: str) -> tuple[np.ndarray, np.ndarray]:
-    """Validated contiguous (V float64, F int32); raises ``InputDataError`` naming ``name``."""
-    vertices = np.ascontiguousarray(vertices, dtype=np.float64)
-    faces = np.ascontiguousarray(faces)
-    if vertices.ndim != 2 or vertices.shape[1] != 3 or len(vertices) == 0:
-        raise InputDataError(f"{name}: vertices must be a non-empty (n, 3) array, got {vertices.shape}")
-    if faces.ndim != 2 or faces.shape[1] != 3 or len(faces) == 0:
-        raise InputDataError(f"{name}: faces must be a non-empty (m, 3) array, got {faces.shape}")
-    if not np.isfinite(vertices).all():
-        raise InputDataError(f"{name}: vertices contain NaN or infinity; clean the mesh first")
-    if faces.min() < 0 or faces.max() >= len(vertices):
-        raise InputDataError(f"{name}: face indices out of range 0..{len(vertices) - 1}; repair the mesh")
-    return vertices, np.ascontiguousarray(faces, dtype=np.int32)
-
-
 def intersecting_faces(
     va: np.ndarray,
     fa: np.ndarray,
@@ -71,8 +56,8 @@ def intersecting_faces(
     ``tolerance_mm``: vertices within this distance of the other triangle's plane count as on
     it, and boxes are grown by it, so touching within the tolerance counts as intersecting.
     """
-    va, fa = check_mesh(va, fa, "mesh A")
-    vb, fb = check_mesh(vb, fb, "mesh B")
+    va, fa = checked_mesh(va, fa, "mesh A")
+    vb, fb = checked_mesh(vb, fb, "mesh B")
     broad = candidate_pairs(va, fa, vb, fb, margin_mm=tolerance_mm)
     hit, coplanar = triangles_intersect(va, fa, vb, fb, broad.pairs, tolerance_mm)
     pairs = broad.pairs[hit]

@@ -62,11 +62,21 @@ class SurfaceQuery:
             return np.zeros(0)
         return self._scene.compute_signed_distance(self._tensor(points)).numpy().astype(np.float64)
 
-    def occupancy(self, points: np.ndarray) -> np.ndarray:
-        """(k,) bool: True where ``points`` (k, 3) mm lie inside the closed surface."""
+    def distance(self, points: np.ndarray) -> np.ndarray:
+        """(k,) float64 mm unsigned distance of ``points`` (k, 3) mm to the surface (no ray cast)."""
+        if len(points) == 0:
+            return np.zeros(0)
+        return self._scene.compute_distance(self._tensor(points)).numpy().astype(np.float64)
+
+    def occupancy(self, points: np.ndarray, rays: int = 1) -> np.ndarray:
+        """(k,) bool: True where ``points`` (k, 3) mm lie inside the closed surface.
+
+        ``rays`` (odd) > 1 takes the majority over that many ray-parity tests, for points whose
+        single ray might graze an edge.
+        """
         if len(points) == 0:
             return np.zeros(0, dtype=bool)
-        return self._scene.compute_occupancy(self._tensor(points)).numpy() > 0.5
+        return self._scene.compute_occupancy(self._tensor(points), nsamples=rays).numpy() > 0.5
 
     def closest_points(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Closest surface points (k, 3) mm, their face ids (k,) int64, unit face normals (k, 3)."""

@@ -1,0 +1,448 @@
+"""geometry/overlap_regions.py — where two closed fragments overlap: penetration and regions.
+
+For a pair (A, B) of closed, outward-oriented meshes (mm):
+
+- **near faces**: faces whose boxes touch the two meshes' intersection box grown by the contact
+  distance; every other face is outside the other solid (it is outside the other's box).
+- **inside / depth**: a near face that does not intersect the other surface lies entirely on
+  one side of it, and so does every near face edge-connected to it without crossing an
+  intersecting face. Such a component is outside if it reaches a face beyond the near set,
+  otherwise one ray-parity test on one vertex decides it; vertices that only belong to
+  intersecting faces are tested one by one. Depth = distance (mm) of an inside vertex to the
+  other surface (Open3D ``SurfaceQuery.distance``).
+- **regions**: faces that intersect or lie inside the other solid, grouped by edge adjacency
+  per side (scipy.sparse connected components), and linked across sides by their
+  intersecting face pairs: one region = one connected piece of the overlap.
+- **volume**: by the divergence theorem over the overlap solid's boundary, i.e. the parts of
+  A's faces inside B and of B's faces inside A, each intersecting face clipped exactly by its
+  intersection segments and the in/out state along its edges (numba kernel). For transversal
+  intersections this is the exact volume of A ∩ B (float64 rounding only).
+- **boundary loops**: the edges between region faces and the rest of the side's surface,
+  labelled by loop (connected components of those edges; on a closed manifold every loop of
+  a face set's border is closed).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numba as nb
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+from bonegraph.geometry.broadphase import boxes_touching, vertex_bounds
+from bonegraph.geometry.fracture_zone import fracture_zone_labels
+from bonegraph.geometry.intersections import Intersections, intersecting_faces
+from bonegraph.geometry.signed_distance import SurfaceQuery
+from bonegraph.geometry.validation import checked_mesh
+
+
+@dataclass(frozen=True)
+class SideOverlap:
+    """One fragment's view of a pair overlap (n vertices, m faces of this fragment).
+
+    ``near_faces`` (k,) int32 faces near the other fragment; ``distance_mm`` (n,) float64 distance
+    of each vertex to the other surface (NaN for vertices of no near face); ``depth_mm`` (n,)
+    float64, > 0 for vertices inside the other solid, else 0; ``penetrating`` (p,) int32 those
+    vertices; ``intersecting`` (q,) int32 faces crossing the other surface; ``face_region`` (m,)
+    int32 pair-region id of faces intersecting or inside the other solid, -1 elsewhere;
+    ``zone`` (m,) uint8 fracture-zone label (``fracture_zone.ZONE_*``); ``boundary_edges`` (e, 2)
+    int32 vertex pairs on region borders, ``boundary_loop`` (e,) int32 loop id of each,
+    ``loop_region`` (L,) int32 region of each loop; ``face_volume_mm3`` (m,) float64 signed
+    contribution of each face to the overlap volume.
+    """
+
+    near_faces: np.ndarray
+    distance_mm: np.ndarray
+    depth_mm: np.ndarray
+    penetrating: np.ndarray
+    intersecting: np.ndarray
+    face_region: np.ndarray
+    zone: np.ndarray
+    boundary_edges: np.ndarray
+    boundary_loop: np.ndarray
+    loop_region: np.ndarray
+    face_volume_mm3: np.ndarray
+
+
+@dataclass(frozen=True)
+class PairOverlap:
+    """Overlap of fragments A and B: intersections, both sides, per-region statistics.
+
+    ``regions`` is a dict of (r,) arrays: ``area_a_mm2``, ``area_b_mm2`` (area of the region's
+    faces on each side), ``max_depth_mm``, ``mean_depth_mm`` (over penetrating vertices of both
+    sides), ``volume_mm3``, ``faces_a``, ``faces_b``, ``vertices_a``, ``vertices_b`` (counts).
+    ``timing`` in seconds: ``search_s``, ``penetration_s``, ``regions_s``, ``zone_s``.
+    """
+
+    intersections: Intersections
+    a: SideOverlap
+    b: SideOverlap
+    regions: dict[str, np.ndarray]
+    timing: dict[str, float]
+
+    @property
+    def n_regions(self) -> int:
+        return len(self.regions["volume_mm3"])
+
+    @property
+    def overlap_volume_mm3(self) -> float:
+        return float(self.regions["volume_mm3"].sum())
+
+
+def edge_face_pairs(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Edges of ``faces`` (k, 3): ``(edges (3k, 2) sorted vertex pairs, owner (3k,) local face,
+    match (3k,) index of the other half-edge of the same edge or -1)`` (manifold edges)."""
+    edges = np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2).astype(np.int64), axis=1)
+    owner = np.repeat(np.arange(len(faces)), 3)
+    key = edges[:, 0] * (int(edges.max(initial=0)) + 1) + edges[:, 1]
+    order = np.argsort(key, kind="stable")
+    same = key[order[1:]] == key[order[:-1]]
+    match = np.full(len(edges), -1, dtype=np.int64)
+    first, second = order[:-1][same], order[1:][same]
+    match[first], match[second] = second, first
+    return edges, owner, match
+
+
+def _components(n: int, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """(n,) int32 connected-component label of an undirected graph with edges (i, j)."""
+    if n == 0:
+        return np.zeros(0, dtype=np.int32)
+    graph = coo_matrix((np.ones(len(i), dtype=np.int8), (i, j)), shape=(n, n))
+    return connected_components(graph, directed=False)[1].astype(np.int32)
+
+
+@nb.njit(cache=True, nogil=True)
+def _cross(a, b):
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
+@nb.njit(cache=True, nogil=True)
+def _clipped_volumes(v_own, f_own, v_other, f_other, pairs, segments, inside, origin, out):
+    """Add to ``out[face]`` the divergence-theorem volume of the part of each intersecting own
+    face inside the other solid. ``pairs`` (k, 2) (own face, other face) sorted by own face,
+    ``segments`` (k, 2, 3) their intersection segments, ``inside`` (n_own,) vertex states."""
+    k = 0
+    params = np.empty(len(pairs) + 1)
+    while k < len(pairs):
+        face = pairs[k, 0]
+        end = k
+        while end < len(pairs) and pairs[end, 0] == face:
+            end += 1
+        p = np.empty((3, 3))
+        for c in range(3):
+            p[c] = v_own[f_own[face, c]] - origin
+        normal = _cross(p[1] - p[0], p[2] - p[0])
+        length = np.sqrt((normal * normal).sum())
+        if length == 0.0:
+            k = end
+            continue
+        unit = normal / length
+        acc = np.zeros(3)
+        for s in range(k, end):
+            if np.isnan(segments[s, 0, 0]):
+                continue
+            q0 = v_other[f_other[pairs[s, 1], 0]] - origin
+            q1 = v_other[f_other[pairs[s, 1], 1]] - origin
+            q2 = v_other[f_other[pairs[s, 1], 2]] - origin
+            other_normal = _cross(q1 - q0, q2 - q0)
+            a, b = segments[s, 0] - origin, segments[s, 1] - origin
+            # the inside part lies on the left of the segment seen from the own normal
+            if ((b - a) * _cross(normal, other_normal)).sum() < 0.0:
+                a, b = b, a
+            acc += _cross(a, b)
+        for e in range(3):
+            u, w = p[e], p[(e + 1) % 3]
+            n_params = 0
+            for s in range(k, end):
+                q0 = v_other[f_other[pairs[s, 1], 0]] - origin
+                q1 = v_other[f_other[pairs[s, 1], 1]] - origin
+                q2 = v_other[f_other[pairs[s, 1], 2]] - origin
+                other_normal = _cross(q1 - q0, q2 - q0)
+                du = ((u - q0) * other_normal).sum()
+                dw = ((w - q0) * other_normal).sum()
+                if du * dw >= 0.0:
+                    continue
+                t = du / (du - dw)
+                x = u + t * (w - u)
+                if (
+                    (_cross(q1 - q0, x - q0) * other_normal).sum() >= 0.0
+                    and (_cross(q2 - q1, x - q1) * other_normal).sum() >= 0.0
+                    and (_cross(q0 - q2, x - q2) * other_normal).sum() >= 0.0
+                ):
+                    params[n_params] = t
+                    n_params += 1
+            params[:n_params].sort()
+            state = inside[f_own[face, e]]
+            start = u
+            for i in range(n_params):
+                if i > 0 and params[i] - params[i - 1] <= 1e-12:
+                    continue  # the edge passes through an edge of the other surface: one crossing
+                x = u + params[i] * (w - u)
+                if state:
+                    acc += _cross(start, x)
+                state = not state
+                start = x
+            if state:
+                acc += _cross(start, w)
+        out[face] += (unit * p[0]).sum() * (unit * acc).sum() / 6.0
+        k = end
+
+
+def _tetra_volumes(vertices: np.ndarray, faces: np.ndarray, origin: np.ndarray) -> np.ndarray:
+    """(m,) signed volumes mm³ of the tetrahedra (origin, face)."""
+    p = vertices[faces] - origin
+    return np.einsum("ij,ij->i", p[:, 0], np.cross(p[:, 1], p[:, 2])) / 6.0
+
+
+def _inside_vertices(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    near: np.ndarray,
+    crossing: np.ndarray,
+    other: SurfaceQuery,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(inside (n,) bool, inside_face (k,) bool over near faces)`` w.r.t. the other solid.
+
+    ``near`` (k,) int32 near faces, ``crossing`` (k,) bool: the near face intersects the other
+    surface."""
+    local = faces[near]
+    edges, owner, match = edge_face_pairs(local)
+    calm = ~crossing
+    linked = (match >= 0) & calm[owner] & calm[owner[np.maximum(match, 0)]]
+    label = _components(len(local), owner[linked], owner[match[linked]])
+    n_labels = int(label.max(initial=-1)) + 1
+    # a component with a border edge (neighbour beyond the near set) is outside
+    reaches_out = np.zeros(n_labels, dtype=bool)
+    reaches_out[label[owner[(match < 0) & calm[owner]]]] = True
+    component_inside = np.zeros(n_labels, dtype=bool)
+    candidates = np.flatnonzero(~reaches_out)
+    seed_face = np.full(n_labels, -1, dtype=np.int64)
+    calm_faces = np.flatnonzero(calm)
+    seed_face[label[calm_faces[::-1]]] = calm_faces[::-1]  # first calm face of each label
+    candidates = candidates[seed_face[candidates] >= 0]
+    if len(candidates):
+        seeds = vertices[local[seed_face[candidates], 0]]
+        component_inside[candidates] = other.occupancy(seeds, rays=3)
+    inside_face = np.zeros(len(local), dtype=bool)
+    inside_face[calm] = component_inside[label[calm]]
+    inside = np.zeros(len(vertices), dtype=bool)
+    inside[local[inside_face].ravel()] = True
+    decided = np.zeros(len(vertices), dtype=bool)
+    decided[local[calm].ravel()] = True
+    undecided = np.unique(local[crossing].ravel())
+    undecided = undecided[~decided[undecided]]
+    inside[undecided] = other.occupancy(vertices[undecided], rays=3)
+    return inside, inside_face
+
+
+def _side_regions(faces: np.ndarray, near: np.ndarray, region_face: np.ndarray) -> np.ndarray:
+    """(k,) int32 component label of region faces among ``near`` (k,), -1 for others."""
+    members = np.flatnonzero(region_face)
+    label = np.full(len(near), -1, dtype=np.int32)
+    if len(members) == 0:
+        return label
+    edges, owner, match = edge_face_pairs(faces[near[members]])
+    linked = match >= 0
+    label[members] = _components(len(members), owner[linked], owner[match[linked]])
+    return label
+
+
+def _boundary_loops(faces: np.ndarray, face_region: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Region border edges (e, 2), their loop ids (e,) and each loop's region (L,)."""
+    members = np.flatnonzero(face_region >= 0)
+    if len(members) == 0:
+        return np.zeros((0, 2), dtype=np.int32), np.zeros(0, dtype=np.int32), np.zeros(0, dtype=np.int32)
+    local = faces[members]
+    directed = local[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+    edges, owner, match = edge_face_pairs(local)
+    region = face_region[members]
+    border = (match < 0) | (region[owner] != region[owner[np.maximum(match, 0)]])
+    border_edges = directed[border]
+    vertices, compact = np.unique(border_edges, return_inverse=True)
+    compact = compact.reshape(-1, 2)
+    vertex_loop = _components(len(vertices), compact[:, 0], compact[:, 1])
+    loop = vertex_loop[compact[:, 0]]
+    loop_region = np.zeros(int(loop.max(initial=-1)) + 1, dtype=np.int32)
+    loop_region[loop] = region[owner[border]]
+    return border_edges.astype(np.int32), loop, loop_region
+
+
+def _side(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    near: np.ndarray,
+    crossing_faces: np.ndarray,
+    other: SurfaceQuery,
+) -> dict:
+    """Distances, inside states and per-side region components of one fragment."""
+    crossing = np.isin(near, crossing_faces)
+    near_vertices = np.unique(faces[near].ravel())
+    distance = np.full(len(vertices), np.nan)
+    distance[near_vertices] = other.distance(vertices[near_vertices])
+    inside, inside_face = _inside_vertices(vertices, faces, near, crossing, other)
+    depth = np.where(inside, np.nan_to_num(distance), 0.0)
+    return {
+        "crossing": crossing,
+        "distance": distance,
+        "inside": inside,
+        "depth": depth,
+        "region_face": crossing | inside_face,
+    }
+
+
+def detect_pair_overlap(
+    va: np.ndarray,
+    fa: np.ndarray,
+    vb: np.ndarray,
+    fb: np.ndarray,
+    contact_distance_mm: float = 0.5,
+    tolerance_mm: float = 0.0,
+    query_a: SurfaceQuery | None = None,
+    query_b: SurfaceQuery | None = None,
+) -> PairOverlap:
+    """Overlap of closed meshes A (``va`` (na, 3) float64 mm, ``fa`` (ma, 3) int32) and B.
+
+    ``contact_distance_mm``: faces within it of the other fragment form the fracture surface
+    (``fracture_zone``); ``tolerance_mm`` is passed to the exact intersection test. Prebuilt
+    ``SurfaceQuery`` objects of A and B can be passed when one fragment takes part in several
+    pairs.
+    """
+    va, fa = checked_mesh(va, fa, "fragment A")
+    vb, fb = checked_mesh(vb, fb, "fragment B")
+    timing = {}
+    start = time.perf_counter()
+    found = intersecting_faces(va, fa, vb, fb, tolerance_mm)
+    timing["search_s"] = time.perf_counter() - start
+
+    start = time.perf_counter()
+    lo_a, hi_a = vertex_bounds(va)
+    lo_b, hi_b = vertex_bounds(vb)
+    reach = contact_distance_mm + tolerance_mm
+    lo, hi = np.maximum(lo_a, lo_b) - reach, np.minimum(hi_a, hi_b) + reach
+    near_a = boxes_touching(va, fa, lo, hi, 0.0)[0]
+    near_b = boxes_touching(vb, fb, lo, hi, 0.0)[0]
+    query_a = query_a or SurfaceQuery(va, fa)
+    query_b = query_b or SurfaceQuery(vb, fb)
+    side_a = _side(va, fa, near_a, found.faces_a, query_b)
+    side_b = _side(vb, fb, near_b, found.faces_b, query_a)
+    timing["penetration_s"] = time.perf_counter() - start
+
+    start = time.perf_counter()
+    label_a = _side_regions(fa, near_a, side_a["region_face"])
+    label_b = _side_regions(fb, near_b, side_b["region_face"])
+    count_a = int(label_a.max(initial=-1)) + 1
+    count_b = int(label_b.max(initial=-1)) + 1
+    face_label_a = np.full(len(fa), -1, dtype=np.int64)
+    face_label_a[near_a] = label_a
+    face_label_b = np.full(len(fb), -1, dtype=np.int64)
+    face_label_b[near_b] = label_b
+    pairs = found.pairs
+    region_of = _components(count_a + count_b, face_label_a[pairs[:, 0]], count_a + face_label_b[pairs[:, 1]])
+    # number the merged regions 0..r-1 in order of first appearance
+    _, first, region_of = np.unique(region_of, return_index=True, return_inverse=True)
+    region_of = np.argsort(np.argsort(first))[region_of].astype(np.int32)
+    face_region_a = np.where(face_label_a >= 0, region_of[np.maximum(face_label_a, 0)], -1).astype(np.int32)
+    face_region_b = np.where(face_label_b >= 0, region_of[count_a + np.maximum(face_label_b, 0)], -1).astype(
+        np.int32
+    )
+
+    origin = 0.5 * (lo + hi)
+    volume_a = _face_volumes(va, fa, vb, fb, pairs, found.segments, side_a, face_region_a, origin)
+    order_b = np.lexsort((pairs[:, 0], pairs[:, 1]))
+    volume_b = _face_volumes(
+        vb, fb, va, fa, pairs[order_b][:, ::-1], found.segments[order_b], side_b, face_region_b, origin
+    )
+    n_regions = len(first)
+    regions = _region_statistics(
+        n_regions, va, fa, vb, fb, face_region_a, face_region_b, side_a, side_b, volume_a, volume_b
+    )
+    loops_a = _boundary_loops(fa, face_region_a)
+    loops_b = _boundary_loops(fb, face_region_b)
+    timing["regions_s"] = time.perf_counter() - start
+
+    start = time.perf_counter()
+    zone_a = fracture_zone_labels(
+        fa, near_a, side_a["distance"], side_a["inside"], found.faces_a, contact_distance_mm
+    )
+    zone_b = fracture_zone_labels(
+        fb, near_b, side_b["distance"], side_b["inside"], found.faces_b, contact_distance_mm
+    )
+    timing["zone_s"] = time.perf_counter() - start
+
+    def side(near, info, crossing_faces, face_region, zone, loops, volume):
+        return SideOverlap(
+            near_faces=near,
+            distance_mm=info["distance"],
+            depth_mm=info["depth"],
+            penetrating=np.flatnonzero(info["inside"]).astype(np.int32),
+            intersecting=crossing_faces.astype(np.int32),
+            face_region=face_region,
+            zone=zone,
+            boundary_edges=loops[0],
+            boundary_loop=loops[1],
+            loop_region=loops[2],
+            face_volume_mm3=volume,
+        )
+
+    return PairOverlap(
+        intersections=found,
+        a=side(near_a, side_a, found.faces_a, face_region_a, zone_a, loops_a, volume_a),
+        b=side(near_b, side_b, found.faces_b, face_region_b, zone_b, loops_b, volume_b),
+        regions=regions,
+        timing=timing,
+    )
+
+
+def _face_volumes(v_own, f_own, v_other, f_other, pairs, segments, info, face_region, origin):
+    """(m,) overlap-volume contribution of each own face: clipped if intersecting, whole if inside."""
+    volume = np.zeros(len(f_own))
+    whole = np.flatnonzero(face_region >= 0)
+    whole = whole[~np.isin(whole, pairs[:, 0])]
+    volume[whole] = _tetra_volumes(v_own, f_own[whole], origin)
+    if len(pairs):
+        _clipped_volumes(v_own, f_own, v_other, f_other, pairs, segments, info["inside"], origin, volume)
+    return volume
+
+
+def _region_statistics(n, va, fa, vb, fb, region_a, region_b, side_a, side_b, volume_a, volume_b) -> dict:
+    """Per-region (n,) arrays: areas, depths, volume, face and vertex counts."""
+    from bonegraph.geometry.topology import face_areas
+
+    def per_region(labels, values):
+        keep = labels >= 0
+        return np.bincount(labels[keep], weights=values[keep], minlength=n)
+
+    def region_area(vertices, faces, labels):
+        keep = np.flatnonzero(labels >= 0)
+        return np.bincount(labels[keep], weights=face_areas(vertices, faces[keep]), minlength=n)
+
+    def vertex_region(faces, labels, count):
+        region = np.full(count, -1, dtype=np.int64)
+        keep = labels >= 0
+        region[faces[keep].ravel()] = np.repeat(labels[keep], 3)
+        return region
+
+    vertex_a = vertex_region(fa, region_a, len(va))
+    vertex_b = vertex_region(fb, region_b, len(vb))
+    depth_labels = np.concatenate([vertex_a[side_a["inside"]], vertex_b[side_b["inside"]]])
+    depths = np.concatenate([side_a["depth"][side_a["inside"]], side_b["depth"][side_b["inside"]]])
+    keep = depth_labels >= 0
+    depth_labels, depths = depth_labels[keep], depths[keep]
+    max_depth = np.zeros(n)
+    np.maximum.at(max_depth, depth_labels, depths)
+    depth_count = np.bincount(depth_labels, minlength=n)
+    mean_depth = np.bincount(depth_labels, weights=depths, minlength=n) / np.maximum(depth_count, 1)
+    return {
+        "area_a_mm2": region_area(va, fa, region_a),
+        "area_b_mm2": region_area(vb, fb, region_b),
+        "max_depth_mm": max_depth,
+        "mean_depth_mm": mean_depth,
+        "volume_mm3": per_region(region_a, volume_a) + per_region(region_b, volume_b),
+        "faces_a": np.bincount(region_a[region_a >= 0], minlength=n),
+        "faces_b": np.bincount(region_b[region_b >= 0], minlength=n),
+        "vertices_a": np.bincount(vertex_a[vertex_a >= 0], minlength=n),
+        "vertices_b": np.bincount(vertex_b[vertex_b >= 0], minlength=n),
+    }
