@@ -13,6 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
+import numba
 import numpy as np
 
 from bonegraph.errors import InputDataError
@@ -51,30 +52,65 @@ class ZoneSamples:
 def face_samples(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Centroids (m, 3) mm, unit normals (m, 3) and a (m,) mask of faces with non-zero area."""
     corners = np.asarray(vertices, dtype=np.float64)[np.asarray(faces)]
-    centroids = corners.mean(axis=1)
+    centroids = (corners[:, 0] + corners[:, 1] + corners[:, 2]) / 3.0
     normals = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
-    length = np.linalg.norm(normals, axis=1)
+    length = np.sqrt(np.einsum("ij,ij->i", normals, normals))
     valid = length > 0
     normals[valid] /= length[valid, None]
     return centroids, normals, valid
 
 
 def zone_samples(
-    vertices: np.ndarray, faces: np.ndarray, counterpart: SurfaceQuery, zone_mm: float, facing_deg: float
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    counterpart: tuple[np.ndarray, np.ndarray],
+    zone_mm: float,
+    facing_deg: float,
 ) -> ZoneSamples:
-    """Samples of the faces of (``vertices`` (n, 3), ``faces`` (m, 3)) that face ``counterpart``.
+    """Samples of the faces of (``vertices`` (n, 3), ``faces`` (m, 3)) that face ``counterpart`` (V, F).
 
     A face is in the zone when its centroid is within ``zone_mm`` of the counterpart surface
     and its normal is within ``facing_deg`` of the reversed normal there (the two fracture
     surfaces face each other; the cortex next to the fracture line runs across instead).
+    Only faces with a vertex inside the counterpart's bounding box grown by ``zone_mm`` are
+    examined.
     """
-    centroids, normals, valid = face_samples(vertices, faces)
-    ids = np.flatnonzero(valid)
-    closest, _, closest_normals = counterpart.closest_points(centroids[ids])
-    near = np.linalg.norm(closest - centroids[ids], axis=1) <= zone_mm
-    facing = np.einsum("ij,ij->i", normals[ids], closest_normals) <= -np.cos(np.radians(facing_deg))
-    ids = ids[near & facing]
-    return ZoneSamples(centroids[ids], normals[ids], ids)
+    vertices = np.asarray(vertices, dtype=np.float64)
+    faces = np.asarray(faces)
+    other_vertices = np.asarray(counterpart[0], dtype=np.float64)
+    other_faces = np.asarray(counterpart[1])
+    ids = np.flatnonzero(faces_meeting_box(vertices, faces, other_vertices.min(axis=0) - zone_mm,
+                                           other_vertices.max(axis=0) + zone_mm))
+    centroids, normals, valid = face_samples(vertices, faces[ids])
+    keep = np.flatnonzero(valid)
+    if len(keep):
+        # only counterpart faces whose box meets the candidates' box grown by zone_mm can hold a
+        # closest point within zone_mm: the surface BVH is built on those alone
+        low, high = centroids[keep].min(axis=0) - zone_mm, centroids[keep].max(axis=0) + zone_mm
+        nearby = faces_meeting_box(other_vertices, other_faces, low, high)
+        if not nearby.any():
+            return ZoneSamples(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, dtype=np.intp))
+        query = SurfaceQuery(other_vertices, other_faces[nearby])
+        closest, _, closest_normals = query.closest_points(centroids[keep])
+        near = np.linalg.norm(closest - centroids[keep], axis=1) <= zone_mm
+        facing = np.einsum("ij,ij->i", normals[keep], closest_normals) <= -np.cos(np.radians(facing_deg))
+        keep = keep[near & facing]
+    return ZoneSamples(centroids[keep], normals[keep], ids[keep])
+
+
+@numba.njit(cache=True)
+def faces_meeting_box(vertices, faces, low, high):
+    """(m,) bool: the bounding box of face i of (``vertices`` (n, 3), ``faces`` (m, 3)) meets [low, high]."""
+    out = np.empty(len(faces), dtype=np.bool_)
+    for i in range(len(faces)):
+        meets = True
+        for a in range(3):
+            x0, x1, x2 = vertices[faces[i, 0], a], vertices[faces[i, 1], a], vertices[faces[i, 2], a]
+            if min(x0, x1, x2) > high[a] or max(x0, x1, x2) < low[a]:
+                meets = False
+                break
+        out[i] = meets
+    return out
 
 
 def fracture_zones(
@@ -92,10 +128,8 @@ def fracture_zones(
     moving_vertices, moving_faces = moving
     fixed_vertices, fixed_faces = fixed
     placed = apply_transform(coarse, moving_vertices)
-    moving_zone = zone_samples(placed, moving_faces, SurfaceQuery(fixed_vertices, fixed_faces), zone_mm,
-                               facing_deg)
-    fixed_zone = zone_samples(fixed_vertices, fixed_faces, SurfaceQuery(placed, moving_faces), zone_mm,
-                              facing_deg)
+    moving_zone = zone_samples(placed, moving_faces, fixed, zone_mm, facing_deg)
+    fixed_zone = zone_samples(fixed_vertices, fixed_faces, (placed, moving_faces), zone_mm, facing_deg)
     back = invert(coarse)
     own = ZoneSamples(apply_transform(back, moving_zone.points), moving_zone.normals @ back[:3, :3].T,
                       moving_zone.faces)
