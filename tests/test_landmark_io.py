@@ -125,3 +125,51 @@ def test_a_fragment_given_twice_or_alone_is_refused(tmp_path):
         read_landmarks([tmp_path / "notes.txt"])
     with pytest.raises(InputFileError, match="no such file"):
         read_landmarks([tmp_path / "gone.fcsv", DATA / "slicer_lps" / "distal.fcsv"])
+
+
+def test_landmarks_artefact_pairs_codec_and_errors(tmp_path):
+    from bonegraph.artifacts import read_artifact, write_artifact
+    from bonegraph.errors import InputDataError
+
+    landmarks = Landmarks.from_dict(
+        {"a": {"L1": (1.0, 2.0, 3.0), "L2": (4.0, 5.0, 6.0), "X": (0.0, 0.0, 0.0)},
+         "b": {"L2": (7.0, 8.0, 9.0), "L1": (1.5, 2.5, 3.5)}},
+        weights={"a": {"L1": 2.0}, "b": {"L1": 3.0}},
+    )
+    labels, moving, fixed, weights = landmarks.pairs("a", "b")
+    assert labels == ("L1", "L2")
+    np.testing.assert_array_equal(moving, [[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]])
+    np.testing.assert_array_equal(fixed, [[1.5, 2.5, 3.5], [7.0, 8.0, 9.0]])
+    np.testing.assert_array_equal(weights, [6.0, 1.0])
+    assert landmarks.unpaired() == {"a": ("X",)}
+    write_artifact(landmarks, tmp_path)
+    again = read_artifact(tmp_path)
+    assert again.content_hash() == landmarks.content_hash() and again.to_dict() == landmarks.to_dict()
+    shift = np.eye(4)
+    shift[:3, 3] = (10.0, 0.0, -1.0)
+    np.testing.assert_array_equal(landmarks.transformed("b", shift).fragment("b")[1],
+                                  [[17.0, 8.0, 8.0], [11.5, 2.5, 2.5]])
+    with pytest.raises(InputDataError, match="fragment 'a': landmarks \\['L1'\\] have NaN"):
+        Landmarks.from_dict({"a": {"L1": (np.nan, 0.0, 0.0)}})
+    with pytest.raises(InputDataError, match="need a finite weight > 0"):
+        Landmarks.from_dict({"a": {"L1": (0.0, 0.0, 0.0)}}, weights={"a": {"L1": 0.0}})
+    with pytest.raises(InputDataError, match="no landmarks for fragment 'c'"):
+        landmarks.pairs("a", "c")
+
+
+def test_transforms_artefact_codec_identity_default_and_rigidity(tmp_path):
+    from bonegraph.artifacts import read_artifact, write_artifact
+    from bonegraph.artifacts.transform import Transforms
+    from bonegraph.errors import InputDataError
+
+    pose = np.eye(4)
+    pose[:3, :3] = POSE_ROTATION
+    pose[:3, 3] = POSE_SHIFT
+    transforms = Transforms.from_dict({"distal": pose, "proximal": np.eye(4)})
+    write_artifact(transforms, tmp_path)
+    again = read_artifact(tmp_path)
+    assert again.names == ("distal", "proximal")
+    np.testing.assert_array_equal(again["distal"], pose)
+    np.testing.assert_array_equal(transforms["elsewhere"], np.eye(4))  # no entry: stays put
+    with pytest.raises(InputDataError, match="fragment 'bad'.*not orthonormal"):
+        Transforms.from_dict({"bad": np.diag([2.0, 1.0, 1.0, 1.0])})
