@@ -16,7 +16,7 @@ def _by_volume(labels: np.ndarray, voxel_mm3: float, min_volume_mm3: float) -> n
     """Renumber labels 1..k by decreasing volume, dropping those under ``min_volume_mm3``."""
     counts = np.bincount(labels.ravel())
     counts[0] = 0
-    keep = np.flatnonzero(counts * voxel_mm3 >= min_volume_mm3)
+    keep = np.flatnonzero((counts > 0) & (counts * voxel_mm3 >= min_volume_mm3))
     keep = keep[np.argsort(-counts[keep], kind="stable")]
     lookup = np.zeros(len(counts), dtype=np.int32)
     lookup[keep] = np.arange(1, len(keep) + 1, dtype=np.int32)
