@@ -21,9 +21,15 @@ from bonegraph.registry import node
 @node("io.load_landmarks", version=1, inputs={"path": InputPath}, outputs={"landmarks": Landmarks})
 def load_landmarks(*, path: InputPath, params) -> dict:
     """Read landmarks: a Slicer .mrk.json / .fcsv or our JSON per fragment (named after it), or one JSON."""
-    from bonegraph.landmark_io import read_landmarks
+    from bonegraph.errors import InputFileError
+    from bonegraph.landmark_io import SUFFIXES, fragment_name, read_landmarks
 
-    return {"landmarks": read_landmarks(path.files)}
+    files = path.files
+    if len(files) > 1:  # a folder may hold other files (a Slicer scene, notes): skip them
+        files = tuple(f for f in files if fragment_name(f) is not None)
+        if not files:
+            raise InputFileError(path.path, f"no landmark file ({', '.join(SUFFIXES)}) in the folder")
+    return {"landmarks": read_landmarks(files)}
 
 
 class PairedPointsParams(Params):

@@ -12,7 +12,7 @@ from bonegraph_nodes import reduce
 from bonegraph.artifacts import Fragments, Mesh
 from bonegraph.artifacts.landmarks import Landmarks
 from bonegraph.artifacts.transform import Transforms
-from bonegraph.errors import InputDataError, ParamError
+from bonegraph.errors import InputDataError, InputFileError, ParamError
 from bonegraph.filehash import FileHashMemo, hash_input
 from bonegraph.geometry.rigid_transform import apply_transform, invert, parse_itk_transform_text
 from bonegraph.geometry.signed_distance import SurfaceQuery
@@ -210,3 +210,17 @@ def test_reduce_graph_on_a_broken_femur(shared_data, tmp_path):
     displaced, _ = read_stl(meshes / "proximal.stl")
     truth = apply_transform(invert(case.pose), displaced)
     assert cKDTree(truth).query(reduced)[0].max() < 0.3
+
+
+def test_load_landmarks_skips_other_files_in_a_folder(tmp_path):
+    import shutil
+
+    shutil.copytree(LANDMARK_DATA / "slicer_lps", tmp_path / "case")
+    (tmp_path / "case" / "Scene.mrml").write_text("<MRML></MRML>\n")
+    path = hash_input(str(tmp_path / "case"), FileHashMemo(None))
+    assert sorted(reduce.load_landmarks(path=path, params=None)["landmarks"].names) == ["distal", "proximal"]
+    (tmp_path / "only").mkdir()
+    (tmp_path / "only" / "a.txt").write_text("x")
+    (tmp_path / "only" / "b.txt").write_text("y")
+    with pytest.raises(InputFileError, match="no landmark file"):
+        reduce.load_landmarks(path=hash_input(str(tmp_path / "only"), FileHashMemo(None)), params=None)

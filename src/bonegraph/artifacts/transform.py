@@ -2,7 +2,8 @@
 
 Each matrix is (4, 4) float64, mm, LPS, and moves the fragment from where it was scanned
 to where it belongs (``p' = T[:3, :3] @ p + T[:3, 3]``). A fragment without an entry stays
-where it is (identity).
+where it is (identity). The names are in *reduction order* when a reduction node made them:
+the reference first, then each fragment after the one it was placed against.
 """
 
 from __future__ import annotations
