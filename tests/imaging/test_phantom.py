@@ -62,7 +62,7 @@ def test_landmark_pairs_are_one_anatomical_point(phantom):
         for label, p in points.items():
             pairs.setdefault(label, []).append(inverse[:3, :3] @ np.asarray(p) + inverse[:3, 3])
     assert len(pairs) == 4 * 2
-    for label, seen in pairs.items():
+    for seen in pairs.values():
         assert len(seen) == 2
         np.testing.assert_allclose(seen[0], seen[1], atol=1e-9)
     # points on fragment_k are its displaced positions: they lie on fragment k's voxels

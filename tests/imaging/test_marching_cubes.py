@@ -1,0 +1,101 @@
+"""imaging/marching_cubes.py: closed outward surfaces in patient mm, sub-voxel half-max placement."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from bonegraph.artifacts.volume import LabelMap
+from bonegraph.imaging.marching_cubes import label_surface
+
+
+def edges_shared_twice(faces: np.ndarray) -> bool:
+    edges = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
+    _, counts = np.unique(edges, axis=0, return_counts=True)
+    return bool((counts == 2).all())
+
+
+def signed_volume(vertices, faces):
+    tri = vertices[faces]
+    return np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])).sum() / 6
+
+
+def face_areas(vertices, faces):
+    tri = vertices[faces]
+    return 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+
+
+# a left-handed grid (slice, row, column) = (S, P, L) with anisotropic spacing, as from DICOM
+SPACING = np.array([0.8, 0.5, 0.4])
+ORIGIN = np.array([10.0, -20.0, 300.0])
+DIRECTION = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
+CENTRE_MM = np.array([22.8, -4.0, 320.0])  # LPS, voxel (25, 32, 32)
+
+
+@pytest.fixture(scope="module")
+def grid():
+    return LabelMap(np.zeros((50, 64, 64), np.int32), SPACING, ORIGIN, DIRECTION)
+
+
+def distance_to_centre(grid) -> np.ndarray:
+    index = np.indices(grid.shape).reshape(3, -1).T
+    patient = index @ grid.index_to_patient()[:3, :3].T + grid.origin_mm
+    return np.linalg.norm(patient - CENTRE_MM, axis=1).reshape(grid.shape)
+
+
+def test_mask_surface_is_closed_outward_and_in_patient_mm(grid):
+    labels = (distance_to_centre(grid) <= 8.0).astype(np.int32) * 3
+    box = ndimage.find_objects(labels)[2]
+    vertices, faces = label_surface(labels, 3, box, grid.index_to_patient())
+    assert edges_shared_twice(faces)
+    assert signed_volume(vertices, faces) > 0                       # outward on a left-handed grid
+    np.testing.assert_allclose(vertices.mean(axis=0), CENTRE_MM, atol=0.1)
+    np.testing.assert_allclose(np.linalg.norm(vertices - CENTRE_MM, axis=1).mean(), 8.0, atol=0.3)
+    assert face_areas(vertices, faces).min() > 0
+    coarse, coarse_faces = label_surface(labels, 3, box, grid.index_to_patient(), step_size=2)
+    assert len(coarse_faces) < len(faces) / 2 and edges_shared_twice(coarse_faces)
+
+
+def test_label_touching_the_volume_border_is_still_closed(grid):
+    labels = np.zeros(grid.shape, np.int32)
+    labels[:10, :20, :20] = 1
+    vertices, faces = label_surface(labels, 1, ndimage.find_objects(labels)[0], grid.index_to_patient())
+    assert edges_shared_twice(faces)
+    assert signed_volume(vertices, faces) == pytest.approx(10 * 20 * 20 * np.prod(SPACING), rel=0.05)
+
+
+def test_half_max_recovers_a_partial_volume_ball_better_than_the_mask(grid):
+    radius = 7.3
+    distance = distance_to_centre(grid)
+    occupancy = np.clip(0.5 - (distance - radius) / SPACING.mean(), 0, 1)
+    hu = np.rint(40 + 1460 * occupancy).astype(np.int16)             # integer HU
+    labels = (hu >= 200).astype(np.int32)
+    box = ndimage.find_objects(labels)[0]
+    truth = 4 / 3 * np.pi * radius**3
+    mask_v, mask_f = label_surface(labels, 1, box, grid.index_to_patient())
+    vertices, faces = label_surface(labels, 1, box, grid.index_to_patient(), hu=hu, field="half_max")
+    assert edges_shared_twice(faces)
+    assert face_areas(vertices, faces).min() > 0                      # no zero-area faces on integer HU
+    radial = np.linalg.norm(vertices - CENTRE_MM, axis=1)
+    assert np.abs(radial - radius).max() < 0.25
+    half_max_error = abs(signed_volume(vertices, faces) / truth - 1)
+    mask_error = signed_volume(mask_v, mask_f) / truth - 1            # the 200 HU mask is too big
+    assert half_max_error < 0.03 and half_max_error < mask_error / 2
+
+
+def test_half_max_needs_the_ct(grid):
+    labels = (distance_to_centre(grid) <= 5.0).astype(np.int32)
+    with pytest.raises(ValueError, match="needs the HU"):
+        label_surface(labels, 1, ndimage.find_objects(labels)[0], grid.index_to_patient(), field="half_max")
+
+
+def test_marrow_cavity_gives_no_internal_shell(grid):
+    distance = distance_to_centre(grid)
+    hu = np.where(distance <= 9.0, 1500, 40).astype(np.int16)
+    hu[distance <= 6.0] = 20                                         # marrow, filled in the mask
+    labels = (distance <= 9.0).astype(np.int32)
+    vertices, faces = label_surface(labels, 1, ndimage.find_objects(labels)[0], grid.index_to_patient(),
+                                    hu=hu, field="half_max")
+    assert np.linalg.norm(vertices - CENTRE_MM, axis=1).min() > 8.0
+    assert edges_shared_twice(faces)
