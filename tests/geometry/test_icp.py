@@ -68,3 +68,11 @@ def test_fragments_far_apart_have_no_zone_and_say_so():
     far = from_rotation_translation(np.eye(3), [50.0, 0.0, 0.0])
     with pytest.raises(InputDataError, match="fragment 'b' onto 'a'.*within 2.0 mm"):
         refine_pose((vertices, faces), far, (vertices, faces), zone_mm=2.0, where="fragment 'b' onto 'a'")
+
+
+def test_broken_meshes_are_refused_before_any_compiled_code():
+    vertices = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]])
+    with pytest.raises(InputDataError, match="moving mesh has NaN vertices or face indices out of range"):
+        fracture_zones((vertices, np.array([[0, 1, 7]])), np.eye(4), (vertices, np.array([[0, 1, 2]])), 1.0)
+    with pytest.raises(InputDataError, match="fixed mesh must have"):
+        fracture_zones((vertices, np.array([[0, 1, 2]])), np.eye(4), (vertices, np.zeros((0, 3))), 1.0)

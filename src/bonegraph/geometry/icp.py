@@ -1,11 +1,13 @@
 """geometry/icp.py — refine a coarse fragment pose by ICP on the fracture zone (Open3D).
 
 The *fracture zone* of a fragment is the set of its faces whose centroid lies within
-``zone_mm`` of the counterpart surface once the fragment sits at its coarse pose: there the
-two fracture surfaces face each other. ICP runs only on zone samples (face centroids with
-face normals), so the rest of the bone never enters the fit; a robust kernel (Tukey or
-Huber, point-to-plane) and the correspondence cut-off ``max_distance_mm`` keep the outer
-cortex near the fracture line from dragging it. All inputs are mm, LPS, float64.
+``zone_mm`` of the counterpart surface once the fragment sits at its coarse pose, and whose
+normal faces the counterpart's (within ``facing_deg``): there the two fracture surfaces face
+each other, while the cortex beside the fracture line runs across and is left out. ICP runs
+only on zone samples (face centroids with face normals), so the rest of the bone never
+enters the fit; a robust kernel (Tukey or Huber, point-to-plane) and the correspondence
+cut-off ``max_distance_mm`` limit what is left of wrong matches. All inputs are mm, LPS,
+float64.
 """
 
 from __future__ import annotations
@@ -113,6 +115,20 @@ def faces_meeting_box(vertices, faces, low, high):
     return out
 
 
+def _checked(vertices: np.ndarray, faces: np.ndarray, side: str) -> tuple[np.ndarray, np.ndarray]:
+    """float64 vertices and int64 faces after checking they are finite, non-empty and in range."""
+    vertices = np.ascontiguousarray(vertices, dtype=np.float64)
+    faces = np.ascontiguousarray(faces, dtype=np.int64)
+    shapes_ok = vertices.ndim == 2 and vertices.shape[1] == 3 and faces.ndim == 2 and faces.shape[1] == 3
+    if not shapes_ok or not len(faces):
+        raise InputDataError(f"fracture zone: the {side} mesh must have (n, 3) vertices and (m, 3) faces, "
+                             f"got {vertices.shape} and {faces.shape}")
+    if faces.min() < 0 or faces.max() >= len(vertices) or not np.isfinite(vertices).all():
+        raise InputDataError(f"fracture zone: the {side} mesh has NaN vertices or face indices out of "
+                             "range; clean it first")
+    return vertices, faces
+
+
 def fracture_zones(
     moving: tuple[np.ndarray, np.ndarray],
     coarse: np.ndarray,
@@ -125,8 +141,8 @@ def fracture_zones(
     ``moving``/``fixed`` are (vertices (n, 3) mm, faces (m, 3)); ``coarse`` (4, 4) places moving
     against fixed. The moving samples stay in moving's own frame so ICP can start from ``coarse``.
     """
-    moving_vertices, moving_faces = moving
-    fixed_vertices, fixed_faces = fixed
+    moving_vertices, moving_faces = _checked(*moving, "moving")
+    fixed_vertices, fixed_faces = fixed = _checked(*fixed, "fixed")
     placed = apply_transform(coarse, moving_vertices)
     moving_zone = zone_samples(placed, moving_faces, fixed, zone_mm, facing_deg)
     fixed_zone = zone_samples(fixed_vertices, fixed_faces, (placed, moving_faces), zone_mm, facing_deg)
