@@ -44,6 +44,14 @@ def volume_format(path: Path) -> str:
                          "(DICOM folders go to io.load_dicom)")
 
 
+def _format_errors() -> tuple[type[Exception], ...]:
+    """The readers' own exception classes (nibabel ImageFileError, pynrrd NRRDError)."""
+    from nibabel.filebasedimages import ImageFileError
+    from nrrd.errors import NRRDError
+
+    return ImageFileError, NRRDError
+
+
 def read_volume_file(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(array (n0, n1, n2), spacing (3,) mm, origin (3,) LPS mm, direction (3, 3)) of a file."""
     path = Path(path)
@@ -69,7 +77,7 @@ def read_volume_file(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np
             offset = to_lps @ np.asarray(header.get("space origin", np.zeros(3)), dtype=np.float64)
     except InputFileError:
         raise
-    except (OSError, ValueError, KeyError, EOFError, TypeError) as exc:
+    except (OSError, ValueError, KeyError, EOFError, TypeError, *_format_errors()) as exc:
         reason = str(exc).splitlines()[0][:100] if str(exc) else type(exc).__name__
         raise InputFileError(path, f"cannot read the {kind} file ({reason})") from None
     array = np.squeeze(array)
