@@ -224,3 +224,28 @@ def test_load_landmarks_skips_other_files_in_a_folder(tmp_path):
     (tmp_path / "only" / "b.txt").write_text("y")
     with pytest.raises(InputFileError, match="no landmark file"):
         reduce.load_landmarks(path=hash_input(str(tmp_path / "only"), FileHashMemo(None)), params=None)
+
+
+def test_mirror_landmarks_need_allow_reflection_and_apply_keeps_normals_outward():
+    import manifold3d
+
+    from bonegraph.geometry.topology import signed_volume
+
+    box = manifold3d.Manifold.cube([10.0, 20.0, 30.0]).to_mesh64()
+    mesh = Mesh(np.asarray(box.vert_properties)[:, :3], np.asarray(box.tri_verts))
+    fragments = Fragments.from_dict({"left": mesh, "right": mesh})
+    points = {"A": (0.0, 0.0, 0.0), "B": (10.0, 0.0, 0.0), "C": (0.0, 20.0, 0.0), "D": (0.0, 0.0, 30.0)}
+    mirrored = {k: (-x, y, z) for k, (x, y, z) in points.items()}
+    landmarks = Landmarks.from_dict({"left": points, "right": mirrored})
+
+    def run(allow: bool):
+        values = {"reference": "left", "allow_reflection": allow}
+        params = validate_params(reduce.PairedPointsParams, values, "r")
+        return reduce.paired_points(fragments=fragments, landmarks=landmarks, params=params)
+
+    guarded = run(False)
+    assert guarded["fre"].rows[0]["fragment_fre_rms_mm"] > 1.0 and not guarded["fre"].rows[0]["reflection"]
+    free = run(True)
+    assert free["fre"].rows[0]["reflection"] and free["fre"].rows[0]["fragment_fre_rms_mm"] < 1e-9
+    moved = reduce.apply(fragments=fragments, transforms=free["transforms"], params=None)["fragments"]
+    assert signed_volume(moved["right"].vertices, moved["right"].faces) == pytest.approx(6000.0)
