@@ -161,8 +161,11 @@ def main() -> None:
     args = parser.parse_args()
     o3d = open3d()
     rows = [bench_paired_fit(o3d, args.repeat)]
-    case, coarse = broken_femur()
-    rows += bench_icp(o3d, case, coarse, args.repeat)
+    if FEMUR.is_file():
+        case, coarse = broken_femur()
+        rows += bench_icp(o3d, case, coarse, args.repeat)
+    else:
+        print(f"ICP benchmark skipped: {FEMUR} not found (shared data)")
     print(f"{'step':<75} {'ours s':>9} {'open3d s':>9} {'ratio':>6}")
     for row in rows:
         peer = row["open3d_s"]

@@ -37,7 +37,8 @@ class PairedPointsParams(Params):
     order: tuple[str | tuple[str, str], ...] = param(
         (),
         "Reduction order: fragment names (each onto the reduced fragment it shares most labels with) "
-        "or [moving, fixed] pairs; a fixed fragment must already be reduced. Empty: by shared labels",
+        "or [moving, fixed] pairs; a fixed fragment must already be reduced; unlisted fragments stay put. "
+        "Empty: every fragment with landmarks, by shared labels",
     )
     allow_reflection: bool = param(False, "Allow a mirror-image fit (det -1); off = proper rotation only")
 
