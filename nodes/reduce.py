@@ -13,7 +13,7 @@ import numpy as np
 from bonegraph.artifacts import Files, Fragments, InputPath, Table
 from bonegraph.artifacts.landmarks import Landmarks
 from bonegraph.artifacts.transform import Transforms
-from bonegraph.errors import InputDataError, ParamError
+from bonegraph.errors import InputDataError, InputFileError, ParamError
 from bonegraph.params import Params, param
 from bonegraph.registry import node
 
@@ -21,7 +21,6 @@ from bonegraph.registry import node
 @node("io.load_landmarks", version=1, inputs={"path": InputPath}, outputs={"landmarks": Landmarks})
 def load_landmarks(*, path: InputPath, params) -> dict:
     """Read landmarks: a Slicer .mrk.json / .fcsv or our JSON per fragment (named after it), or one JSON."""
-    from bonegraph.errors import InputFileError
     from bonegraph.landmark_io import SUFFIXES, fragment_name, read_landmarks
 
     files = path.files
@@ -50,6 +49,8 @@ def paired_points(*, fragments: Fragments, landmarks: Landmarks, params: PairedP
     from bonegraph.geometry.rigid_fit import fit_rigid
     from bonegraph.geometry.rigid_transform import apply_transform
 
+    if not len(fragments):
+        raise InputDataError("reduce.paired_points: no fragments to reduce; check the fragments input")
     reference = params.reference or largest_fragment(fragments)
     if reference not in fragments.names:
         raise ParamError(f"reduce.paired_points.reference: no fragment {reference!r}; "
