@@ -137,7 +137,7 @@ def read_fcsv(path: Path) -> LandmarkSet:
             key, _, value = line[1:].partition("=")
             key, value = key.strip().lower(), value.strip()
             if key == "coordinatesystem":
-                system = {"0": "RAS", "1": "LPS"}.get(value, value)
+                system = {"0": "RAS", "1": "LPS", "2": "IJK"}.get(value, value)  # Slicer < 4.11 codes
             elif key == "columns":
                 columns = [c.strip() for c in value.split(",")]
         elif line.strip():
