@@ -9,13 +9,23 @@ from __future__ import annotations
 
 import re
 
+from pydantic import field_validator
+
 from bonegraph.artifacts import Files, Fragments, Table
+from bonegraph.artifacts.data import safe_relative_path
 from bonegraph.params import Params, param
 from bonegraph.registry import node
 
 
 class ExportParams(Params):
     folder: str = param("", "Sub-folder of the output folder for the files (empty: top level)")
+
+    @field_validator("folder")
+    @classmethod
+    def _relative_folder(cls, folder: str) -> str:
+        if folder.strip("/"):
+            safe_relative_path(folder.strip("/"))  # raises ValueError for '..', drives, absolute paths
+        return folder
 
 
 class Export3MFParams(Params):

@@ -232,3 +232,10 @@ def test_mesh_repair_graph_on_fracture_shells(shared_data, tmp_path):
     check_repaired(tmp_path / "out", inputs)
     written = sorted(p.stem for p in (tmp_path / "out" / "stl").glob("*.stl"))
     assert written == sorted(inputs)
+
+
+@pytest.mark.parametrize("folder", ["../escaped", "stl/../../escaped", "a\\b"])
+def test_export_folder_must_stay_inside_the_output(folder):
+    v, f = sphere(level=1)
+    with pytest.raises(ParamError, match="folder"):
+        run_node(io_export.export_stl, fragments=Fragments.from_dict({"s": Mesh(v, f)}), params={"folder": folder})
