@@ -145,10 +145,6 @@ def test_landmarks_artefact_pairs_codec_and_errors(tmp_path):
     write_artifact(landmarks, tmp_path)
     again = read_artifact(tmp_path)
     assert again.content_hash() == landmarks.content_hash() and again.to_dict() == landmarks.to_dict()
-    shift = np.eye(4)
-    shift[:3, 3] = (10.0, 0.0, -1.0)
-    np.testing.assert_array_equal(landmarks.transformed("b", shift).fragment("b")[1],
-                                  [[17.0, 8.0, 8.0], [11.5, 2.5, 2.5]])
     with pytest.raises(InputDataError, match="fragment 'a': landmarks \\['L1'\\] have NaN"):
         Landmarks.from_dict({"a": {"L1": (np.nan, 0.0, 0.0)}})
     with pytest.raises(InputDataError, match="need a finite weight > 0"):

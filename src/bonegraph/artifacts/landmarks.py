@@ -15,7 +15,6 @@ import numpy as np
 
 from bonegraph.artifacts.base import Artifact
 from bonegraph.errors import InputDataError
-from bonegraph.geometry.rigid_transform import apply_transform
 
 
 @dataclass(frozen=True, eq=False)
@@ -124,13 +123,6 @@ class Landmarks(Artifact, kind="landmarks"):
             if lonely:
                 out[name] = lonely
         return out
-
-    def transformed(self, name: str, matrix: np.ndarray) -> Landmarks:
-        """A copy with fragment ``name``'s points mapped by the 4×4 rigid ``matrix``."""
-        i = self.names.index(name)
-        moved = apply_transform(matrix, self.points[i])
-        points = self.points[:i] + (moved,) + self.points[i + 1 :]
-        return Landmarks(self.names, self.labels, points, self.weights)
 
     def summary(self) -> str:
         return f"landmarks {sum(len(g) for g in self.labels)} points on {len(self)} fragments"

@@ -42,17 +42,11 @@ class Transforms(Artifact, kind="transforms"):
     def from_dict(cls, matrices: Mapping[str, np.ndarray]) -> Transforms:
         return cls(tuple(matrices), tuple(matrices.values()))
 
-    def to_dict(self) -> dict[str, np.ndarray]:
-        return dict(zip(self.names, self.matrices, strict=True))
-
     def __len__(self) -> int:
         return len(self.names)
 
     def __iter__(self) -> Iterator[str]:
         return iter(self.names)
-
-    def __contains__(self, name: object) -> bool:
-        return name in self.names
 
     def __getitem__(self, name: str) -> np.ndarray:
         """The fragment's matrix; identity when it has none (it does not move)."""
