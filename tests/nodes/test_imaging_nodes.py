@@ -147,8 +147,8 @@ def test_visible_human_pelvis_segments_to_a_closed_bone_surface(shared_data):
     split = imaging.split_fragments(mask=filled, labels=None,
                                     params=params(imaging.SplitParams, min_volume_mm3=20000.0))
     meshes = surface.marching_cubes(labels=split["labels"], volume=volume,
-                                    params=params(surface.MarchingCubesParams, threshold_hu=250.0))["fragments"]
-    largest = meshes["fragment_1"]
+                                    params=params(surface.MarchingCubesParams, threshold_hu=250.0))
+    largest = meshes["fragments"]["fragment_1"]
     assert watertight(largest.faces)
     extent = np.ptp(largest.vertices, axis=0)
     assert extent[2] > 140 and extent[0] > 140                # pelvis + spine over the 147 mm stack
@@ -160,8 +160,8 @@ def test_fracsegnet_fragment_labels_to_meshes(shared_data):
     folder = shared_data / "fracsegnet_pelvic_fracture_ct" / "002"
     volume = io_volume.load_volume(path=hash_input(str(folder / "002_LI.nii.gz"), FileHashMemo(None)),
                                    params=params(io_volume.NoParams))["volume"]
-    labels = io_volume.load_label_map(path=hash_input(str(folder / "002_LI_mask.nii.gz"), FileHashMemo(None)),
-                                      params=params(io_volume.NoParams))["labels"]
+    mask_file = hash_input(str(folder / "002_LI_mask.nii.gz"), FileHashMemo(None))
+    labels = io_volume.load_label_map(path=mask_file, params=params(io_volume.NoParams))["labels"]
     assert volume.same_grid(labels) and volume.voxels.min() == -80
     mask = LabelMap.on_grid_of(labels, labels.labels > 0)
     split = imaging.split_fragments(mask=mask, labels=labels,

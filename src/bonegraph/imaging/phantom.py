@@ -194,7 +194,7 @@ def render_phantom(
     landmarks_per_cut: int = 4,
     landmark_noise_mm: float = 0.0,
 ) -> Phantom:
-    """Render the phantom on a grid with axes (S, P, L) centred on patient (0, 0, 0).
+    """Render the phantom on a grid with axes (S, P, L) centred on the displaced bone (in-plane on x = y = 0).
 
     ``shape`` None sizes the grid to the displaced bone and the soft-tissue cylinder plus
     2 mm. Raises ``ValueError`` if the displaced fragments do not fit in a given ``shape``.
@@ -214,7 +214,9 @@ def render_phantom(
         half[1:] = np.maximum(half[1:], body_radius_mm + 2.0)
         shape = tuple(int(n) for n in 2 * np.ceil(half / spacing) + 1)
     shape = tuple(int(s) for s in shape)
-    origin = -direction @ ((np.array(shape) - 1) / 2 * spacing)
+    centre = np.round((moved.min(axis=0) + moved.max(axis=0)) / 2 / spacing.min()) * spacing.min()
+    centre[:2] = 0.0                                   # the body cylinder stays centred in-plane
+    origin = centre - direction @ ((np.array(shape) - 1) / 2 * spacing)
     index = np.linalg.solve(direction * spacing, (moved - origin).T).T
     lo = np.floor(index.min(axis=0)).astype(int)
     hi = np.ceil(index.max(axis=0)).astype(int) + 1
