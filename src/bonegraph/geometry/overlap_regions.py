@@ -4,12 +4,13 @@ For a pair (A, B) of closed, outward-oriented meshes (mm):
 
 - **near faces**: faces whose boxes touch the two meshes' intersection box grown by the contact
   distance; every other face is outside the other solid (it is outside the other's box).
-- **inside / depth**: a near face that does not intersect the other surface lies entirely on
-  one side of it, and so does every near face edge-connected to it without crossing an
-  intersecting face. Such a component is outside if it reaches a face beyond the near set,
-  otherwise one ray-parity test on one vertex decides it; vertices that only belong to
-  intersecting faces are tested one by one. Depth = distance (mm) of an inside vertex to the
-  other surface (Open3D ``SurfaceQuery.distance``).
+- **inside / depth**: vertices of edges leading to faces beyond the near set are outside;
+  the in/out state spreads along the near faces' edges and flips at every crossing of the
+  other surface (exact edge–triangle tests against the owner face's intersecting pairs), so
+  no ray casting is needed except for pieces no walk reaches (a component wholly inside the
+  other's box without crossings). Depth = distance (mm) of an inside vertex to the other
+  surface (Open3D ``SurfaceQuery.distance`` on the other's faces near the box, whole surface
+  only for points deeper than the margin).
 - **regions**: faces that intersect or lie inside the other solid, grouped by edge adjacency
   per side (scipy.sparse connected components), and linked across sides by their
   intersecting face pairs: one region = one connected piece of the overlap.
@@ -36,6 +37,7 @@ from bonegraph.geometry.broadphase import boxes_touching, vertex_bounds
 from bonegraph.geometry.fracture_zone import fracture_zone_labels
 from bonegraph.geometry.intersections import Intersections, intersecting_faces
 from bonegraph.geometry.signed_distance import SurfaceQuery
+from bonegraph.geometry.tri_tri import orient3d
 from bonegraph.geometry.validation import checked_mesh
 
 
@@ -120,6 +122,39 @@ def _cross(a, b):
 
 
 @nb.njit(cache=True, nogil=True)
+def _crossing_params(u, w, v_other, f_other, other_ids, params):
+    """Sorted distinct parameters t in (0, 1) where segment u + t (w - u) crosses the faces
+    ``other_ids`` of the other mesh; returns how many were written to ``params``.
+
+    Decided by orientation signs of the segment against each triangle edge (the same
+    determinant, negated, for the two triangles sharing an edge), so a crossing through an
+    edge of the other mesh is found by at least one triangle, and counted once."""
+    n = 0
+    for s in other_ids:
+        q0 = v_other[f_other[s, 0]]
+        q1 = v_other[f_other[s, 1]]
+        q2 = v_other[f_other[s, 2]]
+        du = orient3d(q0, q1, q2, u)
+        dw = orient3d(q0, q1, q2, w)
+        if du * dw >= 0.0:
+            continue
+        s0 = orient3d(u, w, q0, q1)
+        s1 = orient3d(u, w, q1, q2)
+        s2 = orient3d(u, w, q2, q0)
+        if (s0 >= 0.0 and s1 >= 0.0 and s2 >= 0.0) or (s0 <= 0.0 and s1 <= 0.0 and s2 <= 0.0):
+            if n < len(params):
+                params[n] = du / (du - dw)
+                n += 1
+    params[:n].sort()
+    distinct = 0
+    for i in range(n):
+        if i == 0 or params[i] - params[distinct - 1] > 1e-12:
+            params[distinct] = params[i]
+            distinct += 1
+    return distinct
+
+
+@nb.njit(cache=True, nogil=True)
 def _clipped_volumes(v_own, f_own, v_other, f_other, pairs, segments, inside, origin, out):
     """Add to ``out[face]`` the divergence-theorem volume of the part of each intersecting own
     face inside the other solid. ``pairs`` (k, 2) (own face, other face) sorted by own face,
@@ -155,31 +190,17 @@ def _clipped_volumes(v_own, f_own, v_other, f_other, pairs, segments, inside, or
             acc += _cross(a, b)
         for e in range(3):
             u, w = p[e], p[(e + 1) % 3]
-            n_params = 0
-            for s in range(k, end):
-                q0 = v_other[f_other[pairs[s, 1], 0]] - origin
-                q1 = v_other[f_other[pairs[s, 1], 1]] - origin
-                q2 = v_other[f_other[pairs[s, 1], 2]] - origin
-                other_normal = _cross(q1 - q0, q2 - q0)
-                du = ((u - q0) * other_normal).sum()
-                dw = ((w - q0) * other_normal).sum()
-                if du * dw >= 0.0:
-                    continue
-                t = du / (du - dw)
-                x = u + t * (w - u)
-                if (
-                    (_cross(q1 - q0, x - q0) * other_normal).sum() >= 0.0
-                    and (_cross(q2 - q1, x - q1) * other_normal).sum() >= 0.0
-                    and (_cross(q0 - q2, x - q2) * other_normal).sum() >= 0.0
-                ):
-                    params[n_params] = t
-                    n_params += 1
-            params[:n_params].sort()
+            n_params = _crossing_params(
+                v_own[f_own[face, e]],
+                v_own[f_own[face, (e + 1) % 3]],
+                v_other,
+                f_other,
+                pairs[k:end, 1],
+                params,
+            )
             state = inside[f_own[face, e]]
             start = u
             for i in range(n_params):
-                if i > 0 and params[i] - params[i - 1] <= 1e-12:
-                    continue  # the edge passes through an edge of the other surface: one crossing
                 x = u + params[i] * (w - u)
                 if state:
                     acc += _cross(start, x)
@@ -197,45 +218,127 @@ def _tetra_volumes(vertices: np.ndarray, faces: np.ndarray, origin: np.ndarray) 
     return np.einsum("ij,ij->i", p[:, 0], np.cross(p[:, 1], p[:, 2])) / 6.0
 
 
+@nb.njit(cache=True, nogil=True)
+def _edge_parity(v_own, f_own, v_other, f_other, edges, owner, pair_start, pair_other):
+    """(E,) int8 parity of the number of times each edge (u, w) crosses the other surface.
+
+    Every crossing point lies on a face of the other mesh that intersects the edge's owner
+    face, so only the owner's pairs (``pair_other[pair_start[f]:pair_start[f + 1]]``) are
+    tested (``_crossing_params``)."""
+    parity = np.zeros(len(edges), dtype=np.int8)
+    params = np.empty(64)
+    for e in range(len(edges)):
+        face = owner[e]
+        first, last = pair_start[face], pair_start[face + 1]
+        if first == last:
+            continue
+        count = _crossing_params(
+            v_own[edges[e, 0]], v_own[edges[e, 1]], v_other, f_other, pair_other[first:last], params
+        )
+        parity[e] = count % 2
+    return parity
+
+
+@nb.njit(cache=True, nogil=True)
+def _propagate(n, indptr, indices, flip, seeds):
+    """Vertex states by breadth-first walk from ``seeds`` (outside, state 0) along edges,
+    flipping where an edge crosses the other surface. Returns (n,) int8: 0, 1 or -1 (unreached)."""
+    state = np.full(n, -1, dtype=np.int8)
+    queue = np.empty(n, dtype=np.int64)
+    head, tail = 0, 0
+    for v in seeds:
+        if state[v] < 0:
+            state[v] = 0
+            queue[tail] = v
+            tail += 1
+    while head < tail:
+        v = queue[head]
+        head += 1
+        for k in range(indptr[v], indptr[v + 1]):
+            w = indices[k]
+            if state[w] < 0:
+                state[w] = state[v] ^ flip[k]
+                queue[tail] = w
+                tail += 1
+    return state
+
+
 def _inside_vertices(
     vertices: np.ndarray,
     faces: np.ndarray,
     near: np.ndarray,
     crossing: np.ndarray,
-    other: SurfaceQuery,
+    pairs: np.ndarray,
+    v_other: np.ndarray,
+    f_other: np.ndarray,
+    full_query,
 ) -> tuple[np.ndarray, np.ndarray]:
     """``(inside (n,) bool, inside_face (k,) bool over near faces)`` w.r.t. the other solid.
 
     ``near`` (k,) int32 near faces, ``crossing`` (k,) bool: the near face intersects the other
-    surface."""
+    surface; ``pairs`` (p, 2) (own face, other face) sorted by own face. Vertices of edges to
+    faces beyond the near set are outside; states spread along edges, flipping at each
+    crossing of the other surface. Vertices no walk reaches (a component entirely inside
+    the other solid's box with no crossing) get a ray-parity test on ``full_query()``.
+    """
     local = faces[near]
     edges, owner, match = edge_face_pairs(local)
-    calm = ~crossing
-    linked = (match >= 0) & calm[owner] & calm[owner[np.maximum(match, 0)]]
-    label = _components(len(local), owner[linked], owner[match[linked]])
-    n_labels = int(label.max(initial=-1)) + 1
-    # a component with a border edge (neighbour beyond the near set) is outside
-    reaches_out = np.zeros(n_labels, dtype=bool)
-    reaches_out[label[owner[(match < 0) & calm[owner]]]] = True
-    component_inside = np.zeros(n_labels, dtype=bool)
-    candidates = np.flatnonzero(~reaches_out)
-    seed_face = np.full(n_labels, -1, dtype=np.int64)
-    calm_faces = np.flatnonzero(calm)
-    seed_face[label[calm_faces[::-1]]] = calm_faces[::-1]  # first calm face of each label
-    candidates = candidates[seed_face[candidates] >= 0]
-    if len(candidates):
-        seeds = vertices[local[seed_face[candidates], 0]]
-        component_inside[candidates] = other.occupancy(seeds, rays=3)
-    inside_face = np.zeros(len(local), dtype=bool)
-    inside_face[calm] = component_inside[label[calm]]
-    inside = np.zeros(len(vertices), dtype=bool)
-    inside[local[inside_face].ravel()] = True
-    decided = np.zeros(len(vertices), dtype=bool)
-    decided[local[calm].ravel()] = True
-    undecided = np.unique(local[crossing].ravel())
-    undecided = undecided[~decided[undecided]]
-    inside[undecided] = other.occupancy(vertices[undecided], rays=3)
+    unique = (match < 0) | (np.arange(len(edges)) < match)
+    edges, owner_local, match_u = edges[unique], owner[unique], match[unique]
+    calm_edge = ~crossing[owner_local] | ((match_u >= 0) & ~crossing[owner[np.maximum(match_u, 0)]])
+    pair_start = np.searchsorted(pairs[:, 0], np.arange(len(faces) + 1)).astype(np.int64)
+    todo = np.flatnonzero(~calm_edge)
+    parity = np.zeros(len(edges), dtype=np.int8)
+    parity[todo] = _edge_parity(
+        vertices, faces, v_other, f_other, edges[todo], near[owner_local[todo]], pair_start, pairs[:, 1]
+    )
+    n = len(vertices)
+    both = np.concatenate([edges, edges[:, ::-1]])
+    order = np.argsort(both[:, 0], kind="stable")
+    indptr = np.searchsorted(both[order, 0], np.arange(n + 1)).astype(np.int64)
+    seeds = np.unique(edges[match_u < 0].ravel())
+    state = _propagate(n, indptr, both[order, 1], np.concatenate([parity, parity])[order], seeds)
+    used = np.unique(local.ravel())
+    lost = used[state[used] < 0]
+    if len(lost):
+        state[lost] = full_query().occupancy(vertices[lost], rays=3)
+    inside = state == 1
+    inside_face = ~crossing & inside[local[:, 0]]
     return inside, inside_face
+
+
+def _local_distance(
+    vertices: np.ndarray,
+    points_ids: np.ndarray,
+    inside: np.ndarray,
+    v_other: np.ndarray,
+    f_other: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    full_query,
+) -> np.ndarray:
+    """(n,) distance mm of vertices ``points_ids`` to the other surface, NaN elsewhere.
+
+    A scene of the other's faces within the box [lo, hi] answers first; a result is exact when
+    it is no larger than the point's distance to the box border (anything outside is farther).
+    Inside points beyond that are asked again on ``full_query()``; outside ones are left NaN
+    (farther than the box margin, i.e. not in contact)."""
+    distance = np.full(len(vertices), np.nan)
+    if len(points_ids) == 0:
+        return distance
+    box_faces = boxes_touching(v_other, f_other, lo, hi, 0.0)[0]
+    points = vertices[points_ids]
+    if len(box_faces) == 0:
+        local = np.full(len(points), np.inf)
+    else:
+        local = SurfaceQuery(v_other, f_other[box_faces]).distance(points)
+    room = np.minimum(points - lo, hi - points).min(axis=1)
+    exact = local <= room
+    distance[points_ids[exact]] = local[exact]
+    deep = points_ids[~exact & inside[points_ids]]
+    if len(deep):
+        distance[deep] = full_query().distance(vertices[deep])
+    return distance
 
 
 def _side_regions(faces: np.ndarray, near: np.ndarray, region_face: np.ndarray) -> np.ndarray:
@@ -274,15 +377,19 @@ def _side(
     vertices: np.ndarray,
     faces: np.ndarray,
     near: np.ndarray,
-    crossing_faces: np.ndarray,
-    other: SurfaceQuery,
+    pairs: np.ndarray,
+    v_other: np.ndarray,
+    f_other: np.ndarray,
+    box: tuple[np.ndarray, np.ndarray],
+    full_query,
 ) -> dict:
-    """Distances, inside states and per-side region components of one fragment."""
-    crossing = np.isin(near, crossing_faces)
+    """Distances, inside states and region faces of one fragment; ``pairs`` (own, other)."""
+    crossing = np.isin(near, pairs[:, 0])
+    inside, inside_face = _inside_vertices(
+        vertices, faces, near, crossing, pairs, v_other, f_other, full_query
+    )
     near_vertices = np.unique(faces[near].ravel())
-    distance = np.full(len(vertices), np.nan)
-    distance[near_vertices] = other.distance(vertices[near_vertices])
-    inside, inside_face = _inside_vertices(vertices, faces, near, crossing, other)
+    distance = _local_distance(vertices, near_vertices, inside, v_other, f_other, *box, full_query)
     depth = np.where(inside, np.nan_to_num(distance), 0.0)
     return {
         "crossing": crossing,
@@ -293,6 +400,19 @@ def _side(
     }
 
 
+class _LazyQuery:
+    """A full-surface ``SurfaceQuery``, built only if some point needs it."""
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray) -> None:
+        self._arrays = (vertices, faces)
+        self._query: SurfaceQuery | None = None
+
+    def __call__(self) -> SurfaceQuery:
+        if self._query is None:
+            self._query = SurfaceQuery(*self._arrays)
+        return self._query
+
+
 def detect_pair_overlap(
     va: np.ndarray,
     fa: np.ndarray,
@@ -300,15 +420,14 @@ def detect_pair_overlap(
     fb: np.ndarray,
     contact_distance_mm: float = 0.5,
     tolerance_mm: float = 0.0,
-    query_a: SurfaceQuery | None = None,
-    query_b: SurfaceQuery | None = None,
+    search_margin_mm: float = 3.0,
 ) -> PairOverlap:
     """Overlap of closed meshes A (``va`` (na, 3) float64 mm, ``fa`` (ma, 3) int32) and B.
 
     ``contact_distance_mm``: faces within it of the other fragment form the fracture surface
-    (``fracture_zone``); ``tolerance_mm`` is passed to the exact intersection test. Prebuilt
-    ``SurfaceQuery`` objects of A and B can be passed when one fragment takes part in several
-    pairs.
+    (``fracture_zone``); ``tolerance_mm`` is passed to the exact intersection test;
+    ``search_margin_mm``: distances are searched among the other fragment's faces within this
+    margin of the near box first (deeper points fall back to the whole surface).
     """
     va, fa = checked_mesh(va, fa, "fragment A")
     vb, fb = checked_mesh(vb, fb, "fragment B")
@@ -324,10 +443,10 @@ def detect_pair_overlap(
     lo, hi = np.maximum(lo_a, lo_b) - reach, np.minimum(hi_a, hi_b) + reach
     near_a = boxes_touching(va, fa, lo, hi, 0.0)[0]
     near_b = boxes_touching(vb, fb, lo, hi, 0.0)[0]
-    query_a = query_a or SurfaceQuery(va, fa)
-    query_b = query_b or SurfaceQuery(vb, fb)
-    side_a = _side(va, fa, near_a, found.faces_a, query_b)
-    side_b = _side(vb, fb, near_b, found.faces_b, query_a)
+    box = (lo - search_margin_mm, hi + search_margin_mm)
+    pairs_b = found.pairs[np.lexsort((found.pairs[:, 0], found.pairs[:, 1]))][:, ::-1]
+    side_a = _side(va, fa, near_a, found.pairs, vb, fb, box, _LazyQuery(vb, fb))
+    side_b = _side(vb, fb, near_b, np.ascontiguousarray(pairs_b), va, fa, box, _LazyQuery(va, fa))
     timing["penetration_s"] = time.perf_counter() - start
 
     start = time.perf_counter()

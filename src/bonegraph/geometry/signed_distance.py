@@ -14,6 +14,10 @@ import numpy as np
 
 from bonegraph.errors import InputDataError
 
+# Open3D's default (all hardware threads) oversubscribes a shared machine: a 5k-point query
+# took 0.29 s with it and 0.05 s with one thread here. Callers parallelise over fragments.
+THREADS = 1
+
 
 def _checked_surface(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     vertices = np.asarray(vertices, dtype=np.float64)
@@ -60,13 +64,13 @@ class SurfaceQuery:
         """(k,) float64 mm distance of ``points`` (k, 3) mm to the surface, negative inside."""
         if len(points) == 0:
             return np.zeros(0)
-        return self._scene.compute_signed_distance(self._tensor(points)).numpy().astype(np.float64)
+        return self._scene.compute_signed_distance(self._tensor(points), nthreads=THREADS).numpy().astype(np.float64)
 
     def distance(self, points: np.ndarray) -> np.ndarray:
         """(k,) float64 mm unsigned distance of ``points`` (k, 3) mm to the surface (no ray cast)."""
         if len(points) == 0:
             return np.zeros(0)
-        return self._scene.compute_distance(self._tensor(points)).numpy().astype(np.float64)
+        return self._scene.compute_distance(self._tensor(points), nthreads=THREADS).numpy().astype(np.float64)
 
     def occupancy(self, points: np.ndarray, rays: int = 1) -> np.ndarray:
         """(k,) bool: True where ``points`` (k, 3) mm lie inside the closed surface.
@@ -76,13 +80,13 @@ class SurfaceQuery:
         """
         if len(points) == 0:
             return np.zeros(0, dtype=bool)
-        return self._scene.compute_occupancy(self._tensor(points), nsamples=rays).numpy() > 0.5
+        return self._scene.compute_occupancy(self._tensor(points), nthreads=THREADS, nsamples=rays).numpy() > 0.5
 
     def closest_points(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Closest surface points (k, 3) mm, their face ids (k,) int64, unit face normals (k, 3)."""
         if len(points) == 0:
             return np.zeros((0, 3)), np.zeros(0, dtype=np.int64), np.zeros((0, 3))
-        result = self._scene.compute_closest_points(self._tensor(points))
+        result = self._scene.compute_closest_points(self._tensor(points), nthreads=THREADS)
         closest = result["points"].numpy().astype(np.float64) + self.origin
         face_ids = result["primitive_ids"].numpy().astype(np.int64)
         normals = result["primitive_normals"].numpy().astype(np.float64)

@@ -31,7 +31,7 @@ def _orient(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz):
 
 
 @nb.njit(cache=True, inline="always")
-def _orient_pts(a, b, c, d):
+def orient3d(a, b, c, d):
     return _orient(a[0], a[1], a[2], b[0], b[1], b[2], c[0], c[1], c[2], d[0], d[1], d[2])
 
 
@@ -48,9 +48,9 @@ def _snap(value, scale):
 @nb.njit(cache=True, inline="always")
 def _check_min_max(p1, q1, r1, p2, q2, r2):
     """Interval overlap on the planes' common line, as two orientation signs."""
-    if _orient_pts(q1, p2, p1, q2) > 0.0:
+    if orient3d(q1, p2, p1, q2) > 0.0:
         return False
-    if _orient_pts(p1, p2, r1, r2) > 0.0:
+    if orient3d(p1, p2, r1, r2) > 0.0:
         return False
     return True
 
@@ -172,16 +172,16 @@ def triangle_pair_intersects(t1, t2, tolerance):
     p2, q2, r2 = t2[0], t2[1], t2[2]
     n2 = _normal(p2, q2, r2)
     scale2 = tolerance * np.sqrt(n2[0] * n2[0] + n2[1] * n2[1] + n2[2] * n2[2])
-    dp1 = _snap(_orient_pts(p2, q2, r2, p1), scale2)
-    dq1 = _snap(_orient_pts(p2, q2, r2, q1), scale2)
-    dr1 = _snap(_orient_pts(p2, q2, r2, r1), scale2)
+    dp1 = _snap(orient3d(p2, q2, r2, p1), scale2)
+    dq1 = _snap(orient3d(p2, q2, r2, q1), scale2)
+    dr1 = _snap(orient3d(p2, q2, r2, r1), scale2)
     if dp1 * dq1 > 0.0 and dp1 * dr1 > 0.0:
         return False, False
     n1 = _normal(p1, q1, r1)
     scale1 = tolerance * np.sqrt(n1[0] * n1[0] + n1[1] * n1[1] + n1[2] * n1[2])
-    dp2 = _snap(_orient_pts(p1, q1, r1, p2), scale1)
-    dq2 = _snap(_orient_pts(p1, q1, r1, q2), scale1)
-    dr2 = _snap(_orient_pts(p1, q1, r1, r2), scale1)
+    dp2 = _snap(orient3d(p1, q1, r1, p2), scale1)
+    dq2 = _snap(orient3d(p1, q1, r1, q2), scale1)
+    dr2 = _snap(orient3d(p1, q1, r1, r2), scale1)
     if dp2 * dq2 > 0.0 and dp2 * dr2 > 0.0:
         return False, False
     if (dp1 == 0.0 and dq1 == 0.0 and dr1 == 0.0) or (dp2 == 0.0 and dq2 == 0.0 and dr2 == 0.0):
