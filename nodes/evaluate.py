@@ -34,7 +34,10 @@ class GapOverlapParams(Params):
         unit="mm",
         gt=0,
     )
-    exact_volume: bool = param(True, "Exact overlap volume by Boolean intersection (manifold3d)")
+    exact_volume: bool = param(
+        True, "Overlap volume by exact Boolean intersection (manifold3d); off: by the divergence theorem "
+        "over the clipped zone surfaces (no Boolean; within 0.3 % at 0.3 mm edges, 10 % at 1.2 mm)"
+    )
 
 
 def checked_fragments(fragments: Fragments, where: str) -> None:

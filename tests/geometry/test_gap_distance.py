@@ -64,7 +64,9 @@ def test_overlapping_boxes_depth_area_volume():
     assert a["max_overlap_depth_mm"] == pytest.approx(depth, abs=1e-4)
     # top face of A plus a 0.4 mm strip on its four sides lie inside B
     assert a["overlap_area_mm2"] == pytest.approx(100 + 40 * depth, rel=1e-4)
-    assert result.stats["overlap_volume_mm3"] == pytest.approx(100 * depth, rel=1e-5)
+    assert result.stats["overlap_volume_mm3"] == pytest.approx(100 * depth, rel=1e-5)  # Boolean
+    # B's grid does not hit the rim of A, so its clipped face is linearly interpolated there
+    assert result.stats["overlap_volume_surface_mm3"] == pytest.approx(100 * depth, rel=1e-3)
     assert result.stats["max_overlap_depth_mm"] == pytest.approx(depth, abs=1e-4)
     assert np.all(result.a.distance_mm[result.a.zone] <= 0.6)
 
@@ -101,10 +103,12 @@ def test_real_fragment_matches_independent_signed_distance(shared_data):
     fragment.apply_translation(0.3 * direction / np.linalg.norm(direction))
     va, fa = np.asarray(fragment.vertices), np.asarray(fragment.faces)
     vb, fb = np.asarray(host.vertices), np.asarray(host.faces)
-    result = pair_gap(va, fa, vb, fb, zone_mm=1.0, exact_volume=False)
+    result = pair_gap(va, fa, vb, fb, zone_mm=1.0)
 
     reference = igl.signed_distance(va, vb, fb.astype(np.int64))[0]
-    np.testing.assert_allclose(result.a.distance_mm, reference, atol=1e-3)
+    exact = reference <= 1.0  # inside the host or within the zone: beyond that only a bound is kept
+    np.testing.assert_allclose(result.a.distance_mm[exact], reference[exact], atol=1e-3)
+    assert np.all(result.a.distance_mm[~exact] > 1.0)
     zone = reference <= 1.0
     gaps = reference[zone & (reference > 0)]
     s = result.a.stats
@@ -114,3 +118,19 @@ def test_real_fragment_matches_independent_signed_distance(shared_data):
     assert s["gap_p95_mm"] == pytest.approx(np.percentile(gaps, 95), abs=0.01)
     assert s["gap_max_mm"] == pytest.approx(gaps.max(), abs=0.01)
     assert s["max_overlap_depth_mm"] == pytest.approx(-reference[zone].min(), abs=0.01)
+
+
+@pytest.mark.shared_data
+@pytest.mark.parametrize("case", ["104375", "462844", "469456"])
+def test_surface_overlap_volume_matches_the_boolean_on_real_fragments(shared_data, case):
+    """Divergence-theorem volume of host ∩ fragment vs the exact Boolean (README: 87.9, 57.8, 22.1 mm³).
+
+    These meshes are coarse (edges 1-1.4 mm, host caps up to 25 mm): the linear clipping of
+    the distance field across such faces is off by up to ~10 % (0.3 % at 250k faces).
+    """
+    scene = trimesh.load(shared_data / f"fracture_insights_tibial_pcl/stl/{case}.stl", process=True)
+    host, fragment = sorted(scene.split(only_watertight=False), key=lambda m: -len(m.faces))[:2]
+    result = pair_gap(host.vertices, host.faces, fragment.vertices, fragment.faces)
+    exact = result.stats["overlap_volume_mm3"]
+    assert exact > 10.0
+    assert result.stats["overlap_volume_surface_mm3"] == pytest.approx(exact, rel=0.10)

@@ -27,6 +27,35 @@ from bonegraph.geometry.signed_distance import SurfaceQuery
 from bonegraph.geometry.topology import face_areas
 
 
+def near_signed_distance(
+    surface: SurfaceQuery, vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, limit_mm: float
+) -> np.ndarray:
+    """(k,) mm signed distance of ``points`` (k, 3) to the closed surface (V, F) queried by ``surface``.
+
+    Exact (negative inside) wherever the point is inside or within ``limit_mm``; elsewhere a
+    lower bound that is > ``limit_mm``. Only those points go to the exact BVH query: the others
+    are ruled out by the bounding box or by the nearest vertex (KD-tree): the surface is no
+    nearer than that vertex's distance minus the longest edge.
+    """
+    from scipy.spatial import cKDTree
+
+    points = np.asarray(points, dtype=np.float64)
+    if len(points) == 0:
+        return np.zeros(0)
+    inside = surface.occupancy(points)
+    lo, hi = vertices.min(axis=0), vertices.max(axis=0)
+    box_gap = np.linalg.norm(np.maximum(0.0, np.maximum(lo - points, points - hi)), axis=1)
+    out = box_gap.copy()
+    near_box = box_gap <= limit_mm
+    tri = vertices[faces]
+    longest_edge = float(np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2).max())
+    nearest_vertex = cKDTree(vertices).query(points[near_box], k=1, workers=-1)[0]
+    out[near_box] = np.maximum(box_gap[near_box], nearest_vertex - longest_edge)
+    need = inside | (out <= limit_mm)
+    out[need] = np.abs(surface.signed_distance(points[need]))
+    return np.where(inside, -out, out)
+
+
 def vertex_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """(n,) float64 mm²: one third of the area of every face around each vertex."""
     areas = np.repeat(face_areas(vertices, faces) / 3.0, 3)
@@ -92,8 +121,9 @@ GAP_KEYS = ("gap_mean_mm", "gap_median_mm", "gap_p95_mm", "gap_max_mm")
 class SideGap:
     """Gap field of one fragment against its counterpart.
 
-    ``distance_mm`` (n,) signed distance of every vertex to the counterpart, ``zone`` (n,)
-    bool fracture-zone vertices, plus the statistics over the zone (see module doc).
+    ``distance_mm`` (n,) signed distance of every vertex to the counterpart (exact near it and
+    inside it, see ``side_gap``), ``zone`` (n,) bool fracture-zone vertices, plus the
+    statistics over the zone (see module doc).
     """
 
     distance_mm: np.ndarray
@@ -143,15 +173,20 @@ def side_gap(
     vertices: np.ndarray,
     faces: np.ndarray,
     counterpart: SurfaceQuery,
+    counterpart_mesh: tuple[np.ndarray, np.ndarray],
     zone_mm: float,
     coverage_mm: float = 0.5,
     zone: np.ndarray | None = None,
 ) -> SideGap:
-    """Signed distance of every vertex (n, 3) mm to ``counterpart``; zone = d <= ``zone_mm``.
+    """Signed distance of every vertex (n, 3) mm to the counterpart; zone = d <= ``zone_mm``.
 
-    ``zone`` (n,) bool overrides the distance rule (e.g. fracture-surface labels).
+    ``counterpart`` queries the closed ``counterpart_mesh`` (V, F). Distances are exact inside
+    the counterpart and up to max(zone_mm, coverage_mm) away, a lower bound beyond (see
+    ``near_signed_distance``). ``zone`` (n,) bool overrides the distance rule (e.g.
+    fracture-surface labels); distances are then exact everywhere.
     """
-    distance = counterpart.signed_distance(vertices)
+    limit = max(zone_mm, coverage_mm) if zone is None else np.inf
+    distance = near_signed_distance(counterpart, *counterpart_mesh, vertices, limit)
     zone = distance <= zone_mm if zone is None else np.asarray(zone, dtype=bool)
     return SideGap(distance, zone, side_statistics(vertices, faces, distance, zone, coverage_mm))
 
@@ -162,6 +197,29 @@ def overlap_volume(va: np.ndarray, fa: np.ndarray, vb: np.ndarray, fb: np.ndarra
         return float((manifold_solid(va, fa, "A") ^ manifold_solid(vb, fb, "B")).volume())
     except InputDataError:
         return float("nan")
+
+
+def surface_overlap_volume(
+    va: np.ndarray, fa: np.ndarray, da: np.ndarray, vb: np.ndarray, fb: np.ndarray, db: np.ndarray
+) -> float:
+    """Volume mm³ of A ∩ B from the signed distance fields ``da`` (n,) of A to B and ``db`` of B to A.
+
+    Divergence theorem over the boundary of A ∩ B = (part of A inside B) ∪ (part of B inside A):
+    V = 1/3 ∫ (x - o) · n dA, and (x - o) · n is constant on a face plane, so each face adds
+    (n · (corner - o)) times its clipped area. The origin ``o`` is the centroid of the inside
+    vertices, which keeps the error of the interpolated clip curve small.
+    """
+    inside = np.concatenate([va[da < 0], vb[db < 0]])
+    if len(inside) == 0:
+        return 0.0
+    origin = inside.mean(axis=0)
+    total = 0.0
+    for v, f, d in ((va, fa, da), (vb, fb, db)):
+        tri = v[f] - origin
+        doubled_area_normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        share = area_fraction_below(d[f], 0.0)
+        total += float((0.5 * np.einsum("ij,ij->i", doubled_area_normal, tri[:, 0]) * share).sum()) / 3.0
+    return max(0.0, total)
 
 
 def local_gap(query_a: SurfaceQuery, query_b: SurfaceQuery, points: np.ndarray) -> np.ndarray:
@@ -197,14 +255,16 @@ def pair_gap(
     """Gap/overlap evaluation of fragments A (va (n,3) mm, fa (m,3)) and B across their zones.
 
     Pair statistics pool the zone vertices of both sides (gap stats), take the deeper overlap
-    and add the areas; ``overlap_volume_mm3`` is the exact A ∩ B volume (NaN when a mesh is not
-    a closed manifold or ``exact_volume`` is off). The protocol samples ``n_locations`` points
+    and add the areas. ``overlap_volume_surface_mm3`` is the volume of A ∩ B by the divergence
+    theorem over both clipped surfaces (exact for the linearly clipped polyhedron, no Boolean);
+    ``overlap_volume_mm3`` is the exact Boolean volume with ``exact_volume`` (NaN when a mesh is
+    not a closed manifold), else the surface value. The protocol samples ``n_locations`` points
     along ``fracture_line`` (k, 3) mm, else along the zone boundary of A, and reports the local
     gap there.
     """
     query_a, query_b = SurfaceQuery(va, fa), SurfaceQuery(vb, fb)
-    side_a = side_gap(va, fa, query_b, zone_mm, coverage_mm, zone_a)
-    side_b = side_gap(vb, fb, query_a, zone_mm, coverage_mm, zone_b)
+    side_a = side_gap(va, fa, query_b, (vb, fb), zone_mm, coverage_mm, zone_a)
+    side_b = side_gap(vb, fb, query_a, (va, fa), zone_mm, coverage_mm, zone_b)
     pooled = np.concatenate([side_a.distance_mm[side_a.zone], side_b.distance_mm[side_b.zone]])
     gaps = pooled[pooled > 0]
     zone_area = side_a.stats["zone_area_mm2"] + side_b.stats["zone_area_mm2"]
@@ -220,8 +280,13 @@ def pair_gap(
              + side_b.stats["coverage"] * side_b.stats["zone_area_mm2"]) / zone_area
             if zone_area > 0 else 0.0
         ),
-        "overlap_volume_mm3": overlap_volume(va, fa, vb, fb) if exact_volume else float("nan"),
     }
+    stats["overlap_volume_surface_mm3"] = surface_overlap_volume(
+        va, fa, side_a.distance_mm, vb, fb, side_b.distance_mm
+    )
+    stats["overlap_volume_mm3"] = (
+        overlap_volume(va, fa, vb, fb) if exact_volume else stats["overlap_volume_surface_mm3"]
+    )
     if fracture_line is not None and len(fracture_line) >= 2:
         points = polyline_samples(fracture_line, n_locations)
     else:

@@ -21,7 +21,7 @@ import numpy as np
 
 from bonegraph.errors import InputDataError
 from bonegraph.geometry.boolean_ops import manifold_solid, solid_arrays
-from bonegraph.geometry.gap_distance import boxes_touch, vertex_areas
+from bonegraph.geometry.gap_distance import boxes_touch, near_signed_distance, vertex_areas
 from bonegraph.geometry.signed_distance import SurfaceQuery
 
 
@@ -186,13 +186,13 @@ def plan_interface(
 ) -> list[tuple[PinPlacement, float]]:
     """Checked placements (with their measured wall mm) for the interface A|B; [] if no contact."""
     qa, qb = SurfaceQuery(va, fa), SurfaceQuery(vb, fb)
-    d_ab = qb.signed_distance(va)
+    d_ab = near_signed_distance(qb, vb, fb, va, s.contact_mm)
     contact = d_ab <= s.contact_mm
     area = float(vertex_areas(va, fa)[contact].sum())
     if area < s.min_contact_area_mm2:
         return []
     count = s.count or int(np.clip(round(area / s.area_per_pin_mm2), 1, s.max_count))
-    d_ba = qa.signed_distance(vb)
+    d_ba = near_signed_distance(qa, va, fa, vb, s.contact_mm)
     surfaces = InterfaceSurfaces(
         qa, qb, cortex_query(va, fa, d_ab, s.contact_mm), cortex_query(vb, fb, d_ba, s.contact_mm)
     )
