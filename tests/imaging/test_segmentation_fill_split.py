@@ -112,3 +112,22 @@ def test_crop_boxes():
     np.testing.assert_allclose(origin, [2.0, 4.0, 4.0])
     with pytest.raises(ValueError, match="does not overlap"):
         box_from_mm(mask.shape, affine, np.array([0.0, 0, 0]), np.array([1.0, 1, 1]))
+
+
+@pytest.mark.parametrize("radius_mm", [0.6, 1.0, 1.6])
+def test_structuring_element_and_distance_transform_closings_agree(radius_mm, monkeypatch):
+    from bonegraph.imaging import fill_internal as module
+
+    rng = np.random.default_rng(1)
+    mask = ndimage_blobs(rng)
+    spacing = np.array([0.8, 0.5, 0.4])
+    small = closing(mask, spacing, radius_mm)
+    monkeypatch.setattr(module, "SMALL_BALL_VOXELS", 0)
+    assert np.array_equal(small, closing(mask, spacing, radius_mm))
+
+
+def ndimage_blobs(rng) -> np.ndarray:
+    from scipy import ndimage
+
+    noise = ndimage.gaussian_filter(rng.normal(size=(30, 40, 40)), 2.0)
+    return noise > 0.02

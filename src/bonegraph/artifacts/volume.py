@@ -122,7 +122,10 @@ class Volume(GridMixin, Artifact, kind="volume"):
 
 @dataclass(frozen=True, eq=False)
 class LabelMap(GridMixin, Artifact, kind="label_map"):
-    """Integer labels (n0, n1, n2) int32 on a Volume grid; 0 = background.
+    """Integer labels (n0, n1, n2) on a Volume grid; 0 = background.
+
+    Stored as uint8 (masks, given as bool or uint8), uint16 or int32 (anything else), so a
+    512×512×300 bone mask costs 79 MB, not 315 MB.
 
     ``names`` maps a label value to its name (e.g. ``{1: "fragment_1"}``); labels without
     an entry are called ``label_<value>``.
@@ -140,7 +143,11 @@ class LabelMap(GridMixin, Artifact, kind="label_map"):
             raise ValueError(f"labels must be a non-empty 3D array, got shape {labels.shape}")
         if labels.dtype.kind not in "iub":
             raise ValueError(f"labels must be integers, got {labels.dtype}")
-        labels = np.ascontiguousarray(labels, dtype=np.int32)
+        if labels.dtype == np.bool_:
+            labels = labels.view(np.uint8)
+        if labels.dtype not in (np.uint8, np.uint16, np.int32):
+            labels = labels.astype(np.int32)
+        labels = np.ascontiguousarray(labels)
         labels.setflags(write=False)
         spacing, origin, direction = _grid(self.spacing_mm, self.origin_mm, self.direction)
         object.__setattr__(self, "labels", labels)

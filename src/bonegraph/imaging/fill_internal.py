@@ -15,16 +15,36 @@ import numpy as np
 from bonegraph.imaging.crop import box_around
 
 
+SMALL_BALL_VOXELS = 400   # up to this many voxels in the ball, structuring elements beat the EDT
+
+
+def ball_in_mm(spacing_mm: np.ndarray, radius_mm: float) -> np.ndarray:
+    """Bool structuring element: offsets whose length in mm is <= ``radius_mm``."""
+    half = np.floor(radius_mm / np.asarray(spacing_mm)).astype(int)
+    offsets = np.indices(2 * half + 1).reshape(3, -1).T - half
+    inside = np.linalg.norm(offsets * spacing_mm, axis=1) <= radius_mm
+    return inside.reshape(2 * half + 1)
+
+
 def closing(mask: np.ndarray, spacing_mm: np.ndarray, radius_mm: float) -> np.ndarray:
-    """Binary closing of ``mask`` (bool (n0, n1, n2)) by a ball of ``radius_mm``; same shape."""
+    """Binary closing of ``mask`` (bool (n0, n1, n2)) by a ball of ``radius_mm``; same shape.
+
+    Small balls use a structuring element, large ones two Euclidean distance transforms; both
+    give exactly {x : every ball of radius_mm holding x meets the mask}.
+    """
     from scipy import ndimage
 
+    spacing_mm = np.asarray(spacing_mm, dtype=np.float64)
     if radius_mm <= 0 or not mask.any():
         return mask.copy()
     pad = int(np.ceil(radius_mm / np.min(spacing_mm))) + 1
     padded = np.pad(mask, pad)
-    dilated = ndimage.distance_transform_edt(~padded, sampling=spacing_mm) <= radius_mm
-    closed = ndimage.distance_transform_edt(dilated, sampling=spacing_mm) > radius_mm
+    ball = ball_in_mm(spacing_mm, radius_mm)
+    if ball.sum() <= SMALL_BALL_VOXELS:
+        closed = ndimage.binary_erosion(ndimage.binary_dilation(padded, ball), ball, border_value=1)
+    else:
+        dilated = ndimage.distance_transform_edt(~padded, sampling=spacing_mm) <= radius_mm
+        closed = ndimage.distance_transform_edt(dilated, sampling=spacing_mm) > radius_mm
     return closed[pad:-pad, pad:-pad, pad:-pad] | mask
 
 
