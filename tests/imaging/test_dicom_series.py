@@ -206,3 +206,30 @@ def test_totalsegmentator_jpeg2000_blank_uids(shared_data):
     np.testing.assert_allclose(volume.origin_mm, [-249.51171875, -437.51171875, -804.5])
     assert (volume.voxels.min(), volume.voxels.max()) == (-1024, 1839)
     assert volume.metadata["TransferSyntaxUID"] == "1.2.840.10008.1.2.4.90"
+
+
+def test_compressed_syntax_without_decoder_is_one_clear_line(tmp_path, voxels):
+    from pydicom.encaps import encapsulate
+
+    paths = write(tmp_path, series(voxels))
+    for path in paths:
+        ds = pydicom.dcmread(path)
+        ds.file_meta.TransferSyntaxUID = "1.2.840.10008.1.2.4.80"      # JPEG-LS: no plugin installed
+        ds.PixelData = encapsulate([b"\xff\xd8not a codestream\xff\xd9"])
+        ds["PixelData"].VR = "OB"
+        ds.save_as(path)
+    with pytest.raises(InputFileError, match=r"cannot decode pixel data \(JPEG-LS") as error:
+        read_dicom_series(paths)
+    assert "\n" not in str(error.value) and "install" in str(error.value)
+
+
+def test_a_slice_with_broken_pixel_data_is_skipped_then_seen_as_missing(tmp_path, voxels):
+    paths = write(tmp_path, series(voxels))
+    ds = pydicom.dcmread(paths[4])
+    ds.PixelData = ds.PixelData[:50]
+    ds.save_as(paths[4])
+    with pytest.raises(InputDataError, match="missing slice"):
+        read_dicom_series(paths)
+    volume = read_dicom_series(paths, spacing="resample")
+    assert volume.shape == voxels.shape
+    assert any("could not be decoded" in n for n in volume.metadata["notes"])

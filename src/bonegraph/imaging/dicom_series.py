@@ -168,6 +168,32 @@ def _decode(path: Path) -> tuple[np.ndarray, float, float]:
     return pixels.astype(np.float32) * np.float32(slope) + np.float32(intercept), slope, intercept
 
 
+def _decode_all(chosen: list[SliceHeader], report: SeriesReport) -> tuple[np.ndarray, bool, np.ndarray]:
+    """(stack (k, rows, cols) float32 of the decodable slices, all rescales integral, (n,) bool decoded).
+
+    A slice whose pixel data fails to decode is skipped and reported (the gap check then sees
+    it as missing); if none decodes, the first error is raised (e.g. no decoder installed).
+    """
+    stack = np.empty((len(chosen), *chosen[0].shape), dtype=np.float32)
+    decoded = np.zeros(len(chosen), dtype=bool)
+    integral, first_error = True, None
+    for k, header in enumerate(chosen):
+        try:
+            stack[k], slope, intercept = _decode(header.path)
+        except (InputFileError, ValueError, OSError, EOFError) as exc:
+            first_error = first_error or exc
+            continue
+        decoded[k] = True
+        integral &= float(slope).is_integer() and float(intercept).is_integer()
+    if not decoded.any():
+        if isinstance(first_error, InputFileError):
+            raise first_error
+        raise InputFileError(chosen[0].path, f"pixel data cannot be decoded ({first_error})")
+    if not decoded.all():
+        report.add(f"skipped {int((~decoded).sum())} slice(s) whose pixel data could not be decoded")
+    return stack[decoded], integral, decoded
+
+
 def _check_gaps(positions: np.ndarray, spacing: Literal["refuse", "resample"], report: SeriesReport
                 ) -> tuple[float, bool]:
     """(median gap mm, whether to resample) of sorted positions; refuse gaps unless resampling."""
@@ -265,6 +291,12 @@ def read_dicom_series(
         if len(chosen) < 2:
             raise InputDataError("after dropping duplicates a single slice is left")
 
+    stack, integral, decoded = _decode_all(chosen, report)
+    chosen = [h for h, ok in zip(chosen, decoded, strict=True) if ok]
+    positions3, along = positions3[decoded], along[decoded]
+    if len(chosen) < 2:
+        raise InputDataError("fewer than 2 slices could be decoded")
+
     # gantry tilt: slice origins drift in-plane as the stack advances
     drift = positions3 - positions3[0] - np.outer(along - along[0], normal)
     per_mm = np.linalg.lstsq((along - along[0])[:, None], drift, rcond=None)[0][0]
@@ -274,11 +306,6 @@ def read_dicom_series(
                              "set tilt='resample' to shear the slices onto an orthogonal grid")
     step, resample = _check_gaps(along, spacing, report)
 
-    stack = np.empty((len(chosen), *first.shape), dtype=np.float32)
-    integral = True
-    for k, header in enumerate(chosen):
-        stack[k], slope, intercept = _decode(header.path)
-        integral &= float(slope).is_integer() and float(intercept).is_integer()
     if tilt_deg > TILT_TOLERANCE_DEG:
         ps_row, ps_col = first.pixel_spacing
         offsets = np.stack([drift @ col_cos / ps_row, drift @ row_cos / ps_col], axis=1)
