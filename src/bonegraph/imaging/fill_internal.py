@@ -14,7 +14,6 @@ import numpy as np
 
 from bonegraph.imaging.crop import box_around
 
-
 SMALL_BALL_VOXELS = 400   # up to this many voxels in the ball, structuring elements beat the EDT
 
 
