@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Literal
+
 import numpy as np
 
 from bonegraph.artifacts import Fragments, Record, Table
@@ -34,9 +36,14 @@ class GapOverlapParams(Params):
         unit="mm",
         gt=0,
     )
-    exact_volume: bool = param(
-        True, "Overlap volume by exact Boolean intersection (manifold3d); off: by the divergence theorem "
-        "over the clipped zone surfaces (no Boolean; within 0.3 % at 0.3 mm edges, 10 % at 1.2 mm)"
+    volume_method: Literal["auto", "boolean", "surface"] = param(
+        "auto",
+        "Overlap volume: exact Boolean intersection (manifold3d), or the divergence theorem over the "
+        "clipped zone surfaces (no Boolean: 0.3 % off at 0.3 mm edges, up to 10 % at 1.2 mm); auto = Boolean "
+        "for pairs up to boolean_max_faces faces",
+    )
+    boolean_max_faces: int = param(
+        100_000, "Largest pair (faces of both) that 'auto' intersects by Boolean", ge=0
     )
 
 
@@ -76,7 +83,8 @@ def gap_overlap(*, fragments: Fragments, params: GapOverlapParams) -> dict:
         zone_mm=params.zone_mm,
         coverage_mm=params.coverage_mm,
         n_locations=params.n_locations,
-        exact_volume=params.exact_volume,
+        volume_method=params.volume_method,
+        boolean_max_faces=params.boolean_max_faces,
     )
     pairs = {}
     for key, pair in result.pairs.items():

@@ -250,15 +250,19 @@ def pair_gap(
     zone_a: np.ndarray | None = None,
     zone_b: np.ndarray | None = None,
     fracture_line: np.ndarray | None = None,
-    exact_volume: bool = True,
+    volume_method: str = "auto",
+    boolean_max_faces: int = 100_000,
 ) -> PairGap:
     """Gap/overlap evaluation of fragments A (va (n,3) mm, fa (m,3)) and B across their zones.
 
     Pair statistics pool the zone vertices of both sides (gap stats), take the deeper overlap
     and add the areas. ``overlap_volume_surface_mm3`` is the volume of A ∩ B by the divergence
     theorem over both clipped surfaces (exact for the linearly clipped polyhedron, no Boolean);
-    ``overlap_volume_mm3`` is the exact Boolean volume with ``exact_volume`` (NaN when a mesh is
-    not a closed manifold), else the surface value. The protocol samples ``n_locations`` points
+    ``overlap_volume_mm3`` is the exact Boolean volume (manifold3d; NaN when a mesh is not a
+    closed manifold) with ``volume_method`` "boolean", the surface value with "surface"; "auto"
+    takes the Boolean up to ``boolean_max_faces`` faces in the pair (where it is cheap and the
+    coarse faces make the surface value ~10 % off) and the surface value above (0.3 % off at
+    250k faces, seconds faster). The protocol samples ``n_locations`` points
     along ``fracture_line`` (k, 3) mm, else along the zone boundary of A, and reports the local
     gap there.
     """
@@ -272,20 +276,27 @@ def pair_gap(
         "zone_vertices": int(len(pooled)),
         "zone_area_mm2": zone_area,
         **gap_summary(gaps),
-        "max_overlap_depth_mm": max(side_a.stats["max_overlap_depth_mm"],
-                                    side_b.stats["max_overlap_depth_mm"]),
+        "max_overlap_depth_mm": max(
+            side_a.stats["max_overlap_depth_mm"], side_b.stats["max_overlap_depth_mm"]
+        ),
         "overlap_area_mm2": side_a.stats["overlap_area_mm2"] + side_b.stats["overlap_area_mm2"],
         "coverage": (
-            (side_a.stats["coverage"] * side_a.stats["zone_area_mm2"]
-             + side_b.stats["coverage"] * side_b.stats["zone_area_mm2"]) / zone_area
-            if zone_area > 0 else 0.0
+            (
+                side_a.stats["coverage"] * side_a.stats["zone_area_mm2"]
+                + side_b.stats["coverage"] * side_b.stats["zone_area_mm2"]
+            )
+            / zone_area
+            if zone_area > 0
+            else 0.0
         ),
     }
     stats["overlap_volume_surface_mm3"] = surface_overlap_volume(
         va, fa, side_a.distance_mm, vb, fb, side_b.distance_mm
     )
     stats["overlap_volume_mm3"] = (
-        overlap_volume(va, fa, vb, fb) if exact_volume else stats["overlap_volume_surface_mm3"]
+        overlap_volume(va, fa, vb, fb)
+        if volume_method == "boolean" or (volume_method == "auto" and len(fa) + len(fb) <= boolean_max_faces)
+        else stats["overlap_volume_surface_mm3"]
     )
     if fracture_line is not None and len(fracture_line) >= 2:
         points = polyline_samples(fracture_line, n_locations)
@@ -301,8 +312,10 @@ def pair_gap(
 
 def boxes_touch(va: np.ndarray, vb: np.ndarray, margin: float) -> bool:
     """True if the bounding boxes of vertex sets (n, 3), (k, 3) overlap once grown by ``margin`` mm."""
-    return bool(np.all(va.min(axis=0) - margin <= vb.max(axis=0))
-                and np.all(vb.min(axis=0) - margin <= va.max(axis=0)))
+    return bool(
+        np.all(va.min(axis=0) - margin <= vb.max(axis=0))
+        and np.all(vb.min(axis=0) - margin <= va.max(axis=0))
+    )
 
 
 @dataclass(frozen=True)

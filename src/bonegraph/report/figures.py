@@ -13,8 +13,10 @@ import numpy as np
 
 from bonegraph.artifacts import Fragments
 from bonegraph.report.render import (
+    DEFAULT_DISPLAY_FACES,
     GREYS,
     Layer,
+    cluster_decimate,
     render_counts,
     render_histogram,
     render_layers,
@@ -28,10 +30,11 @@ PARTNER = "gap_partner"
 
 def assembled_figures(fragments: Fragments, limit_mm: float) -> list[tuple[str, bytes]]:
     """Two views of all fragments with their zones coloured by signed gap."""
-    layers = [
-        Layer(mesh.vertices, mesh.faces, mesh.vertex_scalars.get(GAP), GREYS[i % len(GREYS)])
-        for i, mesh in enumerate(fragments.meshes)
-    ]
+    budget = max(2_000, DEFAULT_DISPLAY_FACES // max(1, len(fragments.meshes)))
+    layers = []
+    for i, mesh in enumerate(fragments.meshes):  # reduced once, drawn from both sides
+        v, f, s = cluster_decimate(mesh.vertices, mesh.faces, mesh.vertex_scalars.get(GAP), budget)
+        layers.append(Layer(v, f, s, GREYS[i % len(GREYS)]))
     out = []
     for caption, azimuth in (("Assembled fragments, front", -60.0), ("Assembled fragments, back", 120.0)):
         png = render_layers(layers, rotation=view_rotation(azimuth, 20.0), title=caption, limit_mm=limit_mm)

@@ -19,6 +19,8 @@ and ``evaluate.deviation`` ({"fragments": {name: {"overall": ..., "outside_zone"
 
 from __future__ import annotations
 
+import numpy as np
+
 from bonegraph.artifacts import Fragments
 
 PAIR_KEYS_AFTER = (
@@ -35,20 +37,24 @@ PAIR_KEYS_AFTER = (
 
 
 def fragment_metrics(fragments: Fragments, reference: Fragments | None) -> dict:
-    """``fragments.<name>`` entries: topology and size of each output mesh."""
-    from bonegraph.geometry.topology import mesh_report
+    """``fragments.<name>`` entries: topology and size of each output mesh.
+
+    ``manifold`` here means no edge with three or more faces; io.export_print's check also
+    looks at non-manifold vertices.
+    """
+    from bonegraph.geometry.topology import connected_components, edge_topology, signed_volume, surface_area
 
     out = {}
     for name, mesh in fragments.items():
-        report = mesh_report(mesh.vertices, mesh.faces)
+        topo = edge_topology(mesh.faces)
         entry = {
-            "faces": report["faces"],
-            "vertices": report["vertices"],
-            "watertight": report["watertight"],
-            "manifold": report["nonmanifold_edges"] == 0 and report["nonmanifold_vertices"] == 0,
-            "components": report["components"],
-            "volume_mm3": report["volume_mm3"],
-            "area_mm2": report["area_mm2"],
+            "faces": mesh.n_faces,
+            "vertices": mesh.n_vertices,
+            "watertight": bool(mesh.n_faces > 0 and np.all(topo.face_count == 2)),
+            "manifold": topo.n_nonmanifold_edges == 0,
+            "components": connected_components(mesh.faces, mesh.n_vertices)[0],
+            "volume_mm3": signed_volume(mesh.vertices, mesh.faces),
+            "area_mm2": surface_area(mesh.vertices, mesh.faces),
         }
         if reference is not None and name in reference.names:
             entry["faces_before"] = reference[name].n_faces

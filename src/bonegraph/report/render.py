@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-DEFAULT_DISPLAY_FACES = 60_000
+DEFAULT_DISPLAY_FACES = 40_000
 GREYS = ((0.80, 0.78, 0.72), (0.68, 0.74, 0.80), (0.78, 0.70, 0.76), (0.72, 0.80, 0.70), (0.82, 0.74, 0.64))
 
 
@@ -151,7 +151,8 @@ def render_layers(
     polygons, colors = projected_polygons(layers, rotation, cmap, norm, max_faces)
     fig = plt.figure(figsize=(size_px[0] / 100, size_px[1] / 100), dpi=100)
     ax = fig.add_axes((0.02, 0.02, 0.80, 0.90))
-    ax.add_collection(PolyCollection(polygons, facecolors=colors, edgecolors="none", antialiased=False))
+    collection = PolyCollection(polygons, facecolors=colors, edgecolors="none", antialiased=False)
+    ax.add_collection(collection, autolim=False)
     if len(polygons):
         lo, hi = polygons.reshape(-1, 2).min(axis=0), polygons.reshape(-1, 2).max(axis=0)
         pad = 0.03 * (hi - lo).max()
