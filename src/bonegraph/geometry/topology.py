@@ -25,13 +25,22 @@ class EdgeTopology:
 
     ``edges`` (e, 2) int64 sorted vertex pairs (lo < hi); ``face_count`` (e,) faces per edge;
     ``face_edge`` (m, 3) edge id of face corner-edge k (from corner k to corner k+1);
-    ``same_direction`` (e,) bool: some two faces traverse the edge the same way.
+    ``same_direction`` (e,) bool: some two faces traverse the edge the same way;
+    ``half_edge_order`` (3m,) half-edge ids (rows of ``directed_edges``) grouped by edge.
     """
 
     edges: np.ndarray
     face_count: np.ndarray
     face_edge: np.ndarray
     same_direction: np.ndarray
+    half_edge_order: np.ndarray
+
+    def consecutive_pairs(self) -> tuple[np.ndarray, np.ndarray]:
+        """Half-edge ids ``(a, b)`` of neighbours in ``half_edge_order`` that share an edge."""
+        order = self.half_edge_order
+        edge_of = self.face_edge.reshape(-1)
+        same = edge_of[order[1:]] == edge_of[order[:-1]]
+        return order[:-1][same], order[1:][same]
 
     @property
     def boundary_edges(self) -> np.ndarray:
@@ -76,19 +85,19 @@ def edge_topology(faces: np.ndarray) -> EdgeTopology:
     half = directed_edges(faces)
     n = int(faces.max()) + 1 if faces.size else 1
     keys = _edge_keys(half, n)
-    unique, inverse, count = np.unique(keys, return_inverse=True, return_counts=True)
+    order = np.argsort(keys)
+    sorted_keys = keys[order]
+    first = np.ones(len(keys), dtype=bool)
+    first[1:] = sorted_keys[1:] != sorted_keys[:-1]
+    inverse = np.empty(len(keys), dtype=np.int64)
+    inverse[order] = np.cumsum(first) - 1
+    unique = sorted_keys[first]
+    count = np.diff(np.append(np.flatnonzero(first), len(keys)))
     edges = np.stack([unique // n, unique % n], axis=1)
-    # a directed half-edge key (from * n + to) repeated means two faces run the edge the same way
-    directed_keys = half[:, 0] * np.int64(n) + half[:, 1]
-    order = np.argsort(directed_keys, kind="stable")
-    repeated = np.zeros(len(half), dtype=bool)
-    if len(half) > 1:
-        dup = directed_keys[order[1:]] == directed_keys[order[:-1]]
-        repeated[order[1:][dup]] = True
-        repeated[order[:-1][dup]] = True
-    same_direction = np.zeros(len(unique), dtype=bool)
-    same_direction[inverse[repeated]] = True
-    return EdgeTopology(edges, count.astype(np.int64), inverse.reshape(-1, 3), same_direction)
+    # two faces run an edge the same way when it has two half-edges going lo -> hi (or hi -> lo)
+    forward = np.bincount(inverse, weights=half[:, 0] < half[:, 1], minlength=len(unique))
+    same_direction = (forward >= 2) | (count - forward >= 2)
+    return EdgeTopology(edges, count.astype(np.int64), inverse.reshape(-1, 3), same_direction, order)
 
 
 def is_watertight(faces: np.ndarray) -> bool:
@@ -115,15 +124,17 @@ def connected_components(faces: np.ndarray, n_vertices: int | None = None) -> tu
     raw = vertex_labels[faces[:, 0]]
     _, raw = np.unique(raw, return_inverse=True)
     sizes = np.bincount(raw)
-    first = np.full(len(sizes), len(faces), dtype=np.int64)
-    np.minimum.at(first, raw, np.arange(len(faces)))
+    first = np.empty(len(sizes), dtype=np.int64)
+    first[raw[::-1]] = np.arange(len(faces))[::-1]  # the last write wins: the first face of each
     rank = np.lexsort((first, -sizes))
     relabel = np.empty_like(rank)
     relabel[rank] = np.arange(len(rank))
     return len(sizes), relabel[raw].astype(np.int64)
 
 
-def nonmanifold_vertices(faces: np.ndarray, n_vertices: int | None = None) -> np.ndarray:
+def nonmanifold_vertices(
+    faces: np.ndarray, n_vertices: int | None = None, topo: EdgeTopology | None = None
+) -> np.ndarray:
     """(k,) int64 vertices whose incident faces form more than one edge-connected fan.
 
     Corners (face, vertex) are joined when their faces share an edge through the vertex;
@@ -133,35 +144,30 @@ def nonmanifold_vertices(faces: np.ndarray, n_vertices: int | None = None) -> np
     if len(faces) == 0:
         return np.zeros(0, dtype=np.int64)
     n = max(int(faces.max()) + 1, n_vertices or 0)
-    topo = edge_topology(faces)
+    topo = topo if topo is not None else edge_topology(faces)
     m = len(faces)
     corner = np.arange(3 * m).reshape(m, 3)
-    # each face corner-edge k joins corners k and k+1 of its face to the matching corners of
-    # the next face (in edge-sorted order) using the same edge
-    edge_of = topo.face_edge.reshape(-1)
+    # faces meeting at an edge (consecutive half-edges of it) join their corners at both ends
     start_corner = corner.reshape(-1)
     end_corner = np.roll(corner, -1, axis=1).reshape(-1)
     start_vertex = faces.reshape(-1)
-    order = np.lexsort((start_vertex, edge_of))
-    same_edge = edge_of[order[1:]] == edge_of[order[:-1]]
-    a, b = order[:-1][same_edge], order[1:][same_edge]
-    # match corners by vertex id: corners of a sharing the vertex with corners of b
+    a, b = topo.consecutive_pairs()
     a_corners = np.stack([start_corner[a], end_corner[a]], axis=1)
     b_corners = np.stack([start_corner[b], end_corner[b]], axis=1)
-    a_vertex = faces.reshape(-1)[a_corners]
-    b_vertex = faces.reshape(-1)[b_corners]
-    swap = a_vertex[:, 0] != b_vertex[:, 0]
+    swap = start_vertex[a_corners[:, 0]] != start_vertex[b_corners[:, 0]]
     b_corners[swap] = b_corners[swap][:, ::-1]
     rows = np.concatenate([a_corners[:, 0], a_corners[:, 1]])
     cols = np.concatenate([b_corners[:, 0], b_corners[:, 1]])
     graph = sp.coo_matrix((np.ones(len(rows), dtype=np.int8), (rows, cols)), shape=(3 * m, 3 * m))
-    _, corner_labels = _csgraph_components(graph, directed=False)
-    fans = np.unique(start_vertex * np.int64(3 * m) + corner_labels)
-    fans_per_vertex = np.bincount(fans // (3 * m), minlength=n)
+    fan_count, corner_labels = _csgraph_components(graph, directed=False)
+    # a fan's corners all sit on one vertex, so fans per vertex = fans whose vertex it is
+    fan_vertex = np.empty(fan_count, dtype=np.int64)
+    fan_vertex[corner_labels] = start_vertex
+    fans_per_vertex = np.bincount(fan_vertex, minlength=n)
     return np.flatnonzero(fans_per_vertex > 1).astype(np.int64)
 
 
-def orientation_flips(faces: np.ndarray) -> tuple[np.ndarray, bool]:
+def orientation_flips(faces: np.ndarray, topo: EdgeTopology | None = None) -> tuple[np.ndarray, bool]:
     """Per-face flips that make every component coherently oriented, and orientability.
 
     Solves the orientation as a 2-colouring over manifold edges: face ``f`` and its mirror
@@ -174,15 +180,12 @@ def orientation_flips(faces: np.ndarray) -> tuple[np.ndarray, bool]:
     m = len(faces)
     if m == 0:
         return np.zeros(0, dtype=bool), True
-    topo = edge_topology(faces)
-    edge_of = topo.face_edge.reshape(-1)
-    face_of = np.repeat(np.arange(m), 3)
+    topo = topo if topo is not None else edge_topology(faces)
     half = directed_edges(faces)
-    manifold = topo.face_count[edge_of] == 2
-    order = np.argsort(edge_of[manifold], kind="stable")
-    idx = np.flatnonzero(manifold)[order]
-    first, second = idx[0::2], idx[1::2]
-    f, g = face_of[first], face_of[second]
+    first, second = topo.consecutive_pairs()
+    manifold = topo.face_count[topo.face_edge.reshape(-1)[first]] == 2
+    first, second = first[manifold], second[manifold]
+    f, g = first // 3, second // 3
     agree = half[first, 0] != half[second, 0]  # opposite traversal = consistent
     rows = np.concatenate([f, f + m])
     cols = np.concatenate([np.where(agree, g, g + m), np.where(agree, g + m, g)])
@@ -251,7 +254,7 @@ def mesh_report(vertices: np.ndarray, faces: np.ndarray) -> dict:
     faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
     topo = edge_topology(faces)
     count, _ = connected_components(faces, len(vertices))
-    _, orientable = orientation_flips(faces)
+    _, orientable = orientation_flips(faces, topo)
     watertight = len(faces) > 0 and bool(np.all(topo.face_count == 2))
     used = np.unique(faces) if len(faces) else np.zeros(0, dtype=np.int64)
     bbox = vertices[used] if len(used) else np.zeros((1, 3))
@@ -262,7 +265,7 @@ def mesh_report(vertices: np.ndarray, faces: np.ndarray) -> dict:
         "components": count,
         "boundary_edges": topo.n_boundary_edges,
         "nonmanifold_edges": topo.n_nonmanifold_edges,
-        "nonmanifold_vertices": len(nonmanifold_vertices(faces, len(vertices))),
+        "nonmanifold_vertices": len(nonmanifold_vertices(faces, len(vertices), topo)),
         "misoriented_edges": topo.n_misoriented_edges,
         "watertight": watertight,
         "orientable": orientable,
