@@ -171,6 +171,25 @@ class Phantom:
     model: FractureModel
 
 
+def _piece_box(model: FractureModel, a: int, rim: float, voxel_mm: float, origin: np.ndarray,
+               direction: np.ndarray, spacing: np.ndarray, shape: tuple[int, ...]
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """(lo (3,), hi (3,)) voxel index box holding displaced piece ``a`` (its cuts ± their relief)."""
+    def margin(j: int) -> float:
+        return float(np.linalg.norm(model.cut_slopes[j]) * rim * np.sqrt(2) + model.wave_amplitudes[j].sum()
+                     + 2 * voxel_mm)
+
+    n = model.n_pieces
+    z_lo = -model.length_mm / 2 - voxel_mm if a == 0 else model.cut_levels[a - 1] - margin(a - 1)
+    z_hi = model.length_mm / 2 + voxel_mm if a == n - 1 else model.cut_levels[a] + margin(a)
+    corners = np.array([[x, y, z] for x in (-rim, rim) for y in (-rim, rim) for z in (z_lo, z_hi)])
+    pose = model.poses[a]
+    index = np.linalg.solve(direction * spacing, (corners @ pose[:3, :3].T + pose[:3, 3] - origin).T).T
+    lo = np.clip(np.floor(index.min(axis=0)).astype(int), 0, shape)
+    hi = np.clip(np.ceil(index.max(axis=0)).astype(int) + 1, 0, shape)
+    return lo, hi
+
+
 def _patient_points(origin: np.ndarray, direction: np.ndarray, spacing: np.ndarray,
                     index_ranges: list[np.ndarray]) -> np.ndarray:
     """(m, 3) LPS mm of the voxel centres of a box given by three index arrays."""
@@ -234,30 +253,35 @@ def render_phantom(
     radial = np.hypot(plane[:, 0], plane[:, 1]).reshape(shape[1:])
     body = _ramp(radial - body_radius_mm, voxel_mm)
     background = (body * SOFT_TISSUE_HU + (1 - body) * AIR_HU).astype(np.float32)
+    boxes = [_piece_box(model, a, rim, voxel_mm, origin, direction, spacing, shape)
+             for a in range(model.n_pieces)]
     for start in range(0, shape[0], CHUNK_SLICES):
         stop = min(start + CHUNK_SLICES, shape[0])
         hu = np.broadcast_to(background, (stop - start, *shape[1:])).copy()
         b0, b1 = max(start, lo[0]), min(stop, hi[0])
         if b0 < b1:
-            ranges = [np.arange(b0, b1), np.arange(lo[1], hi[1]), np.arange(lo[2], hi[2])]
-            x = _patient_points(origin, direction, spacing, ranges)
             box = (b1 - b0, hi[1] - lo[1], hi[2] - lo[2])
-            total = np.zeros(len(x))
-            mixed = np.zeros(len(x))
-            best = np.full(len(x), 0.5)
-            owner = np.zeros(len(x), dtype=np.int32)
-            for a in range(model.n_pieces):
-                p = x @ inverse[a][:3, :3].T + inverse[a][:3, 3]
-                occ, bone = piece_fields(model, a, p, voxel_mm)
-                total += occ
-                mixed += occ * bone
+            total, mixed = np.zeros(box), np.zeros(box)
+            best, owner = np.full(box, 0.5), np.zeros(box, dtype=np.int32)
+            for a, (p_lo, p_hi) in enumerate(boxes):
+                r0, r1 = max(b0, p_lo[0]), min(b1, p_hi[0])
+                if r0 >= r1:
+                    continue
+                ranges = [np.arange(r0, r1), np.arange(p_lo[1], p_hi[1]), np.arange(p_lo[2], p_hi[2])]
+                x = _patient_points(origin, direction, spacing, ranges)
+                occ, bone = piece_fields(model, a, x @ inverse[a][:3, :3].T + inverse[a][:3, 3], voxel_mm)
+                sub = tuple(len(r) for r in ranges)
+                occ, bone = occ.reshape(sub), bone.reshape(sub)
+                at = (slice(r0 - b0, r1 - b0), slice(p_lo[1] - lo[1], p_hi[1] - lo[1]),
+                      slice(p_lo[2] - lo[2], p_hi[2] - lo[2]))
+                total[at] += occ
+                mixed[at] += occ * bone
                 occupancy_sum[a] += occ.sum()
-                owner = np.where(occ > best, a + 1, owner)
-                best = np.maximum(best, occ)
+                owner[at] = np.where(occ > best[at], a + 1, owner[at])
+                best[at] = np.maximum(best[at], occ)
             local = hu[b0 - start:b1 - start, lo[1]:hi[1], lo[2]:hi[2]]
-            total = np.minimum(total, 1.0).reshape(box)
-            local[...] = mixed.reshape(box) + (1 - total) * local
-            labels[b0:b1, lo[1]:hi[1], lo[2]:hi[2]] = owner.reshape(box)
+            local[...] = mixed + (1 - np.minimum(total, 1.0)) * local
+            labels[b0:b1, lo[1]:hi[1], lo[2]:hi[2]] = owner
         hu += rng.standard_normal(hu.shape, dtype=np.float32) * np.float32(noise_hu)
         voxels[start:stop] = np.clip(np.rint(hu), -1024, 3071).astype(np.int16)
 
