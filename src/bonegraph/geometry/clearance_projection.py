@@ -8,8 +8,10 @@ along A's normal. Across an overlap of thickness ``t`` the two surfaces then end
 (A retreats ``share_a · (t + c)``, B the rest); with ``share_a = 1`` A lands on B's offset
 surface and B keeps its shape.
 
-Then a few constrained umbrella steps relax the moved vertices and their one-ring (every
-other vertex fixed), and the vertices nearer than ``c`` to the other fragment's *current*
+Then a few constrained umbrella steps relax the *displacement field* of the moved vertices and
+their one-ring (every other vertex keeps a zero displacement: the fracture surface's detail
+is kept, only the push is evened out so neighbours pushed along diverging normals do not fold
+over each other), and the vertices nearer than ``c`` to the other fragment's *current*
 surface are projected again, round after round, until none is left or the round cap is hit.
 Vertices outside the region (``sd < c``) + one ring are never written: they move by exactly 0.
 """
@@ -137,6 +139,17 @@ def clearance_round(
     return near_a, near_b
 
 
+def relax_displacement(
+    operator: UmbrellaOperator, vertices: np.ndarray, start: np.ndarray, iterations: int
+) -> None:
+    """Umbrella steps on the displacement field ``vertices − start`` (n, 3) mm of the free
+    vertices (the others keep a zero displacement), in place: folds from neighbours pushed
+    along diverging normals are evened out while the input's surface detail rides along."""
+    displacement = vertices - start
+    operator.step(displacement, iterations, 0.5)
+    vertices[operator.free] = start[operator.free] + displacement[operator.free]
+
+
 def project_pair(
     va: np.ndarray,
     fa: np.ndarray,
@@ -145,14 +158,16 @@ def project_pair(
     clearance_mm: float = 0.2,
     share_a: float = 0.5,
     rounds: int = 12,
-    relax_rounds: int = 12,
     relax_iterations: int = 3,
     tolerance_mm: float = 0.005,
 ) -> PairRemoval:
     """Clearance projection of fragments A (``va`` (na, 3) mm, ``fa`` (ma, 3)) and B.
 
-    Aims at ``clearance_mm + tolerance_mm`` so float32 queries still meet ``clearance_mm``;
-    ``relax_rounds`` of the ``rounds`` start with ``relax_iterations`` umbrella steps.
+    Aims at ``clearance_mm + tolerance_mm`` so float32 queries still meet ``clearance_mm``.
+    Up to ``rounds`` rounds relax the displacement field (detail-preserving) before each
+    re-projection; if vertices are still too near, up to ``rounds`` more relax the positions
+    themselves (umbrella smoothing of the free vertices, which also untangles folds that a
+    displacement relaxation cannot), trading some surface detail for the guarantee.
     """
     va, vb = np.array(va, dtype=np.float64), np.array(vb, dtype=np.float64)
     setup = pair_setup(va, fa, vb, fb, clearance_mm + tolerance_mm)
@@ -170,19 +185,19 @@ def project_pair(
         np.flatnonzero(setup.free_b),
         free_edges(fb, setup.free_b),
     )
+    starts = (va.copy(), vb.copy())
     # first projection: the region vertices of both against the input surfaces at once
     clearance_round(va, fa, vb, fb, setup, region, shares, target, target)
     done = 0
-    while done < rounds:
-        if done < relax_rounds:
-            for operator, vertices, share in zip(relax, (va, vb), shares):
-                if share > 0:
-                    operator.step(vertices, relax_iterations, 0.5)
+    near_a = near_b = np.ones(1, dtype=bool)
+    while done < 2 * rounds and (near_a.any() or near_b.any()):
+        for operator, vertices, start, share in zip(relax, (va, vb), starts, shares, strict=True):
+            if share > 0 and done < rounds:
+                relax_displacement(operator, vertices, start, relax_iterations)
+            elif share > 0:
+                operator.step(vertices, relax_iterations, 0.5)
         near_a, near_b = clearance_round(va, fa, vb, fb, setup, full, shares, clearance_mm, target)
         done += 1
-
-        if not (near_a.any() or near_b.any()):
-            break
     if near_a.any() or near_b.any():  # the last pushes moved vertices: test again, move nothing
         near_a, near_b = clearance_round(va, fa, vb, fb, setup, full, (0.0, 0.0), clearance_mm, target)
     remaining_a, remaining_b = near_a, near_b

@@ -175,16 +175,19 @@ def laplacian_flatten_pair(
     vb: np.ndarray,
     fb: np.ndarray,
     clearance_mm: float = 0.2,
+    share_a: float = 0.5,
     iterations: int = 5000,
     batch: int = 25,
     weight: float = 1.0,
 ) -> PairRemoval:
-    """Flatten the overlap of fragments A (``va`` (na, 3) mm, ``fa`` (ma, 3)) and B in place of
-    both: umbrella steps on region + one ring of each, re-tested every ``batch`` iterations,
-    until every free vertex is ≥ ``clearance_mm`` outside the other or ``iterations`` is hit."""
+    """Flatten the overlap of fragments A (``va`` (na, 3) mm, ``fa`` (ma, 3)) and B: umbrella
+    steps on region + one ring of each, re-tested every ``batch`` iterations, until every free
+    vertex is ≥ ``clearance_mm`` outside the other or ``iterations`` is hit. The method has no
+    proportional split: ``share_a`` 0 keeps A fixed, 1 keeps B fixed, anything between frees both."""
     va, vb = np.array(va, dtype=np.float64), np.array(vb, dtype=np.float64)
     setup = pair_setup(va, fa, vb, fb, clearance_mm)
-    free_a, free_b = setup.free_a, setup.free_b
+    free_a = setup.free_a & (share_a > 0.0)
+    free_b = setup.free_b & (share_a < 1.0)
     smooth_a, smooth_b = UmbrellaOperator(setup.adj_a, free_a), UmbrellaOperator(setup.adj_b, free_b)
     done = 0
     remaining_a, remaining_b = setup.region_a.copy(), setup.region_b.copy()
@@ -193,8 +196,8 @@ def laplacian_flatten_pair(
         smooth_a.step(va, steps, weight)
         smooth_b.step(vb, steps, weight)
         done += steps
-        remaining_a = violating(va, free_a, setup.surface_b, vb, clearance_mm)
-        remaining_b = violating(vb, free_b, setup.surface_a, va, clearance_mm)
+        remaining_a = violating(va, setup.free_a, setup.surface_b, vb, clearance_mm)
+        remaining_b = violating(vb, setup.free_b, setup.surface_a, va, clearance_mm)
     converged = not (remaining_a.any() or remaining_b.any())
     return PairRemoval(
         va, vb, setup.region_a, setup.region_b, free_a, free_b, remaining_a, remaining_b, done, converged

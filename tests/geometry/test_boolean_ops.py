@@ -1,0 +1,115 @@
+"""Boolean overlap removal: weld + manifold check, the clearance offset, slivers, the cases."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bonegraph.errors import InputDataError
+from bonegraph.geometry.boolean_ops import (
+    boolean_pair,
+    degenerate_faces,
+    drop_slivers,
+    manifold_solid,
+    offset_vertices,
+    solid_arrays,
+    welded,
+)
+from bonegraph.geometry.overlap_check import pair_check
+from bonegraph.geometry.topology import is_watertight, nonmanifold_vertices
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from test_overlap_check import cut_cylinder_pair, helical_pair, sphere_pair  # noqa: E402
+
+C = 0.2
+
+
+def cube_soup():
+    """A unit cube as a triangle soup: 12 faces, 36 unshared corners."""
+    import manifold3d
+
+    vertices, faces = solid_arrays(manifold3d.Manifold.cube([1.0, 1.0, 1.0]))
+    return vertices[faces].reshape(-1, 3), np.arange(3 * len(faces)).reshape(-1, 3)
+
+
+def test_weld_shares_coincident_corners_and_drops_collapsed_faces():
+    soup_v, soup_f = cube_soup()
+    vertices, faces = welded(soup_v, soup_f)
+    assert len(vertices) == 8 and len(faces) == 12
+    assert is_watertight(faces)
+    collapsed = np.vstack([soup_f, [[0, 0, 1]]])
+    assert len(welded(soup_v, collapsed)[1]) == 12
+
+
+def test_manifold_check_refuses_an_open_mesh():
+    soup_v, soup_f = cube_soup()
+    solid = manifold_solid(soup_v, soup_f, "cube")  # welded first, so the soup is fine
+    assert solid.volume() == pytest.approx(1.0)
+    with pytest.raises(InputDataError, match="open_cube.*not a closed 2-manifold"):
+        manifold_solid(soup_v, soup_f[:-1], "open_cube")
+
+
+def test_offset_moves_every_face_plane_by_at_least_the_distance():
+    va, fa, _, _ = sphere_pair(segments=64)
+    grown = offset_vertices(va, fa, 0.3)
+    radius = np.linalg.norm(grown, axis=1)
+    assert radius.min() >= 8.3 - 1e-9 and radius.max() <= 8.3 * 1.01
+    tri = va[fa]
+    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    for k in range(3):  # each moved corner is at least 0.3 mm beyond its face's old plane
+        height = np.einsum("ij,ij->i", grown[fa[:, k]] - tri[:, 0], normal)
+        assert height.min() >= 0.3 - 1e-9
+
+
+def test_slivers_below_the_volume_threshold_are_dropped():
+    import manifold3d
+
+    big = manifold3d.Manifold.cube([10.0, 10.0, 10.0])
+    sliver = manifold3d.Manifold.cube([0.05, 0.05, 0.05]).translate([20.0, 0.0, 0.0])
+    kept, dropped = drop_slivers(big + sliver, 0.01)
+    assert dropped == 1
+    assert kept.volume() == pytest.approx(1000.0)
+
+
+@pytest.mark.parametrize("share", [0.5, 1.0, 0.0])
+def test_spheres_meet_every_criterion(share):
+    va, fa, vb, fb = sphere_pair()
+    result = boolean_pair(va, fa, vb, fb, C, share)
+    check = pair_check(result.va, result.fa, result.vb, result.fb, C)
+    assert check["overlap_volume_mm3"] < 1e-3
+    assert check["inside_vertices_a"] == check["inside_vertices_b"] == 0
+    assert check["min_surface_gap_mm"] >= C - 0.01
+    for faces in (result.fa, result.fb):
+        assert is_watertight(faces) and len(nonmanifold_vertices(faces)) == 0
+    if share == 1.0:
+        assert result.vb is vb and result.fb is fb
+    if share == 0.0:
+        assert result.va is va and result.fa is fa
+    assert degenerate_faces(result.va, result.fa) < 0.01 * len(result.fa)
+
+
+@pytest.mark.parametrize("case", [cut_cylinder_pair, helical_pair])
+@pytest.mark.xfail(
+    strict=True,
+    reason="known: the vertex-normal clearance offset is short at the knife-edge rims of a cut "
+    "(surfaces crossing at small angles), leaving a few vertices at zero gap",
+)
+def test_rough_and_helical_cuts(case):
+    va, fa, vb, fb = case()
+    result = boolean_pair(va, fa, vb, fb, C, 0.5)
+    check = pair_check(result.va, result.fa, result.vb, result.fb, C)
+    assert check["inside_vertices_a"] == check["inside_vertices_b"] == 0
+    assert check["min_surface_gap_mm"] >= C - 0.01
+
+
+def test_an_engulfed_fragment_is_an_input_error():
+    import manifold3d
+
+    va, fa = solid_arrays(manifold3d.Manifold.sphere(8.0, 48))
+    vb, fb = solid_arrays(manifold3d.Manifold.sphere(1.0, 24))
+    with pytest.raises(InputDataError, match="left nothing"):
+        boolean_pair(va, fa, vb, fb, C, 0.0, names=("host", "chip"))
