@@ -463,10 +463,9 @@ def detect_pair_overlap(
     # number the merged regions 0..r-1 in order of first appearance
     _, first, region_of = np.unique(region_of, return_index=True, return_inverse=True)
     region_of = np.argsort(np.argsort(first))[region_of].astype(np.int32)
-    face_region_a = np.where(face_label_a >= 0, region_of[np.maximum(face_label_a, 0)], -1).astype(np.int32)
-    face_region_b = np.where(face_label_b >= 0, region_of[count_a + np.maximum(face_label_b, 0)], -1).astype(
-        np.int32
-    )
+    lookup = np.append(region_of, -1).astype(np.int32)  # label -1 -> the sentinel
+    face_region_a = lookup[face_label_a]
+    face_region_b = lookup[np.where(face_label_b >= 0, count_a + face_label_b, -1)]
 
     origin = 0.5 * (lo + hi)
     volume_a = _face_volumes(va, fa, vb, fb, pairs, found.segments, side_a, face_region_a, origin)
