@@ -1,0 +1,326 @@
+"""Overlap removal: three interchangeable variants of ``overlap.remove`` with a print clearance.
+
+- ``overlap.remove.laplacian``: the reference method, iterative umbrella-Laplacian flattening
+  of each overlap region + one ring (region boundary fixed);
+- ``overlap.remove.project``: penetrating vertices projected to the clearance along the other
+  fragment's normal, relaxed and re-projected; nothing outside region + one ring moves;
+- ``overlap.remove.boolean``: exact Boolean differences (manifold3d) with the other fragment
+  grown by the clearance, slivers dropped.
+
+Pairs are processed in reduction ``order`` (earlier fragments are references; ``split`` is the
+share of each pair's overlap the later fragment gives up). After every pass all pairs whose
+boxes meet are checked, and pairs still too near are processed again (``passes``), so fixing
+A–B cannot leave a new A–C overlap unseen. The ``report`` has one row per checked pair with the
+proof (``overlap_check.pair_check``) and the cost (deviation, faces, watertightness, seconds).
+The optional ``overlap`` input (from ``overlap.detect``) supplies the fracture zone (its face
+labels) for the "outside the fracture zone" deviation when it describes these meshes; otherwise
+the zone is the input vertices within ``zone_mm`` of another fragment. The methods recompute the
+penetration they need against the current meshes (they change them pair after pair).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from bonegraph.artifacts import Fragments, Table
+from bonegraph.artifacts.overlap import OverlapMap
+from bonegraph.errors import ParamError
+from bonegraph.params import Params, param
+from bonegraph.registry import node
+
+INPUTS = {"fragments": Fragments, "overlap": OverlapMap | None}
+OUTPUTS = {"fragments": Fragments, "report": Table}
+
+
+class RemoveParams(Params):
+    clearance_mm: float = param(0.2, "Print clearance left between fragments", unit="mm", ge=0.0, le=5.0)
+    order: tuple[str, ...] = param(
+        (), "Reduction order (fragment names; unnamed ones follow in input order); earlier = reference"
+    )
+    split: float = param(
+        0.5,
+        "Share of each pair's overlap removed from the later fragment (1: the earlier keeps its shape)",
+        ge=0.0,
+        le=1.0,
+    )
+    passes: int = param(3, "Passes over the pairs until every pair passes the check", ge=1, le=10)
+    zone_mm: float = param(
+        1.0, "Fracture zone: input vertices within this distance of another fragment", unit="mm", gt=0.0
+    )
+
+
+class LaplacianParams(RemoveParams):
+    iterations: int = param(5000, "Umbrella iterations cap per pair", ge=1, le=100000)
+    batch: int = param(25, "Iterations between penetration re-tests", ge=1, le=1000)
+    weight: float = param(1.0, "Umbrella step weight (1: move to the neighbour mean)", gt=0.0, le=1.0)
+
+
+class ProjectParams(RemoveParams):
+    rounds: int = param(
+        12, "Relax-and-reproject rounds per phase (displacement relax, then position relax)", ge=1, le=100
+    )
+    relax_iterations: int = param(3, "Constrained umbrella steps per round", ge=0, le=100)
+    tolerance_mm: float = param(0.005, "Aim this far beyond the clearance", unit="mm", ge=0.0, le=0.1)
+
+
+class BooleanParams(RemoveParams):
+    min_volume_mm3: float = param(0.01, "Drop Boolean pieces (slivers) enclosing less", unit="mm3", ge=0.0)
+    seam_tolerance_mm: float = param(
+        0.0,
+        "Collapse near-degenerate faces within this tolerance (manifold3d simplify; 0: off)",
+        unit="mm",
+        ge=0.0,
+        le=0.05,
+    )
+
+
+def _ordered(fragments: Fragments, order: tuple[str, ...]) -> list[str]:
+    unknown = [n for n in order if n not in fragments.names]
+    if unknown or len(set(order)) != len(order):
+        raise ParamError(
+            f"order: {unknown or 'repeated names'} not usable; name each fragment at most once, from "
+            f"{list(fragments.names)}"
+        )
+    return list(order) + [n for n in fragments.names if n not in order]
+
+
+def _boxes_meet(va: np.ndarray, vb: np.ndarray, reach: float) -> bool:
+    return bool(
+        np.all(va.min(axis=0) - reach <= vb.max(axis=0)) and np.all(vb.min(axis=0) - reach <= va.max(axis=0))
+    )
+
+
+PairMethod = Callable[..., tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]]
+
+
+def _fracture_zones(fragments: Fragments, overlap: OverlapMap | None, pairs, zone_mm: float) -> dict:
+    """(n,) bool fracture-zone vertices per fragment: the detector's labelled faces when ``overlap``
+    matches the meshes, else the vertices within ``zone_mm`` of a fragment they are paired with."""
+    from bonegraph.geometry.overlap_check import clearance_field
+    from bonegraph.geometry.signed_distance import SurfaceQuery
+
+    zone = {n: np.zeros(fragments[n].n_vertices, dtype=bool) for n in fragments}
+    matches = overlap is not None and all(
+        n in overlap.fragments
+        and overlap.n_vertices[overlap.fragments.index(n)] == fragments[n].n_vertices
+        and overlap.n_faces[overlap.fragments.index(n)] == fragments[n].n_faces
+        for n in fragments
+    )
+    if matches:
+        for n in fragments:
+            zone[n][fragments[n].faces[overlap.zone(n) > 0].ravel()] = True
+        return zone
+    for a, b in pairs:
+        for x, y in ((a, b), (b, a)):
+            vx, vy, fy = fragments[x].vertices, fragments[y].vertices, fragments[y].faces
+            zone[x] |= clearance_field(vx, SurfaceQuery(vy, fy), vy, fy, zone_mm) <= zone_mm
+    return zone
+
+
+def _remove(
+    fragments: Fragments,
+    overlap: OverlapMap | None,
+    params: RemoveParams,
+    method: PairMethod,
+    keeps_faces: bool,
+) -> dict:
+    """Run ``method(va, fa, vb, fb, share_a, names)`` over the pairs in order, check, repeat."""
+    from bonegraph.geometry.overlap_check import deviation, pair_check
+    from bonegraph.geometry.signed_distance import SurfaceQuery
+    from bonegraph.geometry.topology import is_watertight, nonmanifold_vertices
+
+    names = _ordered(fragments, params.order)
+    original = {n: (fragments[n].vertices, fragments[n].faces) for n in names}
+    current = dict(original)
+    c = params.clearance_mm
+    pairs = [
+        (a, b)
+        for i, a in enumerate(names)
+        for b in names[i + 1 :]
+        if _boxes_meet(original[a][0], original[b][0], c + params.zone_mm)
+    ]
+    seconds = dict.fromkeys(pairs, 0.0)
+    info: dict = {p: {} for p in pairs}
+    checks: dict = {}
+    todo = list(pairs)
+    for _ in range(params.passes):
+        for a, b in todo:
+            start = time.perf_counter()
+            va, fa, vb, fb, details = method(*current[a], *current[b], 1.0 - params.split, (a, b))
+            seconds[(a, b)] += time.perf_counter() - start
+            current[a], current[b] = (va, fa), (vb, fb)
+            info[(a, b)] = details
+        checks = {(a, b): pair_check(*current[a], *current[b], c) for a, b in pairs}
+        todo = [p for p in pairs if not _passes(checks[p], c)]
+        if not todo:
+            break
+
+    zone = _fracture_zones(fragments, overlap, pairs, params.zone_mm)
+    meshes, stats = {}, {}
+    for n in names:
+        (v0, f0), (v1, f1) = original[n], current[n]
+        _, dev = deviation(v0, f0, v1, f1, zone[n])
+        if keeps_faces:
+            moved = np.linalg.norm(v1 - v0, axis=1)
+        else:
+            moved = np.abs(SurfaceQuery(v0, f0).signed_distance(v1))
+        closed = lambda f: bool(is_watertight(f) and len(nonmanifold_vertices(f)) == 0)  # noqa: E731
+        stats[n] = {
+            **dev,
+            "faces_before": len(f0),
+            "faces_after": len(f1),
+            "watertight_before": closed(f0),
+            "watertight_after": closed(f1),
+        }
+        mesh = fragments[n]
+        if keeps_faces:
+            meshes[n] = mesh.replace(
+                vertices=v1, vertex_scalars={**mesh.vertex_scalars, "displacement_mm": moved}
+            )
+        else:
+            meshes[n] = mesh.replace(
+                vertices=v1, faces=f1, vertex_scalars={"displacement_mm": moved}, vertex_colors=None
+            )
+        stats[n]["moved"] = moved
+    rows = []
+    for a, b in pairs:
+        row = {
+            "pair": f"{a}|{b}",
+            **checks[(a, b)],
+            "passed": _passes(checks[(a, b)], c),
+            "former_overlap_gap_mean_mm": _former_gap(original, current, meshes, a, b, keeps_faces),
+            "seconds": seconds[(a, b)],
+            **info[(a, b)],
+        }
+        for side, n in (("a", a), ("b", b)):
+            row.update({f"{k}_{side}": v for k, v in stats[n].items() if k != "moved"})
+        rows.append(row)
+    out = Fragments(tuple(fragments.names), tuple(meshes[n] for n in fragments.names))
+    return {"fragments": out, "report": Table(tuple(rows), f"overlap removal, clearance {c} mm")}
+
+
+def _passes(check: dict, clearance_mm: float) -> bool:
+    """The done-when test of one pair: no volume, no vertex inside, clearance within 0.01 mm."""
+    return bool(
+        check["overlap_volume_mm3"] < 1e-3
+        and check["inside_vertices_a"] == 0
+        and check["inside_vertices_b"] == 0
+        and check["min_surface_gap_mm"] >= clearance_mm - 0.01
+    )
+
+
+def _former_gap(original, current, meshes, a: str, b: str, keeps_faces: bool) -> float:
+    """Mean gap (mm) to the other output fragment over the vertices of both that were inside the
+    other input (same faces), or that moved and now face it within 2 mm (Boolean seams)."""
+    from bonegraph.geometry.signed_distance import SurfaceQuery
+
+    gaps = []
+    for x, y in ((a, b), (b, a)):
+        vx, vy = current[x][0], current[y]
+        if keeps_faces:
+            inside = SurfaceQuery(*original[y]).signed_distance(original[x][0]) < 0
+            points = vx[inside]
+            sd = SurfaceQuery(*vy).signed_distance(points)
+        else:
+            points = vx[meshes[x].vertex_scalars["displacement_mm"] > 1e-6]
+            sd = SurfaceQuery(*vy).signed_distance(points)
+            sd = sd[sd < 2.0]
+        gaps.append(sd)
+    values = np.concatenate(gaps)
+    return float(values.mean()) if len(values) else 0.0
+
+
+def _same_faces(result, fa: np.ndarray, fb: np.ndarray) -> tuple:
+    from bonegraph.geometry.laplacian_flatten import label_regions, vertex_adjacency
+
+    remaining = sum(
+        label_regions(vertex_adjacency(f, len(mask)), mask)[0]
+        for f, mask in ((fa, result.remaining_a), (fb, result.remaining_b))
+    )
+    details = {"converged": result.converged, "iterations": result.iterations, "remaining_regions": remaining}
+    return result.va, fa, result.vb, fb, details
+
+
+@node(
+    "overlap.remove.laplacian",
+    version=1,
+    interface="overlap.remove",
+    inputs=INPUTS,
+    outputs=OUTPUTS,
+    params=LaplacianParams,
+    libraries=("open3d-cpu", "manifold3d"),
+)
+def remove_laplacian(*, fragments: Fragments, overlap: OverlapMap | None, params: LaplacianParams) -> dict:
+    """Reference method: iterative umbrella-Laplacian flattening of each overlap region + one ring."""
+    from bonegraph.geometry.laplacian_flatten import laplacian_flatten_pair
+
+    def method(va, fa, vb, fb, share_a, names):
+        result = laplacian_flatten_pair(
+            va, fa, vb, fb, params.clearance_mm, share_a, params.iterations, params.batch, params.weight
+        )
+        return _same_faces(result, fa, fb)
+
+    return _remove(fragments, overlap, params, method, keeps_faces=True)
+
+
+@node(
+    "overlap.remove.project",
+    version=1,
+    interface="overlap.remove",
+    inputs=INPUTS,
+    outputs=OUTPUTS,
+    params=ProjectParams,
+    libraries=("open3d-cpu", "manifold3d"),
+)
+def remove_project(*, fragments: Fragments, overlap: OverlapMap | None, params: ProjectParams) -> dict:
+    """Clearance projection: penetrating vertices pushed to the clearance, relaxed, re-projected."""
+    from bonegraph.geometry.clearance_projection import project_pair
+
+    def method(va, fa, vb, fb, share_a, names):
+        result = project_pair(
+            va,
+            fa,
+            vb,
+            fb,
+            params.clearance_mm,
+            share_a,
+            params.rounds,
+            params.relax_iterations,
+            params.tolerance_mm,
+        )
+        return _same_faces(result, fa, fb)
+
+    return _remove(fragments, overlap, params, method, keeps_faces=True)
+
+
+@node(
+    "overlap.remove.boolean",
+    version=1,
+    interface="overlap.remove",
+    inputs=INPUTS,
+    outputs=OUTPUTS,
+    params=BooleanParams,
+    libraries=("open3d-cpu", "manifold3d"),
+)
+def remove_boolean(*, fragments: Fragments, overlap: OverlapMap | None, params: BooleanParams) -> dict:
+    """Exact Boolean differences with the other fragment grown by the clearance; slivers dropped."""
+    from bonegraph.geometry.boolean_ops import boolean_pair
+
+    def method(va, fa, vb, fb, share_a, names):
+        result = boolean_pair(
+            va,
+            fa,
+            vb,
+            fb,
+            params.clearance_mm,
+            share_a,
+            params.min_volume_mm3,
+            params.seam_tolerance_mm,
+            names,
+        )
+        return result.va, result.fa, result.vb, result.fb, {"slivers_dropped": result.slivers_dropped}
+
+    return _remove(fragments, overlap, params, method, keeps_faces=False)

@@ -1,0 +1,121 @@
+"""overlap.remove.* nodes: one interface, multi-fragment order, the report, real fracture shells."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bonegraph.artifacts import Fragments, Mesh, Table
+from bonegraph.errors import ParamError
+from bonegraph.registry import get_node
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "geometry"))
+from test_overlap_check import sphere_pair  # noqa: E402
+
+VARIANTS = ("overlap.remove.laplacian", "overlap.remove.project", "overlap.remove.boolean")
+
+
+def three_spheres() -> Fragments:
+    """a–b and b–c overlap by 0.5 mm along x; a and c are far apart."""
+    va, fa, vb, fb = sphere_pair()
+    return Fragments.from_dict({"a": Mesh(va, fa), "b": Mesh(vb, fb), "c": Mesh(vb + [15.5, 0.0, 0.0], fb)})
+
+
+def run(variant: str, fragments: Fragments, **params):
+    spec = get_node(variant)
+    return spec.function(fragments=fragments, overlap=None, params=spec.params(**params))
+
+
+def test_variants_share_one_interface_with_identical_ports():
+    specs = [get_node(v) for v in VARIANTS]
+    assert {s.interface for s in specs} == {"overlap.remove"}
+    ports = {(tuple(s.inputs), tuple(s.outputs)) for s in specs}
+    assert ports == {(("fragments", "overlap"), ("fragments", "report"))}
+    assert all(s.inputs["overlap"].optional for s in specs)
+    assert {
+        tuple(sorted(set(s.params.model_fields) & {"clearance_mm", "order", "split", "passes"}))
+        for s in specs
+    } == {("clearance_mm", "order", "passes", "split")}
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_every_pair_of_a_chain_passes_the_check(variant):
+    out = run(variant, three_spheres())
+    report = out["report"]
+    assert isinstance(report, Table)
+    assert [r["pair"] for r in report.rows] == ["a|b", "b|c"]  # a and c never meet
+    for row in report.rows:
+        assert row["passed"], row
+        assert row["overlap_volume_mm3"] < 1e-3
+        assert row["inside_vertices_a"] == row["inside_vertices_b"] == 0
+        assert row["min_surface_gap_mm"] >= 0.19
+        assert row["watertight_before_a"] and row["watertight_after_a"] and row["watertight_after_b"]
+        assert row["deviation_rms_mm_a"] <= 0.15 and row["deviation_rms_mm_b"] <= 0.15
+        assert row["former_overlap_gap_mean_mm"] <= 0.2 + 0.2 + (
+            0.4 if variant.endswith("laplacian") else 0.0
+        )
+        assert row["seconds"] > 0
+    fixed = out["fragments"]
+    assert fixed.names == ("a", "b", "c")
+    for name in fixed:
+        assert "displacement_mm" in fixed[name].vertex_scalars
+    assert fixed["b"].vertex_scalars["displacement_mm"].max() > 0.1  # b gave up overlap on both sides
+
+
+def test_split_one_keeps_the_earlier_fragment_in_order():
+    fragments = three_spheres()
+    out = run("overlap.remove.project", fragments, order=("b",), split=1.0)
+    assert np.array_equal(out["fragments"]["b"].vertices, fragments["b"].vertices)
+    assert all(r["passed"] for r in out["report"].rows)
+    assert [r["pair"] for r in out["report"].rows] == ["b|a", "b|c"]
+
+
+def test_unknown_names_in_order_are_a_parameter_error():
+    with pytest.raises(ParamError, match="order"):
+        run("overlap.remove.project", three_spheres(), order=("tibia",))
+
+
+def fracture_case(shared_data: Path, case: str) -> Fragments:
+    from bonegraph.geometry.cleaning import submesh
+    from bonegraph.geometry.mesh_io import read_stl
+    from bonegraph.geometry.topology import connected_components
+
+    vertices, faces = read_stl(shared_data / "fracture_insights_tibial_pcl" / "stl" / f"{case}.stl")
+    count, labels = connected_components(faces, len(vertices))
+    meshes = {}
+    for k in range(count):
+        v, f, _ = submesh(vertices, faces, labels == k)
+        if len(f) >= 20:  # the 8-face zero-volume specks are not fragments
+            meshes["host" if k == 0 else f"fragment{k}"] = Mesh(v, f)
+    return Fragments.from_dict(meshes)
+
+
+@pytest.mark.shared_data
+@pytest.mark.parametrize("variant", ["overlap.remove.project", "overlap.remove.laplacian"])
+@pytest.mark.parametrize("case", ["104375", "462844"])
+def test_real_host_and_fragment_end_without_overlap(shared_data, variant, case):
+    """Fragments sunk into the host by up to ~3 mm (README: 88 and 58 mm³ of overlap). The
+    guarantee holds; the deviation of the small fragment is large because a large share of it
+    was inside the host, so only the host's deviation is held to the 0.15 mm bound."""
+    out = run(variant, fracture_case(shared_data, case))
+    (row,) = out["report"].rows
+    assert row["passed"], row
+    assert row["watertight_after_a"] and row["watertight_after_b"]
+    assert row["deviation_rms_mm_a"] <= 0.15
+
+
+def test_detect_feeds_remove_and_its_fracture_zone_is_used():
+    fragments = three_spheres()
+    detect = get_node("overlap.detect")
+    overlap = detect.function(fragments=fragments, params=detect.params())["overlap"]
+    spec = get_node("overlap.remove.project")
+    assert spec.inputs["overlap"].accepts((type(overlap),))
+    with_map = spec.function(fragments=fragments, overlap=overlap, params=spec.params())
+    without = spec.function(fragments=fragments, overlap=None, params=spec.params())
+    assert all(r["passed"] for r in with_map["report"].rows)
+    assert np.array_equal(with_map["fragments"]["b"].vertices, without["fragments"]["b"].vertices)
+    zone_rms = [r["deviation_outside_zone_rms_mm_b"] for r in with_map["report"].rows]
+    assert all(np.isfinite(zone_rms))
