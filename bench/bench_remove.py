@@ -1,0 +1,155 @@
+"""bench_remove.py — overlap removal speed and memory on a realistic fractured femur pair.
+
+Input: the detection benchmark's pair (``bench_detect.fractured_femur_pair``: the LHDL femur
+refined to a uniform edge, cut by an oblique rough surface, the distal part pushed 0.5 mm into
+the proximal one), ~250k faces per fragment, cached under bench/results/detect_inputs/.
+
+Timed (median of ``--repeat``), each variant in its own spawned process so its peak memory is
+its own (peak RSS of the process, which includes the ~0.3 GB of imported libraries, and the
+tracemalloc peak of the numpy/Python allocations during the call):
+- ours: ``project_pair``, ``boolean_pair``, ``laplacian_flatten_pair`` (clearance 0.2 mm,
+  overlap shared 50/50);
+- peer: manifold3d ``B − A`` called directly on the same arrays (Manifold construction
+  included, as our Boolean includes it).
+After timing, each result is checked once (``overlap_check.pair_check``, not timed).
+Writes bench/results/remove.json.
+
+Run: ``.venv/bin/python bench/bench_remove.py [--faces 250000] [--repeat 3]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing
+import resource
+import statistics
+import sys
+import time
+import tracemalloc
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "bench" / "results"
+CLEARANCE = 0.2
+
+
+def _pair(faces: int):
+    sys.path.insert(0, str(ROOT / "bench"))
+    from bench_detect import fractured_femur_pair
+
+    return fractured_femur_pair(faces)
+
+
+def _run(variant: str):
+    """Run one variant; returns (arrays of the result or None, extra info)."""
+    import numpy as np
+
+    va, fa, vb, fb = _ARRAYS
+    if variant == "project":
+        from bonegraph.geometry.clearance_projection import project_pair
+
+        r = project_pair(va, fa, vb, fb, CLEARANCE, 0.5)
+        return (r.va, fa, r.vb, fb), {"converged": r.converged, "rounds": r.iterations}
+    if variant == "boolean":
+        from bonegraph.geometry.boolean_ops import boolean_pair
+
+        r = boolean_pair(va, fa, vb, fb, CLEARANCE, 0.5)
+        return (r.va, r.fa, r.vb, r.fb), {"slivers_dropped": r.slivers_dropped}
+    if variant == "laplacian":
+        from bonegraph.geometry.laplacian_flatten import laplacian_flatten_pair
+
+        r = laplacian_flatten_pair(va, fa, vb, fb, CLEARANCE)
+        return (r.va, fa, r.vb, fb), {"converged": r.converged, "iterations": r.iterations}
+    if variant == "manifold3d B-A":
+        import manifold3d
+
+        def solid(v, f):
+            return manifold3d.Manifold(
+                manifold3d.Mesh64(vert_properties=np.ascontiguousarray(v), tri_verts=f.astype(np.uint64))
+            )
+
+        out = solid(vb, fb) - solid(va, fa)
+        out.num_tri()  # force evaluation
+        return None, {}
+    raise ValueError(variant)
+
+
+_ARRAYS = None
+
+
+def _child(variant: str, faces: int, repeat: int, queue) -> None:
+    global _ARRAYS
+    from bonegraph.backends import open3d
+
+    open3d()
+    import manifold3d  # noqa: F401  (imports outside the timing)
+
+    _ARRAYS = _pair(faces)
+    times, peaks = [], []
+    result, info = None, {}
+    for _ in range(repeat):
+        tracemalloc.start()
+        start = time.perf_counter()
+        result, info = _run(variant)
+        times.append(time.perf_counter() - start)
+        peaks.append(tracemalloc.get_traced_memory()[1])
+        tracemalloc.stop()
+    check = {}
+    if result is not None:
+        from bonegraph.geometry.overlap_check import pair_check
+
+        check = pair_check(*result, CLEARANCE)
+    queue.put(
+        {
+            "variant": variant,
+            "faces": [len(_ARRAYS[1]), len(_ARRAYS[3])],
+            "seconds": times,
+            "median_s": statistics.median(times),
+            "tracemalloc_peak_mb": max(peaks) / 2**20,
+            "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+            "check": check,
+            **info,
+        }
+    )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--faces", type=int, default=250000)
+    parser.add_argument("--repeat", type=int, default=3)
+    variants = ["manifold3d B-A", "project", "boolean", "laplacian"]
+    parser.add_argument("--variants", nargs="*", default=variants)
+    args = parser.parse_args()
+    _pair(args.faces)  # build and cache the input once, outside the timed processes
+    context = multiprocessing.get_context("spawn")
+    rows = []
+    for variant in args.variants:
+        queue = context.Queue()
+        process = context.Process(target=_child, args=(variant, args.faces, args.repeat, queue))
+        process.start()
+        rows.append(queue.get())
+        process.join()
+    peer = next((r["median_s"] for r in rows if r["variant"] == "manifold3d B-A"), None)
+    print(f"overlap removal, clearance {CLEARANCE} mm, faces {rows[0]['faces']}, median of {args.repeat}")
+    print(f"{'variant':16s} {'median s':>9s} {'vs B-A':>7s} {'RSS MB':>7s} {'py MB':>6s}  check")
+    for row in rows:
+        ratio = f"{row['median_s'] / peer:6.2f}x" if peer else "-"
+        check = row["check"]
+        summary = (
+            f"vol {check['overlap_volume_mm3']:.2e} "
+            f"inside {check['inside_vertices_a']}/{check['inside_vertices_b']} "
+            f"gap {check['min_surface_gap_mm']:.3f}"
+            if check
+            else ""
+        )
+        print(
+            f"{row['variant']:16s} {row['median_s']:9.3f} {ratio:>7s} {row['peak_rss_mb']:7.0f} "
+            f"{row['tracemalloc_peak_mb']:6.0f}  {summary}"
+        )
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    (RESULTS / "remove.json").write_text(json.dumps(rows, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
