@@ -48,8 +48,14 @@ def _rough_halfspace(centre, normal, half_width, depth, spacing, seed):
         + rng.normal(0.0, 0.12 * spacing, x.shape)
     )
     top = np.column_stack([x.ravel(), y.ravel(), height.ravel()])
-    bottom = np.array([[-half_width, -half_width, -depth], [half_width, -half_width, -depth],
-                       [half_width, half_width, -depth], [-half_width, half_width, -depth]])
+    bottom = np.array(
+        [
+            [-half_width, -half_width, -depth],
+            [half_width, -half_width, -depth],
+            [half_width, half_width, -depth],
+            [-half_width, half_width, -depth],
+        ]
+    )
     grid = np.arange(n * n).reshape(n, n)
     a, b, c, d = grid[:-1, :-1].ravel(), grid[1:, :-1].ravel(), grid[1:, 1:].ravel(), grid[:-1, 1:].ravel()
     faces = [np.column_stack([a, b, c]), np.column_stack([a, c, d])]
@@ -87,21 +93,26 @@ def _cutter(centre, normal, spacing, seed):
 def _manifold(vertices, faces):
     import manifold3d
 
-    mesh = manifold3d.Mesh(np.ascontiguousarray(vertices, dtype=np.float32),
-                           np.ascontiguousarray(faces, dtype=np.uint32))
+    mesh = manifold3d.Mesh(
+        np.ascontiguousarray(vertices, dtype=np.float32), np.ascontiguousarray(faces, dtype=np.uint32)
+    )
     return manifold3d.Manifold(mesh)
 
 
 def _arrays(manifold):
     mesh = manifold.to_mesh()
-    return np.asarray(mesh.vert_properties[:, :3], dtype=np.float64), np.asarray(mesh.tri_verts, dtype=np.int32)
+    return np.asarray(mesh.vert_properties[:, :3], dtype=np.float64), np.asarray(
+        mesh.tri_verts, dtype=np.int32
+    )
 
 
 def _area_median_point(vertices, faces, normal):
     """Point on the surface's area-weighted median level along ``normal`` (centre of that ring)."""
     triangles = vertices[faces]
     centroids = triangles.mean(axis=1)
-    areas = 0.5 * np.linalg.norm(np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0]), axis=1)
+    areas = 0.5 * np.linalg.norm(
+        np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0]), axis=1
+    )
     level = centroids @ normal
     order = np.argsort(level)
     median = level[order][np.searchsorted(np.cumsum(areas[order]), 0.5 * areas.sum())]
@@ -138,9 +149,13 @@ def fractured_femur_pair(faces_per_fragment: int, push_mm: float = 0.5, seed: in
     # 0.5 mm along the cut, so the rough fracture surfaces cross each other, not only at the rim
     frame = _frame(normal)
     angle = np.radians(2.0)
-    tilt = frame.T @ np.array(
-        [[np.cos(angle), 0.0, np.sin(angle)], [0.0, 1.0, 0.0], [-np.sin(angle), 0.0, np.cos(angle)]]
-    ) @ frame
+    tilt = (
+        frame.T
+        @ np.array(
+            [[np.cos(angle), 0.0, np.sin(angle)], [0.0, 1.0, 0.0], [-np.sin(angle), 0.0, np.cos(angle)]]
+        )
+        @ frame
+    )
     vb = (vb - centre) @ tilt.T + centre - push_mm * normal + 0.5 * frame[0]
     cache.parent.mkdir(parents=True, exist_ok=True)
     np.savez(cache, va=va, fa=fa, vb=vb, fb=fb)
@@ -206,7 +221,8 @@ def main() -> None:
         row = bench_size(target, args.repeat)
         rows.append(row)
         print(
-            f"{row['faces_a']:>8}+{row['faces_b']:<8} cand {row['candidates']:>8} hits {row['intersecting_pairs']:>6}"
+            f"{row['faces_a']:>8}+{row['faces_b']:<8} cand {row['candidates']:>8}"
+            f" hits {row['intersecting_pairs']:>6}"
             f"  search {row['search_s']:.3f}s  igl {row['igl_find_intersections_s']:.3f}s"
             f"  igl/ours {row['igl_over_ours_search']:.2f}x  full {row['full_s']:.3f}s"
             f"  identical {row['identical_face_sets']}/{row['identical_pairs']}",

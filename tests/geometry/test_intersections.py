@@ -57,13 +57,12 @@ def test_disjoint_and_touching_cubes():
 
 
 def test_agrees_with_libigl_on_spheres():
-    igl = pytest.importorskip("igl")
-    import igl.predicates
+    predicates = pytest.importorskip("igl.predicates")
 
     va, fa = sphere(np.zeros(3), 10.0, 4)
     vb, fb = sphere(np.array([15.0, 1.0, 0.5]), 10.0, 4)
     found = intersecting_faces(va, fa, vb, fb)
-    _, pairs, _ = igl.predicates.find_intersections(va, fa.astype(np.int64), vb, fb.astype(np.int64))
+    _, pairs, _ = predicates.find_intersections(va, fa.astype(np.int64), vb, fb.astype(np.int64))
     assert set(map(tuple, found.pairs.tolist())) == set(map(tuple, pairs.tolist()))
 
 
