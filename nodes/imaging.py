@@ -109,8 +109,6 @@ class SplitParams(Params):
       outputs={"labels": LabelMap, "report": Table}, params=SplitParams, libraries=("scikit-image",))
 def split_fragments(*, mask: LabelMap, labels: LabelMap | None, params: SplitParams) -> dict:
     """Fragment labels (1 = largest for components/watershed) named ``fragment_<label>``, with volumes."""
-    import numpy as np
-
     from bonegraph.imaging import fragments
 
     inside = mask.labels > 0
@@ -126,8 +124,8 @@ def split_fragments(*, mask: LabelMap, labels: LabelMap | None, params: SplitPar
     else:
         out = fragments.connected_fragments(inside, mask.spacing_mm, params.min_volume_mm3,
                                             params.connectivity)
-    counts = np.bincount(out.ravel())
-    present = [int(k) for k in np.flatnonzero(counts) if k > 0]
+    counts = fragments.label_voxel_counts(out)
+    present = sorted(counts)
     if not present:
         raise InputDataError(f"no fragment of at least {params.min_volume_mm3} mm3; lower min_volume_mm3 "
                              "or check the segmentation")

@@ -169,12 +169,13 @@ class LabelMap(GridMixin, Artifact, kind="label_map"):
 
     def present_labels(self) -> np.ndarray:
         """(k,) int32 sorted non-zero labels that occur."""
-        flat = self.labels.ravel()
-        if flat.min() >= 0 and flat.max() < 1 << 20:
-            values = np.flatnonzero(np.bincount(flat)).astype(np.int32)
-        else:
-            values = np.unique(flat)
-        return values[values != 0]
+        from scipy import ndimage
+
+        if self.labels.dtype == np.int32 and self.labels.min() < 0:
+            values = np.unique(self.labels)
+            return values[values != 0]
+        boxes = ndimage.find_objects(self.labels)
+        return np.array([k + 1 for k, box in enumerate(boxes) if box is not None], dtype=np.int32)
 
     def name_of(self, label: int) -> str:
         return self.names.get(int(label), f"label_{int(label)}")

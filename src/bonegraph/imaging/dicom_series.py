@@ -35,6 +35,7 @@ GAP_FACTOR = 1.5            # a gap above 1.5× the median spacing is a missing 
 SPACING_TOLERANCE = 0.01    # relative deviation from the median gap still called uniform
 TILT_TOLERANCE_DEG = 0.1
 DUPLICATE_TOLERANCE_MM = 1e-3
+DEFER_BYTES = 4096          # header pass: larger elements (pixel data) are read when decoded
 
 
 @dataclass
@@ -50,6 +51,7 @@ class SliceHeader:
     position: np.ndarray      # (3,) LPS mm of the first pixel's centre
     pixel_spacing: tuple[float, float]  # (between rows, between columns) mm
     technique: dict = field(default_factory=dict)
+    dataset: object = None    # the parsed file, pixel data deferred (read on decoding)
 
 
 @dataclass
@@ -72,7 +74,7 @@ def _read_header(path: Path) -> SliceHeader | str:
     from pydicom.errors import InvalidDicomError
 
     try:
-        ds = pydicom.dcmread(path, stop_before_pixels=True)
+        ds = pydicom.dcmread(path, defer_size=DEFER_BYTES)
     except (InvalidDicomError, OSError, ValueError, EOFError, TypeError, KeyError):
         return "not a readable DICOM file"
     if "PixelData" not in ds and "Rows" not in ds:
@@ -103,6 +105,7 @@ def _read_header(path: Path) -> SliceHeader | str:
         position=position,
         pixel_spacing=spacing,
         technique=technique,
+        dataset=ds,
     )
 
 
@@ -151,11 +154,9 @@ def _drop_odd_slices(chosen: list[SliceHeader], report: SeriesReport) -> list[Sl
     return kept
 
 
-def _decode(path: Path) -> tuple[np.ndarray, float, float]:
-    """((rows, columns) float32 rescaled values, slope, intercept) of one file."""
-    import pydicom
-
-    ds = pydicom.dcmread(path)
+def _decode(header: SliceHeader) -> tuple[np.ndarray, float, float]:
+    """((rows, columns) float32 rescaled values, slope, intercept) of one slice."""
+    ds, path = header.dataset, header.path
     try:
         pixels = ds.pixel_array
     except (RuntimeError, NotImplementedError) as exc:
@@ -179,7 +180,7 @@ def _decode_all(chosen: list[SliceHeader], report: SeriesReport) -> tuple[np.nda
     integral, first_error = True, None
     for k, header in enumerate(chosen):
         try:
-            stack[k], slope, intercept = _decode(header.path)
+            stack[k], slope, intercept = _decode(header)
         except (InputFileError, ValueError, OSError, EOFError) as exc:
             first_error = first_error or exc
             continue

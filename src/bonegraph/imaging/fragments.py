@@ -12,6 +12,15 @@ import numpy as np
 from bonegraph.imaging.crop import box_around
 
 
+def label_voxel_counts(labels: np.ndarray) -> dict[int, int]:
+    """{label: voxel count} of the non-zero labels, each counted inside its bounding box only."""
+    from scipy import ndimage
+
+    boxes = ndimage.find_objects(labels)
+    return {k + 1: int(np.count_nonzero(labels[box] == k + 1))
+            for k, box in enumerate(boxes) if box is not None}
+
+
 def _by_volume(labels: np.ndarray, voxel_mm3: float, min_volume_mm3: float) -> np.ndarray:
     """Renumber labels 1..k by decreasing volume, dropping those under ``min_volume_mm3``."""
     counts = np.bincount(labels.ravel())
@@ -71,9 +80,8 @@ def fragments_from_labels(labels: np.ndarray, spacing_mm: np.ndarray, min_volume
     labels = labels.astype(np.int32)
     if labels.min() < 0:
         raise ValueError("label values must be >= 0")
-    counts = np.bincount(labels.ravel())
-    counts[0] = 0
-    small = np.flatnonzero((counts > 0) & (counts * float(np.prod(spacing_mm)) < min_volume_mm3))
-    if len(small):
+    voxel_mm3 = float(np.prod(spacing_mm))
+    small = [k for k, n in label_voxel_counts(labels).items() if n * voxel_mm3 < min_volume_mm3]
+    if small:
         labels = np.where(np.isin(labels, small), 0, labels)
     return labels

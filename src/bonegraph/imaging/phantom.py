@@ -9,12 +9,13 @@ cylinder around it and air (−1000 HU) outside. Partial volume: every interface
 one-voxel linear ramp of the signed distance (box-filtered occupancy).
 
 Fracture: ``n_fragments − 1`` rough cut surfaces ``z = c_j + h_j(x, y)`` across the
-bone (an oblique plane plus three random waves, ±~1.5 mm). The longest piece is
-``fragment_1`` and stays in place; every other piece k is displaced by a rigid pose
-``T_k`` (4×4, mm): relative to its neighbour towards ``fragment_1`` it is rotated by
-3–8° about the centre of their common cut and pulled away along the axis by
-``gap_mm`` plus the tilt and roughness, so neighbours never touch. The CT of fragment k at
-patient point x is the anatomy at ``inverse(T_k) @ x``. Gaussian noise ``noise_hu``.
+bone (an oblique plane plus three random waves, ±~1.5 mm). The longest piece, a middle one
+(so with 2 or 3 fragments every other fragment borders it), is ``fragment_1`` and stays in
+place; every other piece k is displaced by a rigid pose ``T_k`` (4×4, mm): relative to its
+neighbour towards ``fragment_1`` it is rotated by 3–8° about the centre of their common cut
+and pulled away along the axis by ``gap_mm`` plus the tilt and roughness, so neighbours
+never touch. The CT of fragment k at patient point x is the anatomy at ``inverse(T_k) @ x``.
+Gaussian noise ``noise_hu``.
 
 Ground truth: per fragment ``T_k``, its volume (sum of occupancy × voxel volume, mm³), the
 label map (voxel centre inside the fragment), and landmark pairs on each cut: the same
@@ -78,7 +79,7 @@ def draw_fracture(seed: int, n_fragments: int, length_mm: float, radius_mm: floa
     """The random fracture of one phantom (deterministic in ``seed``)."""
     rng = np.random.default_rng(seed)
     n = n_fragments
-    fixed = int(rng.integers(n))
+    fixed = (n - 1) // 2 + int(rng.integers(2)) * (1 - n % 2)   # a middle piece: most pairs involve it
     weights = rng.uniform(0.7, 1.0, n)
     weights[fixed] = 1.6
     bounds = np.cumsum(weights / weights.sum())[:-1]
