@@ -23,6 +23,10 @@ class PinParams(Params):
         gt=0,
         le=10,
     )
+    fracture_reach_mm: float = param(
+        2.0, "Surface this close to the counterpart is fracture surface, not cortex, for the wall check",
+        unit="mm", gt=0, le=20,
+    )
     count: int = param(0, "Pins per interface; 0 = one per area_per_pin_mm2 of contact", ge=0, le=20)
     area_per_pin_mm2: float = param(150.0, "Contact area per pin when count is 0", unit="mm2", gt=0)
     max_count: int = param(3, "Most pins per interface when count is 0", ge=1, le=20)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import trimesh
@@ -129,8 +131,10 @@ def real_case(shared_data, case):
     scene = trimesh.load(shared_data / f"fracture_insights_tibial_pcl/stl/{case}.stl", process=True)
     parts = sorted(scene.split(only_watertight=False), key=lambda m: -len(m.faces))
     host, fragment = parts[0], parts[1]
-    return {"host": (np.asarray(host.vertices), np.asarray(host.faces)),
-            "fragment": (np.asarray(fragment.vertices), np.asarray(fragment.faces))}
+    return {
+        "host": (np.asarray(host.vertices), np.asarray(host.faces)),
+        "fragment": (np.asarray(fragment.vertices), np.asarray(fragment.faces)),
+    }
 
 
 @pytest.mark.shared_data
@@ -150,3 +154,23 @@ def test_real_thin_fragment_refuses_a_long_pin(shared_data):
     fragments = real_case(shared_data, "104375")
     with pytest.raises(InputDataError, match=r"pin_host-fragment_1 at .* breaks through the cortex by"):
         place_pins(fragments, PinSettings(diameter_mm=2.0, length_mm=6.0, min_wall_mm=0.8))
+
+
+@pytest.mark.slow
+def test_phantom_pins_assemble(tmp_path):
+    """The demo graph's phantom up to connect.pins: every pin fits its holes and lies in both fragments."""
+    import bonegraph
+
+    graph = Path(__file__).resolve().parents[2] / "graphs" / "demo.json"
+    result = bonegraph.run(graph, until="pins", cache_dir=tmp_path / "cache", executor="serial")
+    before, holed = result.artifact("remove.fragments"), result.artifact("pins.fragments")
+    pins, rows = result.artifact("pins.pins"), result.artifact("pins.table").rows
+    assert len(pins.names) >= 2 and all(row["min_wall_mm"] >= 1.0 for row in rows)
+    for row in rows:
+        pin = manifold_solid(pins[row["pin"]].vertices, pins[row["pin"]].faces, row["pin"])
+        for name in (row["fragment_a"], row["fragment_b"]):
+            assert volume(
+                pin ^ manifold_solid(holed[name].vertices, holed[name].faces, name)
+            ) == pytest.approx(0.0, abs=1e-3)
+            inside = volume(pin ^ manifold_solid(before[name].vertices, before[name].faces, name))
+            assert inside > 0.4 * volume(pin)  # about half the pin sits in each fragment

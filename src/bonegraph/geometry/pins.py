@@ -7,7 +7,8 @@ the axis along the zone's mean outward normal of A (so from A into B), half the 
 fragment. Before anything is cut, the hole surface (diameter + diametral tolerance) is
 sampled and its signed distance to both fragments checked: every sample must lie in bone
 (or in the fracture gap) at least ``min_wall_mm`` from the outer cortex (the surface of the
-fragment outside its contact zone); otherwise the pin is refused with a clear message.
+fragment farther than ``fracture_reach_mm`` from the counterpart: the fracture surface itself,
+gaps included, is no wall); otherwise the pin is refused with a clear message.
 Holes are cut by exact Boolean difference (manifold3d); the pins are closed cylinders.
 
 Shapes: vertices (n, 3) float64 mm, faces (m, 3) int; axis unit (3,).
@@ -116,17 +117,17 @@ class InterfaceSurfaces:
     cortex_b: SurfaceQuery | None
 
 
-def cortex_query(vertices: np.ndarray, faces: np.ndarray, distance: np.ndarray, contact_mm: float):
-    """SurfaceQuery of the faces not wholly in the contact zone (None if there are none)."""
-    keep = ~(distance[faces] <= contact_mm).all(axis=1)
+def cortex_query(vertices: np.ndarray, faces: np.ndarray, distance: np.ndarray, reach_mm: float):
+    """SurfaceQuery of the faces not wholly within ``reach_mm`` of the counterpart (None if none)."""
+    keep = ~(distance[faces] <= reach_mm).all(axis=1)
     return SurfaceQuery(vertices, faces[keep]) if keep.any() else None
 
 
-def cortex_wall(points: np.ndarray, surfaces: InterfaceSurfaces, contact_mm: float) -> np.ndarray:
+def cortex_wall(points: np.ndarray, surfaces: InterfaceSurfaces, gap_mm: float) -> np.ndarray:
     """(k,) mm wall between each hole-surface point (k, 3) and the outer cortex.
 
     A point in A (or B) gets its distance to that fragment's cortex; a point in the fracture
-    gap (sd_A + sd_B <= 2 contact_mm) gets +inf; a point outside the bone gets minus its
+    gap (outside both, sd_A + sd_B <= ``gap_mm``) gets +inf; a point outside the bone gets minus its
     distance to the bone, so any negative value is a breakthrough.
     """
     sd_a = surfaces.a.signed_distance(points)
@@ -137,7 +138,7 @@ def cortex_wall(points: np.ndarray, surfaces: InterfaceSurfaces, contact_mm: flo
     for mask, cortex in ((in_a, surfaces.cortex_a), (in_b, surfaces.cortex_b)):
         if cortex is not None and mask.any():
             wall[mask] = np.abs(cortex.signed_distance(points[mask]))
-    outside = ~in_a & ~in_b & (sd_a + sd_b > 2 * contact_mm)
+    outside = ~in_a & ~in_b & (sd_a + sd_b > gap_mm)
     wall[outside] = -np.minimum(sd_a, sd_b)[outside]
     return wall
 
@@ -160,6 +161,7 @@ class PinSettings:
     tolerance_mm: float = 0.2
     min_wall_mm: float = 1.0
     contact_mm: float = 0.5
+    fracture_reach_mm: float = 2.0
     count: int = 0
     area_per_pin_mm2: float = 150.0
     max_count: int = 3
@@ -186,15 +188,16 @@ def plan_interface(
 ) -> list[tuple[PinPlacement, float]]:
     """Checked placements (with their measured wall mm) for the interface A|B; [] if no contact."""
     qa, qb = SurfaceQuery(va, fa), SurfaceQuery(vb, fb)
-    d_ab = near_signed_distance(qb, vb, fb, va, s.contact_mm)
+    reach = max(s.contact_mm, s.fracture_reach_mm)
+    d_ab = near_signed_distance(qb, vb, fb, va, reach)
     contact = d_ab <= s.contact_mm
     area = float(vertex_areas(va, fa)[contact].sum())
     if area < s.min_contact_area_mm2:
         return []
     count = s.count or int(np.clip(round(area / s.area_per_pin_mm2), 1, s.max_count))
-    d_ba = near_signed_distance(qa, va, fa, vb, s.contact_mm)
+    d_ba = near_signed_distance(qa, va, fa, vb, reach)
     surfaces = InterfaceSurfaces(
-        qa, qb, cortex_query(va, fa, d_ab, s.contact_mm), cortex_query(vb, fb, d_ba, s.contact_mm)
+        qa, qb, cortex_query(va, fa, d_ab, reach), cortex_query(vb, fb, d_ba, reach)
     )
     hole_radius = (s.diameter_mm + s.tolerance_mm) / 2
     half_depth = s.length_mm / 2 + s.tolerance_mm / 2
@@ -203,7 +206,7 @@ def plan_interface(
     for n, (centre, axis, cluster_area) in enumerate(clusters, start=1):
         name = f"pin_{interface_name(name_a, name_b)}_{n}"
         samples = hole_surface_samples(centre, axis, hole_radius, half_depth)
-        wall = float(cortex_wall(samples, surfaces, s.contact_mm).min())
+        wall = float(cortex_wall(samples, surfaces, 2 * s.contact_mm).min())
         if wall < s.min_wall_mm:
             where = ", ".join(f"{c:.1f}" for c in centre)
             what = (f"breaks through the cortex by {-wall:.2f} mm" if wall < 0
