@@ -1,10 +1,12 @@
 """geometry/hole_filling.py — close boundary loops up to a size, with a refined, faired patch.
 
 PyMeshLab's ``meshing_close_holes`` triangulates each rim of at most ``max_hole_edges``
-edges (rejecting patches that would self-intersect) and, with ``refine``, splits the patch
-to the mesh's edge length. The new interior vertices (appended after the original ones)
-are then faired by umbrella smoothing restricted to them, so the original surface never
-moves. Holes larger than the limit stay open and are reported.
+edges (rejecting patches that would self-intersect); with ``refine``, midpoint subdivision
+of the new faces only splits the patch down to 1.5x the mesh's median edge length (the
+filter's own ``refinehole`` option is ~100x slower on CT-size meshes). The new interior
+vertices (appended after the original ones) are then faired by umbrella smoothing
+restricted to them, so the original surface never moves. Holes larger than the limit stay
+open and are reported.
 """
 
 from __future__ import annotations
@@ -45,11 +47,14 @@ def fill_holes(
     if holes_before:
         ms = meshset(vertices, faces, name)
         ms.meshing_close_holes(
-            maxholesize=int(max_hole_edges),
-            selfintersection=True,
-            refinehole=bool(refine),
-            refineholeedgelen=pymeshlab().PureValue(median_edge_length(vertices, faces)),
+            maxholesize=int(max_hole_edges), selfintersection=True, refinehole=False, newfaceselected=True
         )
+        if refine and ms.current_mesh().selected_face_number():
+            ms.meshing_surface_subdivision_midpoint(
+                iterations=8,
+                threshold=pymeshlab().PureValue(1.5 * median_edge_length(vertices, faces)),
+                selected=True,
+            )
         filled_v, filled_f = current_arrays(ms)
         if len(filled_v) < len(vertices) or not np.array_equal(filled_v[: len(vertices)], vertices):
             raise RuntimeError(f"{name}: hole filling moved original vertices; report this mesh")
