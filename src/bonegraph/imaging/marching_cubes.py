@@ -9,11 +9,14 @@ Two scalar fields:
 - ``mask``: the 0/1 label mask at level 0.5 (vertices on edge midpoints, never on a voxel).
 - ``half_max`` (needs the HU volume): sub-voxel surfaces where the HU crosses half-way between
   the local bone value (maximum of the label's voxels in the 3³ neighbourhood) and the local
-  background (minimum of the other voxels there). The field is used in a two-voxel band along
-  the mask boundary only; deeper voxels are forced inside / outside, so marrow pores give no
-  internal surface and the surface moves at most one voxel from the mask boundary; specks and
-  enclosed cavities of the field are removed, so each piece is one closed shell. The
-  iso-level is offset by 0.25 HU so integer HU never puts a vertex on a voxel (zero-area faces).
+  background (minimum of the other voxels there). This removes most of the outward bias of a
+  global threshold on high-contrast (cortical) edges: a 200 HU mask puts a 1500 HU cortex
+  ~0.4 voxel too far out. Every voxel of the mask stays inside (so filled marrow pores give
+  no internal surface and the surface never cuts into the mask) and the surface moves at most
+  one voxel outside it; where the local contrast is low (cancellous fracture faces, level <
+  threshold + 150 HU) the mask decides, at mid-voxel. Specks and enclosed cavities of the field
+  are removed, so each connected piece is one closed shell. The iso-level is offset by 0.25 HU
+  so integer HU never puts a vertex exactly on a voxel (zero-area faces).
 """
 
 from __future__ import annotations
