@@ -13,7 +13,7 @@ Timed (median of ``--repeat`` after one warm-up), each on arrays in and arrays o
   shells);
 - fill_holes: our ``fill_holes`` (closed, patch subdivided, faired) vs the same two PyMeshLab
   filters (``meshing_close_holes`` + ``meshing_surface_subdivision_midpoint`` on the new
-  faces), and vs ``meshing_close_holes`` with its own ``refinehole`` (for reference);
+  faces); the filter's own ``refinehole`` is not timed: it took 42 s once on the 70k-face femur;
 - smoothing, 10 iterations each: our sparse umbrella Laplacian / Taubin / HC vs PyMeshLab
   ``apply_coord_laplacian_smoothing`` (uniform weights), ``apply_coord_taubin_smoothing``
   and 10 calls of ``apply_coord_hc_laplacian_smoothing`` (it has no step count);
@@ -186,14 +186,6 @@ def main() -> None:
                 (
                     "meshing_surface_subdivision_midpoint",
                     {"iterations": 8, "threshold": pml.PureValue(1.5 * edge), "selected": True},
-                ),
-            ),
-            "pymeshlab_refinehole": pymeshlab_run(
-                holed_v,
-                holed_f,
-                (
-                    "meshing_close_holes",
-                    {"maxholesize": 1000, "refinehole": True, "refineholeedgelen": pml.PureValue(edge)},
                 ),
             ),
         },
