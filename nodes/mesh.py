@@ -34,7 +34,11 @@ def inspect(*, fragments: Fragments, params: InspectParams) -> dict:
 
     rows = []
     for name, mesh in fragments.items():
-        row = {"fragment": name, **mesh_report(mesh.vertices, mesh.faces)}
+        report = mesh_report(mesh.vertices, mesh.faces)
+        low, high = report.pop("bbox_min_mm"), report.pop("bbox_max_mm")
+        row = {"fragment": name, **report}
+        row.update({f"bbox_min_{axis}_mm": value for axis, value in zip("xyz", low, strict=True)})
+        row.update({f"bbox_max_{axis}_mm": value for axis, value in zip("xyz", high, strict=True)})
         if params.self_intersections and mesh.n_faces:
             row["self_intersecting_faces"] = len(self_intersecting_faces(mesh.vertices, mesh.faces, name))
         row["print_ready"] = bool(

@@ -90,6 +90,8 @@ def test_inspect_flags_defects_and_self_intersections():
     assert not rows["dirty"]["consistently_oriented"] and not rows["dirty"]["print_ready"]
     assert rows["dirty"]["components"] == 3
     assert rows["crossing"]["watertight"] and rows["crossing"]["self_intersecting_faces"] > 0
+    assert rows["crossing"]["bbox_max_x_mm"] == pytest.approx(b_v[:, 0].max())
+    assert rows["crossing"]["bbox_min_z_mm"] == pytest.approx(a_v[:, 2].min())
 
 
 def test_clean_fill_smooth_make_a_dirty_mesh_print_ready():
@@ -238,4 +240,6 @@ def test_mesh_repair_graph_on_fracture_shells(shared_data, tmp_path):
 def test_export_folder_must_stay_inside_the_output(folder):
     v, f = sphere(level=1)
     with pytest.raises(ParamError, match="folder"):
-        run_node(io_export.export_stl, fragments=Fragments.from_dict({"s": Mesh(v, f)}), params={"folder": folder})
+        run_node(
+            io_export.export_stl, fragments=Fragments.from_dict({"s": Mesh(v, f)}), params={"folder": folder}
+        )
