@@ -56,22 +56,37 @@ def cli_env(extra_paths: tuple[str, ...] = ()) -> dict[str, str]:
     """Environment for CLI subprocesses: the toy test nodes importable, no inherited cache."""
     env = dict(os.environ)
     env["BONEGRAPH_NODE_MODULES"] = "toy_nodes"
-    env["PYTHONPATH"] = os.pathsep.join(filter(None, [*extra_paths, str(TOY_NODES), env.get("PYTHONPATH", "")]))
+    env["PYTHONPATH"] = os.pathsep.join(
+        filter(None, [*extra_paths, str(TOY_NODES), env.get("PYTHONPATH", "")])
+    )
     env.pop("BONEGRAPH_CACHE", None)
     return env
 
 
-def run_cli(args: list[str] | tuple[str, ...], timeout: float = 120, cwd: Path | None = None,
-            extra_paths: tuple[str, ...] = ()) -> subprocess.CompletedProcess:
+def run_cli(
+    args: list[str] | tuple[str, ...],
+    timeout: float = 120,
+    cwd: Path | None = None,
+    extra_paths: tuple[str, ...] = (),
+) -> subprocess.CompletedProcess:
     """``bonegraph *args`` in a subprocess; raises ``subprocess.TimeoutExpired`` on a hang."""
-    return subprocess.run([*BONEGRAPH, *args], capture_output=True, text=True, timeout=timeout,
-                          env=cli_env(extra_paths), cwd=cwd)
+    return subprocess.run(
+        [*BONEGRAPH, *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=cli_env(extra_paths),
+        cwd=cwd,
+    )
 
 
 def run_case(case: Case, out: Path, cache: Path, timeout: float = 120) -> subprocess.CompletedProcess:
     """Run ``case`` with its own out dir and the given cache (serial executor: one process)."""
-    return run_cli([*case.args, "--out", str(out), "--cache-dir", str(cache), "--quiet", "--executor", "serial"],
-                   timeout=timeout, cwd=out.parent)
+    return run_cli(
+        [*case.args, "--out", str(out), "--cache-dir", str(cache), "--quiet", "--executor", "serial"],
+        timeout=timeout,
+        cwd=out.parent,
+    )
 
 
 # --- writers -------------------------------------------------------------------------------
@@ -82,13 +97,16 @@ def _write_json(path: Path, document: object) -> Path:
 
 
 def _graph(folder: Path, name: str, nodes: dict, outputs: dict, inputs: tuple[str, ...] = ()) -> Path:
-    return _write_json(folder / "graphs" / f"{name}.json", {
-        "bonegraph": 1,
-        "name": name,
-        "inputs": {i: {"type": "path"} for i in inputs},
-        "nodes": nodes,
-        "outputs": outputs,
-    })
+    return _write_json(
+        folder / "graphs" / f"{name}.json",
+        {
+            "bonegraph": 1,
+            "name": name,
+            "inputs": {i: {"type": "path"} for i in inputs},
+            "nodes": nodes,
+            "outputs": outputs,
+        },
+    )
 
 
 def tetrahedron() -> tuple[np.ndarray, np.ndarray]:
@@ -116,7 +134,9 @@ def _stl_records(triangles: np.ndarray) -> np.ndarray:
     return records
 
 
-def _binary_stl(triangles: np.ndarray, count: int | None = None, header: bytes = b"bonegraph corpus") -> bytes:
+def _binary_stl(
+    triangles: np.ndarray, count: int | None = None, header: bytes = b"bonegraph corpus"
+) -> bytes:
     count = len(triangles) if count is None else count
     return header[:80].ljust(80, b" ") + np.uint32(count).tobytes() + _stl_records(triangles).tobytes()
 
@@ -142,21 +162,38 @@ def write_duplicate_face_stl(path: Path, count: int = DUPLICATE_FACES) -> Path:
     return path
 
 
-def _ply_ascii(vertices: np.ndarray, faces: list[list[int]], n_vertex: int | None = None,
-               n_face: int | None = None) -> bytes:
-    header = ["ply", "format ascii 1.0", f"element vertex {len(vertices) if n_vertex is None else n_vertex}",
-              "property float x", "property float y", "property float z",
-              f"element face {len(faces) if n_face is None else n_face}",
-              "property list uchar int vertex_indices", "end_header"]
-    body = [" ".join(map(repr, v)) for v in vertices.tolist()] + [" ".join(map(str, [len(f), *f])) for f in faces]
+def _ply_ascii(
+    vertices: np.ndarray, faces: list[list[int]], n_vertex: int | None = None, n_face: int | None = None
+) -> bytes:
+    header = [
+        "ply",
+        "format ascii 1.0",
+        f"element vertex {len(vertices) if n_vertex is None else n_vertex}",
+        "property float x",
+        "property float y",
+        "property float z",
+        f"element face {len(faces) if n_face is None else n_face}",
+        "property list uchar int vertex_indices",
+        "end_header",
+    ]
+    body = [" ".join(map(repr, v)) for v in vertices.tolist()] + [
+        " ".join(map(str, [len(f), *f])) for f in faces
+    ]
     return ("\n".join(header + body) + "\n").encode()
 
 
 def _ply_binary(vertices: np.ndarray, faces: np.ndarray, n_face: int | None = None) -> bytes:
-    header = ["ply", "format binary_little_endian 1.0", f"element vertex {len(vertices)}",
-              "property float x", "property float y", "property float z",
-              f"element face {len(faces) if n_face is None else n_face}",
-              "property list uchar int vertex_indices", "end_header"]
+    header = [
+        "ply",
+        "format binary_little_endian 1.0",
+        f"element vertex {len(vertices)}",
+        "property float x",
+        "property float y",
+        "property float z",
+        f"element face {len(faces) if n_face is None else n_face}",
+        "property list uchar int vertex_indices",
+        "end_header",
+    ]
     face_dtype = np.dtype([("n", "u1"), ("i", "<i4", 3)])
     records = np.zeros(len(faces), dtype=face_dtype)
     records["n"], records["i"] = 3, faces
@@ -184,90 +221,201 @@ def _mesh_cases(folder: Path) -> list[Case]:
         "zero_byte.stl": (b"", "the file is empty"),
         "short_header.stl": (b"solid x\n", "the STL holds 0 triangles"),
         "tiny_garbage.stl": (b"\x00\x01\x02garbage", "not an STL file"),
-        "truncated_binary.stl": (_binary_stl(triangles)[:-70], "truncated binary STL: header says 4 triangles, 2 present"),
-        "count_overflow.stl": (_binary_stl(triangles, count=2**32 - 1),
-                               "truncated binary STL: header says 4294967295 triangles, 4 present"),
+        "truncated_binary.stl": (
+            _binary_stl(triangles)[:-70],
+            "truncated binary STL: header says 4 triangles, 2 present",
+        ),
+        "count_overflow.stl": (
+            _binary_stl(triangles, count=2**32 - 1),
+            "truncated binary STL: header says 4294967295 triangles, 4 present",
+        ),
         "zero_count.stl": (_binary_stl(triangles[:0]), "the STL holds 0 triangles"),
         "nan_binary.stl": (_binary_stl(nan_triangles), NAN_COORDINATES),
         "inf_binary.stl": (_binary_stl(inf_triangles), NAN_COORDINATES),
         "random_garbage.stl": (rng.integers(0, 256, 3000, dtype=np.uint8).tobytes(), "truncated binary STL"),
         "nan_ascii.stl": (_ascii_stl(nan_triangles.astype(np.float64)), NAN_COORDINATES),
-        "ascii_two_vertices.stl": (b"solid t\nfacet normal 0 0 1\nouter loop\nvertex 0 0 0\nvertex 1 0 0\n"
-                                   b"endloop\nendfacet\nendsolid t\n", "ASCII STL vertex lines must hold 3 numbers and come 3 per facet"),
-        "ascii_words.stl": (_ascii_stl(triangles.astype(np.float64)).replace(b"vertex 0.0", b"vertex zero", 1),
-                            "ASCII STL vertex holds non-numeric text b'zero'"),
+        "ascii_two_vertices.stl": (
+            b"solid t\nfacet normal 0 0 1\nouter loop\nvertex 0 0 0\nvertex 1 0 0\n"
+            b"endloop\nendfacet\nendsolid t\n",
+            "ASCII STL vertex lines must hold 3 numbers and come 3 per facet",
+        ),
+        "ascii_words.stl": (
+            _ascii_stl(triangles.astype(np.float64)).replace(b"vertex 0.0", b"vertex zero", 1),
+            "ASCII STL vertex holds non-numeric text b'zero'",
+        ),
         "ply_vertex_count_high.ply": (_ply_ascii(vertices, faces.tolist(), n_vertex=40), "truncated PLY"),
         "ply_face_count_high.ply": (_ply_binary(vertices, faces, n_face=400), "truncated PLY"),
-        "ply_index_out_of_range.ply": (_ply_ascii(vertices, [[0, 1, 2], [0, 1, 99]]),
-                                       "faces index vertices 0..99 but only 4 exist"),
-        "ply_negative_index.ply": (_ply_binary(vertices, np.array([[0, 1, 2], [0, -5, 3]])),
-                                   "faces index vertices -5..3 but only 4 exist"),
+        "ply_index_out_of_range.ply": (
+            _ply_ascii(vertices, [[0, 1, 2], [0, 1, 99]]),
+            "faces index vertices 0..99 but only 4 exist",
+        ),
+        "ply_negative_index.ply": (
+            _ply_binary(vertices, np.array([[0, 1, 2], [0, -5, 3]])),
+            "faces index vertices -5..3 but only 4 exist",
+        ),
         "ply_no_end_header.ply": (b"ply\nformat ascii 1.0\nelement vertex 3\n", "not a PLY file"),
-        "ply_unknown_format.ply": (b"ply\nformat cobol 1.0\nelement vertex 0\nend_header\n", "unknown PLY format"),
-        "obj_index_out_of_range.obj": (_obj(vertices, [[1, 2, 3], [1, 2, 9]]),
-                                       "faces index vertices 0..8 but only 4 exist"),
-        "obj_negative_out_of_range.obj": (_obj(vertices, [[1, 2, 3], [-1, -2, -7]]),
-                                          "faces index vertices -3..3 but only 4 exist"),
+        "ply_unknown_format.ply": (
+            b"ply\nformat cobol 1.0\nelement vertex 0\nend_header\n",
+            "unknown PLY format",
+        ),
+        "obj_index_out_of_range.obj": (
+            _obj(vertices, [[1, 2, 3], [1, 2, 9]]),
+            "faces index vertices 0..8 but only 4 exist",
+        ),
+        "obj_negative_out_of_range.obj": (
+            _obj(vertices, [[1, 2, 3], [-1, -2, -7]]),
+            "faces index vertices -3..3 but only 4 exist",
+        ),
         "obj_zero_index.obj": (_obj(vertices, [[0, 1, 2]]), "faces index vertices -1..1 but only 4 exist"),
         "obj_two_vertex_face.obj": (_obj(vertices, [[1, 2]]), "an OBJ face has fewer than 3 vertices"),
         "obj_no_vertices.obj": (b"# nothing\nf 1 2 3\n", "no 'v' vertex records"),
-        "obj_text_index.obj": (_obj(vertices, [[1, 2, 3]]).replace(b"f 1 2 3", b"f 1 two 3"),
-                            "OBJ 'f' records hold non-integer indices"),
+        "obj_text_index.obj": (
+            _obj(vertices, [[1, 2, 3]]).replace(b"f 1 2 3", b"f 1 two 3"),
+            "OBJ 'f' records hold non-integer indices",
+        ),
         "off_truncated.off": (b"OFF\n4 4 0\n0 0 0\n1 0 0\n", "truncated OFF"),
         "wrong_suffix.3ds": (b"MM\x00\x00", "unsupported mesh format"),
     }
     cases = []
-    graph = _graph(folder, "load_fragments", {"load": {"type": "io.load_fragments", "inputs": {"path": "$inputs.mesh"}}},
-                   {"fragments": "load.fragments"}, inputs=("mesh",))
+    graph = _graph(
+        folder,
+        "load_fragments",
+        {"load": {"type": "io.load_fragments", "inputs": {"path": "$inputs.mesh"}}},
+        {"fragments": "load.fragments"},
+        inputs=("mesh",),
+    )
     for file_name, (content, message) in files.items():
         path = data / file_name
         path.write_bytes(content)
-        cases.append(Case(f"mesh/{file_name}", "mesh", ("run", str(graph), "--input", f"mesh={path}"), 2,
-                          f"{file_name}: {message}", ("io.load_fragments",)))
+        cases.append(
+            Case(
+                f"mesh/{file_name}",
+                "mesh",
+                ("run", str(graph), "--input", f"mesh={path}"),
+                2,
+                f"{file_name}: {message}",
+                ("io.load_fragments",),
+            )
+        )
 
     sparse = data / "sparse_1100mb.stl"
     with open(sparse, "wb") as handle:
         handle.truncate(1100 * 2**20)  # no disk blocks: proves the size limit comes before reading
-    cases.append(Case("mesh/sparse_1100mb.stl", "mesh", ("run", str(graph), "--input", f"mesh={sparse}"), 2,
-                      "over the 1024 MB limit", ("io.load_fragments",)))
+    cases.append(
+        Case(
+            "mesh/sparse_1100mb.stl",
+            "mesh",
+            ("run", str(graph), "--input", f"mesh={sparse}"),
+            2,
+            "over the 1024 MB limit",
+            ("io.load_fragments",),
+        )
+    )
 
     mixed = data / "one_bad_in_folder"
     mixed.mkdir(exist_ok=True)
     (mixed / "good.stl").write_bytes(icosphere_stl())
     (mixed / "bad.stl").write_bytes(_binary_stl(nan_triangles))
-    cases.append(Case("mesh/one_bad_in_folder", "mesh", ("run", str(graph), "--input", f"mesh={mixed}"), 2,
-                      f"bad.stl: {NAN_COORDINATES}", ("io.load_fragments",)))
+    cases.append(
+        Case(
+            "mesh/one_bad_in_folder",
+            "mesh",
+            ("run", str(graph), "--input", f"mesh={mixed}"),
+            2,
+            f"bad.stl: {NAN_COORDINATES}",
+            ("io.load_fragments",),
+        )
+    )
     no_mesh = data / "no_mesh_in_folder"
     no_mesh.mkdir(exist_ok=True)
     (no_mesh / "notes.txt").write_text("not a mesh")
     (no_mesh / "scan.pdf").write_bytes(b"%PDF-1.4")
-    cases.append(Case("mesh/no_mesh_in_folder", "mesh", ("run", str(graph), "--input", f"mesh={no_mesh}"), 2,
-                      "holds no mesh file", ("io.load_fragments",)))
+    cases.append(
+        Case(
+            "mesh/no_mesh_in_folder",
+            "mesh",
+            ("run", str(graph), "--input", f"mesh={no_mesh}"),
+            2,
+            "holds no mesh file",
+            ("io.load_fragments",),
+        )
+    )
     hidden_only = data / "hidden_only"
     hidden_only.mkdir(exist_ok=True)
     (hidden_only / ".DS_Store").write_bytes(b"\x00")
-    cases.append(Case("mesh/empty_folder", "mesh", ("run", str(graph), "--input", f"mesh={hidden_only}"), 2,
-                      "the folder holds no file"))
-    cases.append(Case("mesh/missing_file", "mesh", ("run", str(graph), "--input", f"mesh={data / 'absent.stl'}"), 2,
-                      "absent.stl: no such file or folder"))
+    cases.append(
+        Case(
+            "mesh/empty_folder",
+            "mesh",
+            ("run", str(graph), "--input", f"mesh={hidden_only}"),
+            2,
+            "the folder holds no file",
+        )
+    )
+    cases.append(
+        Case(
+            "mesh/missing_file",
+            "mesh",
+            ("run", str(graph), "--input", f"mesh={data / 'absent.stl'}"),
+            2,
+            "absent.stl: no such file or folder",
+        )
+    )
 
-    single = _graph(folder, "load_mesh", {"load": {"type": "io.load_mesh", "inputs": {"path": "$inputs.mesh"}}},
-                    {"mesh": "load.mesh"}, inputs=("mesh",))
-    cases.append(Case("mesh/load_mesh_folder_of_two", "mesh", ("run", str(single), "--input", f"mesh={mixed}"), 2,
-                      "io.load_mesh takes one file, got 2", ("io.load_mesh",)))
+    single = _graph(
+        folder,
+        "load_mesh",
+        {"load": {"type": "io.load_mesh", "inputs": {"path": "$inputs.mesh"}}},
+        {"mesh": "load.mesh"},
+        inputs=("mesh",),
+    )
+    cases.append(
+        Case(
+            "mesh/load_mesh_folder_of_two",
+            "mesh",
+            ("run", str(single), "--input", f"mesh={mixed}"),
+            2,
+            "io.load_mesh takes one file, got 2",
+            ("io.load_mesh",),
+        )
+    )
 
     duplicates = write_duplicate_face_stl(data / "duplicate_faces_2m.stl")
-    cleaned = _graph(folder, "clean_duplicates", {
-        "load": {"type": "io.load_fragments", "inputs": {"path": "$inputs.mesh"}},
-        "clean": {"type": "mesh.clean", "inputs": {"fragments": "load.fragments"}},
-    }, {"fragments": "clean.fragments"}, inputs=("mesh",))
-    cases.append(Case("mesh/duplicate_faces_2m.stl", "mesh", ("run", str(cleaned), "--input", f"mesh={duplicates}"),
-                      2, "every fragment is below min_faces=20", ("io.load_fragments", "mesh.clean")))
+    cleaned = _graph(
+        folder,
+        "clean_duplicates",
+        {
+            "load": {"type": "io.load_fragments", "inputs": {"path": "$inputs.mesh"}},
+            "clean": {"type": "mesh.clean", "inputs": {"fragments": "load.fragments"}},
+        },
+        {"fragments": "clean.fragments"},
+        inputs=("mesh",),
+    )
+    cases.append(
+        Case(
+            "mesh/duplicate_faces_2m.stl",
+            "mesh",
+            ("run", str(cleaned), "--input", f"mesh={duplicates}"),
+            2,
+            "every fragment is below min_faces=20",
+            ("io.load_fragments", "mesh.clean"),
+        )
+    )
 
-    export = _graph(folder, "export_stl", {
-        "load": {"type": "io.load_fragments", "inputs": {"path": "$inputs.mesh"}},
-        "stl": {"type": "io.export_stl", "params": {"folder": "stl"}, "inputs": {"fragments": "load.fragments"}},
-    }, {"stl": "stl.files"}, inputs=("mesh",))
+    export = _graph(
+        folder,
+        "export_stl",
+        {
+            "load": {"type": "io.load_fragments", "inputs": {"path": "$inputs.mesh"}},
+            "stl": {
+                "type": "io.export_stl",
+                "params": {"folder": "stl"},
+                "inputs": {"fragments": "load.fragments"},
+            },
+        },
+        {"stl": "stl.files"},
+        inputs=("mesh",),
+    )
     good = data / "good_sphere.stl"
     good.write_bytes(icosphere_stl())
     escape = folder / "outside"
@@ -278,14 +426,28 @@ def _mesh_cases(folder: Path) -> list[Case]:
         (out / "linked").symlink_to(escape, target_is_directory=True)
 
     # a folder name the baseline did not use, so the export node computes before the write is refused
-    cases.append(Case("outputs/export_folder_is_link_outside", "outputs",
-                      ("run", str(export), "--input", f"mesh={good}", "--set", "stl.folder=linked"), 2,
-                      "link leading outside the out dir", ("io.load_fragments", "io.export_stl"),
-                      prepare_out=link_folder_outside))
+    cases.append(
+        Case(
+            "outputs/export_folder_is_link_outside",
+            "outputs",
+            ("run", str(export), "--input", f"mesh={good}", "--set", "stl.folder=linked"),
+            2,
+            "link leading outside the out dir",
+            ("io.load_fragments", "io.export_stl"),
+            prepare_out=link_folder_outside,
+        )
+    )
     for label, folder_param in (("dotdot", "../../escaped"), ("inner_dotdot", "stl/../../escaped")):
-        cases.append(Case(f"outputs/export_folder_{label}", "outputs",
-                          ("run", str(export), "--input", f"mesh={good}", "--set", f"stl.folder={folder_param}"),
-                          2, "folder", ("io.load_fragments", "io.export_stl")))
+        cases.append(
+            Case(
+                f"outputs/export_folder_{label}",
+                "outputs",
+                ("run", str(export), "--input", f"mesh={good}", "--set", f"stl.folder={folder_param}"),
+                2,
+                "folder",
+                ("io.load_fragments", "io.export_stl"),
+            )
+        )
     return cases
 
 
@@ -320,8 +482,10 @@ def _series_folder(root: Path, name: str, files: dict[str, bytes]) -> Path:
 
 def _set_position(x: float, y: float = 0.0) -> Callable:
     """Edit moving a slice to (x, y, 0) mm: x is the slice normal of ``_ct_series``."""
+
     def edit(ds) -> None:
         ds.ImagePositionPatient = [x, y, 0.0]
+
     return edit
 
 
@@ -379,8 +543,13 @@ def _dicom_cases(folder: Path) -> list[Case]:
     root = folder / "dicom"
     series = _ct_series()
     names = sorted(series)
-    graph = _graph(folder, "load_dicom", {"load": {"type": "io.load_dicom", "inputs": {"path": "$inputs.ct"}}},
-                   {"volume": "load.volume"}, inputs=("ct",))
+    graph = _graph(
+        folder,
+        "load_dicom",
+        {"load": {"type": "io.load_dicom", "inputs": {"path": "$inputs.ct"}}},
+        {"volume": "load.volume"},
+        inputs=("ct",),
+    )
     folders: dict[str, tuple[Path, str]] = {}
 
     def add(name: str, files: dict[str, bytes], message: str) -> None:
@@ -388,68 +557,154 @@ def _dicom_cases(folder: Path) -> list[Case]:
 
     add("missing_slice", {n: c for n, c in series.items() if n != names[3]}, "missing slice")
     other = _ct_series(seed=1)
-    add("two_series_blank_uids", {**{f"a_{n}": _edit(c, _blank_uids) for n, c in series.items()},
-                                  **{f"b_{n}": _edit(c, _blank_uids) for n, c in other.items()}},
-        "share a position")
+    add(
+        "two_series_blank_uids",
+        {
+            **{f"a_{n}": _edit(c, _blank_uids) for n, c in series.items()},
+            **{f"b_{n}": _edit(c, _blank_uids) for n, c in other.items()},
+        },
+        "share a position",
+    )
     add("scout_only", {"scout.dcm": _edit(series[names[0]], _localizer)}, "only localizer/scout images")
-    add("inconsistent_spacing", {n: _edit(c, _set_position([0.0, 1.0, 2.0, 3.3, 4.3, 5.3][i]))
-                                 for i, (n, c) in enumerate(sorted(series.items()))}, "non-uniform slice spacing")
-    add("gantry_tilt", {n: _edit(c, _set_position(float(i), 0.2 * i))
-                        for i, (n, c) in enumerate(sorted(series.items()))}, "gantry tilt")
+    add(
+        "inconsistent_spacing",
+        {
+            n: _edit(c, _set_position([0.0, 1.0, 2.0, 3.3, 4.3, 5.3][i]))
+            for i, (n, c) in enumerate(sorted(series.items()))
+        },
+        "non-uniform slice spacing",
+    )
+    add(
+        "gantry_tilt",
+        {n: _edit(c, _set_position(float(i), 0.2 * i)) for i, (n, c) in enumerate(sorted(series.items()))},
+        "gantry tilt",
+    )
     add("non_image_dicom", {"report.dcm": _text_report()}, "no DICOM image among 1 file(s)")
-    add("fake_dicom", {"slice_0000.dcm": b"\x00" * 128 + b"DICM" + b"\xff" * 300,
-                       "slice_0001.dcm": b"this is a text file named like a DICOM slice\n"},
-        "no DICOM image among 2 file(s)")
+    add(
+        "fake_dicom",
+        {
+            "slice_0000.dcm": b"\x00" * 128 + b"DICM" + b"\xff" * 300,
+            "slice_0001.dcm": b"this is a text file named like a DICOM slice\n",
+        },
+        "no DICOM image among 2 file(s)",
+    )
     add("zero_byte_dicom", {"slice_0000.dcm": b""}, "no DICOM image among 1 file(s)")
-    add("compressed_no_decoder", {n: _edit(c, _compressed) for n, c in series.items()}, "cannot decode pixel data")
+    add(
+        "compressed_no_decoder",
+        {n: _edit(c, _compressed) for n, c in series.items()},
+        "cannot decode pixel data",
+    )
     add("truncated_pixel_data", {**series, names[2]: series[names[2]][:-50]}, names[2])
     add("single_slice", {names[0]: series[names[0]]}, "single slice")
     add("not_ct", {n: _edit(c, _mr) for n, c in series.items()}, "no CT series")
     add("no_geometry", {n: _edit(c, _no_spacing) for n, c in series.items()}, "no image geometry")
     add("multiframe", {n: _edit(c, _multiframe) for n, c in series.items()}, "multi-frame image")
-    cases = [Case(f"dicom/{name}", "dicom", ("run", str(graph), "--input", f"ct={path}"), 2, message, ("io.load_dicom",))
-             for name, (path, message) in folders.items()]
-    two = _series_folder(root, "two_series", {**{f"a_{n}": c for n, c in series.items()},
-                                              **{f"b_{n}": c for n, c in other.items()}})
-    cases.append(Case("dicom/two_series_unknown_uid", "dicom",
-                      ("run", str(graph), "--input", f"ct={two}", "--set", "load.series_uid=1.2.3.4.5"), 2,
-                      "is not among the 2 series found", ("io.load_dicom",)))
+    cases = [
+        Case(
+            f"dicom/{name}",
+            "dicom",
+            ("run", str(graph), "--input", f"ct={path}"),
+            2,
+            message,
+            ("io.load_dicom",),
+        )
+        for name, (path, message) in folders.items()
+    ]
+    two = _series_folder(
+        root,
+        "two_series",
+        {**{f"a_{n}": c for n, c in series.items()}, **{f"b_{n}": c for n, c in other.items()}},
+    )
+    cases.append(
+        Case(
+            "dicom/two_series_unknown_uid",
+            "dicom",
+            ("run", str(graph), "--input", f"ct={two}", "--set", "load.series_uid=1.2.3.4.5"),
+            2,
+            "is not among the 2 series found",
+            ("io.load_dicom",),
+        )
+    )
     return cases
 
 
 # --- landmark cases ----------------------------------------------------------------------------
 def _landmark_cases(folder: Path) -> list[Case]:
     root = folder / "landmarks"
-    graph = _graph(folder, "load_landmarks",
-                   {"load": {"type": "io.load_landmarks", "inputs": {"path": "$inputs.landmarks"}}},
-                   {"landmarks": "load.landmarks"}, inputs=("landmarks",))
+    graph = _graph(
+        folder,
+        "load_landmarks",
+        {"load": {"type": "io.load_landmarks", "inputs": {"path": "$inputs.landmarks"}}},
+        {"landmarks": "load.landmarks"},
+        inputs=("landmarks",),
+    )
 
     def ours(fragments: dict) -> str:
         return json.dumps({"bonegraph_landmarks": 1, "coordinate_system": "LPS", "fragments": fragments})
 
     three = {"L1": [0, 0, 0], "L2": [10, 0, 0], "L3": [0, 10, 0]}
-    fcsv_head = ("# Markups fiducial file version = 5.6\n# CoordinateSystem = LPS\n"
-                 "# columns = id,x,y,z,ow,ox,oy,oz,vis,sel,lock,label,desc,associatedNodeID\n")
+    fcsv_head = (
+        "# Markups fiducial file version = 5.6\n# CoordinateSystem = LPS\n"
+        "# columns = id,x,y,z,ow,ox,oy,oz,vis,sel,lock,label,desc,associatedNodeID\n"
+    )
     texts: dict[str, tuple[dict[str, str], str]] = {
-        "unpaired_labels": ({"all.json": ours({"proximal": three, "distal": {**three, "L9": [1, 2, 3]}})},
-                            "'L9'] of fragment 'distal' have no partner"),
-        "nan_json": ({"all.json": ours({"proximal": three}).replace("[0, 10, 0]", "[NaN, 10, 0]")},
-                     "position has NaN or infinity"),
-        "nan_fcsv": ({"proximal.fcsv": fcsv_head + "1,nan,0,0,0,0,0,1,1,1,0,L1,,\n2,1,0,0,0,0,0,1,1,1,0,L2,,\n",
-                      "distal.fcsv": fcsv_head + "1,0,0,0,0,0,0,1,1,1,0,L1,,\n2,1,0,0,0,0,0,1,1,1,0,L2,,\n"},
-                     "position has NaN or infinity"),
-        "nan_mrk_json": ({"proximal.mrk.json": json.dumps({"markups": [{"type": "Fiducial", "controlPoints": [
-                              {"label": "L1", "position": [float("inf"), 0, 0]}]}]}),
-                          "distal.mrk.json": json.dumps({"markups": [{"type": "Fiducial", "controlPoints": [
-                              {"label": "L1", "position": [0, 0, 0]}]}]})},
-                         "position has NaN or infinity"),
+        "unpaired_labels": (
+            {"all.json": ours({"proximal": three, "distal": {**three, "L9": [1, 2, 3]}})},
+            "'L9'] of fragment 'distal' have no partner",
+        ),
+        "nan_json": (
+            {"all.json": ours({"proximal": three}).replace("[0, 10, 0]", "[NaN, 10, 0]")},
+            "position has NaN or infinity",
+        ),
+        "nan_fcsv": (
+            {
+                "proximal.fcsv": fcsv_head + "1,nan,0,0,0,0,0,1,1,1,0,L1,,\n2,1,0,0,0,0,0,1,1,1,0,L2,,\n",
+                "distal.fcsv": fcsv_head + "1,0,0,0,0,0,0,1,1,1,0,L1,,\n2,1,0,0,0,0,0,1,1,1,0,L2,,\n",
+            },
+            "position has NaN or infinity",
+        ),
+        "nan_mrk_json": (
+            {
+                "proximal.mrk.json": json.dumps(
+                    {
+                        "markups": [
+                            {
+                                "type": "Fiducial",
+                                "controlPoints": [{"label": "L1", "position": [float("inf"), 0, 0]}],
+                            }
+                        ]
+                    }
+                ),
+                "distal.mrk.json": json.dumps(
+                    {
+                        "markups": [
+                            {"type": "Fiducial", "controlPoints": [{"label": "L1", "position": [0, 0, 0]}]}
+                        ]
+                    }
+                ),
+            },
+            "position has NaN or infinity",
+        ),
         "one_fragment": ({"all.json": ours({"proximal": three})}, "at least two fragments"),
-        "duplicate_label": ({"proximal.fcsv": fcsv_head + "1,0,0,0,0,0,0,1,1,1,0,L1,,\n2,1,0,0,0,0,0,1,1,1,0,L1,,\n",
-                             "distal.fcsv": fcsv_head + "1,0,0,0,0,0,0,1,1,1,0,L1,,\n"}, "appear more than once"),
-        "negative_weight": ({"all.json": ours({"proximal": {"L1": {"position": [0, 0, 0], "weight": -1}},
-                                               "distal": {"L1": [0, 0, 0]}})}, "weight must be a number > 0"),
-        "two_coordinates": ({"all.json": ours({"proximal": {"L1": [0, 0]}, "distal": {"L1": [0, 0, 0]}})},
-                            "position must be 3 numbers"),
+        "duplicate_label": (
+            {
+                "proximal.fcsv": fcsv_head + "1,0,0,0,0,0,0,1,1,1,0,L1,,\n2,1,0,0,0,0,0,1,1,1,0,L1,,\n",
+                "distal.fcsv": fcsv_head + "1,0,0,0,0,0,0,1,1,1,0,L1,,\n",
+            },
+            "appear more than once",
+        ),
+        "negative_weight": (
+            {
+                "all.json": ours(
+                    {"proximal": {"L1": {"position": [0, 0, 0], "weight": -1}}, "distal": {"L1": [0, 0, 0]}}
+                )
+            },
+            "weight must be a number > 0",
+        ),
+        "two_coordinates": (
+            {"all.json": ours({"proximal": {"L1": [0, 0]}, "distal": {"L1": [0, 0, 0]}})},
+            "position must be 3 numbers",
+        ),
         "invalid_json": ({"all.json": '{"bonegraph_landmarks": 1, "fragments": {'}, "invalid JSON at line 1"),
         "not_landmarks": ({"notes.txt": "L1 0 0 0\n"}, "not a landmark file"),
     }
@@ -459,18 +714,32 @@ def _landmark_cases(folder: Path) -> list[Case]:
         path.mkdir(parents=True, exist_ok=True)
         for file_name, text in files.items():
             (path / file_name).write_text(text)
-        cases.append(Case(f"landmarks/{name}", "landmarks", ("run", str(graph), "--input", f"landmarks={path}"), 2,
-                          message, ("io.load_landmarks",)))
+        cases.append(
+            Case(
+                f"landmarks/{name}",
+                "landmarks",
+                ("run", str(graph), "--input", f"landmarks={path}"),
+                2,
+                message,
+                ("io.load_landmarks",),
+            )
+        )
     return cases
 
 
 # --- graph cases -------------------------------------------------------------------------------
 def chain_document(**extra: object) -> dict:
     """c -> a (toy nodes): the smallest graph that computes something."""
-    return {"bonegraph": 1, "name": "chain",
-            "nodes": {"c": {"type": "test.const", "params": {"value": 2.0}},
-                      "a": {"type": "test.add", "params": {"amount": 1.0}, "inputs": {"a": "c.out"}}},
-            "outputs": {"result": "a.out"}, **extra}
+    return {
+        "bonegraph": 1,
+        "name": "chain",
+        "nodes": {
+            "c": {"type": "test.const", "params": {"value": 2.0}},
+            "a": {"type": "test.add", "params": {"amount": 1.0}, "inputs": {"a": "c.out"}},
+        },
+        "outputs": {"result": "a.out"},
+        **extra,
+    }
 
 
 def _graph_cases(folder: Path) -> list[Case]:
@@ -478,30 +747,71 @@ def _graph_cases(folder: Path) -> list[Case]:
     root.mkdir(parents=True, exist_ok=True)
     good = _write_json(root / "chain.json", chain_document())
     documents: dict[str, tuple[object, str]] = {
-        "cycle": ({"bonegraph": 1, "nodes": {"a": {"type": "test.add", "inputs": {"a": "b.out"}},
-                                             "b": {"type": "test.add", "inputs": {"a": "a.out"}}}},
-                  "cycle a -> b -> a"),
-        "self_loop": ({"bonegraph": 1, "nodes": {"a": {"type": "test.add", "inputs": {"a": "a.out"}}}}, "cycle a -> a"),
-        "unknown_node": ({"bonegraph": 1, "nodes": {"x": {"type": "mesh.teleport"}}}, "unknown node type 'mesh.teleport'"),
-        "param_wrong_type": (chain_document(nodes={"c": {"type": "test.const", "params": {"value": [1, 2]}}}),
-                             "$.nodes.c.params.value"),
-        "param_out_of_range": ({"bonegraph": 1, "nodes": {"c": {"type": "test.const"},
-                                                          "r": {"type": "test.round", "params": {"digits": 99},
-                                                                "inputs": {"a": "c.out"}}}},
-                               "$.nodes.r.params.digits"),
-        "unknown_param": (chain_document(nodes={"c": {"type": "test.const", "params": {"valu": 1}}}),
-                          "$.nodes.c.params.valu"),
-        "params_as_list": (chain_document(nodes={"c": {"type": "test.const", "params": [1]}}),
-                           "params are always named"),
-        "wire_wrong_type": ({"bonegraph": 1, "inputs": {"data": {"type": "path"}},
-                             "nodes": {"c": {"type": "test.const"},
-                                       "r": {"type": "test.read_text", "inputs": {"path": "c.out"}}}},
-                            "gives record but test.read_text.path takes input_path"),
-        "wire_unknown_port": ({"bonegraph": 1, "nodes": {"c": {"type": "test.const"},
-                                                         "a": {"type": "test.add", "inputs": {"a": "c.nothing"}}}},
-                              "has no output 'nothing'"),
-        "missing_required_port": ({"bonegraph": 1, "nodes": {"a": {"type": "test.add"}}},
-                                  "required input port is not connected"),
+        "cycle": (
+            {
+                "bonegraph": 1,
+                "nodes": {
+                    "a": {"type": "test.add", "inputs": {"a": "b.out"}},
+                    "b": {"type": "test.add", "inputs": {"a": "a.out"}},
+                },
+            },
+            "cycle a -> b -> a",
+        ),
+        "self_loop": (
+            {"bonegraph": 1, "nodes": {"a": {"type": "test.add", "inputs": {"a": "a.out"}}}},
+            "cycle a -> a",
+        ),
+        "unknown_node": (
+            {"bonegraph": 1, "nodes": {"x": {"type": "mesh.teleport"}}},
+            "unknown node type 'mesh.teleport'",
+        ),
+        "param_wrong_type": (
+            chain_document(nodes={"c": {"type": "test.const", "params": {"value": [1, 2]}}}),
+            "$.nodes.c.params.value",
+        ),
+        "param_out_of_range": (
+            {
+                "bonegraph": 1,
+                "nodes": {
+                    "c": {"type": "test.const"},
+                    "r": {"type": "test.round", "params": {"digits": 99}, "inputs": {"a": "c.out"}},
+                },
+            },
+            "$.nodes.r.params.digits",
+        ),
+        "unknown_param": (
+            chain_document(nodes={"c": {"type": "test.const", "params": {"valu": 1}}}),
+            "$.nodes.c.params.valu",
+        ),
+        "params_as_list": (
+            chain_document(nodes={"c": {"type": "test.const", "params": [1]}}),
+            "params are always named",
+        ),
+        "wire_wrong_type": (
+            {
+                "bonegraph": 1,
+                "inputs": {"data": {"type": "path"}},
+                "nodes": {
+                    "c": {"type": "test.const"},
+                    "r": {"type": "test.read_text", "inputs": {"path": "c.out"}},
+                },
+            },
+            "gives record but test.read_text.path takes input_path",
+        ),
+        "wire_unknown_port": (
+            {
+                "bonegraph": 1,
+                "nodes": {
+                    "c": {"type": "test.const"},
+                    "a": {"type": "test.add", "inputs": {"a": "c.nothing"}},
+                },
+            },
+            "has no output 'nothing'",
+        ),
+        "missing_required_port": (
+            {"bonegraph": 1, "nodes": {"a": {"type": "test.add"}}},
+            "required input port is not connected",
+        ),
         "node_is_string": ({"bonegraph": 1, "nodes": {"a": "test.const"}}, "must be an object"),
         "node_id_with_dot": ({"bonegraph": 1, "nodes": {"a.b": {"type": "test.const"}}}, "no dots"),
         "format_version_2": (chain_document(bonegraph=2), "format version must be 1"),
@@ -510,11 +820,16 @@ def _graph_cases(folder: Path) -> list[Case]:
         "unknown_top_level_key": (chain_document(code="import os"), "$.code: unknown top-level key"),
         "output_dotdot": (chain_document(outputs={"../../escaped": "a.out"}), "output names are letters"),
         "output_absolute": (chain_document(outputs={"/tmp/escaped": "a.out"}), "output names are letters"),
-        "output_from_input": ({**chain_document(outputs={"raw": "$inputs.data"}),
-                               "inputs": {"data": {"type": "path"}}}, "must come from a node port"),
+        "output_from_input": (
+            {**chain_document(outputs={"raw": "$inputs.data"}), "inputs": {"data": {"type": "path"}}},
+            "must come from a node port",
+        ),
         "extends_not_string": (chain_document(extends=["base.json"]), "extends: must be a file name"),
         "extends_missing": (chain_document(extends="no_such_base.json"), "no such graph file"),
-        "input_type_unknown": ({**chain_document(), "inputs": {"data": {"type": "url"}}}, "$.inputs.data.type"),
+        "input_type_unknown": (
+            {**chain_document(), "inputs": {"data": {"type": "url"}}},
+            "$.inputs.data.type",
+        ),
     }
     files = {name: _write_json(root / f"{name}.json", document) for name, (document, _) in documents.items()}
     messages = {name: message for name, (_, message) in documents.items()}
@@ -523,22 +838,33 @@ def _graph_cases(folder: Path) -> list[Case]:
     messages["truncated"], files["truncated"] = "invalid JSON at line 1", root / "truncated.json"
     (root / "binary.json").write_bytes(b"\xff\xfe\x00garbage\x80")
     messages["binary"], files["binary"] = "cannot read graph file", root / "binary.json"
-    (root / "deep_nesting.json").write_text('{"bonegraph": 1, "nodes": ' + "[" * 200_000 + "]" * 200_000 + "}")
+    (root / "deep_nesting.json").write_text(
+        '{"bonegraph": 1, "nodes": ' + "[" * 200_000 + "]" * 200_000 + "}"
+    )
     messages["deep_nesting"], files["deep_nesting"] = "nested too deeply", root / "deep_nesting.json"
 
     loop = root / "loop"
     _write_json(loop / "a.json", {"bonegraph": 1, "extends": "b.json"})
     _write_json(loop / "b.json", {"bonegraph": 1, "extends": "c.json"})
     _write_json(loop / "c.json", {"bonegraph": 1, "extends": "a.json"})
-    messages["extends_loop"], files["extends_loop"] = "'extends' loop: a.json -> b.json -> c.json -> a.json", loop / "a.json"
+    messages["extends_loop"], files["extends_loop"] = (
+        "'extends' loop: a.json -> b.json -> c.json -> a.json",
+        loop / "a.json",
+    )
     _write_json(loop / "self.json", {**chain_document(), "extends": "self.json"})
-    messages["extends_self"], files["extends_self"] = "'extends' loop: self.json -> self.json", loop / "self.json"
+    messages["extends_self"], files["extends_self"] = (
+        "'extends' loop: self.json -> self.json",
+        loop / "self.json",
+    )
 
     deep = root / "deep_extends"
     _write_json(deep / "level_500.json", chain_document())
     for level in range(500):
         _write_json(deep / f"level_{level}.json", {"bonegraph": 1, "extends": f"level_{level + 1}.json"})
-    messages["extends_500_deep"], files["extends_500_deep"] = "'extends' chain deeper than 16", deep / "level_0.json"
+    messages["extends_500_deep"], files["extends_500_deep"] = (
+        "'extends' chain deeper than 16",
+        deep / "level_0.json",
+    )
 
     big = root / "huge_100mb.json"
     filler = "x" * (1 << 20)
@@ -549,25 +875,67 @@ def _graph_cases(folder: Path) -> list[Case]:
         handle.write('", "nodes": {"c": {"type": "test.const"}}}')
     messages["huge_100mb"], files["huge_100mb"] = "over the 10 MB limit", big
 
-    cases = [Case(f"graph/{name}", "graph", ("run", str(path)), 2, messages[name]) for name, path in files.items()]
+    cases = [
+        Case(f"graph/{name}", "graph", ("run", str(path)), 2, messages[name]) for name, path in files.items()
+    ]
     cases += [
         Case("graph/set_unknown_node", "graph", ("run", str(good), "--set", "zz.value=1"), 2, "no node 'zz'"),
-        Case("graph/set_malformed", "graph", ("run", str(good), "--set", "novalue"), 2, "expected node.param=value"),
-        Case("graph/set_wrong_type", "graph", ("run", str(good), "--set", "c.value=abc"), 2, "$.nodes.c.params.value"),
-        Case("graph/input_undeclared", "graph", ("run", str(good), "--input", f"ghost={good}"), 2,
-             "the graph declares no such input"),
-        Case("graph/input_malformed", "graph", ("run", str(good), "--input", "nothing"), 2, "expected name=value"),
-        Case("graph/missing_graph_file", "graph", ("run", str(root / "absent.json")), 2, "no such graph file"),
-        Case("graph/until_unknown", "graph", ("run", str(good), "--until", "zz"), 2, "--until zz: no such node"),
-        Case("graph/force_unknown", "graph", ("run", str(good), "--force", "zz"), 2, "--force zz: no such node"),
+        Case(
+            "graph/set_malformed",
+            "graph",
+            ("run", str(good), "--set", "novalue"),
+            2,
+            "expected node.param=value",
+        ),
+        Case(
+            "graph/set_wrong_type",
+            "graph",
+            ("run", str(good), "--set", "c.value=abc"),
+            2,
+            "$.nodes.c.params.value",
+        ),
+        Case(
+            "graph/input_undeclared",
+            "graph",
+            ("run", str(good), "--input", f"ghost={good}"),
+            2,
+            "the graph declares no such input",
+        ),
+        Case(
+            "graph/input_malformed",
+            "graph",
+            ("run", str(good), "--input", "nothing"),
+            2,
+            "expected name=value",
+        ),
+        Case(
+            "graph/missing_graph_file", "graph", ("run", str(root / "absent.json")), 2, "no such graph file"
+        ),
+        Case(
+            "graph/until_unknown", "graph", ("run", str(good), "--until", "zz"), 2, "--until zz: no such node"
+        ),
+        Case(
+            "graph/force_unknown", "graph", ("run", str(good), "--force", "zz"), 2, "--force zz: no such node"
+        ),
     ]
-    reader = _write_json(root / "reader.json", {
-        "bonegraph": 1, "inputs": {"data": {"type": "path"}},
-        "nodes": {"r": {"type": "test.read_text", "inputs": {"path": "$inputs.data"}}}, "outputs": {"size": "r.out"}})
+    reader = _write_json(
+        root / "reader.json",
+        {
+            "bonegraph": 1,
+            "inputs": {"data": {"type": "path"}},
+            "nodes": {"r": {"type": "test.read_text", "inputs": {"path": "$inputs.data"}}},
+            "outputs": {"size": "r.out"},
+        },
+    )
     cases += [
         Case("graph/input_required", "graph", ("run", str(reader)), 2, "graph input 'data' is required"),
-        Case("graph/input_glob_matches_nothing", "graph", ("run", str(reader), "--input", f"data={root}/*.nothing"), 2,
-             "the pattern matches no file"),
+        Case(
+            "graph/input_glob_matches_nothing",
+            "graph",
+            ("run", str(reader), "--input", f"data={root}/*.nothing"),
+            2,
+            "the pattern matches no file",
+        ),
     ]
     outside = folder / "outside"
     outside.mkdir(exist_ok=True)
@@ -576,20 +944,43 @@ def _graph_cases(folder: Path) -> list[Case]:
         out.mkdir(parents=True, exist_ok=True)
         (out / "result.json").symlink_to(outside / "result.json")
 
-    cases.append(Case("outputs/result_is_link_outside", "outputs", ("run", str(good)), 2,
-                      "link leading outside the out dir", prepare_out=link_result_outside))
+    cases.append(
+        Case(
+            "outputs/result_is_link_outside",
+            "outputs",
+            ("run", str(good)),
+            2,
+            "link leading outside the out dir",
+            prepare_out=link_result_outside,
+        )
+    )
     return cases
 
 
 def baseline_cases(folder: Path) -> list[Case]:
     """Good runs of the corpus graphs (exit 0): prime the cache the bad cases must not disturb."""
     folder = Path(folder)
-    cases = [Case("baseline/chain", "graph", ("run", str(_write_json(folder / "graph" / "chain.json", chain_document()))),
-                  0, "")]
+    cases = [
+        Case(
+            "baseline/chain",
+            "graph",
+            ("run", str(_write_json(folder / "graph" / "chain.json", chain_document()))),
+            0,
+            "",
+        )
+    ]
     good = folder / "mesh" / "good_sphere.stl"
     if good.is_file():
-        cases.append(Case("baseline/mesh", "mesh", ("run", str(folder / "graphs" / "export_stl.json"), "--input",
-                                                     f"mesh={good}"), 0, "", ("io.load_fragments", "io.export_stl")))
+        cases.append(
+            Case(
+                "baseline/mesh",
+                "mesh",
+                ("run", str(folder / "graphs" / "export_stl.json"), "--input", f"mesh={good}"),
+                0,
+                "",
+                ("io.load_fragments", "io.export_stl"),
+            )
+        )
     return cases
 
 
@@ -607,7 +998,8 @@ def main(argv: list[str]) -> int:
     folder = Path(argv[1]) if len(argv) > 1 else PROJECT / "tests" / "corpus" / "generated"
     cases = make_corpus(folder)
     for case in cases:
-        print(f"{case.name:<45} exit {case.exit_code}  {case.message[:60]!r}  needs {','.join(case.nodes) or '-'}")
+        needs = ",".join(case.nodes) or "-"
+        print(f"{case.name:<45} exit {case.exit_code}  {case.message[:60]!r}  needs {needs}")
     print(f"{len(cases)} cases in {folder}")
     return 0
 

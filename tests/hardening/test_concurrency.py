@@ -32,9 +32,27 @@ def shared_prefix_graph(log: Path, sleep_s: float) -> dict:
 
 
 def start(graph: Path, out: Path, cache: Path, executor: str, *extra: str) -> subprocess.Popen:
-    return subprocess.Popen([*BONEGRAPH, "run", str(graph), "--out", str(out), "--cache-dir", str(cache), "--quiet",
-                             "--executor", executor, "--jobs", "2", *extra],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=cli_env())
+    return subprocess.Popen(
+        [
+            *BONEGRAPH,
+            "run",
+            str(graph),
+            "--out",
+            str(out),
+            "--cache-dir",
+            str(cache),
+            "--quiet",
+            "--executor",
+            executor,
+            "--jobs",
+            "2",
+            *extra,
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=cli_env(),
+    )
 
 
 def finish(procs: list[subprocess.Popen]) -> None:
@@ -53,7 +71,12 @@ def test_four_simultaneous_runs_compute_each_node_once(tmp_path):
     graph = tmp_path / "g.json"
     graph.write_text(json.dumps(shared_prefix_graph(log, sleep_s=1.5)))
     outs = [tmp_path / f"out{i}" for i in range(4)]
-    finish([start(graph, out, cache, executor) for out, executor in zip(outs, ["pool", "serial", "pool", "serial"])])
+    finish(
+        [
+            start(graph, out, cache, executor)
+            for out, executor in zip(outs, ["pool", "serial", "pool", "serial"], strict=True)
+        ]
+    )
 
     assert computations(log) == ["0.25", "1.0", "1.0"]  # a, b and d once each, not four times
     for name, value in (("result", 3.25), ("other", 6.0)):
@@ -67,7 +90,9 @@ def test_four_simultaneous_runs_compute_each_node_once(tmp_path):
     waited = [n["id"] for m in manifests for n in m["nodes"] if n.get("waited_for_other_run")]
     assert waited, "the runs overlapped, so some waited on another run's lock and reused its result"
     assert all(n["status"] == "hit" for m in manifests for n in m["nodes"] if n.get("waited_for_other_run"))
-    assert len(list((cache / "keys").rglob("*.json"))) == 6  # one key record per node, whatever the number of runs
+    assert (
+        len(list((cache / "keys").rglob("*.json"))) == 6
+    )  # one key record per node, whatever the number of runs
     locks = {p.stem for p in (cache / "locks").glob("*.lock")}
     computed_keys = {n["key"] for m in manifests for n in m["nodes"] if n["status"] == "miss"}
     assert computed_keys <= locks, "every computed key was computed under its lock"
@@ -79,7 +104,9 @@ def test_two_runs_with_different_params_share_only_the_common_prefix(tmp_path):
     graph = tmp_path / "g.json"
     graph.write_text(json.dumps(shared_prefix_graph(log, sleep_s=1.5)))
     outs = [tmp_path / "quarter", tmp_path / "half"]
-    finish([start(graph, outs[0], cache, "pool"), start(graph, outs[1], cache, "pool", "--set", "b.amount=0.5")])
+    finish(
+        [start(graph, outs[0], cache, "pool"), start(graph, outs[1], cache, "pool", "--set", "b.amount=0.5")]
+    )
 
     assert computations(log) == ["0.25", "0.5", "1.0", "1.0"]  # a and d once, b once per amount
     assert json.loads((outs[0] / "result.json").read_text()) == {"value": 3.25}

@@ -106,7 +106,9 @@ def outcomes(primed_cache, tmp_path_factory) -> dict[str, Outcome]:
     listing = sorted(p.name for p in outside.iterdir())
     with ThreadPoolExecutor(max_workers=2) as pool:
         done = dict(zip((c.name for c in CASES), pool.map(one, CASES), strict=True))
-    assert sorted(p.name for p in outside.iterdir()) == listing, "a run wrote through a link out of its out dir"
+    assert sorted(p.name for p in outside.iterdir()) == listing, (
+        "a run wrote through a link out of its out dir"
+    )
     return done
 
 
@@ -119,7 +121,9 @@ def test_corpus_is_large_and_spans_every_entry_point():
 @pytest.mark.parametrize("case", CASES, ids=[case.name for case in CASES])
 def test_hostile_input_fails_cleanly(case, outcomes):
     outcome = outcomes[case.name]
-    assert not outcome.missing_nodes, f"node types {sorted(outcome.missing_nodes)} are not in the catalogue yet"
+    assert not outcome.missing_nodes, (
+        f"node types {sorted(outcome.missing_nodes)} are not in the catalogue yet"
+    )
     assert not outcome.timed_out, f"no answer within {CASE_TIMEOUT_S} s"
     result = outcome.result
     stderr = result.stderr
@@ -146,7 +150,9 @@ def test_hostile_input_fails_cleanly(case, outcomes):
     new_keys, new_objects = expected_new_entries(manifest)
     added = set(after) - set(before)
     if any(p.startswith("keys/") for p in added):
-        assert manifest is not None, "nodes were computed and cached, but no manifest records them or the error"
+        assert manifest is not None, (
+            "nodes were computed and cached, but no manifest records them or the error"
+        )
     assert {p for p in added if p.startswith("keys/")} == new_keys - set(before)
     objects_before = {p.rsplit("/", 1)[0] for p in before if p.startswith("objects/")}
     assert {p.rsplit("/", 1)[0] for p in added if p.startswith("objects/")} == new_objects - objects_before
@@ -156,8 +162,11 @@ def test_hostile_input_fails_cleanly(case, outcomes):
 def test_good_run_after_a_bad_one_is_all_cache_hits(outcomes, tmp_path):
     """On the cache a failed case used, the good run of the same graph still hits every node."""
     for baseline in baseline_cases(INPUTS):
-        used = next(o for c, o in ((c, outcomes[c.name]) for c in CASES)
-                    if c.args[1] == baseline.args[1] and o.result is not None and o.result.returncode != 0)
+        used = next(
+            o
+            for c, o in ((c, outcomes[c.name]) for c in CASES)
+            if c.args[1] == baseline.args[1] and o.result is not None and o.result.returncode != 0
+        )
         out = tmp_path / baseline.name.replace("/", "_")
         result = run_case(baseline, out, used.cache, CASE_TIMEOUT_S)
         assert result.returncode == 0, result.stderr

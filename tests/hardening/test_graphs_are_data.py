@@ -16,8 +16,16 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "corpus"))
 from make_corpus import PROJECT, cli_env, run_cli  # noqa: E402
 
 #: Node types naming importable callables; a resolver that imports by name would run them.
-MODULE_PATHS = ("os.system", "subprocess.run", "bonegraph.cache.Cache", "builtins.eval", "importlib.import_module",
-                "planted_module.boom", "planted_module", "bonegraph_nodes.io_mesh.load_mesh")
+MODULE_PATHS = (
+    "os.system",
+    "subprocess.run",
+    "bonegraph.cache.Cache",
+    "builtins.eval",
+    "importlib.import_module",
+    "planted_module.boom",
+    "planted_module",
+    "bonegraph_nodes.io_mesh.load_mesh",
+)
 
 PLANTED = '''"""Imported only if a graph can make bonegraph import a module by name."""
 from pathlib import Path
@@ -32,7 +40,9 @@ def test_module_paths_as_node_types_are_unknown_and_import_nothing(tmp_path, com
     plant = tmp_path / "plant"
     plant.mkdir()
     (plant / "planted_module.py").write_text(PLANTED)
-    nodes = {f"n{i}": {"type": name, "params": {"command": "touch pwned"}} for i, name in enumerate(MODULE_PATHS)}
+    nodes = {
+        f"n{i}": {"type": name, "params": {"command": "touch pwned"}} for i, name in enumerate(MODULE_PATHS)
+    }
     graph = tmp_path / "g.json"
     graph.write_text(json.dumps({"bonegraph": 1, "nodes": nodes}))
     args = [command, str(graph), "--cache-dir", str(tmp_path / "cache")]
@@ -51,10 +61,22 @@ def test_loading_a_graph_imports_no_module_named_in_it(tmp_path):
     """In-process: resolving a graph leaves sys.modules without the modules it names."""
     probe = tmp_path / "probe.py"
     graph = tmp_path / "g.json"
-    graph.write_text(json.dumps({"bonegraph": 1, "nodes": {
-        "a": {"type": "xml.dom.minidom.parseString"}, "b": {"type": "http.server.test"},
-        "c": {"type": "test.const", "params": {"value": "__import__('os').system('touch pwned')"}}}}))
-    probe.write_text(f'''
+    graph.write_text(
+        json.dumps(
+            {
+                "bonegraph": 1,
+                "nodes": {
+                    "a": {"type": "xml.dom.minidom.parseString"},
+                    "b": {"type": "http.server.test"},
+                    "c": {
+                        "type": "test.const",
+                        "params": {"value": "__import__('os').system('touch pwned')"},
+                    },
+                },
+            }
+        )
+    )
+    probe.write_text(f"""
 import sys
 from bonegraph.errors import GraphError
 from bonegraph.graph import load_graph
@@ -65,9 +87,10 @@ except GraphError as exc:
     print("refused:", exc)
 new = sorted(set(sys.modules) - before)
 print("new modules:", [m for m in new if m.split(".")[0] in ("xml", "http")])
-''')
-    result = subprocess.run([sys.executable, str(probe)], capture_output=True, text=True, cwd=tmp_path,
-                            timeout=60, env=cli_env())
+""")
+    result = subprocess.run(
+        [sys.executable, str(probe)], capture_output=True, text=True, cwd=tmp_path, timeout=60, env=cli_env()
+    )
     assert result.returncode == 0, result.stderr
     assert "unknown node type 'xml.dom.minidom.parseString'" in result.stdout
     assert "unknown node type 'http.server.test'" in result.stdout
@@ -77,12 +100,12 @@ print("new modules:", [m for m in new if m.split(".")[0] in ("xml", "http")])
 
 
 # --- the code base itself ---------------------------------------------------------------------
+PICKLE = r"\bpickle\b|\bcPickle\b|\bdill\b|\bcloudpickle\b|\bjoblib\.load\b|\bshelve\b|\bmarshal\b"
 #: (pattern, why it is dangerous). ``np.load`` must never allow pickles.
 FORBIDDEN = {
     r"(?<![\w.])eval\s*\(": "eval runs arbitrary text as code",
     r"(?<![\w.])exec\s*\(": "exec runs arbitrary text as code",
-    r"\bpickle\b|\bcPickle\b|\bdill\b|\bcloudpickle\b|\bjoblib\.load\b|\bshelve\b|\bmarshal\b":
-        "unpickling runs code embedded in the data",
+    PICKLE: "unpickling runs code embedded in the data",
     r"allow_pickle\s*=\s*True": "np.load with pickles runs code embedded in the data",
     r"__import__\s*\(": "imports a module named by data",
     r"\bimport_module\s*\(": "imports a module named by data",
@@ -95,10 +118,17 @@ FORBIDDEN = {
 #: administrator's environment, never a graph file — so registry.discover may import them.
 ALLOWED = {
     ("src/bonegraph/registry.py", r"\bimport_module\s*\(", "importlib.import_module(info.name)"),
-    ("src/bonegraph/registry.py", r"\bimport_module\s*\(", 'importlib.import_module(entry.value.split(":")[0])'),
+    (
+        "src/bonegraph/registry.py",
+        r"\bimport_module\s*\(",
+        'importlib.import_module(entry.value.split(":")[0])',
+    ),
     ("src/bonegraph/registry.py", r"\bimport_module\s*\(", "importlib.import_module(name.strip())"),
-    ("src/bonegraph/artifacts/base.py", r"\bpickle\b|\bcPickle\b|\bdill\b|\bcloudpickle\b|\bjoblib\.load\b|\bshelve\b"
-     r"|\bmarshal\b", "(``meta.json`` + ``arrays.npz`` written without pickle), so every artefact kind"),
+    (
+        "src/bonegraph/artifacts/base.py",
+        PICKLE,
+        "(``meta.json`` + ``arrays.npz`` written without pickle), so every artefact kind",
+    ),
 }
 
 

@@ -61,7 +61,9 @@ def phi_series(folder: Path) -> list[str]:
     voxels = np.full((20, 32, 32), -1000, dtype=np.int16)
     voxels[3:17, 4:14, 4:28] = 1300
     voxels[3:17, 18:28, 4:28] = 1300
-    files = write_ct_series(voxels, np.array([1.0, 0.8, 0.8]), np.array([-12.0, -14.0, 30.0]), np.eye(3), seed=7)
+    files = write_ct_series(
+        voxels, np.array([1.0, 0.8, 0.8]), np.array([-12.0, -14.0, 30.0]), np.eye(3), seed=7
+    )
     folder.mkdir(parents=True)
     uids = set()
     for name, content in files.items():
@@ -69,8 +71,12 @@ def phi_series(folder: Path) -> list[str]:
         for keyword, value in PHI.items():
             setattr(ds, keyword, value)
         ds.add_new(0x00091010, "LO", "private Zyxwvutsky PID-8675309-QX")  # a private tag carrying PHI
-        uids |= {str(ds.StudyInstanceUID), str(ds.SeriesInstanceUID), str(ds.SOPInstanceUID),
-                 str(ds.FrameOfReferenceUID)}
+        uids |= {
+            str(ds.StudyInstanceUID),
+            str(ds.SeriesInstanceUID),
+            str(ds.SOPInstanceUID),
+            str(ds.FrameOfReferenceUID),
+        }
         ds.save_as(folder / f"MRN-4455667_{name}", enforce_file_format=True)
     return sorted(uids)
 
@@ -82,19 +88,44 @@ def pipeline_graph() -> dict:
         "inputs": {"ct": {"type": "path"}},
         "nodes": {
             "load": {"type": "io.load_dicom", "inputs": {"path": "$inputs.ct"}},
-            "bone": {"type": "imaging.threshold", "params": {"low_hu": 300}, "inputs": {"volume": "load.volume"}},
-            "split": {"type": "imaging.split_fragments", "params": {"min_volume_mm3": 10},
-                      "inputs": {"mask": "bone.mask"}},
-            "surface": {"type": "surface.marching_cubes", "params": {"threshold_hu": 300},
-                        "inputs": {"labels": "split.labels", "volume": "load.volume"}},
-            "stl": {"type": "io.export_stl", "params": {"folder": "stl"}, "inputs": {"fragments": "surface.fragments"}},
-            "ply": {"type": "io.export_ply", "params": {"folder": "ply"}, "inputs": {"fragments": "surface.fragments"}},
+            "bone": {
+                "type": "imaging.threshold",
+                "params": {"low_hu": 300},
+                "inputs": {"volume": "load.volume"},
+            },
+            "split": {
+                "type": "imaging.split_fragments",
+                "params": {"min_volume_mm3": 10},
+                "inputs": {"mask": "bone.mask"},
+            },
+            "surface": {
+                "type": "surface.marching_cubes",
+                "params": {"threshold_hu": 300},
+                "inputs": {"labels": "split.labels", "volume": "load.volume"},
+            },
+            "stl": {
+                "type": "io.export_stl",
+                "params": {"folder": "stl"},
+                "inputs": {"fragments": "surface.fragments"},
+            },
+            "ply": {
+                "type": "io.export_ply",
+                "params": {"folder": "ply"},
+                "inputs": {"fragments": "surface.fragments"},
+            },
             "report": {"type": "report.html", "inputs": {"fragments": "surface.fragments"}},
         },
         "outputs": {
-            "volume": "load.volume", "dicom_report": "load.report", "mask": "bone.mask", "labels": "split.labels",
-            "fragments": "split.report", "surfaces": "surface.report", "stl": "stl.files", "ply": "ply.files",
-            "stl_report": "stl.report", "report": "report.files",
+            "volume": "load.volume",
+            "dicom_report": "load.report",
+            "mask": "bone.mask",
+            "labels": "split.labels",
+            "fragments": "split.report",
+            "surfaces": "surface.report",
+            "stl": "stl.files",
+            "ply": "ply.files",
+            "stl_report": "stl.report",
+            "report": "report.files",
         },
     }
 
@@ -131,8 +162,21 @@ def phi_run(tmp_path_factory):
     out, cache = root / "out", root / "cache"
     consoles = []
     for _ in range(2):  # a computing run and a cached rerun, both with the progress display on
-        result = run_cli(["run", str(graph), "--input", f"ct={root / FOLDER}", "--out", str(out),
-                          "--cache-dir", str(cache), "--jobs", "2"], timeout=600)
+        result = run_cli(
+            [
+                "run",
+                str(graph),
+                "--input",
+                f"ct={root / FOLDER}",
+                "--out",
+                str(out),
+                "--cache-dir",
+                str(cache),
+                "--jobs",
+                "2",
+            ],
+            timeout=600,
+        )
         assert result.returncode == 0, result.stderr
         consoles.append(result)
     explain = run_cli(["explain", str(graph), "--input", f"ct={root / FOLDER}", "--cache-dir", str(cache)])
@@ -151,8 +195,11 @@ def test_the_pipeline_produced_what_is_searched(phi_run):
 def test_no_phi_in_outputs_manifest_or_console(phi_run):
     out, _, uids, consoles = phi_run
     chunks = [c for p in sorted(out.rglob("*")) if p.is_file() for c in searchable_chunks(p)]
-    chunks += [(f"console {i} {stream}", getattr(r, stream).encode()) for i, r in enumerate(consoles)
-               for stream in ("stdout", "stderr")]
+    chunks += [
+        (f"console {i} {stream}", getattr(r, stream).encode())
+        for i, r in enumerate(consoles)
+        for stream in ("stdout", "stderr")
+    ]
     assert not leaks(chunks, [*PHI.values(), *DERIVED, *uids, *PATH_PHI])
 
 
