@@ -80,20 +80,29 @@ def boxes_touching(vertices, faces, lo, hi, margin):
 
 
 @nb.njit(cache=True, inline="always")
-def _cell(value, origin, inverse, count):
+def cell_index(value, origin, inverse, count):
     c = int((value - origin) * inverse)
     return min(max(c, 0), count - 1)
 
 
 @nb.njit(cache=True, nogil=True)
-def _bucket(boxes, origin, inverse, dims):
+def bucket_boxes(boxes, origin, inverse, dims):
     """Counting sort of ``boxes`` (k, 6) into the cells they cover: (start, members)."""
     nx, ny, nz = dims[0], dims[1], dims[2]
     start = np.zeros(nx * ny * nz + 1, dtype=np.int64)
     for f in range(len(boxes)):
-        x0, x1 = _cell(boxes[f, 0], origin[0], inverse, nx), _cell(boxes[f, 3], origin[0], inverse, nx)
-        y0, y1 = _cell(boxes[f, 1], origin[1], inverse, ny), _cell(boxes[f, 4], origin[1], inverse, ny)
-        z0, z1 = _cell(boxes[f, 2], origin[2], inverse, nz), _cell(boxes[f, 5], origin[2], inverse, nz)
+        x0, x1 = (
+            cell_index(boxes[f, 0], origin[0], inverse, nx),
+            cell_index(boxes[f, 3], origin[0], inverse, nx),
+        )
+        y0, y1 = (
+            cell_index(boxes[f, 1], origin[1], inverse, ny),
+            cell_index(boxes[f, 4], origin[1], inverse, ny),
+        )
+        z0, z1 = (
+            cell_index(boxes[f, 2], origin[2], inverse, nz),
+            cell_index(boxes[f, 5], origin[2], inverse, nz),
+        )
         for x in range(x0, x1 + 1):
             for y in range(y0, y1 + 1):
                 for z in range(z0, z1 + 1):
@@ -103,9 +112,18 @@ def _bucket(boxes, origin, inverse, dims):
     fill = start[:-1].copy()
     members = np.empty(start[-1], dtype=np.int32)
     for f in range(len(boxes)):
-        x0, x1 = _cell(boxes[f, 0], origin[0], inverse, nx), _cell(boxes[f, 3], origin[0], inverse, nx)
-        y0, y1 = _cell(boxes[f, 1], origin[1], inverse, ny), _cell(boxes[f, 4], origin[1], inverse, ny)
-        z0, z1 = _cell(boxes[f, 2], origin[2], inverse, nz), _cell(boxes[f, 5], origin[2], inverse, nz)
+        x0, x1 = (
+            cell_index(boxes[f, 0], origin[0], inverse, nx),
+            cell_index(boxes[f, 3], origin[0], inverse, nx),
+        )
+        y0, y1 = (
+            cell_index(boxes[f, 1], origin[1], inverse, ny),
+            cell_index(boxes[f, 4], origin[1], inverse, ny),
+        )
+        z0, z1 = (
+            cell_index(boxes[f, 2], origin[2], inverse, nz),
+            cell_index(boxes[f, 5], origin[2], inverse, nz),
+        )
         for x in range(x0, x1 + 1):
             for y in range(y0, y1 + 1):
                 for z in range(z0, z1 + 1):
@@ -119,9 +137,18 @@ def _bucket(boxes, origin, inverse, dims):
 def _visit(boxes_a, boxes_b, fb, start, members, origin, inverse, dims, out, offset):
     """Pairs of B face ``fb`` with the A faces sharing its cells (count only if ``out`` empty)."""
     nx, ny, nz = dims[0], dims[1], dims[2]
-    x0, x1 = _cell(boxes_b[fb, 0], origin[0], inverse, nx), _cell(boxes_b[fb, 3], origin[0], inverse, nx)
-    y0, y1 = _cell(boxes_b[fb, 1], origin[1], inverse, ny), _cell(boxes_b[fb, 4], origin[1], inverse, ny)
-    z0, z1 = _cell(boxes_b[fb, 2], origin[2], inverse, nz), _cell(boxes_b[fb, 5], origin[2], inverse, nz)
+    x0, x1 = (
+        cell_index(boxes_b[fb, 0], origin[0], inverse, nx),
+        cell_index(boxes_b[fb, 3], origin[0], inverse, nx),
+    )
+    y0, y1 = (
+        cell_index(boxes_b[fb, 1], origin[1], inverse, ny),
+        cell_index(boxes_b[fb, 4], origin[1], inverse, ny),
+    )
+    z0, z1 = (
+        cell_index(boxes_b[fb, 2], origin[2], inverse, nz),
+        cell_index(boxes_b[fb, 5], origin[2], inverse, nz),
+    )
     n = 0
     for x in range(x0, x1 + 1):
         for y in range(y0, y1 + 1):
@@ -140,9 +167,9 @@ def _visit(boxes_a, boxes_b, fb, start, members, origin, inverse, dims, out, off
                         continue
                     # report the pair once: in the cell of the overlap box's low corner
                     if (
-                        _cell(max(boxes_a[fa, 0], boxes_b[fb, 0]), origin[0], inverse, nx) != x
-                        or _cell(max(boxes_a[fa, 1], boxes_b[fb, 1]), origin[1], inverse, ny) != y
-                        or _cell(max(boxes_a[fa, 2], boxes_b[fb, 2]), origin[2], inverse, nz) != z
+                        cell_index(max(boxes_a[fa, 0], boxes_b[fb, 0]), origin[0], inverse, nx) != x
+                        or cell_index(max(boxes_a[fa, 1], boxes_b[fb, 1]), origin[1], inverse, ny) != y
+                        or cell_index(max(boxes_a[fa, 2], boxes_b[fb, 2]), origin[2], inverse, nz) != z
                     ):
                         continue
                     if len(out):
@@ -215,6 +242,6 @@ def candidate_pairs(
     extent = np.maximum(hi - lo, 1e-9)
     cell = max(cell_factor * edge + margin_mm, float(np.cbrt(np.prod(extent) / MAX_CELLS)), 1e-9)
     dims = np.maximum(np.ceil(extent / cell).astype(np.int64), 1)
-    start, members = _bucket(boxes_a, lo, 1.0 / cell, dims)
+    start, members = bucket_boxes(boxes_a, lo, 1.0 / cell, dims)
     pairs = _pairs(boxes_a, ids_a, boxes_b, ids_b, start, members, lo, 1.0 / cell, dims)
     return Broadphase(pairs, len(ids_a), len(ids_b), cell, (int(dims[0]), int(dims[1]), int(dims[2])))

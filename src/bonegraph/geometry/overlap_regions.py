@@ -9,8 +9,8 @@ For a pair (A, B) of closed, outward-oriented meshes (mm):
   other surface (exact edge–triangle tests against the owner face's intersecting pairs), so
   no ray casting is needed except for pieces no walk reaches (a component wholly inside the
   other's box without crossings). Depth = distance (mm) of an inside vertex to the other
-  surface (Open3D ``SurfaceQuery.distance`` on the other's faces near the box, whole surface
-  only for points deeper than the margin).
+  surface (exact grid search over the other's faces near the box, ``signed_distance.
+  bounded_distances``; Open3D on the whole surface only for points deeper than the margin).
 - **regions**: faces that intersect or lie inside the other solid, grouped by edge adjacency
   per side (scipy.sparse connected components), and linked across sides by their
   intersecting face pairs: one region = one connected piece of the overlap.
@@ -36,7 +36,7 @@ from scipy.sparse.csgraph import connected_components
 from bonegraph.geometry.broadphase import boxes_touching, vertex_bounds
 from bonegraph.geometry.fracture_zone import fracture_zone_labels
 from bonegraph.geometry.intersections import Intersections, intersecting_faces
-from bonegraph.geometry.signed_distance import SurfaceQuery
+from bonegraph.geometry.signed_distance import SurfaceQuery, bounded_distances
 from bonegraph.geometry.tri_tri import orient3d
 from bonegraph.geometry.validation import checked_mesh
 
@@ -263,6 +263,11 @@ def _propagate(n, indptr, indices, flip, seeds):
     return state
 
 
+def _offsets(keys: np.ndarray, n: int) -> np.ndarray:
+    """(n + 1,) int64 CSR offsets of the keys 0..n-1 once they are sorted."""
+    return np.concatenate([[0], np.cumsum(np.bincount(keys, minlength=n))]).astype(np.int64)
+
+
 def _inside_vertices(
     vertices: np.ndarray,
     faces: np.ndarray,
@@ -286,7 +291,7 @@ def _inside_vertices(
     unique = (match < 0) | (np.arange(len(edges)) < match)
     edges, owner_local, match_u = edges[unique], owner[unique], match[unique]
     calm_edge = ~crossing[owner_local] | ((match_u >= 0) & ~crossing[owner[np.maximum(match_u, 0)]])
-    pair_start = np.searchsorted(pairs[:, 0], np.arange(len(faces) + 1)).astype(np.int64)
+    pair_start = _offsets(pairs[:, 0], len(faces))
     todo = np.flatnonzero(~calm_edge)
     parity = np.zeros(len(edges), dtype=np.int8)
     parity[todo] = _edge_parity(
@@ -295,7 +300,7 @@ def _inside_vertices(
     n = len(vertices)
     both = np.concatenate([edges, edges[:, ::-1]])
     order = np.argsort(both[:, 0], kind="stable")
-    indptr = np.searchsorted(both[order, 0], np.arange(n + 1)).astype(np.int64)
+    indptr = _offsets(both[:, 0], n)
     seeds = np.unique(edges[match_u < 0].ravel())
     state = _propagate(n, indptr, both[order, 1], np.concatenate([parity, parity])[order], seeds)
     used = np.unique(local.ravel())
@@ -319,20 +324,18 @@ def _local_distance(
 ) -> np.ndarray:
     """(n,) distance mm of vertices ``points_ids`` to the other surface, NaN elsewhere.
 
-    A scene of the other's faces within the box [lo, hi] answers first; a result is exact when
-    it is no larger than the point's distance to the box border (anything outside is farther).
+    A grid search over the other's faces within the box [lo, hi] answers first; a result is
+    exact when it is no larger than the point's distance to the box border (anything outside
+    is farther).
     Inside points beyond that are asked again on ``full_query()``; outside ones are left NaN
     (farther than the box margin, i.e. not in contact)."""
     distance = np.full(len(vertices), np.nan)
     if len(points_ids) == 0:
         return distance
-    box_faces = boxes_touching(v_other, f_other, lo, hi, 0.0)[0]
+    box_faces, box_bounds = boxes_touching(v_other, f_other, lo, hi, 0.0)
     points = vertices[points_ids]
-    if len(box_faces) == 0:
-        local = np.full(len(points), np.inf)
-    else:
-        local = SurfaceQuery(v_other, f_other[box_faces]).distance(points)
     room = np.minimum(points - lo, hi - points).min(axis=1)
+    local = bounded_distances(points, v_other, f_other, box_faces, box_bounds, float(room.max(initial=0.0)))
     exact = local <= room
     distance[points_ids[exact]] = local[exact]
     deep = points_ids[~exact & inside[points_ids]]

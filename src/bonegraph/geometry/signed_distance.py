@@ -6,13 +6,19 @@ pointing out of the solid): points inside get a negative distance. Open3D works 
 coordinates are shifted to the surface's bounding-box centre first, so the absolute error
 stays ~1e-5 mm for bone-sized meshes (~100 mm) instead of growing with the distance from
 the patient origin.
+
+``bounded_distances`` is the exact float64 alternative for points near a part of the surface
+(a numba grid search, no BVH to build): overlap detection uses it for vertices near the
+other fragment and falls back to ``SurfaceQuery`` only for the rare deeper points.
 """
 
 from __future__ import annotations
 
+import numba as nb
 import numpy as np
 
 from bonegraph.errors import InputDataError
+from bonegraph.geometry.broadphase import MAX_CELLS, bucket_boxes, cell_index, mean_edge_length
 
 # Open3D's default (all hardware threads) oversubscribes a shared machine: a 5k-point query
 # took 0.29 s with it and 0.05 s with one thread here. Callers parallelise over fragments.
@@ -64,7 +70,11 @@ class SurfaceQuery:
         """(k,) float64 mm distance of ``points`` (k, 3) mm to the surface, negative inside."""
         if len(points) == 0:
             return np.zeros(0)
-        return self._scene.compute_signed_distance(self._tensor(points), nthreads=THREADS).numpy().astype(np.float64)
+        return (
+            self._scene.compute_signed_distance(self._tensor(points), nthreads=THREADS)
+            .numpy()
+            .astype(np.float64)
+        )
 
     def distance(self, points: np.ndarray) -> np.ndarray:
         """(k,) float64 mm unsigned distance of ``points`` (k, 3) mm to the surface (no ray cast)."""
@@ -80,7 +90,9 @@ class SurfaceQuery:
         """
         if len(points) == 0:
             return np.zeros(0, dtype=bool)
-        return self._scene.compute_occupancy(self._tensor(points), nthreads=THREADS, nsamples=rays).numpy() > 0.5
+        return (
+            self._scene.compute_occupancy(self._tensor(points), nthreads=THREADS, nsamples=rays).numpy() > 0.5
+        )
 
     def closest_points(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Closest surface points (k, 3) mm, their face ids (k,) int64, unit face normals (k, 3)."""
@@ -100,3 +112,105 @@ def signed_distance(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray)
     be closed and outward-oriented for the sign to mean inside/outside.
     """
     return SurfaceQuery(vertices, faces).signed_distance(points)
+
+
+@nb.njit(cache=True, nogil=True)
+def _point_triangle_distance(p, a, b, c):
+    """Distance (mm) from point ``p`` to the closed triangle (a, b, c), float64 (Ericson)."""
+    ab, ac, ap = b - a, c - a, p - a
+    d1, d2 = (ab * ap).sum(), (ac * ap).sum()
+    if d1 <= 0.0 and d2 <= 0.0:
+        return np.sqrt((ap * ap).sum())
+    bp = p - b
+    d3, d4 = (ab * bp).sum(), (ac * bp).sum()
+    if d3 >= 0.0 and d4 <= d3:
+        return np.sqrt((bp * bp).sum())
+    vc = d1 * d4 - d3 * d2
+    if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
+        q = a + (d1 / (d1 - d3)) * ab
+        return np.sqrt(((p - q) ** 2).sum())
+    cp = p - c
+    d5, d6 = (ab * cp).sum(), (ac * cp).sum()
+    if d6 >= 0.0 and d5 <= d6:
+        return np.sqrt((cp * cp).sum())
+    vb = d5 * d2 - d1 * d6
+    if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
+        q = a + (d2 / (d2 - d6)) * ac
+        return np.sqrt(((p - q) ** 2).sum())
+    va = d3 * d6 - d5 * d4
+    if va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
+        q = b + ((d4 - d3) / ((d4 - d3) + (d5 - d6))) * (c - b)
+        return np.sqrt(((p - q) ** 2).sum())
+    denominator = 1.0 / (va + vb + vc)
+    q = a + ab * (vb * denominator) + ac * (vc * denominator)
+    return np.sqrt(((p - q) ** 2).sum())
+
+
+@nb.njit(cache=True, nogil=True)
+def _grid_distances(points, vertices, faces, ids, start, members, origin, inverse, dims, cell, radius):
+    nx, ny, nz = dims[0], dims[1], dims[2]
+    out = np.full(len(points), np.inf)
+    for i in range(len(points)):
+        p = points[i]
+        reach = cell
+        while True:
+            best = np.inf
+            x0, x1 = (
+                cell_index(p[0] - reach, origin[0], inverse, nx),
+                cell_index(p[0] + reach, origin[0], inverse, nx),
+            )
+            y0, y1 = (
+                cell_index(p[1] - reach, origin[1], inverse, ny),
+                cell_index(p[1] + reach, origin[1], inverse, ny),
+            )
+            z0, z1 = (
+                cell_index(p[2] - reach, origin[2], inverse, nz),
+                cell_index(p[2] + reach, origin[2], inverse, nz),
+            )
+            for x in range(x0, x1 + 1):
+                for y in range(y0, y1 + 1):
+                    for z in range(z0, z1 + 1):
+                        c = (x * ny + y) * nz + z
+                        for k in range(start[c], start[c + 1]):
+                            f = ids[members[k]]
+                            d = _point_triangle_distance(
+                                p, vertices[faces[f, 0]], vertices[faces[f, 1]], vertices[faces[f, 2]]
+                            )
+                            if d < best:
+                                best = d
+            if best <= reach:
+                out[i] = best
+                break
+            if reach >= radius:
+                break
+            reach = min(2.0 * reach, radius)
+    return out
+
+
+def bounded_distances(
+    points: np.ndarray,
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    face_ids: np.ndarray,
+    face_boxes: np.ndarray,
+    radius_mm: float,
+) -> np.ndarray:
+    """(k,) float64 exact distance (mm) of ``points`` (k, 3) to the faces ``face_ids`` (f,) of
+    (V, F), inf where it exceeds ``radius_mm``; ``face_boxes`` (f, 6) their boxes.
+
+    A uniform grid (cell ~ 1.5 x mean edge) over the faces; each point searches a cube that
+    doubles until the nearest face found lies inside it (or the cube reaches ``radius_mm``).
+    Exact w.r.t. the whole surface for points whose every other face is farther than the result.
+    """
+    points = np.ascontiguousarray(points, dtype=np.float64)
+    if len(points) == 0 or len(face_ids) == 0:
+        return np.full(len(points), np.inf)
+    lo, hi = face_boxes[:, :3].min(axis=0), face_boxes[:, 3:].max(axis=0)
+    extent = np.maximum(hi - lo, 1e-9)
+    edge = mean_edge_length(vertices, faces, face_ids)
+    cell = max(1.5 * edge, float(np.cbrt(np.prod(extent) / MAX_CELLS)), 1e-9)
+    dims = np.maximum(np.ceil(extent / cell).astype(np.int64), 1)
+    start, members = bucket_boxes(face_boxes, lo, 1.0 / cell, dims)
+    return _grid_distances(
+        points, vertices, faces, face_ids, start, members, lo, 1.0 / cell, dims, cell, float(radius_mm)
+    )
