@@ -62,7 +62,7 @@ def main() -> None:
     print(f"input: {faces} faces")
 
     SurfaceQuery(host.vertices, host.faces)  # load Open3D once, untimed
-    t_gap, gap = median_time(lambda: gap_overlap(fragments=output, params=GapOverlapParams()))
+    t_gap, gap = median_time(lambda: gap_overlap(fragments=output, overlap=None, params=GapOverlapParams()))
     t_dev, dev = median_time(
         lambda: deviation(fragments=gap["fragments"], reference=reference, params=DeviationParams())
     )

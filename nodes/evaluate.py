@@ -7,6 +7,7 @@ from typing import Literal
 import numpy as np
 
 from bonegraph.artifacts import Fragments, Record, Table
+from bonegraph.artifacts.overlap import OverlapMap
 from bonegraph.errors import InputDataError
 from bonegraph.params import Params, param
 from bonegraph.registry import node
@@ -54,28 +55,52 @@ def checked_fragments(fragments: Fragments, where: str) -> None:
             raise InputDataError(f"{where}: fragment {name!r} has no faces; drop it or fix the step before")
 
 
+def overlap_zone_labels(fragments: Fragments, overlap: OverlapMap) -> dict[str, np.ndarray]:
+    """{name: (n,) bool} vertices of faces that ``overlap`` labels as fracture zone (any label > 0)."""
+    labels = {}
+    for name, mesh in fragments.items():
+        if name not in overlap.fragments:
+            continue
+        i = overlap.fragments.index(name)
+        if (overlap.n_vertices[i], overlap.n_faces[i]) != (mesh.n_vertices, mesh.n_faces):
+            raise InputDataError(
+                f"evaluate.gap_overlap: the overlap map of {name!r} is for another mesh "
+                f"({overlap.n_faces[i]} faces, this one has {mesh.n_faces}); "
+                "wire overlap.detect on the same fragments"
+            )
+        zone = np.zeros(mesh.n_vertices, dtype=bool)
+        zone[mesh.faces[overlap.zone(name) > 0].ravel()] = True
+        labels[name] = zone
+    return labels
+
+
 @node(
     "evaluate.gap_overlap",
     version=1,
-    inputs={"fragments": Fragments},
+    inputs={"fragments": Fragments, "overlap": OverlapMap | None},
     outputs={"fragments": Fragments, "table": Table, "metrics": Record},
     params=GapOverlapParams,
     libraries=("open3d-cpu", "manifold3d"),
 )
-def gap_overlap(*, fragments: Fragments, params: GapOverlapParams) -> dict:
+def gap_overlap(*, fragments: Fragments, overlap: OverlapMap | None, params: GapOverlapParams) -> dict:
     """Signed gap of every fracture-zone vertex to its counterpart: gap/overlap/coverage statistics per pair.
 
+    Zones come from the vertex scalar ``zone_label``, else from the fracture-zone face labels
+    of ``overlap`` (overlap.detect on these same meshes), else from the distance rule.
     Adds vertex scalars ``gap_mm`` (NaN outside the zones) and ``gap_partner`` (index of the
     counterpart) to the fragments; the record holds {"pairs": {"a|b": statistics}}.
     """
     from bonegraph.geometry.gap_distance import fragments_gap
 
     checked_fragments(fragments, "evaluate.gap_overlap")
-    labels = {
-        name: mesh.vertex_scalars[params.zone_label] > 0.5
-        for name, mesh in fragments.items()
-        if params.zone_label in mesh.vertex_scalars
-    }
+    labels = overlap_zone_labels(fragments, overlap) if overlap is not None else {}
+    labels.update(
+        {
+            name: mesh.vertex_scalars[params.zone_label] > 0.5
+            for name, mesh in fragments.items()
+            if params.zone_label in mesh.vertex_scalars
+        }
+    )
     result = fragments_gap(
         {name: (mesh.vertices, mesh.faces) for name, mesh in fragments.items()},
         labels=labels,

@@ -185,8 +185,8 @@ def write_report(folder: Path) -> Path:
         {"lower": box([0, 0, 0], [20, 20, 10]), "upper": box([2, 2, 9.6], [18, 18, 20])}
     )
     after = Fragments.from_dict({"lower": before["lower"], "upper": box([2, 2, 10.2], [18, 18, 20])})
-    gap_before = gap_overlap(fragments=before, params=GapOverlapParams())
-    gap_after = gap_overlap(fragments=after, params=GapOverlapParams())
+    gap_before = gap_overlap(fragments=before, overlap=None, params=GapOverlapParams())
+    gap_after = gap_overlap(fragments=after, overlap=None, params=GapOverlapParams())
     dev = deviation(fragments=gap_after["fragments"], reference=before, params=DeviationParams())
     files = report_html(
         fragments=dev["fragments"],

@@ -40,8 +40,8 @@ def blocks(gap: float) -> Fragments:
 @pytest.fixture(scope="module")
 def evaluated():
     before, after = blocks(-0.4), blocks(0.2)
-    gap_before = gap_overlap(fragments=before, params=GapOverlapParams())
-    gap_after = gap_overlap(fragments=after, params=GapOverlapParams(zone_mm=0.5))
+    gap_before = gap_overlap(fragments=before, overlap=None, params=GapOverlapParams())
+    gap_after = gap_overlap(fragments=after, overlap=None, params=GapOverlapParams(zone_mm=0.5))
     dev = deviation(fragments=gap_after["fragments"], reference=before, params=DeviationParams())
     return before, gap_before, gap_after, dev
 
@@ -197,3 +197,30 @@ def test_part_names_are_sanitised_and_unique():
         "../x": "x",
         "ok-1.a": "ok-1.a",
     }
+
+
+def test_gap_zones_from_the_overlap_map_labels():
+    from bonegraph_nodes.overlap_detect import DetectParams, overlap_detect
+
+    fragments = blocks(-0.4)
+    overlap = overlap_detect(fragments=fragments, params=DetectParams())["overlap"]
+    labelled = gap_overlap(fragments=fragments, overlap=overlap, params=GapOverlapParams(zone_mm=0.2))
+    by_distance = gap_overlap(fragments=fragments, overlap=None, params=GapOverlapParams(zone_mm=0.2))
+    zone = np.isfinite(labelled["fragments"]["lower"].vertex_scalars["gap_mm"])
+    labels = np.zeros(fragments["lower"].n_vertices, dtype=bool)
+    labels[fragments["lower"].faces[overlap.zone("lower") > 0].ravel()] = True
+    np.testing.assert_array_equal(
+        zone, labels & (labelled["fragments"]["lower"].vertex_scalars["gap_mm"] <= 5.0)
+    )
+    row, plain = labelled["table"].rows[0], by_distance["table"].rows[0]
+    assert row["max_overlap_depth_mm"] == pytest.approx(0.4, abs=1e-4)
+    assert row["overlap_volume_mm3"] == pytest.approx(plain["overlap_volume_mm3"])
+    other = blocks(-0.3)
+    with pytest.raises(InputDataError, match="overlap map of 'lower' is for another mesh"):
+        gap_overlap(
+            fragments=Fragments.from_dict(
+                {"lower": box([0, 0, 0], [20, 20, 10], 2.5), "upper": other["upper"]}
+            ),
+            overlap=overlap,
+            params=GapOverlapParams(),
+        )
