@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import json
-import re
+from pathlib import PurePosixPath
 from typing import Literal
 
 from bonegraph.artifacts import Files, Fragments, Record, Table
@@ -20,26 +20,6 @@ class ExportPrintParams(Params):
     on_problem: Literal["error", "warn"] = param(
         "error", "A part that is not print-ready stops the run (error) or is listed in metrics.json (warn)"
     )
-
-
-def safe_name(name: str) -> str:
-    """File-name-safe part name: letters, digits, '-', '_' and '.' kept, anything else '_'."""
-    cleaned = re.sub(r"[^A-Za-z0-9._-]+", "_", name).strip("._")
-    return cleaned or "part"
-
-
-def unique_safe_names(names: list[str]) -> dict[str, str]:
-    """{name: safe file stem}, suffixed _2, _3... where two names clean to the same stem."""
-    out, used = {}, set()
-    for name in names:
-        stem, n = safe_name(name), 1
-        candidate = stem
-        while candidate.lower() in used:
-            n += 1
-            candidate = f"{stem}_{n}"
-        used.add(candidate.lower())
-        out[name] = candidate
-    return out
 
 
 @node(
@@ -75,13 +55,19 @@ def export_print(
     watertight / volume_mm3, pairs.<a>|<b>.overlap_volume_before_mm3 ..., deviation.<name>.max_mm /
     rms_mm) plus ``print.<part>`` with the readiness numbers and ``print_problems``.
     """
+    from bonegraph_nodes.io_export import unique_file_names
+
     from bonegraph.artifacts.stl import write_binary_stl
     from bonegraph.exporters.threemf import threemf_bytes
     from bonegraph.report.metrics import collect_metrics
     from bonegraph.report.print_check import print_readiness
 
     parts = list(fragments.items()) + (list(pins.items()) if pins is not None else [])
-    stems = unique_safe_names([name for name, _ in parts])
+    clash = sorted(set(fragments.names) & set(pins.names if pins is not None else ()))
+    if clash:
+        raise InputDataError(f"io.export_print: pins and fragments share the names {clash}; rename one side")
+    paths = unique_file_names(Fragments.from_dict(dict(parts)), "fragments", ".stl")
+    stems = {name: PurePosixPath(path).stem for name, path in paths.items()}
     readiness, problems = {}, []
     for name, mesh in parts:
         numbers, found = print_readiness(
@@ -105,9 +91,7 @@ def export_print(
     )
     metrics["print"] = readiness
     metrics["print_problems"] = problems
-    files = {
-        f"fragments/{stems[name]}.stl": write_binary_stl(mesh.vertices, mesh.faces) for name, mesh in parts
-    }
+    files = {paths[name]: write_binary_stl(mesh.vertices, mesh.faces) for name, mesh in parts}
     files["assembly.3mf"] = threemf_bytes((stems[name], mesh.vertices, mesh.faces) for name, mesh in parts)
     files["metrics.json"] = (json.dumps(Record(metrics).data, indent=2, sort_keys=True) + "\n").encode()
     return {"files": Files(files)}

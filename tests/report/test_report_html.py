@@ -3,14 +3,17 @@
 from __future__ import annotations
 
 import base64
+import io
 import json
 import re
+import zipfile
+from xml.etree import ElementTree
 
 import numpy as np
 import pytest
 import trimesh
 from bonegraph_nodes.evaluate import DeviationParams, GapOverlapParams, deviation, gap_overlap
-from bonegraph_nodes.io_print import ExportPrintParams, export_print, unique_safe_names
+from bonegraph_nodes.io_print import ExportPrintParams, export_print
 from bonegraph_nodes.report import ReportParams, report_html
 
 from bonegraph.artifacts import Fragments, Mesh
@@ -144,6 +147,11 @@ def test_export_print_files_and_metrics_keys(evaluated):
     }
     lower = dev["fragments"]["lower"]
     assert files["fragments/lower.stl"] == write_binary_stl(lower.vertices, lower.faces)
+    with zipfile.ZipFile(io.BytesIO(files["assembly.3mf"])) as package:
+        model = ElementTree.fromstring(package.read("3D/3dmodel.model"))
+    objects = model.findall(".//{*}object")
+    assert [o.get("name") for o in objects] == ["lower", "upper", "pin_lower-upper_1"]
+    assert len(objects[0].findall(".//{*}triangle")) == lower.n_faces
     metrics = json.loads(files["metrics.json"])
     assert metrics["fragments"]["lower"]["faces"] == lower.n_faces
     assert metrics["fragments"]["lower"]["watertight"] is True
@@ -190,13 +198,22 @@ def test_export_print_fails_loudly_on_an_open_or_thin_part():
     assert len(json.loads(files["metrics.json"])["print_problems"]) == 2
 
 
-def test_part_names_are_sanitised_and_unique():
-    assert unique_safe_names(["left femur", "left/femur", "../x", "ok-1.a"]) == {
-        "left femur": "left_femur",
-        "left/femur": "left_femur_2",
-        "../x": "x",
-        "ok-1.a": "ok-1.a",
-    }
+def test_export_print_sanitises_part_names():
+    fragments = Fragments.from_dict(
+        {"left femur": box([0, 0, 0], [5, 5, 5]), "left/femur": box([9, 0, 0], [14, 5, 5])}
+    )
+    files = export_print(
+        fragments=fragments,
+        pins=None,
+        gap=None,
+        gap_before=None,
+        deviation=None,
+        pin_table=None,
+        reference=None,
+        params=ExportPrintParams(),
+    )["files"].files
+    assert {"fragments/left_femur.stl", "fragments/left_femur_1.stl"} <= set(files)
+    assert set(json.loads(files["metrics.json"])["print"]) == {"left_femur", "left_femur_1"}
 
 
 def test_gap_zones_from_the_overlap_map_labels():
