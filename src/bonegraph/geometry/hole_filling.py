@@ -16,13 +16,13 @@ import numpy as np
 from bonegraph.backends import pymeshlab
 from bonegraph.geometry.convert import current_arrays, meshset
 from bonegraph.geometry.smoothing import laplacian_smooth
-from bonegraph.geometry.topology import boundary_loops, edge_topology, orient_faces
+from bonegraph.geometry.topology import EdgeTopology, boundary_loops, edge_topology, orient_faces
 from bonegraph.geometry.validation import checked_mesh
 
 
-def median_edge_length(vertices: np.ndarray, faces: np.ndarray) -> float:
+def median_edge_length(vertices: np.ndarray, faces: np.ndarray, topo: EdgeTopology | None = None) -> float:
     """Median edge length in mm of (V, F)."""
-    edges = edge_topology(faces).edges
+    edges = (topo if topo is not None else edge_topology(faces)).edges
     return float(np.median(np.linalg.norm(vertices[edges[:, 0]] - vertices[edges[:, 1]], axis=1)))
 
 
@@ -42,7 +42,8 @@ def fill_holes(
     largest_open_hole_edges, faces_added, vertices_added.
     """
     vertices, faces = checked_mesh(vertices, faces, name)
-    holes_before, _ = boundary_loops(faces)
+    topo = edge_topology(faces)
+    holes_before, _ = boundary_loops(faces, topo)
     report = {"holes_before": holes_before, "faces_added": 0, "vertices_added": 0}
     if holes_before:
         ms = meshset(vertices, faces, name)
@@ -52,7 +53,7 @@ def fill_holes(
         if refine and ms.current_mesh().selected_face_number():
             ms.meshing_surface_subdivision_midpoint(
                 iterations=8,
-                threshold=pymeshlab().PureValue(1.5 * median_edge_length(vertices, faces)),
+                threshold=pymeshlab().PureValue(1.5 * median_edge_length(vertices, faces, topo)),
                 selected=True,
             )
         filled_v, filled_f = current_arrays(ms)
@@ -61,9 +62,11 @@ def fill_holes(
         new = np.arange(len(filled_v)) >= len(vertices)
         if new.any() and fair_iterations:
             filled_v = laplacian_smooth(filled_v, filled_f, fair_iterations, mask=new)
-        filled_f, _ = orient_faces(filled_v, filled_f)
+        topo = edge_topology(filled_f)
+        if topo.n_misoriented_edges:  # the filter follows the rim's winding; this is a safety net
+            filled_f, _ = orient_faces(filled_v, filled_f)
         report.update(faces_added=len(filled_f) - len(faces), vertices_added=int(new.sum()))
         vertices, faces = filled_v, filled_f
-    holes_after, sizes = boundary_loops(faces)
+    holes_after, sizes = boundary_loops(faces, topo)
     report.update(holes_after=holes_after, largest_open_hole_edges=int(sizes[0]) if holes_after else 0)
     return vertices, faces, report

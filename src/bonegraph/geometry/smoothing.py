@@ -26,8 +26,11 @@ def umbrella_operator(faces: np.ndarray, n_vertices: int, mask: np.ndarray | Non
     """(n, n) sparse row-stochastic neighbour-mean operator; identity rows outside ``mask``.
 
     Rim vertices (on edges used by one face) average only their rim neighbours; isolated
-    vertices keep their position.
+    vertices keep their position. Only faces touching ``mask`` are looked at (they hold
+    every edge of a movable vertex), so a small mask on a big mesh is cheap.
     """
+    if mask is not None:
+        faces = np.asarray(faces)[np.asarray(mask, dtype=bool)[np.asarray(faces)].any(axis=1)]
     topo = edge_topology(faces)
     edges = topo.edges
     rim_edge = topo.face_count == 1

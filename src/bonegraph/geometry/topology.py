@@ -277,12 +277,12 @@ def mesh_report(vertices: np.ndarray, faces: np.ndarray) -> dict:
     }
 
 
-def boundary_loops(faces: np.ndarray) -> tuple[int, np.ndarray]:
+def boundary_loops(faces: np.ndarray, topo: EdgeTopology | None = None) -> tuple[int, np.ndarray]:
     """Holes of a mesh: ``(count, sizes)`` of connected rims of boundary edges.
 
     ``sizes`` (count,) int64 number of boundary edges per rim, largest first.
     """
-    rim = edge_topology(faces).boundary_edges
+    rim = (topo if topo is not None else edge_topology(faces)).boundary_edges
     if len(rim) == 0:
         return 0, np.zeros(0, dtype=np.int64)
     used, pairs = np.unique(rim, return_inverse=True)
