@@ -230,7 +230,7 @@ def _former_gap(original, current, meshes, a: str, b: str, keeps_faces: bool) ->
             sd = sd[sd < 2.0]
         gaps.append(sd)
     values = np.concatenate(gaps)
-    return float(values.mean()) if len(values) else 0.0
+    return float(values.mean()) if len(values) else float("nan")
 
 
 def _same_faces(result, fa: np.ndarray, fb: np.ndarray) -> tuple:

@@ -85,10 +85,10 @@ def test_spheres_meet_every_criterion(share):
     assert check["min_surface_gap_mm"] >= C - 0.01
     for faces in (result.fa, result.fb):
         assert is_watertight(faces) and len(nonmanifold_vertices(faces)) == 0
-    if share == 1.0:
-        assert result.vb is vb and result.fb is fb
+    if share == 1.0:  # B gave up nothing: untouched
+        assert np.array_equal(result.vb, vb) and np.array_equal(result.fb, fb)
     if share == 0.0:
-        assert result.va is va and result.fa is fa
+        assert np.array_equal(result.va, va) and np.array_equal(result.fa, fa)
     assert degenerate_faces(result.va, result.fa) < 0.01 * len(result.fa)
 
 

@@ -94,7 +94,7 @@ def fracture_case(shared_data: Path, case: str) -> Fragments:
 
 
 @pytest.mark.shared_data
-@pytest.mark.parametrize("variant", ["overlap.remove.project", "overlap.remove.laplacian"])
+@pytest.mark.parametrize("variant", VARIANTS)
 @pytest.mark.parametrize("case", ["104375", "462844"])
 def test_real_host_and_fragment_end_without_overlap(shared_data, variant, case):
     """Fragments sunk into the host by up to ~3 mm (README: 88 and 58 mm³ of overlap). The

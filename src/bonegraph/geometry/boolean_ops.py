@@ -19,7 +19,9 @@ clearance of the outputs anyway.
 Before every Boolean the arrays are welded (coincident vertices merged) and checked to form a
 closed 2-manifold (manifold3d refuses anything else). After it, components smaller than
 ``min_volume_mm3`` (Boolean slivers) are dropped and near-degenerate seam triangles are
-collapsed (manifold3d ``simplify`` at ``seam_tolerance_mm``).
+collapsed (manifold3d ``simplify`` at ``seam_tolerance_mm``, off by default). Where the offset
+still falls short, ``touched_up`` pushes the few too-near vertices of the last-cut fragment
+out to the clearance (no topology change).
 """
 
 from __future__ import annotations
@@ -146,6 +148,46 @@ def cut_by(solid, tool_vertices: np.ndarray, tool_faces: np.ndarray, offset_mm: 
     return solid - manifold_solid(grown, tool_faces, f"{name} (offset tool)")
 
 
+def touched_up(
+    va: np.ndarray,
+    fa: np.ndarray,
+    vb: np.ndarray,
+    fb: np.ndarray,
+    clearance_mm: float,
+    share_a: float,
+    rounds: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices of the cut fragments after pushing the spots still nearer than ``clearance_mm``.
+
+    Where the vertex-normal offset falls short (knife-edge rims of a cut) the last-cut fragment
+    (A unless it gave up nothing) moves its too-near vertices and edge midpoints out to the
+    clearance along the other's normal, the other kept as is, for up to ``rounds`` rounds
+    (the clearance-projection pushes, without relaxation: the deficits are small).
+    """
+    from bonegraph.geometry.clearance_projection import clearance_round, free_edges
+    from bonegraph.geometry.laplacian_flatten import pair_setup
+
+    va, vb = np.array(va, dtype=np.float64), np.array(vb, dtype=np.float64)
+    tolerance = 0.005
+    setup = pair_setup(va, fa, vb, fb, clearance_mm + tolerance)
+    if not (setup.region_a.any() or setup.region_b.any()):
+        return va, vb
+    samples = (
+        np.flatnonzero(setup.free_a),
+        free_edges(fa, setup.free_a),
+        np.flatnonzero(setup.free_b),
+        free_edges(fb, setup.free_b),
+    )
+    shares = (1.0, 0.0) if share_a > 0 else (0.0, 1.0)
+    for _ in range(rounds):
+        near_a, near_b = clearance_round(
+            va, fa, vb, fb, setup, samples, shares, clearance_mm, clearance_mm + tolerance
+        )
+        if not (near_a.any() or near_b.any()):
+            break
+    return va, vb
+
+
 def boolean_pair(
     va: np.ndarray,
     fa: np.ndarray,
@@ -156,6 +198,7 @@ def boolean_pair(
     min_volume_mm3: float = 0.01,
     seam_tolerance_mm: float = 0.0,
     names: tuple[str, str] = ("A", "B"),
+    touch_up_rounds: int = 8,
 ) -> BooleanPair:
     """Remove the overlap of A (``va`` (na, 3) mm, ``fa``) and B by Boolean differences, A
     giving up ``share_a`` of it and B the rest, leaving ``clearance_mm`` between them."""
@@ -178,6 +221,8 @@ def boolean_pair(
         solid_a, dropped = cleaned(cut, min_volume_mm3, seam_tolerance_mm)
         va_new, fa_new = solid_arrays(solid_a)
         slivers += dropped
+    if touch_up_rounds and len(fa_new) and len(fb_new):
+        va_new, vb_new = touched_up(va_new, fa_new, vb_new, fb_new, clearance_mm, share_a, touch_up_rounds)
     if len(fa_new) == 0 or len(fb_new) == 0:
         empty = names[0] if len(fa_new) == 0 else names[1]
         raise InputDataError(

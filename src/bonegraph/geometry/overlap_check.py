@@ -141,8 +141,9 @@ class PatchQuery:
         self.ids = np.flatnonzero(face_mask)
         self.neighbours = neighbours
         self.empty = len(self.ids) == 0
-        if not self.empty:
-            self.query = SurfaceQuery(vertices, self.faces[self.ids])
+        if not self.empty:  # the query gets only the patch's own vertices (a small BVH and copy)
+            used, local = np.unique(self.faces[self.ids], return_inverse=True)
+            self.query = SurfaceQuery(vertices[used], local.reshape(-1, 3))
 
     def _pseudonormals(self, points: np.ndarray, face_ids: np.ndarray) -> np.ndarray:
         faces = self.faces[face_ids]
@@ -167,7 +168,9 @@ class PatchQuery:
         at_vertex = small.sum(axis=1) >= 2
         if at_vertex.any():
             corner = faces[at_vertex, np.argmax(bary[at_vertex], axis=1)]
-            ring = np.isin(self.faces, corner).any(axis=1)
+            marked = np.zeros(len(self.vertices), dtype=bool)
+            marked[corner] = True
+            ring = marked[self.faces].any(axis=1)
             vertex_normals = angle_weighted_normals(self.vertices, self.faces[ring], len(self.vertices))
             normal[at_vertex] = vertex_normals[corner]
         return normal
