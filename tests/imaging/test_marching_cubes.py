@@ -99,3 +99,18 @@ def test_marrow_cavity_gives_no_internal_shell(grid):
                                     hu=hu, field="half_max")
     assert np.linalg.norm(vertices - CENTRE_MM, axis=1).min() > 8.0
     assert edges_shared_twice(faces)
+
+
+def test_touching_labels_meet_mid_voxel_without_overlap(grid):
+    labels = np.zeros(grid.shape, np.int32)
+    labels[10:30, 10:40, 10:30] = 1
+    labels[10:30, 10:40, 30:50] = 2                                   # touch across column 29.5
+    hu = np.where(labels > 0, 1500, 40).astype(np.int16)
+    affine = grid.index_to_patient()
+    boxes = ndimage.find_objects(labels)
+    contact_x = affine[0, 2] * 29.5 + affine[0, 3]                    # LPS x of the shared face
+    one, one_f = label_surface(labels, 1, boxes[0], affine, hu=hu, field="half_max")
+    two, two_f = label_surface(labels, 2, boxes[1], affine, hu=hu, field="half_max")
+    assert one[:, 0].max() == pytest.approx(contact_x, abs=1e-9)
+    assert two[:, 0].min() == pytest.approx(contact_x, abs=1e-9)
+    assert edges_shared_twice(one_f) and edges_shared_twice(two_f)

@@ -14,7 +14,8 @@ Two scalar fields:
   ~0.4 voxel too far out. Every voxel of the mask stays inside (so filled marrow pores give
   no internal surface and the surface never cuts into the mask) and the surface moves at most
   one voxel outside it; where the local contrast is low (cancellous fracture faces, level <
-  threshold + 150 HU) the mask decides, at mid-voxel. Specks and enclosed cavities of the field
+  threshold + 150 HU) and where another label touches, the mask decides, at mid-voxel (touching
+  fragments share that boundary and do not overlap). Specks and enclosed cavities of the field
   are removed, so each connected piece is one closed shell. The iso-level is offset by 0.25 HU
   so integer HU never puts a vertex exactly on a voxel (zero-area faces).
 """
@@ -41,8 +42,13 @@ def _padded_box(shape: tuple[int, ...], box: tuple[slice, ...]) -> tuple[tuple[s
     return tuple(grown), np.array(missing)
 
 
-def _half_max_field(inside: np.ndarray, hu: np.ndarray, threshold_hu: float) -> np.ndarray:
-    """(n0, n1, n2) float32 field, > 0 inside, crossing 0 at the local half-maximum (see module)."""
+def _half_max_field(inside: np.ndarray, hu: np.ndarray, threshold_hu: float, others: np.ndarray
+                    ) -> np.ndarray:
+    """(n0, n1, n2) float32 field, > 0 inside, crossing 0 at the local half-maximum (see module).
+
+    ``others`` marks voxels of other labels: where two labels touch, the surface is put
+    mid-voxel on their common boundary, so touching fragments meet without overlapping.
+    """
     from scipy import ndimage
 
     hu = hu.astype(np.float32)
@@ -62,6 +68,9 @@ def _half_max_field(inside: np.ndarray, hu: np.ndarray, threshold_hu: float) -> 
     field[weak] = np.where(inside[weak], MASK_FIELD_HU, -MASK_FIELD_HU)
     field[inside] = np.maximum(field[inside], 1.0)   # the surface never cuts into the mask
     field[far] = np.minimum(field[far], -1.0)
+    if others.any():
+        field[inside & ndimage.binary_dilation(others)] = MASK_FIELD_HU
+        field[others] = -MASK_FIELD_HU
     return _single_solid(field)
 
 
@@ -106,11 +115,13 @@ def label_surface(
     from skimage.measure import marching_cubes
 
     grown, missing = _padded_box(labels.shape, box)
-    inside = np.pad(labels[grown] == label, missing)
+    local = np.pad(labels[grown], missing)
+    inside = local == label
     if field == "half_max":
         if hu is None:
             raise ValueError("field='half_max' needs the HU volume")
-        values = _half_max_field(inside, np.pad(hu[grown], missing, mode="edge"), threshold_hu)
+        others = (local != 0) & ~inside
+        values = _half_max_field(inside, np.pad(hu[grown], missing, mode="edge"), threshold_hu, others)
         level = 0.0
     else:
         values = inside.astype(np.float32)
