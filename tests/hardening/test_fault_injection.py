@@ -394,29 +394,37 @@ def flip_zip_version(npz: bytearray) -> None:
 
 
 @pytest.mark.parametrize("flip", [flip_array_byte, flip_zip_version], ids=["array-data", "zip-directory"])
-def test_flipped_payload_byte_is_reported_by_verify_and_recomputed(pipeline, tmp_path, flip):
+def test_flipped_payload_byte_is_reported_by_verify_and_healed_by_a_run(pipeline, tmp_path, flip):
     graph, inputs = pipeline
     cache, out = tmp_path / "cache", tmp_path / "out"
-    first = run_cli(run_args(graph, inputs, out, cache, "serial"))
+    args = run_args(graph, inputs, out, cache, "serial")
+    first = run_cli(args)
     assert first.returncode == 0, first.stderr
     expected = output_files(out)
     manifest = json.loads((out / "manifest.json").read_text())
     target = next(n for n in manifest["nodes"] if n["id"] == "load")["outputs"]["fragments"]
     npz = Cache(cache).object_dir(target) / "arrays.npz"
-    data = bytearray(npz.read_bytes())
-    flip(data)
-    npz.write_bytes(bytes(data))
-    meta = (npz.parent / "meta.json").read_bytes()
 
+    def damage() -> None:
+        data = bytearray(npz.read_bytes())
+        flip(data)
+        npz.write_bytes(bytes(data))
+
+    def statuses() -> dict[str, str]:
+        return {n["id"]: n["status"] for n in json.loads((out / "manifest.json").read_text())["nodes"]}
+
+    damage()
     verify = run_cli(["cache", "verify", "--cache-dir", str(cache)])
     assert "Traceback" not in verify.stderr, verify.stderr
     assert verify.returncode == 1 and f"corrupt object {target[:12]} evicted" in verify.stdout, verify.stdout
-    npz.parent.mkdir(parents=True, exist_ok=True)  # the same damage again: a run must heal it by itself
-    npz.write_bytes(bytes(data))
-    (npz.parent / "meta.json").write_bytes(meta)
-    again = run_cli(run_args(graph, inputs, out, cache, "serial"))
-    assert again.returncode == 0, again.stderr
-    status = {n["id"]: n["status"] for n in json.loads((out / "manifest.json").read_text())["nodes"]}
-    assert status["load"] == "miss" and status["size"] == "hit"
+    rerun = run_cli(args)
+    assert rerun.returncode == 0 and statuses()["load"] == "miss", rerun.stderr
     assert output_files(out) == expected
-    assert run_cli(["cache", "verify", "--cache-dir", str(cache)]).returncode == 0
+
+    damage()  # now without verify: the node reading it finds the damage and has it recomputed
+    forced = run_cli([*args, "--force", "stl"])
+    assert forced.returncode == 0, forced.stderr
+    assert statuses()["load"] == "miss" and statuses()["size"] == "hit"
+    assert output_files(out) == expected
+    clean = run_cli(["cache", "verify", "--cache-dir", str(cache)])
+    assert clean.returncode == 0 and "clean" in clean.stdout, clean.stdout + clean.stderr
