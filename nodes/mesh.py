@@ -141,6 +141,9 @@ class SmoothParams(Params):
     max_displacement_mm: float = param(
         0.0, "If > 0: no vertex moves farther than this (bounds the Hausdorff distance)", unit="mm", ge=0
     )
+    surface_deviation: bool = param(
+        False, "Also measure distances to the input surface (max, RMS, Hausdorff; builds two BVHs)"
+    )
     preserve_volume: bool = param(
         False,
         "Closed meshes: move smoothed vertices along their normals to restore the volume (before the limit)",
@@ -220,20 +223,22 @@ def smooth_fragments(fragments: Fragments, mask: Record | None, params, variant:
             vertices = limit_displacement(mesh.vertices, vertices, params.max_displacement_mm)
         out[name] = mesh.replace(vertices=vertices)
         after = signed_volume(vertices, mesh.faces)
-        surface = deviation(vertices, mesh.faces, mesh.vertices, mesh.faces)
-        rows.append(
-            {
-                "fragment": name,
-                "variant": variant,
-                "smoothed_vertices": mesh.n_vertices if movable is None else int(movable.sum()),
-                **displacement_summary(mesh.vertices, vertices),
-                "deviation_max_mm": surface.overall["max_mm"],
-                "deviation_rms_mm": surface.overall["rms_mm"],
-                "hausdorff_mm": surface.hausdorff_mm,
-                "volume_change_pct": 100.0 * (after - before) / before if before else 0.0,
-                "volume_restored": bool(params.preserve_volume and closed),
-            }
-        )
+        row = {
+            "fragment": name,
+            "variant": variant,
+            "smoothed_vertices": mesh.n_vertices if movable is None else int(movable.sum()),
+            **displacement_summary(mesh.vertices, vertices),
+            "volume_change_pct": 100.0 * (after - before) / before if before else 0.0,
+            "volume_restored": bool(params.preserve_volume and closed),
+        }
+        if params.surface_deviation:
+            surface = deviation(vertices, mesh.faces, mesh.vertices, mesh.faces)
+            row.update(
+                deviation_max_mm=surface.overall["max_mm"],
+                deviation_rms_mm=surface.overall["rms_mm"],
+                hausdorff_mm=surface.hausdorff_mm,
+            )
+        rows.append(row)
     return {"fragments": Fragments.from_dict(out), "deviation": Table(tuple(rows), f"{variant} smoothing")}
 
 

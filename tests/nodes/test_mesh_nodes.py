@@ -135,8 +135,9 @@ def test_smooth_variants_share_interface_ports_and_respect_masks():
             function,
             fragments=Fragments.from_dict({"a": fragments["a"]}),
             mask=None,
-            params={"mask_scalar": "zone", "max_displacement_mm": 0.05},
+            params={"mask_scalar": "zone", "max_displacement_mm": 0.05, "surface_deviation": True},
         )
+        assert 0 < by_scalar["deviation"].rows[0]["hausdorff_mm"] <= 0.05 + 1e-6
         moved = np.linalg.norm(by_scalar["fragments"]["a"].vertices - noisy, axis=1)
         assert np.all(moved[scalar == 0] == 0) and moved.max() <= 0.05 + 1e-9
     with pytest.raises(ParamError, match="no vertex scalar"):
