@@ -155,7 +155,7 @@ def _drop_odd_slices(chosen: list[SliceHeader], report: SeriesReport) -> list[Sl
 
 
 def _decode(header: SliceHeader) -> tuple[np.ndarray, float, float]:
-    """((rows, columns) float32 rescaled values, slope, intercept) of one slice."""
+    """((rows, columns) stored pixel values, RescaleSlope, RescaleIntercept) of one slice."""
     ds, path = header.dataset, header.path
     try:
         pixels = ds.pixel_array
@@ -166,7 +166,7 @@ def _decode(header: SliceHeader) -> tuple[np.ndarray, float, float]:
                              "install pylibjpeg-openjpeg, pylibjpeg-libjpeg or python-gdcm") from None
     slope = float(ds.get("RescaleSlope", 1) or 1)
     intercept = float(ds.get("RescaleIntercept", 0) or 0)
-    return pixels.astype(np.float32) * np.float32(slope) + np.float32(intercept), slope, intercept
+    return pixels, slope, intercept
 
 
 def _decode_all(chosen: list[SliceHeader], report: SeriesReport) -> tuple[np.ndarray, bool, np.ndarray]:
@@ -180,7 +180,9 @@ def _decode_all(chosen: list[SliceHeader], report: SeriesReport) -> tuple[np.nda
     integral, first_error = True, None
     for k, header in enumerate(chosen):
         try:
-            stack[k], slope, intercept = _decode(header)
+            pixels, slope, intercept = _decode(header)
+            np.multiply(pixels, np.float32(slope), out=stack[k], casting="unsafe")
+            stack[k] += np.float32(intercept)
         except (InputFileError, ValueError, OSError, EOFError) as exc:
             first_error = first_error or exc
             continue
@@ -190,8 +192,9 @@ def _decode_all(chosen: list[SliceHeader], report: SeriesReport) -> tuple[np.nda
         if isinstance(first_error, InputFileError):
             raise first_error
         raise InputFileError(chosen[0].path, f"pixel data cannot be decoded ({first_error})")
-    if not decoded.all():
-        report.add(f"skipped {int((~decoded).sum())} slice(s) whose pixel data could not be decoded")
+    if decoded.all():
+        return stack, integral, decoded
+    report.add(f"skipped {int((~decoded).sum())} slice(s) whose pixel data could not be decoded")
     return stack[decoded], integral, decoded
 
 
