@@ -235,7 +235,10 @@ def print_row(row: dict) -> None:
     if row["node_s"] is not None:
         text += f"  node {row['node_s']:7.3f} s"
     for name, seconds in peers.items():
-        text += f"  {name} {seconds:7.3f} s (ours/{name} {row['ours_s'] / seconds:5.2f}x)"
+        text += f"  {name} {seconds:7.3f} s (ours/{name} {row['ours_s'] / seconds:5.2f}x"
+        if row["node_s"] is not None:
+            text += f", node/{name} {row['node_s'] / seconds:5.2f}x"
+        text += ")"
     print(text, flush=True)
 
 

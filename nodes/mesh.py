@@ -133,16 +133,21 @@ def fill_holes(*, fragments: Fragments, params: FillHolesParams) -> dict:
     return {"fragments": Fragments.from_dict(out), "report": Table(tuple(rows), "hole filling")}
 
 
-class SmoothParams(Params):
+class MeasuredParams(Params):
+    """Nodes that move the surface can measure how far (opt-in: it costs two BVH queries)."""
+
+    surface_deviation: bool = param(
+        False, "Also measure distances to the input surface (max, RMS, Hausdorff; builds two BVHs)"
+    )
+
+
+class SmoothParams(MeasuredParams):
     """What every ``mesh.smooth`` variant shares."""
 
     iterations: int = param(10, "Smoothing steps", ge=1, le=10000)
     mask_scalar: str = param("", "Smooth only vertices whose per-vertex scalar of this name is > 0")
     max_displacement_mm: float = param(
         0.0, "If > 0: no vertex moves farther than this (bounds the Hausdorff distance)", unit="mm", ge=0
-    )
-    surface_deviation: bool = param(
-        False, "Also measure distances to the input surface (max, RMS, Hausdorff; builds two BVHs)"
     )
     preserve_volume: bool = param(
         False,
@@ -260,7 +265,24 @@ def smooth_hc(*, fragments: Fragments, mask: Record | None, params: HCParams) ->
     return smooth_fragments(fragments, mask, params, "hc", alpha=params.alpha, beta=params.beta)
 
 
-class DecimateParams(Params):
+def resampling_row(name: str, mesh: Mesh, vertices: np.ndarray, faces: np.ndarray, measure: bool) -> dict:
+    """Report row of a node that re-triangulates: face counts, volume change, Hausdorff (opt-in)."""
+    from bonegraph.geometry.deviation import deviation
+    from bonegraph.geometry.topology import signed_volume
+
+    before = signed_volume(mesh.vertices, mesh.faces)
+    row = {
+        "fragment": name,
+        "faces_in": mesh.n_faces,
+        "faces_out": len(faces),
+        "volume_change_pct": 100.0 * (signed_volume(vertices, faces) - before) / before if before else 0.0,
+    }
+    if measure:
+        row["hausdorff_mm"] = deviation(vertices, faces, mesh.vertices, mesh.faces).hausdorff_mm
+    return row
+
+
+class DecimateParams(MeasuredParams):
     target_faces: int = param(100000, "Face budget per fragment (fragments already below are kept)", ge=4)
     target_fraction: float = param(
         0.0, "If > 0: budget as a fraction of each fragment's faces instead", ge=0, le=1
@@ -278,9 +300,8 @@ class DecimateParams(Params):
     libraries=("pymeshlab",),
 )
 def decimate(*, fragments: Fragments, params: DecimateParams) -> dict:
-    """Quadric edge-collapse decimation to a face budget, topology-preserving; reports faces and Hausdorff."""
+    """Quadric edge-collapse decimation to a face budget, topology-preserving; reports faces and volume."""
     from bonegraph.geometry.decimation import decimate as collapse
-    from bonegraph.geometry.deviation import deviation
 
     rows, out = [], {}
     for name, mesh in fragments.items():
@@ -299,14 +320,11 @@ def decimate(*, fragments: Fragments, params: DecimateParams) -> dict:
         )
         unchanged = len(faces) == mesh.n_faces
         out[name] = mesh if unchanged else Mesh(vertices, faces)
-        hausdorff = 0.0 if unchanged else deviation(vertices, faces, mesh.vertices, mesh.faces).hausdorff_mm
-        rows.append(
-            {"fragment": name, "faces_in": mesh.n_faces, "faces_out": len(faces), "hausdorff_mm": hausdorff}
-        )
+        rows.append(resampling_row(name, mesh, vertices, faces, params.surface_deviation and not unchanged))
     return {"fragments": Fragments.from_dict(out), "report": Table(tuple(rows), "decimation")}
 
 
-class RemeshParams(Params):
+class RemeshParams(MeasuredParams):
     edge_length_mm: float = param(1.0, "Target edge length", unit="mm", gt=0)
     iterations: int = param(10, "Remeshing passes", ge=1, le=100)
     feature_angle_deg: float = param(30.0, "Keep edges sharper than this", unit="deg", ge=0, le=180)
@@ -324,8 +342,7 @@ class RemeshParams(Params):
     libraries=("pymeshlab",),
 )
 def remesh(*, fragments: Fragments, params: RemeshParams) -> dict:
-    """Isotropic explicit remeshing to a target edge length (PyMeshLab); reports faces and Hausdorff."""
-    from bonegraph.geometry.deviation import deviation
+    """Isotropic explicit remeshing to a target edge length (PyMeshLab); reports faces and volume."""
     from bonegraph.geometry.remeshing import isotropic_remesh
 
     rows, out = [], {}
@@ -340,8 +357,5 @@ def remesh(*, fragments: Fragments, params: RemeshParams) -> dict:
             name=name,
         )
         out[name] = Mesh(vertices, faces)
-        hausdorff = deviation(vertices, faces, mesh.vertices, mesh.faces).hausdorff_mm
-        rows.append(
-            {"fragment": name, "faces_in": mesh.n_faces, "faces_out": len(faces), "hausdorff_mm": hausdorff}
-        )
+        rows.append(resampling_row(name, mesh, vertices, faces, params.surface_deviation))
     return {"fragments": Fragments.from_dict(out), "report": Table(tuple(rows), "remeshing")}

@@ -147,7 +147,9 @@ def test_smooth_variants_share_interface_ports_and_respect_masks():
 def test_decimate_to_budget():
     v, f = sphere(level=4)
     fragments = Fragments.from_dict({"s": Mesh(v, f)})
-    result = run_node(mesh_nodes.decimate, fragments=fragments, params={"target_faces": 1000})
+    result = run_node(
+        mesh_nodes.decimate, fragments=fragments, params={"target_faces": 1000, "surface_deviation": True}
+    )
     out = result["fragments"]["s"]
     assert out.n_faces == 1000 and topology.is_watertight(out.faces)
     assert result["report"].rows[0]["hausdorff_mm"] < 0.5
