@@ -11,6 +11,7 @@ Writes bench/results/evaluate.json.
 from __future__ import annotations
 
 import json
+import os
 import statistics
 import time
 from pathlib import Path
@@ -39,12 +40,18 @@ def refined(mesh: trimesh.Trimesh, target_faces: int) -> trimesh.Trimesh:
 
 
 def median_time(fn, repeat: int = 3) -> tuple[float, object]:
-    times, result = [], None
+    """(median wall seconds, last result); CPU seconds of each call go to ``CPU_SECONDS``."""
+    times, cpu, result = [], [], None
     for _ in range(repeat):
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         result = fn()
         times.append(time.perf_counter() - start)
+        cpu.append(time.process_time() - start_cpu)
+    CPU_SECONDS.append(statistics.median(cpu))
     return statistics.median(times), result
+
+
+CPU_SECONDS: list[float] = []
 
 
 def main() -> None:
@@ -86,12 +93,19 @@ def main() -> None:
         return SurfaceQuery(host_mesh.vertices, host_mesh.faces).signed_distance(frag_mesh.vertices)
 
     t_ours, d_ours = median_time(ours_distance)
+    cpu_gap, cpu_dev, cpu_report, cpu_pins, cpu_ours = CPU_SECONDS[:5]
     rows = [
-        ("evaluate.gap_overlap", t_gap, None),
-        ("evaluate.deviation", t_dev, None),
-        ("report.html", t_report, None),
-        ("evaluation + report (target < 5 s)", t_gap + t_dev + t_report, None),
-        ("connect.pins (target < 3 s)", t_pins, None),
+        ("evaluate.gap_overlap", t_gap, cpu_gap, None),
+        ("evaluate.deviation", t_dev, cpu_dev, None),
+        ("report.html", t_report, cpu_report, None),
+        (
+            "evaluation + report (target < 5 s)",
+            t_gap + t_dev + t_report,
+            cpu_gap + cpu_dev + cpu_report,
+            None,
+        ),
+        ("connect.pins (target < 3 s)", t_pins, cpu_pins, None),
+        ("signed distance fragment->host: ours (Open3D BVH)", t_ours, cpu_ours, None),
     ]
     peers = {}
     try:
@@ -106,13 +120,13 @@ def main() -> None:
             "seconds": t_igl,
             "max_abs_difference_mm": float(np.abs(d_igl - d_ours).max()),
         }
-        rows.append(("signed distance fragment->host: ours (Open3D BVH)", t_ours, None))
-        rows.append(("signed distance fragment->host: libigl", t_igl, t_igl / t_ours))
+        rows.append(("signed distance fragment->host: libigl", t_igl, CPU_SECONDS[5], t_igl / t_ours))
     except ImportError:
-        rows.append(("signed distance fragment->host: ours (Open3D BVH)", t_ours, None))
-    print(f"{'step':58s} {'seconds':>9s} {'peer/ours':>10s}")
-    for name, seconds, ratio in rows:
-        print(f"{name:58s} {seconds:9.3f} {'' if ratio is None else f'{ratio:10.1f}'}")
+        print("libigl not installed: no peer timing")
+    print(f"load average (1 min) {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+    print(f"{'step':58s} {'wall s':>8s} {'cpu s':>8s} {'peer/ours':>10s}")
+    for name, seconds, cpu, ratio in rows:
+        print(f"{name:58s} {seconds:8.3f} {cpu:8.3f} {'' if ratio is None else f'{ratio:10.1f}'}")
     pair = gap["metrics"].data["pairs"]["host|fragment"]
     print(
         f"gap mean {pair['gap_mean_mm']:.3f} mm, overlap volume {pair['overlap_volume_mm3']:.2f} mm3, "
@@ -123,7 +137,9 @@ def main() -> None:
         json.dumps(
             {
                 "faces": faces,
-                "seconds": {name: seconds for name, seconds, _ in rows},
+                "seconds": {name: seconds for name, seconds, _, _ in rows},
+                "cpu_seconds": {name: cpu for name, _, cpu, _ in rows},
+                "load_average": os.getloadavg()[0],
                 "peers": peers,
                 "targets_met": {
                     "evaluation_report_under_5s": t_gap + t_dev + t_report < 5.0,
