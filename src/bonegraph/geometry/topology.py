@@ -256,12 +256,13 @@ def mesh_report(vertices: np.ndarray, faces: np.ndarray) -> dict:
     count, _ = connected_components(faces, len(vertices))
     _, orientable = orientation_flips(faces, topo)
     watertight = len(faces) > 0 and bool(np.all(topo.face_count == 2))
-    used = np.unique(faces) if len(faces) else np.zeros(0, dtype=np.int64)
-    bbox = vertices[used] if len(used) else np.zeros((1, 3))
+    used = np.zeros(len(vertices), dtype=bool)
+    used[faces.reshape(-1)] = True
+    bbox = vertices[used] if used.any() else np.zeros((1, 3))
     return {
         "faces": len(faces),
         "vertices": len(vertices),
-        "unreferenced_vertices": len(vertices) - len(used),
+        "unreferenced_vertices": int(len(vertices) - used.sum()),
         "components": count,
         "boundary_edges": topo.n_boundary_edges,
         "nonmanifold_edges": topo.n_nonmanifold_edges,
