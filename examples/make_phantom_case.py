@@ -19,8 +19,6 @@ import argparse
 import json
 from pathlib import Path
 
-import numpy as np
-
 from bonegraph.imaging.dicom_writer import write_ct_series
 from bonegraph.imaging.phantom import render_phantom
 
@@ -81,7 +79,8 @@ def write_case(out: Path, seed: int, fragments: int, spacing_mm: float, length_m
     folders = {"ct": out / "ct", "landmarks": out / "landmarks"}
     for folder in folders.values():
         folder.mkdir(parents=True, exist_ok=True)
-    series = write_ct_series(phantom.voxels, phantom.spacing_mm, phantom.origin_mm, phantom.direction, seed=seed)
+    series = write_ct_series(phantom.voxels, phantom.spacing_mm, phantom.origin_mm, phantom.direction,
+                             seed=seed)
     for name, content in series.items():
         (folders["ct"] / name).write_bytes(content)
     names = graph_names(phantom.volumes_mm3)

@@ -46,11 +46,13 @@ def statuses(manifest: dict) -> dict[str, str]:
 
 
 def fragment_hashes(out: Path) -> dict[str, str]:
-    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted((out / "fragments").glob("*.stl"))}
+    files = sorted((out / "fragments").glob("*.stl"))
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in files}
 
 
 def phantom_case_writer():
-    spec = importlib.util.spec_from_file_location("make_phantom_case", PROJECT / "examples" / "make_phantom_case.py")
+    script = PROJECT / "examples" / "make_phantom_case.py"
+    spec = importlib.util.spec_from_file_location("make_phantom_case", script)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module.write_case
@@ -175,8 +177,9 @@ def test_batch_on_a_dask_localcluster_matches_local_runs(tmp_path):
         csv.writer(handle).writerows(rows)
 
     graph = GRAPHS / "ct_to_fragments.json"
-    done = bonegraph("batch", str(graph), "--cases", str(tmp_path / "cases.csv"), "--out", str(tmp_path / "dask"),
-                     "--executor", "dask", "--workers", "2", "--cache-dir", str(tmp_path / "cache_dask"))
+    done = bonegraph("batch", str(graph), "--cases", str(tmp_path / "cases.csv"), "--out",
+                     str(tmp_path / "dask"), "--executor", "dask", "--workers", "2",
+                     "--cache-dir", str(tmp_path / "cache_dask"))
     assert done.returncode == 1, done.stderr  # the broken case fails, the others finish
     summary = {row["case"]: row for row in json.loads((tmp_path / "dask" / "batch_summary.json").read_text())}
     assert [summary[f"p{seed}"]["status"] for seed in range(4)] == ["ok"] * 4
@@ -188,3 +191,28 @@ def test_batch_on_a_dask_localcluster_matches_local_runs(tmp_path):
         assert json.loads((on_dask / "manifest.json").read_text())["executor"] == "dask"
         hashes = fragment_hashes(on_dask)
         assert len(hashes) == 2 and hashes == fragment_hashes(local)
+
+
+def test_example_landmarks_are_what_the_case_script_writes_and_read_back(tmp_path):
+    folders = phantom_case_writer()(tmp_path / "seed0", seed=0, fragments=2, spacing_mm=1.0,
+                                    length_mm=40.0, landmark_noise_mm=0.5, landmarks_per_cut=6)
+    shipped = PROJECT / "examples" / "landmarks"
+    written = sorted(p.name for p in folders["landmarks"].iterdir())
+    assert written == sorted(p.name for p in shipped.iterdir())
+    assert written == ["fragment_1.mrk.json", "fragment_2.mrk.json"]
+    for name in written:
+        assert (folders["landmarks"] / name).read_bytes() == (shipped / name).read_bytes()
+    from bonegraph.landmark_io import read_landmarks
+
+    landmarks = read_landmarks(sorted(shipped.iterdir()))
+    labels, _, _, _ = landmarks.pairs("fragment_2", "fragment_1")
+    assert len(labels) == 6 and not landmarks.unpaired()                   # paired across the fracture
+
+
+def test_example_cases_file_names_every_input_of_ct_to_print():
+    from bonegraph.batch import read_cases
+
+    discover()
+    cases = read_cases(str(PROJECT / "examples" / "cases.csv"), load_graph(GRAPHS / "ct_to_print.json"))
+    assert [case for case, _ in cases] == ["seed0", "seed1", "seed2", "seed3"]
+    assert all(set(inputs) == {"ct", "landmarks"} for _, inputs in cases)
