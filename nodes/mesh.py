@@ -114,7 +114,6 @@ class FillHolesParams(Params):
 def fill_holes(*, fragments: Fragments, params: FillHolesParams) -> dict:
     """Close boundary loops up to a size with a refined, faired patch; report holes left open."""
     from bonegraph.geometry.hole_filling import fill_holes as close_holes
-    from bonegraph.geometry.topology import is_watertight
 
     rows, out = [], {}
     for name, mesh in fragments.items():
@@ -127,9 +126,16 @@ def fill_holes(*, fragments: Fragments, params: FillHolesParams) -> dict:
             name=name,
         )
         out[name] = mesh if report["holes_before"] == 0 else Mesh(vertices, faces)
-        watertight = is_watertight(faces)
-        warning = "" if watertight else f"not watertight: {report['holes_after']} holes left open"
-        rows.append({"fragment": name, **report, "watertight": watertight, "warning": warning})
+        warning = (
+            ""
+            if report["watertight"]
+            else (
+                f"not watertight: {report['holes_after']} holes left open (largest "
+                f"{report['largest_open_hole_edges']} edges; raise max_hole_edges), "
+                f"{report['nonmanifold_edges']} non-manifold edges (run mesh.clean first)"
+            )
+        )
+        rows.append({"fragment": name, **report, "warning": warning})
     return {"fragments": Fragments.from_dict(out), "report": Table(tuple(rows), "hole filling")}
 
 

@@ -246,3 +246,11 @@ def test_export_folder_must_stay_inside_the_output(folder):
         run_node(
             io_export.export_stl, fragments=Fragments.from_dict({"s": Mesh(v, f)}), params={"folder": folder}
         )
+
+
+def test_fill_holes_warns_about_holes_it_leaves_open():
+    fragments = Fragments.from_dict({"dirty": dirty_mesh()})
+    result = run_node(mesh_nodes.fill_holes, fragments=fragments, params={"max_hole_edges": 3})
+    row = result["report"].rows[0]
+    assert not row["watertight"] and row["holes_after"] == 1
+    assert row["warning"].startswith("not watertight: 1 holes left open")

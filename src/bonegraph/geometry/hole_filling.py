@@ -39,7 +39,7 @@ def fill_holes(
 
     ``vertices`` (n, 3) float64 mm, ``faces`` (m, 3) int. The original vertices keep their
     index and position; new vertices follow them. Report keys: holes_before, holes_after,
-    largest_open_hole_edges, faces_added, vertices_added.
+    largest_open_hole_edges, faces_added, vertices_added, nonmanifold_edges, watertight.
     """
     vertices, faces = checked_mesh(vertices, faces, name)
     topo = edge_topology(faces)
@@ -68,5 +68,10 @@ def fill_holes(
         report.update(faces_added=len(filled_f) - len(faces), vertices_added=int(new.sum()))
         vertices, faces = filled_v, filled_f
     holes_after, sizes = boundary_loops(faces, topo)
-    report.update(holes_after=holes_after, largest_open_hole_edges=int(sizes[0]) if holes_after else 0)
+    report.update(
+        holes_after=holes_after,
+        largest_open_hole_edges=int(sizes[0]) if holes_after else 0,
+        nonmanifold_edges=topo.n_nonmanifold_edges,
+        watertight=bool(np.all(topo.face_count == 2)),
+    )
     return vertices, faces, report
