@@ -94,6 +94,7 @@ def test_report_is_self_contained_with_tables_and_pictures(evaluated):
     assert not re.search(r"(src|href)=\"(https?:|//|file:)", text)  # nothing fetched from outside
     assert "<script" not in text
     assert "lower|upper" in text and "160.000" in text  # pair row with the overlap volume before
+    assert "Deviation map: distance of each output vertex" in text
     assert '<section id="warnings"><h2>Warnings</h2>\n<p class="ok">None.</p>' in text
 
 

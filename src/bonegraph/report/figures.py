@@ -4,7 +4,8 @@
   (vertex scalar ``gap_mm`` written by ``evaluate.gap_overlap``; red = overlap, blue = gap),
 - each fracture zone seen face-on (the zone of the first fragment of each pair, taken from
   the vertex scalar ``gap_partner`` = index of the counterpart fragment),
-- a histogram of the signed gap per pair and of the deviation per fragment.
+- a histogram of the signed gap per pair, the deviation map (vertex scalar ``deviation_mm``
+  of ``evaluate.deviation``, when the fragments carry it) and the deviation histogram.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from bonegraph.report.render import (
 )
 
 GAP = "gap_mm"
+DEVIATION = "deviation_mm"
 PARTNER = "gap_partner"
 
 
@@ -109,11 +111,44 @@ def deviation_histogram(deviation: dict | None) -> list[tuple[str, bytes]]:
     return [("Deviation of each output fragment from its input (last bin holds everything beyond)", png)]
 
 
+def deviation_figures(fragments: Fragments) -> list[tuple[str, bytes]]:
+    """Deviation map: every fragment coloured by |``deviation_mm``| (set by evaluate.deviation)."""
+    if not any(DEVIATION in mesh.vertex_scalars for mesh in fragments.meshes):
+        return []
+    budget = max(2_000, DEFAULT_DISPLAY_FACES // max(1, len(fragments.meshes)))
+    layers, highest = [], 0.0
+    for i, mesh in enumerate(fragments.meshes):
+        values = mesh.vertex_scalars.get(DEVIATION)
+        magnitude = None if values is None else np.abs(values)
+        v, f, s = cluster_decimate(mesh.vertices, mesh.faces, magnitude, budget)
+        layers.append(Layer(v, f, s, GREYS[i % len(GREYS)]))
+        if magnitude is not None and len(magnitude):
+            highest = max(highest, float(np.percentile(magnitude, 99)))
+    top = max(highest, 0.05)
+    caption = "Deviation map"
+    png = render_layers(
+        layers,
+        rotation=view_rotation(-60.0, 20.0),
+        title=caption,
+        cmap_name="magma_r",
+        scalar_range=(0.0, top),
+        scalar_label="distance to the input (mm)",
+    )
+    return [
+        (
+            f"{caption}: distance of each output vertex to its input surface (colour scale to the "
+            f"99th percentile, {top:.2f} mm)",
+            png,
+        )
+    ]
+
+
 def report_figures(fragments: Fragments, pairs: list[str], deviation: dict | None, limit_mm: float = 1.0):
     """Every picture of the report, in order."""
     return (
         assembled_figures(fragments, limit_mm)
         + zone_figures(fragments, pairs, limit_mm)
         + gap_histogram(fragments, pairs)
+        + deviation_figures(fragments)
         + deviation_histogram(deviation)
     )

@@ -137,17 +137,21 @@ def render_layers(
     title: str = "",
     scalar_label: str = "signed gap (mm)",
     limit_mm: float = 1.0,
+    scalar_range: tuple[float, float] | None = None,
     cmap_name: str = "RdBu",
     size_px: tuple[int, int] = (640, 520),
     max_faces: int = DEFAULT_DISPLAY_FACES,
 ) -> bytes:
-    """PNG of ``layers`` seen through ``rotation`` (3, 3); scalars mapped over ±``limit_mm``."""
+    """PNG of ``layers`` seen through ``rotation`` (3, 3); scalars mapped over ±``limit_mm``.
+
+    ``scalar_range`` (low, high) replaces the symmetric ±``limit_mm`` range (e.g. 0..max).
+    """
     plt = _pyplot()
     from matplotlib.collections import PolyCollection
     from matplotlib.colors import Normalize
 
     cmap = plt.get_cmap(cmap_name)
-    norm = Normalize(-limit_mm, limit_mm)
+    norm = Normalize(*(scalar_range or (-limit_mm, limit_mm)))
     polygons, colors = projected_polygons(layers, rotation, cmap, norm, max_faces)
     fig = plt.figure(figsize=(size_px[0] / 100, size_px[1] / 100), dpi=100)
     ax = fig.add_axes((0.02, 0.02, 0.80, 0.90))
