@@ -15,6 +15,10 @@ Peers on the same data, same run:
   + ``binary_fill_holes`` on the same bounding box, vs our EDT closing in mm;
 - surface: scikit-image ``marching_cubes`` on the whole HU volume at 200.5 HU (the naive
   one-surface-for-everything approach, no fragment separation), vs our per-fragment meshing.
+Accuracy (``--accuracy-seeds N``, default 4): default-size phantoms for seeds 0..N-1 with 2, 3
+and 4 fragments through the same chain plus mesh.smooth.taubin (as graphs/ct_to_fragments.json);
+per fragment the symmetric Hausdorff distance (vertex to surface, both ways) to the exact 0.5
+occupancy surface and the volume error, against the targets (< voxel diagonal, < 3 %).
 Writes bench/results/imaging.json.
 
 Run: ``.venv/bin/python bench/bench_imaging.py [--repeat 3]``
@@ -39,6 +43,7 @@ RESULTS = ROOT / "bench" / "results"
 SHAPE = (300, 512, 512)
 PHANTOM = {"seed": 3, "n_fragments": 3, "spacing_mm": 0.5, "shape": list(SHAPE), "length_mm": 120.0,
            "radius_mm": 14.0, "cortical_mm": 3.0, "gap_mm": 3.0}
+PHANTOM_DEFAULT_SPACING_MM = 0.5
 STEPS = ("load_dicom", "threshold", "fill_internal", "split_fragments", "marching_cubes", "mesh_clean")
 
 
@@ -149,9 +154,51 @@ def peers(folder: Path, repeat: int) -> dict:
     return rows
 
 
+def accuracy(seeds: int) -> list[dict]:
+    """Ground-truth errors of the ct_to_fragments chain on default phantoms (see module doc)."""
+    from bonegraph_nodes import imaging, io_volume, phantom, surface
+    from bonegraph_nodes import mesh as mesh_nodes
+    from skimage.measure import marching_cubes
+
+    from bonegraph.geometry.signed_distance import signed_distance
+    from bonegraph.imaging.phantom import render_phantom, truth_occupancy
+    from bonegraph.params import validate_params
+
+    def p(model, **values):
+        return validate_params(model, values, "bench")
+
+    rows = []
+    for seed in range(seeds):
+        for n in (2, 3, 4):
+            ph = render_phantom(seed=seed, n_fragments=n)
+            files = phantom.fractured_bone(params=p(phantom.FracturedBoneParams, seed=seed, n_fragments=n))
+            volume = io_volume.load_dicom(path=files["dicom"], params=p(io_volume.LoadDicomParams))["volume"]
+            mask = imaging.threshold(volume=volume, params=p(imaging.ThresholdParams))["mask"]
+            mask = imaging.fill_internal(mask=mask, params=p(imaging.FillParams))["mask"]
+            labels = imaging.split_fragments(mask=mask, labels=None, params=p(imaging.SplitParams))["labels"]
+            meshes = surface.marching_cubes(labels=labels, volume=volume,
+                                            params=p(surface.MarchingCubesParams))["fragments"]
+            meshes = mesh_nodes.clean(fragments=meshes, params=p(mesh_nodes.CleanParams))["fragments"]
+            meshes = mesh_nodes.smooth_taubin(fragments=meshes, mask=None, params=p(
+                mesh_nodes.TaubinParams, iterations=10, max_displacement_mm=0.25))["fragments"]
+            for name, mesh in meshes.items():
+                occupancy, box = truth_occupancy(ph, name)
+                tv, tf, _, _ = marching_cubes(occupancy, 0.5)
+                tv = (tv + [b.start for b in box]) @ (ph.direction * ph.spacing_mm).T + ph.origin_mm
+                hausdorff = max(np.abs(signed_distance(tv, tf, mesh.vertices)).max(),
+                                np.abs(signed_distance(mesh.vertices, mesh.faces, tv)).max())
+                tri = mesh.vertices[mesh.faces]
+                enclosed = np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])).sum() / 6
+                rows.append({"seed": seed, "n_fragments": n, "fragment": name,
+                             "hausdorff_mm": float(hausdorff),
+                             "volume_error_pct": float(100 * (enclosed / ph.volumes_mm3[name] - 1))})
+    return rows
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--accuracy-seeds", type=int, default=4)
     parser.add_argument("--pipeline", type=Path, help=argparse.SUPPRESS)   # child process mode
     args = parser.parse_args()
     if args.pipeline:
@@ -184,11 +231,25 @@ def main() -> None:
     print(f"\n{'step':<10}{'ours s':>9}{'peer s':>9}{'peer/ours':>11}  peer")
     for name, row in peer_rows.items():
         print(f"{name:<10}{row['ours']:>9.2f}{row['peer']:>9.2f}{row['ratio']:>11.2f}  {row['peer_name']}")
+    errors = accuracy(args.accuracy_seeds)
+    diagonal = float(np.sqrt(3) * PHANTOM_DEFAULT_SPACING_MM)
+    within = sum(r["hausdorff_mm"] < diagonal and abs(r["volume_error_pct"]) < 3 for r in errors)
+    print(f"\nground truth, {len(errors)} fragments of {3 * args.accuracy_seeds} default phantoms: "
+          f"{within} within Hausdorff < {diagonal:.3f} mm and volume < 3 %")
+    hausdorff = [r["hausdorff_mm"] for r in errors]
+    volume_error = [r["volume_error_pct"] for r in errors]
+    print(f"Hausdorff mm: median {np.median(hausdorff):.3f}, max {max(hausdorff):.3f}; "
+          f"volume error %: {min(volume_error):+.2f}..{max(volume_error):+.2f}")
+    for r in errors:
+        if r["hausdorff_mm"] >= diagonal or abs(r["volume_error_pct"]) >= 3:
+            print(f"  outside target: seed {r['seed']} n {r['n_fragments']} {r['fragment']}: "
+                  f"{r['hausdorff_mm']:.3f} mm, {r['volume_error_pct']:+.2f} %")
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / "imaging.json").write_text(json.dumps({
         "shape": SHAPE, "phantom": PHANTOM, "repeat": args.repeat, "seconds": seconds, "total_seconds": total,
         "peak_rss_mb": peak, "faces": runs[0]["faces"], "truth_volumes_mm3": truth,
         "segmented_volumes_mm3": runs[0]["fragment_volumes_mm3"], "peers": peer_rows,
+        "accuracy": errors,
     }, indent=2) + "\n")
 
 
