@@ -594,7 +594,13 @@ def _dicom_cases(folder: Path) -> list[Case]:
         {n: _edit(c, _compressed) for n, c in series.items()},
         "cannot decode pixel data",
     )
-    add("truncated_pixel_data", {**series, names[2]: series[names[2]][:-50]}, names[2])
+    # one damaged slice is skipped (and reported), so it shows as a gap; all damaged: the file is named
+    add("truncated_pixel_data", {**series, names[2]: series[names[2]][:-50]}, "1 missing slice gap(s)")
+    add(
+        "all_pixel_data_truncated",
+        {n: c[:-50] for n, c in series.items()},
+        ".dcm: pixel data cannot be decoded",
+    )
     add("single_slice", {names[0]: series[names[0]]}, "single slice")
     add("not_ct", {n: _edit(c, _mr) for n, c in series.items()}, "no CT series")
     add("no_geometry", {n: _edit(c, _no_spacing) for n, c in series.items()}, "no image geometry")
