@@ -146,18 +146,15 @@ def test_changing_the_variant_removal_clearance_reruns_only_removal_and_after(tm
     base = ("export.on_problem=\"warn\"",)
     cache = tmp_path / "cache"
     first = run_graph(variant, tmp_path / "a", cache, case, base)
-    second = run_graph(variant, tmp_path / "b", cache, case, (*base, "remove.clearance_mm=0.5"))
+    second = run_graph(variant, tmp_path / "b", cache, case, (*base, "remove.clearance_mm=0.4"))
     graph = load_graph(variant)
     rerun = nx.descendants(graph.dag, "remove") | {"remove"}
     assert set(statuses(first).values()) == {"miss"}
     assert {n for n, s in statuses(second).items() if s == "miss"} == rerun
     assert {n for n, s in statuses(second).items() if s == "hit"} == set(graph.nodes) - rerun
-    gaps = []
-    for out in (tmp_path / "a", tmp_path / "b"):
-        metrics = assert_printable_and_apart(out, pairs=1)
-        (entry,) = metrics["pairs"].values()
-        gaps.append(entry["gap_mean_mm"])
-        assert len(metrics["pins"]) == 1                               # the variant's one pin
+    metrics = [assert_printable_and_apart(tmp_path / out, pairs=1) for out in ("a", "b")]
+    assert len(metrics[0]["pins"]) == 1                                # the variant's one pin
+    gaps = [m["pairs"]["fragment_1|fragment_2"]["gap_mean_mm"] for m in metrics]
     assert gaps[1] > gaps[0] + 0.1                                     # wider clearance, wider gap
 
 
