@@ -320,22 +320,24 @@ def _local_distance(
     f_other: np.ndarray,
     lo: np.ndarray,
     hi: np.ndarray,
+    contact_mm: float,
     full_query,
 ) -> np.ndarray:
     """(n,) distance mm of vertices ``points_ids`` to the other surface, NaN elsewhere.
 
-    A grid search over the other's faces within the box [lo, hi] answers first; a result is
+    A grid search over the other's faces within the box [lo, hi] answers first, up to
+    ``contact_mm`` for outside points and up to the box border for inside ones; a result is
     exact when it is no larger than the point's distance to the box border (anything outside
-    is farther).
-    Inside points beyond that are asked again on ``full_query()``; outside ones are left NaN
-    (farther than the box margin, i.e. not in contact)."""
+    is farther). Inside points beyond that are asked again on ``full_query()``; outside ones
+    farther than ``contact_mm`` are left NaN (not in contact)."""
     distance = np.full(len(vertices), np.nan)
     if len(points_ids) == 0:
         return distance
     box_faces, box_bounds = boxes_touching(v_other, f_other, lo, hi, 0.0)
     points = vertices[points_ids]
     room = np.minimum(points - lo, hi - points).min(axis=1)
-    local = bounded_distances(points, v_other, f_other, box_faces, box_bounds, float(room.max(initial=0.0)))
+    radius = np.where(inside[points_ids], room, np.minimum(room, contact_mm))
+    local = bounded_distances(points, v_other, f_other, box_faces, box_bounds, radius)
     exact = local <= room
     distance[points_ids[exact]] = local[exact]
     deep = points_ids[~exact & inside[points_ids]]
@@ -384,6 +386,7 @@ def _side(
     v_other: np.ndarray,
     f_other: np.ndarray,
     box: tuple[np.ndarray, np.ndarray],
+    contact_mm: float,
     full_query,
 ) -> dict:
     """Distances, inside states and region faces of one fragment; ``pairs`` (own, other)."""
@@ -392,7 +395,9 @@ def _side(
         vertices, faces, near, crossing, pairs, v_other, f_other, full_query
     )
     near_vertices = np.unique(faces[near].ravel())
-    distance = _local_distance(vertices, near_vertices, inside, v_other, f_other, *box, full_query)
+    distance = _local_distance(
+        vertices, near_vertices, inside, v_other, f_other, *box, contact_mm, full_query
+    )
     depth = np.where(inside, np.nan_to_num(distance), 0.0)
     return {
         "crossing": crossing,
@@ -448,8 +453,8 @@ def detect_pair_overlap(
     near_b = boxes_touching(vb, fb, lo, hi, 0.0)[0]
     box = (lo - search_margin_mm, hi + search_margin_mm)
     pairs_b = found.pairs[np.lexsort((found.pairs[:, 0], found.pairs[:, 1]))][:, ::-1]
-    side_a = _side(va, fa, near_a, found.pairs, vb, fb, box, _LazyQuery(vb, fb))
-    side_b = _side(vb, fb, near_b, np.ascontiguousarray(pairs_b), va, fa, box, _LazyQuery(va, fa))
+    side_a = _side(va, fa, near_a, found.pairs, vb, fb, box, reach, _LazyQuery(vb, fb))
+    side_b = _side(vb, fb, near_b, np.ascontiguousarray(pairs_b), va, fa, box, reach, _LazyQuery(va, fa))
     timing["penetration_s"] = time.perf_counter() - start
 
     start = time.perf_counter()

@@ -181,9 +181,9 @@ def _grid_distances(points, vertices, faces, ids, start, members, origin, invers
             if best <= reach:
                 out[i] = best
                 break
-            if reach >= radius:
+            if reach >= radius[i]:
                 break
-            reach = min(2.0 * reach, radius)
+            reach = min(2.0 * reach, radius[i])
     return out
 
 
@@ -193,10 +193,10 @@ def bounded_distances(
     faces: np.ndarray,
     face_ids: np.ndarray,
     face_boxes: np.ndarray,
-    radius_mm: float,
+    radius_mm: float | np.ndarray,
 ) -> np.ndarray:
     """(k,) float64 exact distance (mm) of ``points`` (k, 3) to the faces ``face_ids`` (f,) of
-    (V, F), inf where it exceeds ``radius_mm``; ``face_boxes`` (f, 6) their boxes.
+    (V, F), inf where it exceeds ``radius_mm`` (scalar or (k,)); ``face_boxes`` (f, 6) boxes.
 
     A uniform grid (cell ~ 1.5 x mean edge) over the faces; each point searches a cube that
     doubles until the nearest face found lies inside it (or the cube reaches ``radius_mm``).
@@ -212,5 +212,15 @@ def bounded_distances(
     dims = np.maximum(np.ceil(extent / cell).astype(np.int64), 1)
     start, members = bucket_boxes(face_boxes, lo, 1.0 / cell, dims)
     return _grid_distances(
-        points, vertices, faces, face_ids, start, members, lo, 1.0 / cell, dims, cell, float(radius_mm)
+        points,
+        vertices,
+        faces,
+        face_ids,
+        start,
+        members,
+        lo,
+        1.0 / cell,
+        dims,
+        cell,
+        np.ascontiguousarray(np.broadcast_to(np.asarray(radius_mm, dtype=np.float64), len(points))),
     )
