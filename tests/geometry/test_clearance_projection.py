@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -18,9 +15,7 @@ from bonegraph.geometry.clearance_projection import (
 from bonegraph.geometry.laplacian_flatten import UmbrellaOperator, vertex_adjacency
 from bonegraph.geometry.overlap_check import pair_check
 from bonegraph.geometry.signed_distance import SurfaceQuery
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from test_overlap_check import cut_cylinder_pair, helical_pair, sphere_pair  # noqa: E402
+from overlap_cases import cut_cylinder_pair, helical_pair, sphere_pair
 
 C = 0.2
 

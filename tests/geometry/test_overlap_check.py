@@ -1,13 +1,4 @@
-"""The no-overlap proof on cases with known answers, plus the overlap cases the removal tests share.
-
-Cases (closed manifold3d solids, mm):
-- ``sphere_pair``: two spheres of radius 8 whose centres are ``16 − push`` apart;
-- ``cut_cylinder_pair``: a cylinder (r 8, h 40) cut by a rough wavy surface into two parts, the
-  upper one pushed ``push`` mm down into the lower one (a 0.5 mm lens over the whole fracture);
-- ``helical_pair``: the same cylinder cut by a helicoid (pitch 30 mm, one turn, with the
-  vertical wall of a spiral fracture), the upper part twisted about the axis so the helical
-  faces overlap by ``twist_mm`` along the axis: the twisted case the reference method fails on.
-"""
+"""The no-overlap proof on cases with known answers (boxes, spheres, the shared overlap cases)."""
 
 from __future__ import annotations
 
@@ -23,71 +14,14 @@ from bonegraph.geometry.overlap_check import (
     pair_check,
 )
 from bonegraph.geometry.signed_distance import SurfaceQuery
-
-
-def _arrays(solid) -> tuple[np.ndarray, np.ndarray]:
-    mesh = solid.to_mesh64()
-    return np.asarray(mesh.vert_properties)[:, :3].copy(), np.asarray(mesh.tri_verts).astype(np.int32)
-
-
-def sphere_pair(push: float = 0.5, segments: int = 96):
-    """(va, fa, vb, fb): spheres of radius 8 mm overlapping by ``push`` mm along x."""
-    import manifold3d
-
-    sphere = manifold3d.Manifold.sphere(8.0, segments)
-    va, fa = _arrays(sphere)
-    vb, fb = _arrays(sphere.translate([16.0 - push, 0.0, 0.0]))
-    return va, fa, vb, fb
-
-
-def _cut_cylinder(height_fn, edge: float):
-    """Lower and upper part of a cylinder (r 8, h 40, axis z) cut by ``z = height_fn(x, y)``."""
-    import manifold3d
-
-    cylinder = manifold3d.Manifold.cylinder(40.0, 8.0, -1.0, 96, True).refine_to_length(edge)
-    cutter = (
-        manifold3d.Manifold.cube([24.0, 24.0, 30.0], True).translate([0.0, 0.0, -15.0]).refine_to_length(edge)
-    )
-
-    def warp(points: np.ndarray) -> np.ndarray:
-        out = np.array(points)
-        top = out[:, 2] > -1e-9
-        out[top, 2] = height_fn(out[top, 0], out[top, 1])
-        return out
-
-    cutter = cutter.warp_batch(warp)
-    return cylinder ^ cutter, cylinder - cutter
-
-
-def cut_cylinder_pair(push: float = 0.5, edge: float = 0.7):
-    """(va, fa, vb, fb): lower part, upper part pushed ``push`` mm into it along the axis."""
-
-    def rough(x, y):
-        return 0.8 * np.sin(x / 2.5) * np.cos(y / 3.0) + 0.3 * np.sin((x + 2 * y) / 1.3)
-
-    lower, upper = _cut_cylinder(rough, edge)
-    va, fa = _arrays(lower)
-    vb, fb = _arrays(upper.translate([0.0, 0.0, -push]))
-    return va, fa, vb, fb
-
-
-def helical_pair(twist_mm: float = 0.5, pitch: float = 30.0, edge: float = 0.7):
-    """(va, fa, vb, fb): helicoid cut, upper part turned so its helical faces sink ``twist_mm``."""
-
-    def helix(x, y):
-        return pitch * np.arctan2(y, x) / (2.0 * np.pi)
-
-    lower, upper = _cut_cylinder(helix, edge)
-    va, fa = _arrays(lower)
-    vb, fb = _arrays(upper.rotate([0.0, 0.0, np.degrees(2.0 * np.pi * twist_mm / pitch)]))
-    return va, fa, vb, fb
+from overlap_cases import arrays, cut_cylinder_pair, helical_pair, sphere_pair
 
 
 def _box(lo, hi):
     import manifold3d
 
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
-    return _arrays(manifold3d.Manifold.cube(list(hi - lo)).translate(list(lo)).refine_to_length(1.0))
+    return arrays(manifold3d.Manifold.cube(list(hi - lo)).translate(list(lo)).refine_to_length(1.0))
 
 
 def test_intersection_volume_of_two_boxes_is_the_shared_box():
@@ -121,10 +55,10 @@ def test_surface_gap_sees_an_edge_passing_near_a_face_that_vertex_tests_miss():
     """A coarse tetra whose sharp edge crosses just below a flat box face: vertices are far."""
     import manifold3d
 
-    va, fa = _arrays(manifold3d.Manifold.cube([20.0, 20.0, 5.0]).translate([-10.0, -10.0, 0.0]))
+    va, fa = arrays(manifold3d.Manifold.cube([20.0, 20.0, 5.0]).translate([-10.0, -10.0, 0.0]))
     tip = np.array([[-30.0, 0.0, -0.05], [30.0, 0.0, -0.05], [0.0, -3.0, -30.0], [0.0, 3.0, -30.0]])
     tetra = manifold3d.Manifold.hull_points(tip)
-    vb, fb = _arrays(tetra)
+    vb, fb = arrays(tetra)
     check = pair_check(va, fa, vb, fb, 0.2)
     assert check["min_surface_gap_mm"] == pytest.approx(0.05, abs=1e-6)
     assert check["min_vertex_clearance_mm"] > 1.0

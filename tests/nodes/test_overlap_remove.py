@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -11,9 +10,7 @@ import pytest
 from bonegraph.artifacts import Fragments, Mesh, Table
 from bonegraph.errors import ParamError
 from bonegraph.registry import get_node
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "geometry"))
-from test_overlap_check import sphere_pair  # noqa: E402
+from overlap_cases import sphere_pair
 
 VARIANTS = ("overlap.remove.laplacian", "overlap.remove.project", "overlap.remove.boolean")
 
