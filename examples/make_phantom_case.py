@@ -7,8 +7,9 @@ writes ``out/cases/case_a/ct/slice_0000.dcm ...`` (HU) and
 ``out/cases/case_a/landmarks/fragment_<k>.mrk.json``, ready for
 ``bonegraph run graphs/ct_to_print.json --input ct=.../ct --input landmarks=.../landmarks``.
 
-Fragments are named as the graph names them (``fragment_1`` = largest, then by volume), so
-the landmark files match the fragments ``--until preview`` exports. Landmark labels pair the
+Fragments are named as the graph names them (its threshold / fill / split steps are run on
+the phantom CT here: ``fragment_1`` = largest component), so the landmark files match the
+fragments ``--until preview`` exports. Landmark labels pair the
 same anatomical point on both sides of a fracture (``fragment_1~fragment_2:3``), with
 Gaussian noise like hand-picked points.
 """
@@ -19,8 +20,13 @@ import argparse
 import json
 from pathlib import Path
 
+import numpy as np
+
 from bonegraph.imaging.dicom_writer import write_ct_series
-from bonegraph.imaging.phantom import render_phantom
+from bonegraph.imaging.fill_internal import fill_internal
+from bonegraph.imaging.fragments import connected_fragments
+from bonegraph.imaging.phantom import Phantom, render_phantom
+from bonegraph.imaging.segmentation import threshold
 
 SLICER_SCHEMA = (
     "https://raw.githubusercontent.com/slicer/slicer/master/Modules/Loadable/Markups/Resources/"
@@ -57,10 +63,23 @@ def slicer_markups(points: dict[str, tuple[float, float, float]]) -> dict:
     }]}
 
 
-def graph_names(volumes_mm3: dict[str, float]) -> dict[str, str]:
-    """Phantom fragment name -> the name the graph gives it (``fragment_1`` = largest volume)."""
-    ranked = sorted(volumes_mm3, key=lambda name: -volumes_mm3[name])
-    return {name: f"fragment_{k}" for k, name in enumerate(ranked, start=1)}
+def graph_names(phantom: Phantom, low_hu: float = 200.0, closing_mm: float = 1.0,
+                min_volume_mm3: float = 50.0) -> dict[str, str]:
+    """Phantom fragment name -> the name ct_to_print gives it.
+
+    The graph's own segment / fill / split steps (demo.json settings) run on the phantom CT,
+    and each phantom fragment takes the number of the component that holds most of its voxels.
+    """
+    spacing = phantom.spacing_mm
+    bone = fill_internal(threshold(phantom.voxels, low_hu), spacing, closing_mm)
+    parts = connected_fragments(bone, spacing, min_volume_mm3)
+    names = {}
+    for name in phantom.poses:
+        number = int(name.rsplit("_", 1)[1])
+        counts = np.bincount(parts[phantom.labels == number])
+        counts[0] = 0
+        names[name] = f"fragment_{int(np.argmax(counts))}"
+    return names
 
 
 def rename_label(label: str, names: dict[str, str]) -> str:
@@ -83,7 +102,7 @@ def write_case(out: Path, seed: int, fragments: int, spacing_mm: float, length_m
                              seed=seed)
     for name, content in series.items():
         (folders["ct"] / name).write_bytes(content)
-    names = graph_names(phantom.volumes_mm3)
+    names = graph_names(phantom)
     for fragment, points in phantom.landmarks.items():
         renamed = {rename_label(label, names): xyz for label, xyz in points.items()}
         text = json.dumps(slicer_markups(renamed), indent=4) + "\n"
