@@ -94,6 +94,19 @@ class SurfaceQuery:
             self._scene.compute_occupancy(self._tensor(points), nthreads=THREADS, nsamples=rays).numpy() > 0.5
         )
 
+    def signed_closest_points(
+        self, points: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(sd (k,) mm, closest (k, 3) mm, face ids (k,) int64, unit face normals (k, 3))`` of
+        ``points`` (k, 3) mm from one closest-point pass and one ray-parity pass (what
+        ``signed_distance`` and ``closest_points`` called one after the other compute, with one
+        closest-point search fewer); sd is negative inside."""
+        closest, face_ids, normals = self.closest_points(points)
+        if len(points) == 0:
+            return np.zeros(0), closest, face_ids, normals
+        distance = np.linalg.norm(np.asarray(points, dtype=np.float64) - closest, axis=1)
+        return np.where(self.occupancy(points), -distance, distance), closest, face_ids, normals
+
     def closest_points(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Closest surface points (k, 3) mm, their face ids (k,) int64, unit face normals (k, 3)."""
         if len(points) == 0:
@@ -114,36 +127,49 @@ def signed_distance(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray)
     return SurfaceQuery(vertices, faces).signed_distance(points)
 
 
+@nb.njit(cache=True, nogil=True, inline="always")
+def _dot3(ax, ay, az, bx, by, bz):
+    return ax * bx + ay * by + az * bz
+
+
 @nb.njit(cache=True, nogil=True)
-def _point_triangle_distance(p, a, b, c):
-    """Distance (mm) from point ``p`` to the closed triangle (a, b, c), float64 (Ericson)."""
-    ab, ac, ap = b - a, c - a, p - a
-    d1, d2 = (ab * ap).sum(), (ac * ap).sum()
-    if d1 <= 0.0 and d2 <= 0.0:
-        return np.sqrt((ap * ap).sum())
-    bp = p - b
-    d3, d4 = (ab * bp).sum(), (ac * bp).sum()
-    if d3 >= 0.0 and d4 <= d3:
-        return np.sqrt((bp * bp).sum())
+def _point_triangle_distance(p, vertices, i, j, k):
+    """Distance (mm) from ``p`` (3,) to the closed triangle of vertex rows i, j, k (Ericson's
+    region tests, scalar float64 arithmetic: no temporaries)."""
+    ax, ay, az = vertices[i, 0], vertices[i, 1], vertices[i, 2]
+    abx, aby, abz = vertices[j, 0] - ax, vertices[j, 1] - ay, vertices[j, 2] - az
+    acx, acy, acz = vertices[k, 0] - ax, vertices[k, 1] - ay, vertices[k, 2] - az
+    apx, apy, apz = p[0] - ax, p[1] - ay, p[2] - az
+    d1, d2 = _dot3(abx, aby, abz, apx, apy, apz), _dot3(acx, acy, acz, apx, apy, apz)
+    if d1 <= 0.0 and d2 <= 0.0:  # vertex a
+        return np.sqrt(_dot3(apx, apy, apz, apx, apy, apz))
+    bpx, bpy, bpz = apx - abx, apy - aby, apz - abz
+    d3, d4 = _dot3(abx, aby, abz, bpx, bpy, bpz), _dot3(acx, acy, acz, bpx, bpy, bpz)
+    if d3 >= 0.0 and d4 <= d3:  # vertex b
+        return np.sqrt(_dot3(bpx, bpy, bpz, bpx, bpy, bpz))
+    cpx, cpy, cpz = apx - acx, apy - acy, apz - acz
+    d5, d6 = _dot3(abx, aby, abz, cpx, cpy, cpz), _dot3(acx, acy, acz, cpx, cpy, cpz)
+    if d6 >= 0.0 and d5 <= d6:  # vertex c
+        return np.sqrt(_dot3(cpx, cpy, cpz, cpx, cpy, cpz))
     vc = d1 * d4 - d3 * d2
-    if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
-        q = a + (d1 / (d1 - d3)) * ab
-        return np.sqrt(((p - q) ** 2).sum())
-    cp = p - c
-    d5, d6 = (ab * cp).sum(), (ac * cp).sum()
-    if d6 >= 0.0 and d5 <= d6:
-        return np.sqrt((cp * cp).sum())
+    if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:  # edge ab
+        t = d1 / (d1 - d3)
+        rx, ry, rz = apx - t * abx, apy - t * aby, apz - t * abz
+        return np.sqrt(_dot3(rx, ry, rz, rx, ry, rz))
     vb = d5 * d2 - d1 * d6
-    if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
-        q = a + (d2 / (d2 - d6)) * ac
-        return np.sqrt(((p - q) ** 2).sum())
+    if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:  # edge ac
+        t = d2 / (d2 - d6)
+        rx, ry, rz = apx - t * acx, apy - t * acy, apz - t * acz
+        return np.sqrt(_dot3(rx, ry, rz, rx, ry, rz))
     va = d3 * d6 - d5 * d4
-    if va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
-        q = b + ((d4 - d3) / ((d4 - d3) + (d5 - d6))) * (c - b)
-        return np.sqrt(((p - q) ** 2).sum())
-    denominator = 1.0 / (va + vb + vc)
-    q = a + ab * (vb * denominator) + ac * (vc * denominator)
-    return np.sqrt(((p - q) ** 2).sum())
+    if va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:  # edge bc
+        t = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        rx, ry, rz = bpx - t * (acx - abx), bpy - t * (acy - aby), bpz - t * (acz - abz)
+        return np.sqrt(_dot3(rx, ry, rz, rx, ry, rz))
+    scale = 1.0 / (va + vb + vc)  # interior
+    v, w = vb * scale, vc * scale
+    rx, ry, rz = apx - abx * v - acx * w, apy - aby * v - acy * w, apz - abz * v - acz * w
+    return np.sqrt(_dot3(rx, ry, rz, rx, ry, rz))
 
 
 @nb.njit(cache=True, nogil=True)
@@ -173,9 +199,7 @@ def _grid_distances(points, vertices, faces, ids, start, members, origin, invers
                         c = (x * ny + y) * nz + z
                         for k in range(start[c], start[c + 1]):
                             f = ids[members[k]]
-                            d = _point_triangle_distance(
-                                p, vertices[faces[f, 0]], vertices[faces[f, 1]], vertices[faces[f, 2]]
-                            )
+                            d = _point_triangle_distance(p, vertices, faces[f, 0], faces[f, 1], faces[f, 2])
                             if d < best:
                                 best = d
             if best <= reach:
