@@ -11,7 +11,8 @@ Timed (median of 3 after a warm-up that loads the numba caches):
 - ours: exact intersecting-face search (broadphase + Devillers–Guigue) and the full
   ``detect_pair_overlap`` (search + penetration depth + regions + fracture zone);
 - libigl ``igl.predicates.find_intersections`` (AABB + exact predicates) on the same arrays.
-The face sets of both are compared. Writes bench/results/detect.json.
+The face sets of both are compared; reading both fragments as binary STL (``mesh_io.read_stl``)
+is timed too. Writes bench/results/detect.json.
 
 Run: ``.venv/bin/python bench/bench_detect.py [--sizes 50000 250000 1000000] [--repeat 3]``
 """
@@ -175,11 +176,18 @@ def bench_size(target: int, repeat: int) -> dict:
     import igl
     import igl.predicates
 
+    from bonegraph.artifacts.stl import write_binary_stl
     from bonegraph.geometry.intersections import intersecting_faces
+    from bonegraph.geometry.mesh_io import read_stl
     from bonegraph.geometry.overlap_regions import detect_pair_overlap
 
     va, fa, vb, fb = fractured_femur_pair(target)
     fa64, fb64 = fa.astype(np.int64), fb.astype(np.int64)
+    stl = [RESULTS / "detect_inputs" / f"femur_{target}_{side}.stl" for side in "ab"]
+    for path, (v, f) in zip(stl, ((va, fa), (vb, fb)), strict=True):
+        if not path.is_file():
+            path.write_bytes(write_binary_stl(v, f))
+    load_s, _ = _median_time(lambda: [read_stl(path) for path in stl], repeat)
     intersecting_faces(va, fa, vb, fb)  # warm-up: numba caches, page cache
     search_s, ours = _median_time(lambda: intersecting_faces(va, fa, vb, fb, with_segments=False), repeat)
     full_s, overlap = _median_time(lambda: detect_pair_overlap(va, fa, vb, fb), repeat)
@@ -195,6 +203,7 @@ def bench_size(target: int, repeat: int) -> dict:
     return {
         "faces_a": len(fa),
         "faces_b": len(fb),
+        "load_two_stl_s": load_s,
         "candidates": ours.candidates,
         "intersecting_pairs": len(ours.pairs),
         "intersecting_faces_a": len(ours.faces_a),
@@ -225,7 +234,8 @@ def main() -> None:
             f" hits {row['intersecting_pairs']:>6}"
             f"  search {row['search_s']:.3f}s  igl {row['igl_find_intersections_s']:.3f}s"
             f"  igl/ours {row['igl_over_ours_search']:.2f}x  full {row['full_s']:.3f}s"
-            f"  identical {row['identical_face_sets']}/{row['identical_pairs']}",
+            f"  identical {row['identical_face_sets']}/{row['identical_pairs']}"
+            f"  load {row['load_two_stl_s']:.3f}s",
             flush=True,
         )
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
