@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from bonegraph.geometry.overlap_check import (
+    MovingSurface,
     PatchQuery,
     deviation,
     face_neighbours,
@@ -105,3 +106,33 @@ def test_cases_overlap_as_built(case):
     check = pair_check(va, fa, vb, fb, 0.2)
     assert check["overlap_volume_mm3"] > 1.0
     assert 0.3 < check["max_depth_mm"] < 3.0
+
+
+def test_signed_closest_points_agrees_with_the_separate_queries():
+    va, fa, _, _ = sphere_pair(segments=48)
+    query = SurfaceQuery(va, fa)
+    points = np.random.default_rng(2).normal(0.0, 6.0, (2000, 3))
+    sd, closest, face, normals = query.signed_closest_points(points)
+    assert np.allclose(sd, query.signed_distance(points), atol=1e-4)
+    expected_closest, expected_face, _ = query.closest_points(points)
+    assert np.allclose(closest, expected_closest) and np.array_equal(face, expected_face)
+
+
+def test_moving_surface_piece_answers_like_the_whole_surface():
+    """Queries near the ``near_points`` use the local piece; far ones fall back to the whole
+    surface; both must give the whole moved surface's signed distance."""
+    va, fa, vb, fb = cut_cylinder_pair()
+    moved_vertex = vb[:, 2] < vb[:, 2].min() + 2.0  # the upper part's fracture face
+    moved_faces = moved_vertex[fb].any(axis=1)
+    current = vb.copy()
+    current[moved_vertex] += [0.0, 0.0, 0.3]
+    near = va[va[:, 2] > -2.0]
+    rng = np.random.default_rng(3)
+    points = np.vstack(
+        [near[rng.choice(len(near), 2000)] + rng.normal(0, 0.4, (2000, 3)), [[0.0, 0.0, -30.0]]]
+    )
+    surface = MovingSurface(SurfaceQuery(vb, fb), vb, fb, moved_faces, moved_faces, near, 1.0)
+    sd, outward, face = surface.signed_distance(points, current)
+    exact = SurfaceQuery(current, fb).signed_distance(points)
+    assert np.allclose(sd, exact, atol=1e-4)
+    assert np.allclose(np.linalg.norm(outward, axis=1), 1.0)

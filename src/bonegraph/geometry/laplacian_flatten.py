@@ -141,6 +141,9 @@ class PairSetup:
     surface_b: MovingSurface
 
 
+QUERY_MARGIN_MM = 1.5  # how far beyond clearance + depth the local query pieces reach
+
+
 def pair_setup(
     va: np.ndarray, fa: np.ndarray, vb: np.ndarray, fb: np.ndarray, clearance_mm: float
 ) -> PairSetup:
@@ -151,9 +154,13 @@ def pair_setup(
     region_a, region_b = sd_a < clearance_mm, sd_b < clearance_mm
     adj_a, adj_b = vertex_adjacency(fa, len(va)), vertex_adjacency(fb, len(vb))
     free_a, free_b = grow(region_a, adj_a, 1), grow(region_b, adj_b, 1)
+    # queries come from the other fragment's free vertices, which move about the overlap depth
+    depth = max(0.0, -float(min(sd_a.min(), sd_b.min())))
+    reach = clearance_mm + QUERY_MARGIN_MM + depth
 
-    def moving(query, v, f, adj, free) -> MovingSurface:
-        return MovingSurface(query, v, f, faces_touching(f, free), faces_touching(f, grow(free, adj, 2)))
+    def moving(query, v, f, adj, free, near) -> MovingSurface:
+        moved, buffer = faces_touching(f, free), faces_touching(f, grow(free, adj, 2))
+        return MovingSurface(query, v, f, moved, buffer, near, reach)
 
     return PairSetup(
         sd_a,
@@ -164,8 +171,8 @@ def pair_setup(
         free_b,
         adj_a,
         adj_b,
-        moving(query_a, va, fa, adj_a, free_a),
-        moving(query_b, vb, fb, adj_b, free_b),
+        moving(query_a, va, fa, adj_a, free_a, vb[free_b]),
+        moving(query_b, vb, fb, adj_b, free_b, va[free_a]),
     )
 
 

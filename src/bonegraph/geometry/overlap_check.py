@@ -136,14 +136,25 @@ class PatchQuery:
     def __init__(
         self, vertices: np.ndarray, faces: np.ndarray, face_mask: np.ndarray, neighbours: np.ndarray
     ):
-        self.vertices = vertices
         self.faces = np.asarray(faces)
         self.ids = np.flatnonzero(face_mask)
         self.neighbours = neighbours
         self.empty = len(self.ids) == 0
-        if not self.empty:  # the query gets only the patch's own vertices (a small BVH and copy)
-            used, local = np.unique(self.faces[self.ids], return_inverse=True)
-            self.query = SurfaceQuery(vertices[used], local.reshape(-1, 3))
+        # the query gets only the patch's own vertices (a small BVH and copy); vertex pseudonormals
+        # need every face around a patch vertex: the patch faces and their one-ring (``ring``)
+        self.used, local = np.unique(self.faces[self.ids], return_inverse=True)
+        self.local = local.reshape(-1, 3)
+        touching = np.zeros(len(vertices), dtype=bool)
+        touching[self.used] = True
+        self.ring = np.flatnonzero(touching[self.faces].any(axis=1))
+        self.at(vertices)
+
+    def at(self, vertices: np.ndarray) -> PatchQuery:
+        """Re-place the patch at ``vertices`` (n, 3) mm (same faces, new positions), in place."""
+        self.vertices = vertices
+        if not self.empty:
+            self.query = SurfaceQuery(vertices[self.used], self.local)
+        return self
 
     def _pseudonormals(self, points: np.ndarray, face_ids: np.ndarray) -> np.ndarray:
         faces = self.faces[face_ids]
@@ -168,11 +179,11 @@ class PatchQuery:
         at_vertex = small.sum(axis=1) >= 2
         if at_vertex.any():
             corner = faces[at_vertex, np.argmax(bary[at_vertex], axis=1)]
-            marked = np.zeros(len(self.vertices), dtype=bool)
-            marked[corner] = True
-            ring = marked[self.faces].any(axis=1)
-            vertex_normals = angle_weighted_normals(self.vertices, self.faces[ring], len(self.vertices))
-            normal[at_vertex] = vertex_normals[corner]
+            around = self.faces[self.ring]
+            around = around[np.isin(around, corner).any(axis=1)]
+            ids, local = np.unique(around, return_inverse=True)
+            vertex_normals = angle_weighted_normals(self.vertices[ids], local.reshape(-1, 3), len(ids))
+            normal[at_vertex] = vertex_normals[np.searchsorted(ids, corner)]
         return normal
 
     def signed_distance(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -208,11 +219,18 @@ class MovingSurface:
     """Signed distance to a closed surface of which only some vertices have moved.
 
     ``original``: the ``SurfaceQuery`` of the surface as it was, ``vertices`` (n, 3) mm /
-    ``faces`` (m, 3) its arrays;
-    ``moved_faces`` (m,) bool the faces touching vertices that may move. For a point whose
-    closest point on the original lies on an unmoved face the exact original answer stands;
-    the moved faces plus a buffer (``buffer_faces`` (m,) bool, a superset) are queried at their
-    current positions as a ``PatchQuery`` and the nearer answer wins.
+    ``faces`` (m, 3) its arrays; ``moved_faces`` (m,) bool the faces touching vertices that may
+    move, ``buffer_faces`` (m,) bool a superset (the moved faces and a few rings around them).
+
+    ``near_points`` (k, 3) mm, when given, are where the queries will come from (the other
+    fragment's free vertices) and ``reach_mm`` how far: the *piece* = the buffer and every face
+    with a vertex within ``reach_mm`` + the longest edge of a near point is then queried alone,
+    at its current positions, in one closest-point pass with the pseudonormal sign
+    (``PatchQuery``). Any face outside the piece is farther than ``reach_mm − |p − nearest near
+    point|`` from a query point ``p``, so the piece's answer is the whole surface's answer
+    wherever it is nearer than that bound; the other points (and every point without ``near_points``) take the
+    full-surface path: the original surface where its closest face is unmoved, else the buffer
+    at its current positions, the nearer answer winning.
     """
 
     def __init__(
@@ -222,13 +240,33 @@ class MovingSurface:
         faces: np.ndarray,
         moved_faces: np.ndarray,
         buffer_faces: np.ndarray,
+        near_points: np.ndarray | None = None,
+        reach_mm: float = 0.0,
     ) -> None:
         self.faces = np.asarray(faces)
         self.original = original
-        self.box_vertices = np.asarray(vertices)
         self.moved_faces = np.asarray(moved_faces, dtype=bool)
         self.buffer_faces = np.asarray(buffer_faces, dtype=bool) | self.moved_faces
-        self.neighbours = local_face_neighbours(self.faces, self.buffer_faces)
+        self.tree = None
+        piece = self.buffer_faces
+        if near_points is not None and len(near_points):
+            from scipy.spatial import cKDTree
+
+            tri = vertices[self.faces]
+            longest = max(
+                float(np.sqrt(((tri[:, k] - tri[:, (k + 1) % 3]) ** 2).sum(1).max())) for k in range(3)
+            )
+            grown = reach_mm + longest
+            self.tree = cKDTree(near_points)
+            candidates = np.flatnonzero(in_box(vertices, near_points, grown))
+            distance, _ = self.tree.query(vertices[candidates], distance_upper_bound=grown)
+            close = np.zeros(len(vertices), dtype=bool)
+            close[candidates[np.isfinite(distance)]] = True
+            piece = piece | close[self.faces].any(axis=1)
+            self.exact_within = reach_mm
+        self.neighbours = local_face_neighbours(self.faces, piece)
+        self.buffer = PatchQuery(vertices, self.faces, self.buffer_faces, self.neighbours)
+        self.piece = PatchQuery(vertices, self.faces, piece, self.neighbours) if self.tree else None
 
     def signed_distance(
         self, points: np.ndarray, current: np.ndarray
@@ -237,11 +275,19 @@ class MovingSurface:
         surface whose vertices are now ``current`` (n, 3) mm, and the face nearest each."""
         if len(points) == 0:
             return np.zeros(0), np.zeros((0, 3)), np.zeros(0, dtype=np.int64)
-        closest, face_ids, normals = self.original.closest_points(points)
-        sd_original = self.original.signed_distance(points)
+        if self.piece is None:
+            return self._whole(points, current)
+        sd, outward, face = self.piece.at(current).signed_distance(points)
+        unsure = np.flatnonzero(np.abs(sd) > self.exact_within - self.tree.query(points)[0])
+        if len(unsure):
+            sd[unsure], outward[unsure], face[unsure] = self._whole(points[unsure], current)
+        return sd, outward, face
+
+    def _whole(self, points: np.ndarray, current: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The full-surface answer: original where its closest face is unmoved, else the buffer."""
+        sd_original, closest, face_ids, normals = self.original.signed_closest_points(points)
         dir_original = outward_direction(points - closest, sd_original, normals)
-        patch = PatchQuery(current, self.faces, self.buffer_faces, self.neighbours)
-        sd_patch, dir_patch, patch_faces = patch.signed_distance(points)
+        sd_patch, dir_patch, patch_faces = self.buffer.at(current).signed_distance(points)
         use_original = ~self.moved_faces[face_ids] & (np.abs(sd_original) <= np.abs(sd_patch))
         sd = np.where(use_original, sd_original, sd_patch)
         outward = np.where(use_original[:, None], dir_original, dir_patch)
