@@ -114,3 +114,24 @@ def test_touching_labels_meet_mid_voxel_without_overlap(grid):
     assert one[:, 0].max() == pytest.approx(contact_x, abs=1e-9)
     assert two[:, 0].min() == pytest.approx(contact_x, abs=1e-9)
     assert edges_shared_twice(one_f) and edges_shared_twice(two_f)
+
+
+def test_half_max_trims_the_partial_volume_tip_of_an_acute_edge():
+    """A 60 degree wedge of cortex: the 200 HU mask runs 0.4 mm past the true edge (x = 0)."""
+    spacing, half_angle = 0.5, np.radians(30.0)
+    grid = LabelMap(np.zeros((24, 48, 40), np.int32), (spacing,) * 3, (-5.85, -12.0, -6.0), np.eye(3))
+    index = np.indices(grid.shape).reshape(3, -1).T
+    x, y, z = (index @ grid.index_to_patient()[:3, :3].T + grid.origin_mm).T
+    sides = np.maximum(x * np.sin(half_angle) + y * np.cos(half_angle),
+                       x * np.sin(half_angle) - y * np.cos(half_angle))
+    distance = np.maximum.reduce([sides, -x - 4.0, np.abs(z) - 4.0])
+    occupancy = np.clip(0.5 - distance / spacing, 0, 1).reshape(grid.shape)
+    hu = np.rint(40 + 1460 * occupancy).astype(np.int16)
+    labels = (hu >= 200).astype(np.int32)
+    box = ndimage.find_objects(labels)[0]
+    affine = grid.index_to_patient()
+    mask_tip = label_surface(labels, 1, box, affine)[0][:, 0].max()
+    vertices, faces = label_surface(labels, 1, box, affine, hu=hu, field="half_max")
+    assert mask_tip > 0.3
+    assert vertices[:, 0].max() < 0.1              # 0.15 without trimming the one-voxel sliver
+    assert edges_shared_twice(faces)

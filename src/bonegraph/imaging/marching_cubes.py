@@ -13,11 +13,14 @@ Two scalar fields:
   global threshold on high-contrast (cortical) edges: a 200 HU mask puts a 1500 HU cortex
   ~0.4 voxel too far out. Every voxel of the mask stays inside (so filled marrow pores give
   no internal surface and the surface never cuts into the mask) and the surface moves at most
-  one voxel outside it; where the local contrast is low (cancellous fracture faces, level <
-  threshold + 150 HU) and where another label touches, the mask decides, at mid-voxel (touching
-  fragments share that boundary and do not overlap). Specks and enclosed cavities of the field
-  are removed, so each connected piece is one closed shell. The iso-level is offset by 0.25 HU
-  so integer HU never puts a vertex exactly on a voxel (zero-area faces).
+  one voxel outside it. Exception: one-voxel-thin slivers at strong cortical edges (level >=
+  threshold + 400 HU), the partial-volume tips of acute fracture edges, may be cut off by the
+  half-max, so such edges do not come out ~1 voxel too long. Where the local contrast is low
+  (cancellous fracture faces, level < threshold + 150 HU) and where another label touches,
+  the mask decides, at mid-voxel (touching fragments share that boundary, no overlap). Specks
+  and enclosed cavities of the field are removed, so each connected piece is one closed shell.
+  The iso-level is offset by 0.25 HU so integer HU never puts a vertex exactly on a voxel
+  (zero-area faces).
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ PAD = 2
 HALF_MAX_OFFSET_HU = 0.25
 MIN_CONTRAST_HU = 150.0   # half-max level must exceed the threshold by this to refine the surface
 MASK_FIELD_HU = 300.0     # field magnitude where the mask decides (similar to cortical gradients)
+SLIVER_CONTRAST_HU = 400.0  # one-voxel slivers are refined only at such strong (cortical) edges
 
 
 def _padded_box(shape: tuple[int, ...], box: tuple[slice, ...]) -> tuple[tuple[slice, ...], np.ndarray]:
@@ -66,7 +70,12 @@ def _half_max_field(inside: np.ndarray, hu: np.ndarray, threshold_hu: float, oth
     # low contrast (cancellous fracture faces, filled pores): the mask decides, at mid-voxel
     weak = level < threshold_hu + MIN_CONTRAST_HU
     field[weak] = np.where(inside[weak], MASK_FIELD_HU, -MASK_FIELD_HU)
-    field[inside] = np.maximum(field[inside], 1.0)   # the surface never cuts into the mask
+    outside = ~inside
+    sliver = np.zeros_like(inside)
+    for axis in range(3):    # one voxel thick across some axis: a partial-volume tip, may be cut off
+        sliver |= np.roll(outside, 1, axis) & np.roll(outside, -1, axis)
+    kept = inside & ~(sliver & (level >= threshold_hu + SLIVER_CONTRAST_HU))
+    field[kept] = np.maximum(field[kept], 1.0)   # elsewhere the surface never cuts into the mask
     field[far] = np.minimum(field[far], -1.0)
     if others.any():
         field[inside & ndimage.binary_dilation(others)] = MASK_FIELD_HU
