@@ -31,21 +31,18 @@ def main(out: Path) -> None:
     case = write_case(out / "case", seed=0, fragments=2, spacing_mm=1.0, length_mm=40.0,
                       landmark_noise_mm=0.5, landmarks_per_cut=6)
     inputs = {name: str(path) for name, path in case.items()}
-    # print problems are listed in metrics.json instead of stopping the run (1 mm voxels are coarse)
-    settings = {"export.on_problem": "warn"}
-
     # step 1: fragments only (what you would load into Slicer to place landmarks on)
-    preview = bonegraph.run(GRAPH, inputs=inputs, overrides=settings, out=out / "preview", until="preview")
+    preview = bonegraph.run(GRAPH, inputs=inputs, out=out / "preview", until="preview")
     print("fragments:", [row["fragment"] for row in preview.artifact("split.report").rows])
 
     # step 2: the whole pipeline; everything up to the fragments comes from the cache
-    result = bonegraph.run(GRAPH, inputs=inputs, overrides=settings, out=out / "print")
+    result = bonegraph.run(GRAPH, inputs=inputs, out=out / "print")
     hits = [n["id"] for n in result.manifest["nodes"] if n["status"] == "hit"]
     print(f"cached: {len(hits)} nodes ({', '.join(hits)})")
     print("report:", out / "print" / "report.html")
 
     # the same with a wider clearance: only removal and what follows it is recomputed
-    wider = bonegraph.run(GRAPH, inputs=inputs, overrides={**settings, "remove.clearance_mm": 0.4},
+    wider = bonegraph.run(GRAPH, inputs=inputs, overrides={"remove.clearance_mm": 0.4},
                           out=out / "clearance_0.4")
     rerun = [n["id"] for n in wider.manifest["nodes"] if n["status"] == "miss"]
     print("recomputed for clearance 0.4 mm:", ", ".join(rerun))

@@ -142,11 +142,9 @@ def test_changing_the_variant_removal_clearance_reruns_only_removal_and_after(tm
     case = phantom_case_writer()(tmp_path / "case", seed=0, fragments=2, spacing_mm=1.0, length_mm=40.0,
                                  landmark_noise_mm=0.5, landmarks_per_cut=6)
     variant = GRAPHS / "variants" / "transverse_62B1.json"
-    # print problems are listed, not fatal: at 1 mm voxels pin-hole rims read as thin walls
-    base = ("export.on_problem=\"warn\"",)
     cache = tmp_path / "cache"
-    first = run_graph(variant, tmp_path / "a", cache, case, base)
-    second = run_graph(variant, tmp_path / "b", cache, case, (*base, "remove.clearance_mm=0.4"))
+    first = run_graph(variant, tmp_path / "a", cache, case)
+    second = run_graph(variant, tmp_path / "b", cache, case, ("remove.clearance_mm=0.4",))
     graph = load_graph(variant)
     rerun = nx.descendants(graph.dag, "remove") | {"remove"}
     assert set(statuses(first).values()) == {"miss"}
