@@ -634,6 +634,109 @@ def _dicom_cases(folder: Path) -> list[Case]:
     return cases
 
 
+# --- volume cases (NIfTI / NRRD) ----------------------------------------------------------------
+def _nifti(path: Path, voxels: np.ndarray) -> Path:
+    import nibabel
+
+    nibabel.save(nibabel.Nifti1Image(voxels, np.diag([0.8, 0.8, 1.0, 1.0])), str(path))
+    return path
+
+
+def _nrrd(path: Path, voxels: np.ndarray, replace: tuple[bytes, bytes] = (b"", b"")) -> Path:
+    import nrrd
+
+    nrrd.write(str(path), voxels, {"space": "left-posterior-superior", "space directions": np.eye(3)})
+    if replace[0]:
+        path.write_bytes(path.read_bytes().replace(*replace))
+    return path
+
+
+def _volume_cases(folder: Path) -> list[Case]:
+    root = folder / "volume"
+    root.mkdir(parents=True, exist_ok=True)
+    ct = np.full((8, 9, 10), -1000, dtype=np.int16)
+    ct[2:6, 3:7, 3:8] = 1200
+    nan_ct, inf_ct = ct.astype(np.float32), ct.astype(np.float32)
+    nan_ct[4, 4, 4], inf_ct[4, 4, 4] = np.nan, np.inf
+    truncated = _nifti(root / "truncated.nii", ct)
+    truncated.write_bytes(truncated.read_bytes()[:-300])
+    (root / "zero_byte.nii").write_bytes(b"")
+    (root / "not_gzip.nii.gz").write_bytes(b"not a gzip stream")
+    (root / "garbage.nrrd").write_bytes(b"\x00\x01garbage")
+    (root / "scan.mha").write_bytes(b"ObjectType = Image\n")
+    two = root / "two_volumes"
+    two.mkdir(exist_ok=True)
+    _nifti(two / "a.nii", ct)
+    _nifti(two / "b.nii", ct)
+    volumes = {
+        "zero_byte.nii": (root / "zero_byte.nii", "cannot read the nifti file (Empty file"),
+        "not_gzip.nii.gz": (root / "not_gzip.nii.gz", "cannot read the nifti file"),
+        "truncated.nii": (truncated, "cannot read the nifti file (Expected"),
+        "four_d.nii": (
+            _nifti(root / "four_d.nii", np.zeros((8, 9, 10, 2), np.int16)),
+            "expected a 3D volume",
+        ),
+        "nan_voxels.nii": (_nifti(root / "nan_voxels.nii", nan_ct), "nan_voxels.nii: "),
+        "inf_voxels.nii": (_nifti(root / "inf_voxels.nii", inf_ct), "inf_voxels.nii: "),
+        "sizes_too_large.nrrd": (
+            _nrrd(root / "sizes_too_large.nrrd", ct, (b"sizes: 8 9 10", b"sizes: 80 90 100")),
+            "cannot read the nrrd file",
+        ),
+        "nan_direction.nrrd": (
+            _nrrd(root / "nan_direction.nrrd", ct, (b"(1,0,0)", b"(nan,0,0)")),
+            "degenerate",
+        ),
+        "unknown_space.nrrd": (
+            _nrrd(root / "unknown_space.nrrd", ct, (b"left-posterior-superior", b"martian")),
+            "NRRD space 'martian' is not supported",
+        ),
+        "garbage.nrrd": (root / "garbage.nrrd", "cannot read the nrrd file"),
+        "scan.mha": (root / "scan.mha", "unknown volume format"),
+        "two_volumes": (two, "names 2 files; give exactly one volume file"),
+    }
+    load = _graph(
+        folder,
+        "load_volume",
+        {"load": {"type": "io.load_volume", "inputs": {"path": "$inputs.image"}}},
+        {"volume": "load.volume"},
+        inputs=("image",),
+    )
+    labels = _graph(
+        folder,
+        "load_label_map",
+        {"load": {"type": "io.load_label_map", "inputs": {"path": "$inputs.image"}}},
+        {"labels": "load.labels"},
+        inputs=("image",),
+    )
+    cases = [
+        Case(
+            f"volume/{name}",
+            "volume",
+            ("run", str(load), "--input", f"image={path}"),
+            2,
+            message,
+            ("io.load_volume",),
+        )
+        for name, (path, message) in volumes.items()
+    ]
+    label_maps = {
+        "negative_labels.nii": (np.where(ct > 0, -3, 0).astype(np.int16), "non-negative integer labels"),
+        "fractional_labels.nii": (np.where(ct > 0, 1.5, 0).astype(np.float32), "non-integer values"),
+    }
+    cases += [
+        Case(
+            f"volume/{name}",
+            "volume",
+            ("run", str(labels), "--input", f"image={_nifti(root / name, data)}"),
+            2,
+            message,
+            ("io.load_label_map",),
+        )
+        for name, (data, message) in label_maps.items()
+    ]
+    return cases
+
+
 # --- landmark cases ----------------------------------------------------------------------------
 def _landmark_cases(folder: Path) -> list[Case]:
     root = folder / "landmarks"
@@ -994,7 +1097,13 @@ def make_corpus(folder: str | Path) -> list[Case]:
     """Write every hostile input under ``folder`` and return the cases (see module doc)."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    cases = _graph_cases(folder) + _landmark_cases(folder) + _mesh_cases(folder) + _dicom_cases(folder)
+    cases = (
+        _graph_cases(folder)
+        + _landmark_cases(folder)
+        + _mesh_cases(folder)
+        + _dicom_cases(folder)
+        + _volume_cases(folder)
+    )
     names = [c.name for c in cases]
     assert len(names) == len(set(names)), "case names must be unique"
     return cases

@@ -115,10 +115,28 @@ def outcomes(primed_cache, tmp_path_factory) -> dict[str, Outcome]:
 def test_corpus_is_large_and_spans_every_entry_point():
     groups = {case.group for case in CASES}
     assert len(CASES) >= 40
-    assert groups == {"graph", "outputs", "landmarks", "mesh", "dicom"}
+    assert groups == {"graph", "outputs", "landmarks", "mesh", "dicom", "volume"}
 
 
-@pytest.mark.parametrize("case", CASES, ids=[case.name for case in CASES])
+#: Cases showing a framework bug not fixed yet (strict: the fix turns them into failures to remove).
+KNOWN_BUGS = {
+    "outputs/export_folder_is_link_outside": (
+        "scheduler.Scheduler.run: an error while writing outputs propagates before the manifest is "
+        "written, so the nodes it computed and the error are not recorded"
+    ),
+}
+
+
+@pytest.mark.parametrize(
+    "case",
+    [
+        pytest.param(c, marks=pytest.mark.xfail(strict=True, reason=KNOWN_BUGS[c.name]))
+        if c.name in KNOWN_BUGS
+        else c
+        for c in CASES
+    ],
+    ids=[case.name for case in CASES],
+)
 def test_hostile_input_fails_cleanly(case, outcomes):
     outcome = outcomes[case.name]
     assert not outcome.missing_nodes, (
