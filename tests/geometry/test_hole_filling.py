@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import trimesh
 
+from bonegraph.errors import InputDataError
 from bonegraph.geometry import topology
 from bonegraph.geometry.cleaning import submesh
 from bonegraph.geometry.deviation import deviation
@@ -46,3 +48,11 @@ def test_closed_mesh_unchanged():
     s = trimesh.creation.icosphere(subdivisions=2)
     out_v, out_f, report = fill_holes(s.vertices, s.faces)
     assert report["holes_before"] == 0 and np.array_equal(out_f, s.faces)
+
+
+def test_nonmanifold_input_is_refused_with_a_hint():
+    s = trimesh.creation.icosphere(subdivisions=1)
+    vertices = np.vstack([s.vertices, [[3.0, 3.0, 3.0]]])
+    faces = np.vstack([s.faces, [[s.faces[0, 0], s.faces[0, 1], len(s.vertices)]]])
+    with pytest.raises(InputDataError, match="run mesh.clean before mesh.fill_holes"):
+        fill_holes(vertices, faces, name="frag")

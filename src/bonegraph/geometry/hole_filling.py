@@ -14,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from bonegraph.backends import pymeshlab
+from bonegraph.errors import InputDataError
 from bonegraph.geometry.convert import current_arrays, meshset
 from bonegraph.geometry.smoothing import laplacian_smooth
 from bonegraph.geometry.topology import EdgeTopology, boundary_loops, edge_topology, orient_faces
@@ -43,6 +44,10 @@ def fill_holes(
     """
     vertices, faces = checked_mesh(vertices, faces, name)
     topo = edge_topology(faces)
+    if topo.n_nonmanifold_edges:
+        raise InputDataError(
+            f"{name}: {topo.n_nonmanifold_edges} non-manifold edges; run mesh.clean before mesh.fill_holes"
+        )
     holes_before, _ = boundary_loops(faces, topo)
     report = {"holes_before": holes_before, "faces_added": 0, "vertices_added": 0}
     if holes_before:
