@@ -35,11 +35,11 @@ def test_two_cubes_overlapping_by_a_known_box(subdivisions):
     inside_b = np.flatnonzero(np.all((vb > 0) & (vb < 2), axis=1))
     np.testing.assert_array_equal(result.a.penetrating, inside_a)
     np.testing.assert_array_equal(result.b.penetrating, inside_b)
-    # depth of an inside vertex of A = distance to the nearest face of box B (float32 scene)
+    # depth of an inside vertex of A = distance to the nearest face of box B (exact float64)
     expected_depth = np.min(np.hstack([va[inside_a] - LO_B, HI_B - va[inside_a]]), axis=1)
-    np.testing.assert_allclose(result.a.depth_mm[inside_a], expected_depth, atol=1e-5)
+    np.testing.assert_allclose(result.a.depth_mm[inside_a], expected_depth, atol=1e-9)
     assert result.regions["max_depth_mm"][0] == pytest.approx(
-        max(expected_depth.max(), result.b.depth_mm.max()), abs=1e-5
+        max(expected_depth.max(), result.b.depth_mm.max()), abs=1e-9
     )
     # every region face is intersecting or has all vertices inside
     region_faces = np.flatnonzero(result.a.face_region >= 0)
@@ -103,3 +103,28 @@ def test_apart_fragments_have_no_overlap():
     assert len(result.a.penetrating) == 0
     # within the contact distance: distances are known on the facing side
     assert np.nanmin(result.a.distance_mm) == pytest.approx(0.2, abs=1e-6)
+
+
+def test_fragment_within_the_other_box_needs_one_ray_per_piece():
+    from bonegraph.geometry.boolean_ops import manifold_solid
+
+    va, fa = sphere(np.zeros(3), 10.0, 4)
+    vb, fb = sphere(np.array([7.0, 7.0, 0.0]), 2.0, 3)  # its box lies inside A's box
+    result = detect_pair_overlap(va, fa, vb, fb)
+    boolean = (manifold_solid(va, fa) ^ manifold_solid(vb, fb)).volume()
+    assert result.n_regions == 1
+    assert result.overlap_volume_mm3 == pytest.approx(boolean, rel=1e-9)
+    inside = np.linalg.norm(vb, axis=1) < 10.0 - 0.05  # clear of the facets of A
+    assert np.isin(np.flatnonzero(inside), result.b.penetrating).all()
+
+
+def test_fragment_wholly_inside_the_other():
+    va, fa = sphere(np.zeros(3), 10.0, 4)
+    vb, fb = sphere(np.array([1.0, 0.5, 0.0]), 2.0, 3)
+    result = detect_pair_overlap(va, fa, vb, fb)
+    assert len(result.intersections.pairs) == 0
+    assert result.n_regions == 1
+    np.testing.assert_array_equal(result.b.penetrating, np.arange(len(vb)))
+    from bonegraph.geometry.topology import signed_volume
+
+    assert result.overlap_volume_mm3 == pytest.approx(signed_volume(vb, fb), rel=1e-9)

@@ -240,17 +240,14 @@ def _edge_parity(v_own, f_own, v_other, f_other, edges, owner, pair_start, pair_
 
 
 @nb.njit(cache=True, nogil=True)
-def _propagate(n, indptr, indices, flip, seeds):
-    """Vertex states by breadth-first walk from ``seeds`` (outside, state 0) along edges,
-    flipping where an edge crosses the other surface. Returns (n,) int8: 0, 1 or -1 (unreached)."""
-    state = np.full(n, -1, dtype=np.int8)
-    queue = np.empty(n, dtype=np.int64)
+def _propagate(state, indptr, indices, flip, seeds):
+    """Spread vertex ``state`` (n,) int8 (0 outside, 1 inside, -1 unknown) from ``seeds`` along
+    edges by breadth-first walk, flipping where an edge crosses the other surface (in place)."""
+    queue = np.empty(len(state), dtype=np.int64)
     head, tail = 0, 0
     for v in seeds:
-        if state[v] < 0:
-            state[v] = 0
-            queue[tail] = v
-            tail += 1
+        queue[tail] = v
+        tail += 1
     while head < tail:
         v = queue[head]
         head += 1
@@ -260,7 +257,6 @@ def _propagate(n, indptr, indices, flip, seeds):
                 state[w] = state[v] ^ flip[k]
                 queue[tail] = w
                 tail += 1
-    return state
 
 
 def _offsets(keys: np.ndarray, n: int) -> np.ndarray:
@@ -283,8 +279,8 @@ def _inside_vertices(
     ``near`` (k,) int32 near faces, ``crossing`` (k,) bool: the near face intersects the other
     surface; ``pairs`` (p, 2) (own face, other face) sorted by own face. Vertices of edges to
     faces beyond the near set are outside; states spread along edges, flipping at each
-    crossing of the other surface. Vertices no walk reaches (a component entirely inside
-    the other solid's box with no crossing) get a ray-parity test on ``full_query()``.
+    crossing of the other surface. For pieces no walk reaches (a fragment entirely inside the
+    other's box) one vertex per piece gets a ray-parity test on ``full_query()``.
     """
     local = faces[near]
     edges, owner, match = edge_face_pairs(local)
@@ -301,12 +297,21 @@ def _inside_vertices(
     both = np.concatenate([edges, edges[:, ::-1]])
     order = np.argsort(both[:, 0], kind="stable")
     indptr = _offsets(both[:, 0], n)
+    neighbours, flips = both[order, 1], np.concatenate([parity, parity])[order]
+    state = np.full(n, -1, dtype=np.int8)
     seeds = np.unique(edges[match_u < 0].ravel())
-    state = _propagate(n, indptr, both[order, 1], np.concatenate([parity, parity])[order], seeds)
+    state[seeds] = 0
+    _propagate(state, indptr, neighbours, flips, seeds)
     used = np.unique(local.ravel())
     lost = used[state[used] < 0]
     if len(lost):
-        state[lost] = full_query().occupancy(vertices[lost], rays=3)
+        # pieces no walk reaches (e.g. a fragment wholly inside the other's box): one ray
+        # test per connected piece, then the same walk from there
+        piece = _components(n, both[:, 0], both[:, 1])[lost]
+        _, first = np.unique(piece, return_index=True)
+        seeds = lost[first]
+        state[seeds] = full_query().occupancy(vertices[seeds], rays=5)
+        _propagate(state, indptr, neighbours, flips, seeds)
     inside = state == 1
     inside_face = ~crossing & inside[local[:, 0]]
     return inside, inside_face
