@@ -7,13 +7,15 @@ For a pair (A, B) of closed, outward-oriented meshes (mm):
 - **inside / depth**: vertices of edges leading to faces beyond the near set are outside;
   the in/out state spreads along the near faces' edges and flips at every crossing of the
   other surface (exact edge–triangle tests against the owner face's intersecting pairs), so
-  no ray casting is needed except for pieces no walk reaches (a component wholly inside the
-  other's box without crossings). Depth = distance (mm) of an inside vertex to the other
+  no ray casting is needed except one ray test per piece no walk reaches (a fragment wholly
+  inside the other's box). Depth = distance (mm) of an inside vertex to the other
   surface (exact grid search over the other's faces near the box, ``signed_distance.
   bounded_distances``; Open3D on the whole surface only for points deeper than the margin).
 - **regions**: faces that intersect or lie inside the other solid, grouped by edge adjacency
   per side (scipy.sparse connected components), and linked across sides by their
-  intersecting face pairs: one region = one connected piece of the overlap.
+  intersecting face pairs: one region = one connected piece of the overlap at face
+  resolution (Boolean slivers much smaller than a face that touch a larger piece's faces are
+  counted in that piece).
 - **volume**: by the divergence theorem over the overlap solid's boundary, i.e. the parts of
   A's faces inside B and of B's faces inside A, each intersecting face clipped exactly by its
   intersection segments and the in/out state along its edges (numba kernel). For transversal
