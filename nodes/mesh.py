@@ -293,6 +293,12 @@ class DecimateParams(MeasuredParams):
     target_fraction: float = param(
         0.0, "If > 0: budget as a fraction of each fragment's faces instead", ge=0, le=1
     )
+    max_error_mm: float = param(
+        0.0,
+        "If > 0: instead of a budget, the fewest faces (bisection) keeping Hausdorff <= this",
+        unit="mm",
+        ge=0,
+    )
     preserve_topology: bool = param(True, "Forbid collapses that change genus or open the surface")
     quality_threshold: float = param(0.3, "Penalise collapses producing slivers (0..1)", ge=0, le=1)
 
@@ -306,24 +312,24 @@ class DecimateParams(MeasuredParams):
     libraries=("pymeshlab",),
 )
 def decimate(*, fragments: Fragments, params: DecimateParams) -> dict:
-    """Quadric edge-collapse decimation to a face budget, topology-preserving; reports faces and volume."""
+    """Quadric edge-collapse decimation to a face budget or an error bound, topology-preserving."""
     from bonegraph.geometry.decimation import decimate as collapse
+    from bonegraph.geometry.decimation import decimate_to_error
 
+    options = {"preserve_topology": params.preserve_topology, "quality_threshold": params.quality_threshold}
     rows, out = [], {}
     for name, mesh in fragments.items():
-        budget = (
-            max(4, round(params.target_fraction * mesh.n_faces))
-            if params.target_fraction
-            else params.target_faces
-        )
-        vertices, faces = collapse(
-            mesh.vertices,
-            mesh.faces,
-            budget,
-            preserve_topology=params.preserve_topology,
-            quality_threshold=params.quality_threshold,
-            name=name,
-        )
+        if params.max_error_mm > 0:
+            vertices, faces, _ = decimate_to_error(
+                mesh.vertices, mesh.faces, params.max_error_mm, name=name, **options
+            )
+        else:
+            budget = (
+                max(4, round(params.target_fraction * mesh.n_faces))
+                if params.target_fraction
+                else params.target_faces
+            )
+            vertices, faces = collapse(mesh.vertices, mesh.faces, budget, name=name, **options)
         unchanged = len(faces) == mesh.n_faces
         out[name] = mesh if unchanged else Mesh(vertices, faces)
         rows.append(resampling_row(name, mesh, vertices, faces, params.surface_deviation and not unchanged))

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from bonegraph.geometry import mesh_io, topology
-from bonegraph.geometry.decimation import decimate
+from bonegraph.geometry.decimation import decimate, decimate_to_error
 from bonegraph.geometry.deviation import deviation
 from bonegraph.geometry.remeshing import isotropic_remesh
 
@@ -37,3 +37,14 @@ def test_isotropic_remesh_edge_length(talus):
     assert 1.4 < float(sorted(lengths)[len(lengths) // 2]) < 2.6
     assert topology.is_watertight(out_f)
     assert deviation(out_v, out_f, vertices, faces).hausdorff_mm < 0.5
+
+
+@pytest.mark.shared_data
+def test_decimate_to_error_bound(talus):
+    vertices, faces = talus
+    out_v, out_f, error = decimate_to_error(vertices, faces, 0.1)
+    assert 0 < error <= 0.1 and len(out_f) < len(faces) / 2
+    assert deviation(out_v, out_f, vertices, faces).hausdorff_mm == pytest.approx(error)
+    assert topology.is_watertight(out_f)
+    # a tighter bound keeps more faces
+    assert len(decimate_to_error(vertices, faces, 0.02)[1]) > len(out_f)

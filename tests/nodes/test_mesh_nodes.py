@@ -153,6 +153,11 @@ def test_decimate_to_budget():
     out = result["fragments"]["s"]
     assert out.n_faces == 1000 and topology.is_watertight(out.faces)
     assert result["report"].rows[0]["hausdorff_mm"] < 0.5
+    bounded = run_node(
+        mesh_nodes.decimate, fragments=fragments, params={"max_error_mm": 0.05, "surface_deviation": True}
+    )
+    row = bounded["report"].rows[0]
+    assert row["hausdorff_mm"] <= 0.05 and row["faces_out"] < len(f)
 
 
 def test_exports_round_trip_and_warn_when_not_watertight():

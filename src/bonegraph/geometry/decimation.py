@@ -1,7 +1,9 @@
-"""geometry/decimation.py — quadric edge-collapse decimation to a face budget (PyMeshLab).
+"""geometry/decimation.py — quadric edge-collapse decimation to a face budget or an error bound.
 
-Topology-preserving by default (no collapse that changes genus or opens the surface), with
-optimal vertex placement; one fresh ``MeshSet`` per call.
+PyMeshLab's quadric edge collapse, topology-preserving by default (no collapse that changes
+genus or opens the surface), with optimal vertex placement; one fresh ``MeshSet`` per call.
+The filter has no error bound of its own: ``decimate_to_error`` bisects the face budget
+against the measured Hausdorff distance.
 """
 
 from __future__ import annotations
@@ -42,3 +44,36 @@ def decimate(
         autoclean=True,
     )
     return current_arrays(ms)
+
+
+def decimate_to_error(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    max_error_mm: float,
+    *,
+    steps: int = 7,
+    name: str = "mesh",
+    **options,
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """Fewest faces found whose symmetric (vertex) Hausdorff distance stays <= ``max_error_mm``.
+
+    Bisects the face budget geometrically between 4 and the input's face count, ``steps``
+    decimations from the original each (``options`` as for ``decimate``). Returns
+    ``(vertices, faces, hausdorff_mm)``; the input itself (error 0) if no budget passes.
+    """
+    from bonegraph.geometry.deviation import deviation
+
+    vertices, faces = checked_mesh(vertices, faces, name)
+    best = (vertices, faces, 0.0)
+    low, high = 4.0, float(len(faces))
+    for _ in range(steps):
+        budget = int(round(np.sqrt(low * high)))
+        if budget >= len(best[1]):
+            break
+        out_v, out_f = decimate(vertices, faces, budget, name=name, **options)
+        error = deviation(out_v, out_f, vertices, faces).hausdorff_mm
+        if error <= max_error_mm:
+            best, high = (out_v, out_f, error), float(budget)
+        else:
+            low = float(budget)
+    return best
