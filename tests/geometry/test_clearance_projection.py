@@ -7,12 +7,13 @@ import pytest
 
 from bonegraph.geometry.clearance_projection import (
     Pushes,
+    SampleBounds,
     free_edges,
     project_pair,
     pulled_back,
     relax_displacement,
 )
-from bonegraph.geometry.laplacian_flatten import UmbrellaOperator, vertex_adjacency
+from bonegraph.geometry.laplacian_flatten import UmbrellaOperator, pair_setup, vertex_adjacency
 from bonegraph.geometry.overlap_check import pair_check
 from bonegraph.geometry.signed_distance import SurfaceQuery
 from overlap_cases import cut_cylinder_pair, helical_pair, sphere_pair
@@ -133,3 +134,29 @@ def test_one_sided_projection_on_spheres(share):
     assert_no_overlap(result.va, fa, result.vb, fb)
     kept = result.vb if share == 1.0 else result.va
     assert np.array_equal(kept, vb if share == 1.0 else va)
+
+
+def test_sample_bounds_skip_only_samples_that_stay_outside_the_clearance():
+    """After moving both fragments' free vertices, every sample the bounds let skip must truly
+    be at least the clearance outside the other's moved surface."""
+    va, fa, vb, fb = sphere_pair()
+    setup = pair_setup(va, fa, vb, fb, C)
+    ids_a, ids_b = np.flatnonzero(setup.free_a), np.flatnonzero(setup.free_b)
+    samples = (ids_a, free_edges(fa, setup.free_a), ids_b, free_edges(fb, setup.free_b))
+    bounds = SampleBounds(samples, va, vb, setup.free_a, setup.free_b)
+    sample_points = lambda v, ids, edges: np.vstack([v[ids], 0.5 * (v[edges[:, 0]] + v[edges[:, 1]])])  # noqa: E731
+    bounds.rows_to_query(va, vb, C)
+    bounds.lower[0][:] = SurfaceQuery(vb, fb).signed_distance(sample_points(va, *samples[:2]))
+    bounds.lower[1][:] = SurfaceQuery(va, fa).signed_distance(sample_points(vb, *samples[2:]))
+    rng = np.random.default_rng(4)
+    moved_a, moved_b = va.copy(), vb.copy()
+    moved_a[ids_a] += rng.normal(0.0, 0.05, (len(ids_a), 3))
+    moved_b[ids_b] += rng.normal(0.0, 0.05, (len(ids_b), 3))
+    rows_a, rows_b = bounds.rows_to_query(moved_a, moved_b, C)
+    skipped_a = np.setdiff1d(np.arange(len(bounds.lower[0])), rows_a)
+    skipped_b = np.setdiff1d(np.arange(len(bounds.lower[1])), rows_b)
+    assert len(skipped_a) and len(rows_a)
+    true_a = SurfaceQuery(moved_b, fb).signed_distance(sample_points(moved_a, *samples[:2]))
+    true_b = SurfaceQuery(moved_a, fa).signed_distance(sample_points(moved_b, *samples[2:]))
+    assert np.all(true_a[skipped_a] >= C) and np.all(true_b[skipped_b] >= C)
+    assert np.all(true_a >= bounds.lower[0] - 1e-5)

@@ -73,6 +73,42 @@ class Pushes:
         return requested
 
 
+class SampleBounds:
+    """Lower bounds (mm) on each sample's signed distance to the other fragment, kept between
+    rounds so that only samples that may have come nearer than the clearance are queried.
+
+    ``samples`` = ``(ids_a, edges_a, ids_b, edges_b)`` (vertex ids and (e, 2) edges whose
+    midpoints are samples); ``free_a`` / ``free_b`` (n,) bool the only vertices that move.
+    Signed distance is 1-Lipschitz in the point, and moving a surface's vertices by at most
+    ``m`` changes it by at most ``m``; so after each query the bound is the distance found, and
+    every round lowers it by the sample's own movement plus the other's largest vertex movement.
+    """
+
+    def __init__(self, samples, va: np.ndarray, vb: np.ndarray, free_a: np.ndarray, free_b: np.ndarray):
+        self.samples = ((samples[0], samples[1]), (samples[2], samples[3]))
+        self.free = (np.flatnonzero(free_a), np.flatnonzero(free_b))
+        self.previous = [va[self.free[0]].copy(), vb[self.free[1]].copy()]
+        self.lower = [np.full(len(ids) + len(edges), -np.inf) for ids, edges in self.samples]
+
+    def rows_to_query(self, va: np.ndarray, vb: np.ndarray, clearance_mm: float) -> list[np.ndarray]:
+        """Lower the bounds by the movement since the last call; per side the sample rows whose
+        bound is below ``clearance_mm`` (the others are certainly at least that far outside)."""
+        moves = []
+        for side, vertices in enumerate((va, vb)):
+            now = vertices[self.free[side]]
+            move = np.zeros(len(vertices))
+            move[self.free[side]] = np.linalg.norm(now - self.previous[side], axis=1)
+            self.previous[side] = now
+            moves.append(move)
+        rows = []
+        for side, (ids, edges) in enumerate(self.samples):
+            own, other = moves[side], moves[1 - side]
+            sample_move = np.concatenate([own[ids], np.maximum(own[edges[:, 0]], own[edges[:, 1]])])
+            self.lower[side] -= sample_move + (other.max() if len(other) else 0.0)
+            rows.append(np.flatnonzero(self.lower[side] < clearance_mm))
+        return rows
+
+
 def request_pushes(
     vertices: np.ndarray,
     ids: np.ndarray,
@@ -84,8 +120,11 @@ def request_pushes(
     theirs: Pushes,
     clearance_mm: float,
     target_mm: float,
-) -> None:
-    """Test the ``ids`` vertices and ``edges`` (e, 2) midpoints of one fragment against the other.
+    rows: np.ndarray | None = None,
+) -> np.ndarray:
+    """Test the ``ids`` vertices and ``edges`` (e, 2) midpoints of one fragment against the other
+    (only the sample ``rows``, vertices first then edges, when given); returns their (r,) mm
+    signed distances.
 
     Every sample nearer than ``clearance_mm`` asks its own vertices (the vertex, or both edge
     ends) to go out along the other's outward normal by the deficit to ``target_mm``; a sample
@@ -93,23 +132,31 @@ def request_pushes(
     opposite way (so a side that may not move still gets its near misses fixed by the other);
     the shares are applied later. Edge midpoints catch the edge-edge approaches a vertex-only test misses.
     """
-    if len(ids) == 0:
-        return
-    samples = np.vstack([vertices[ids], 0.5 * (vertices[edges[:, 0]] + vertices[edges[:, 1]])])
+    if rows is None:
+        rows = np.arange(len(ids) + len(edges))
+    if len(ids) == 0 or len(rows) == 0:
+        return np.zeros(len(rows))
+    is_vertex = rows < len(ids)
+    edge_rows = rows[~is_vertex] - len(ids)
+    samples = np.empty((len(rows), 3))
+    samples[is_vertex] = vertices[ids[rows[is_vertex]]]
+    samples[~is_vertex] = 0.5 * (vertices[edges[edge_rows, 0]] + vertices[edges[edge_rows, 1]])
     sd, outward, face = other.signed_distance(samples, other_now)
     bad = np.flatnonzero(sd < clearance_mm)
     if len(bad) == 0:
-        return
+        return sd
     deficit, direction = target_mm - sd[bad], outward[bad]
-    is_vertex = bad < len(ids)
-    edge_rows = bad[~is_vertex] - len(ids)
-    own.add(ids[bad[is_vertex]], deficit[is_vertex], direction[is_vertex])
+    bad_rows = rows[bad]
+    is_vertex = bad_rows < len(ids)
+    bad_edges = bad_rows[~is_vertex] - len(ids)
+    own.add(ids[bad_rows[is_vertex]], deficit[is_vertex], direction[is_vertex])
     for end in (0, 1):
-        own.add(edges[edge_rows, end], deficit[~is_vertex], direction[~is_vertex])
+        own.add(edges[bad_edges, end], deficit[~is_vertex], direction[~is_vertex])
     outside = sd[bad] >= 0.0  # only near misses, never deep samples: their own side projects them
     corners = other_faces[face[bad[outside]]]
     for k in range(3):
         theirs.add(corners[:, k], deficit[outside], -direction[outside])
+    return sd
 
 
 def clearance_round(
@@ -122,18 +169,44 @@ def clearance_round(
     shares: tuple[float, float],
     clearance_mm: float,
     target_mm: float,
+    bounds: SampleBounds | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """One test-and-push round on both fragments (in place); returns the (n,) bool masks of
-    vertices of A and B that had a too-near sample (before this round's pushes)."""
+    vertices of A and B that had a too-near sample (before this round's pushes). With
+    ``bounds`` (built on these ``samples``) only the samples that may be too near are queried."""
     ids_a, edges_a, ids_b, edges_b = samples
     push_a, push_b = Pushes(len(va)), Pushes(len(vb))
     before_a, before_b = va.copy(), vb.copy()
-    request_pushes(
-        before_a, ids_a, edges_a, setup.surface_b, before_b, fb, push_a, push_b, clearance_mm, target_mm
+    rows = bounds.rows_to_query(va, vb, clearance_mm) if bounds is not None else [None, None]
+    sd_a = request_pushes(
+        before_a,
+        ids_a,
+        edges_a,
+        setup.surface_b,
+        before_b,
+        fb,
+        push_a,
+        push_b,
+        clearance_mm,
+        target_mm,
+        rows[0],
     )
-    request_pushes(
-        before_b, ids_b, edges_b, setup.surface_a, before_a, fa, push_b, push_a, clearance_mm, target_mm
+    sd_b = request_pushes(
+        before_b,
+        ids_b,
+        edges_b,
+        setup.surface_a,
+        before_a,
+        fa,
+        push_b,
+        push_a,
+        clearance_mm,
+        target_mm,
+        rows[1],
     )
+    if bounds is not None:
+        bounds.lower[0][rows[0]] = sd_a
+        bounds.lower[1][rows[1]] = sd_b
     near_a = push_a.apply(va, setup.free_a, shares[0])
     near_b = push_b.apply(vb, setup.free_b, shares[1])
     return near_a, near_b
@@ -188,6 +261,7 @@ def project_pair(
     starts = (va.copy(), vb.copy())
     # first projection: the region vertices of both against the input surfaces at once
     clearance_round(va, fa, vb, fb, setup, region, shares, target, target)
+    bounds = SampleBounds(full, va, vb, setup.free_a, setup.free_b)
     done = 0
     near_a = near_b = np.ones(1, dtype=bool)
     while done < 2 * rounds and (near_a.any() or near_b.any()):
@@ -196,10 +270,12 @@ def project_pair(
                 relax_displacement(operator, vertices, start, relax_iterations)
             elif share > 0:
                 operator.step(vertices, relax_iterations, 0.5)
-        near_a, near_b = clearance_round(va, fa, vb, fb, setup, full, shares, clearance_mm, target)
+        near_a, near_b = clearance_round(va, fa, vb, fb, setup, full, shares, clearance_mm, target, bounds)
         done += 1
     if near_a.any() or near_b.any():  # the last pushes moved vertices: test again, move nothing
-        near_a, near_b = clearance_round(va, fa, vb, fb, setup, full, (0.0, 0.0), clearance_mm, target)
+        near_a, near_b = clearance_round(
+            va, fa, vb, fb, setup, full, (0.0, 0.0), clearance_mm, target, bounds
+        )
     remaining_a, remaining_b = near_a, near_b
     converged = not (remaining_a.any() or remaining_b.any())
     return PairRemoval(

@@ -38,11 +38,7 @@ def near_surface(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray, re
     """
     from scipy.ndimage import binary_dilation
 
-    longest = max(
-        float(np.linalg.norm(vertices[faces[:, k]] - vertices[faces[:, (k + 1) % 3]], axis=1).max())
-        for k in range(3)
-    )
-    cell = max(reach + longest, 1e-6)
+    cell = max(reach + longest_edge(vertices, faces), 1e-6)
     lo = points.min(axis=0) - cell
     dims = np.floor((points.max(axis=0) + cell - lo) / cell).astype(np.int64) + 1
     while np.prod(dims) > 1 << 24:  # coarser cells keep the grid small on huge boxes
@@ -74,6 +70,12 @@ def clearance_field(
     if len(ids):
         out[ids] = counterpart.signed_distance(points[ids])
     return out
+
+
+def longest_edge(vertices: np.ndarray, faces: np.ndarray) -> float:
+    """Length mm of the longest edge of (V (n, 3) mm, F (m, 3))."""
+    tri = vertices[faces]
+    return max(float(np.sqrt(((tri[:, k] - tri[:, (k + 1) % 3]) ** 2).sum(axis=1).max())) for k in range(3))
 
 
 def face_neighbours(faces: np.ndarray) -> np.ndarray:
@@ -252,11 +254,7 @@ class MovingSurface:
         if near_points is not None and len(near_points):
             from scipy.spatial import cKDTree
 
-            tri = vertices[self.faces]
-            longest = max(
-                float(np.sqrt(((tri[:, k] - tri[:, (k + 1) % 3]) ** 2).sum(1).max())) for k in range(3)
-            )
-            grown = reach_mm + longest
+            grown = reach_mm + longest_edge(vertices, self.faces)
             self.tree = cKDTree(near_points)
             candidates = np.flatnonzero(in_box(vertices, near_points, grown))
             distance, _ = self.tree.query(vertices[candidates], distance_upper_bound=grown)
