@@ -12,6 +12,7 @@ from bonegraph.geometry.clearance_projection import (
     project_pair,
     pulled_back,
     relax_displacement,
+    stalled,
 )
 from bonegraph.geometry.laplacian_flatten import UmbrellaOperator, pair_setup, vertex_adjacency
 from bonegraph.geometry.overlap_check import pair_check
@@ -160,3 +161,9 @@ def test_sample_bounds_skip_only_samples_that_stay_outside_the_clearance():
     true_b = SurfaceQuery(moved_a, fa).signed_distance(sample_points(moved_b, *samples[2:]))
     assert np.all(true_a[skipped_a] >= C) and np.all(true_b[skipped_b] >= C)
     assert np.all(true_a >= bounds.lower[0] - 1e-5)
+
+
+def test_stalled_needs_a_tenth_fewer_too_near_vertices_over_two_rounds():
+    assert not stalled([100, 95])
+    assert stalled([100, 95, 91])
+    assert not stalled([100, 95, 89])

@@ -223,6 +223,11 @@ def relax_displacement(
     vertices[operator.free] = start[operator.free] + displacement[operator.free]
 
 
+def stalled(counts: list[int], rounds: int = 2, drop: float = 0.1) -> bool:
+    """True when the too-near vertex count has not dropped by ``drop`` (share) over ``rounds``."""
+    return len(counts) > rounds and counts[-1] > (1.0 - drop) * counts[-1 - rounds]
+
+
 def project_pair(
     va: np.ndarray,
     fa: np.ndarray,
@@ -238,7 +243,9 @@ def project_pair(
 
     Aims at ``clearance_mm + tolerance_mm`` so float32 queries still meet ``clearance_mm``.
     Up to ``rounds`` rounds relax the displacement field (detail-preserving) before each
-    re-projection; if vertices are still too near, up to ``rounds`` more relax the positions
+    re-projection, fewer when the too-near count stalls (``stalled``: the displacement
+    relaxation and the pushes then only undo each other); if vertices are still too near, up
+    to ``rounds`` more relax the positions
     themselves (umbrella smoothing of the free vertices, which also untangles folds that a
     displacement relaxation cannot), trading some surface detail for the guarantee.
     """
@@ -262,16 +269,20 @@ def project_pair(
     # first projection: the region vertices of both against the input surfaces at once
     clearance_round(va, fa, vb, fb, setup, region, shares, target, target)
     bounds = SampleBounds(full, va, vb, setup.free_a, setup.free_b)
-    done = 0
+    done, detail_rounds = 0, rounds
     near_a = near_b = np.ones(1, dtype=bool)
-    while done < 2 * rounds and (near_a.any() or near_b.any()):
+    counts: list[int] = []
+    while done < detail_rounds + rounds and (near_a.any() or near_b.any()):
         for operator, vertices, start, share in zip(relax, (va, vb), starts, shares, strict=True):
-            if share > 0 and done < rounds:
+            if share > 0 and done < detail_rounds:
                 relax_displacement(operator, vertices, start, relax_iterations)
             elif share > 0:
                 operator.step(vertices, relax_iterations, 0.5)
         near_a, near_b = clearance_round(va, fa, vb, fb, setup, full, shares, clearance_mm, target, bounds)
         done += 1
+        counts.append(int(np.count_nonzero(near_a) + np.count_nonzero(near_b)))
+        if done < detail_rounds and stalled(counts):
+            detail_rounds = done
     if near_a.any() or near_b.any():  # the last pushes moved vertices: test again, move nothing
         near_a, near_b = clearance_round(
             va, fa, vb, fb, setup, full, (0.0, 0.0), clearance_mm, target, bounds
