@@ -64,7 +64,7 @@ def _fsync_tree(path: Path) -> None:
     _fsync_dir(path)
 
 
-def _process_alive(pid: int) -> bool:
+def process_alive(pid: int) -> bool:
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
@@ -275,7 +275,7 @@ class Cache:
         removed = {"tmp": 0, "objects": 0}
         for path in (self.root / "tmp").glob("*"):
             owner = path.name.split("-", 1)[0]
-            if owner.isdigit() and _process_alive(int(owner)):
+            if owner.isdigit() and process_alive(int(owner)):
                 continue
             shutil.rmtree(path, ignore_errors=True) if path.is_dir() else path.unlink(missing_ok=True)
             removed["tmp"] += 1

@@ -1,7 +1,8 @@
 """filehash.py — content digests of user input files, with a (path, size, mtime_ns) memo.
 
-Large DICOM folders are hashed once: the memo maps an absolute path to its size,
-mtime_ns and sha256. A memo entry is not trusted for a file modified in the last
+Large DICOM folders are hashed once: the memo maps the sha256 of an absolute path (never
+the path itself: clinical folder names often name the patient) to its size, mtime_ns and
+sha256. A memo entry is not trusted for a file modified in the last
 2 s (its content may still be changing within the clock's resolution).
 """
 
@@ -48,7 +49,7 @@ class FileHashMemo:
             stat = file.stat()
         except OSError as exc:
             raise InputFileError(file, f"cannot read: {exc.strerror}") from None
-        key = str(file)
+        key = hashlib.sha256(str(file).encode()).hexdigest()
         entry = self.entries.get(key)
         fresh = time.time() - stat.st_mtime < FRESH_SECONDS
         if entry and not fresh and entry[0] == stat.st_size and entry[1] == stat.st_mtime_ns:

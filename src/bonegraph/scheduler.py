@@ -26,7 +26,7 @@ import networkx as nx
 
 from bonegraph.artifacts.base import Artifact
 from bonegraph.artifacts.paths import InputPath
-from bonegraph.cache import Cache, CorruptEntry, default_cache_root
+from bonegraph.cache import Cache, CorruptEntry, default_cache_root, process_alive
 from bonegraph.errors import BonegraphError, InputFileError, NodeExecutionError, UserError
 from bonegraph.executors import make_executor
 from bonegraph.filehash import FileHashMemo, hash_input
@@ -36,6 +36,7 @@ from bonegraph.hashing import canonical, canonical_json
 from bonegraph.progress import Progress
 
 KEY_SCHEMA = 1
+STAGING_PREFIX = ".bonegraph-staging-"
 
 
 def key_components(graph: Graph, node_id: str, input_hashes: dict[str, str]) -> dict:
@@ -168,18 +169,26 @@ class Scheduler:
         history = self._load_history()
         states = {nid: NodeState() for nid in selected}
         progress = Progress({nid: self.graph.nodes[nid].type for nid in selected}, self.progress_enabled)
+        written: list[str] = []
+        output_error: BonegraphError | None = None
         try:
             self._execute(selected, forced, resolved_inputs, states, progress)
-            written = []
             if out_dir is not None and all(s.status in ("hit", "miss") for s in states.values()):
-                written = self._materialise(out_dir, states, selected, forced, resolved_inputs, progress)
+                try:
+                    written = self._materialise(out_dir, states, selected, forced, resolved_inputs, progress)
+                except BonegraphError as exc:
+                    output_error = exc
         finally:
             progress.close()
             self.executor.shutdown()
         self._save_history(history, states)
         manifest = self._manifest(states, resolved_inputs, time.perf_counter() - started, written)
+        if output_error is not None:
+            manifest["status"], manifest["error"] = "failed", str(output_error)
         if out_dir is not None:
             write_json_atomic(out_dir / "manifest.json", manifest)
+        if output_error is not None:
+            raise output_error
         return RunResult(manifest, self.cache, self.graph, states)
 
     def _selected(self, until: str | None) -> list[str]:
@@ -403,6 +412,7 @@ def prepare_out_dir(out: Path) -> Path:
         probe.unlink()
     except OSError as exc:
         raise UserError(f"--out {out}: cannot write there ({exc.strerror}); choose a writable folder") from None
+    remove_dead_staging(out)
     return out.resolve()
 
 
@@ -412,7 +422,7 @@ def write_outputs(out_dir: Path, artifacts: dict[str, Artifact]) -> list[str]:
     Every target must stay inside ``out_dir``: ``..``, absolute names and symlinks that
     lead outside are refused, and nothing is moved until every export succeeded.
     """
-    staging = out_dir / f".bonegraph-staging-{uuid.uuid4().hex}"
+    staging = out_dir / f"{STAGING_PREFIX}{os.getpid()}-{uuid.uuid4().hex}"
     staging.mkdir()
     try:
         produced = []
@@ -432,6 +442,14 @@ def write_outputs(out_dir: Path, artifacts: dict[str, Artifact]) -> list[str]:
         raise UserError(f"--out {out_dir}: cannot write outputs ({exc.strerror})") from None
     finally:
         shutil.rmtree(staging, ignore_errors=True)
+
+
+def remove_dead_staging(out_dir: Path) -> None:
+    """Delete staging folders left in ``out_dir`` by runs that died (their pid is gone)."""
+    for folder in out_dir.glob(f"{STAGING_PREFIX}*"):
+        owner = folder.name[len(STAGING_PREFIX) :].split("-", 1)[0]
+        if not owner.isdigit() or not process_alive(int(owner)):
+            shutil.rmtree(folder, ignore_errors=True)
 
 
 def _check_inside(out_dir: Path, target: Path) -> None:

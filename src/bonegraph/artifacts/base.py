@@ -11,7 +11,6 @@ from __future__ import annotations
 import hashlib
 import io
 import json
-import zipfile
 from pathlib import Path
 from typing import ClassVar
 
@@ -110,16 +109,23 @@ def read_artifact(directory: Path, verify: bool = True) -> Artifact:
     """
     try:
         record = json.loads((directory / META_FILE).read_text())
+        kind, meta, recorded = record["kind"], record["meta"], record["hash"]
         with np.load(directory / ARRAYS_FILE, allow_pickle=False) as npz:
             arrays = {k: npz[k] for k in npz.files}
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError, KeyError) as exc:
-        raise ValueError(f"unreadable payload in {directory}: {exc}") from exc
-    kind = record.get("kind")
-    cls = ARTIFACT_KINDS.get(kind)
+    except Exception as exc:  # zipfile/numpy raise many types on damaged bytes; all mean "corrupt"
+        raise ValueError(f"unreadable payload in {directory}: {type(exc).__name__}: {exc}") from None
+    if isinstance(kind, str) and kind not in ARTIFACT_KINDS:
+        from bonegraph.registry import discover  # node modules import the artefact kinds they use
+
+        discover()
+    cls = ARTIFACT_KINDS.get(kind) if isinstance(kind, str) else None
     if cls is None:
         raise ValueError(f"unknown artefact kind {kind!r} in {directory}")
-    if verify and payload_hash(kind, record["meta"], arrays) != record.get("hash"):
-        raise ValueError(f"payload hash mismatch in {directory}")
-    artifact = cls.from_payload(record["meta"], arrays)
-    object.__setattr__(artifact, "_content_hash", record["hash"])
+    try:
+        if verify and payload_hash(kind, meta, arrays) != recorded:
+            raise ValueError("payload hash mismatch")
+        artifact = cls.from_payload(meta, arrays)
+    except Exception as exc:
+        raise ValueError(f"corrupt payload in {directory}: {type(exc).__name__}: {exc}") from None
+    object.__setattr__(artifact, "_content_hash", recorded)
     return artifact
