@@ -155,6 +155,9 @@ class SmoothParams(MeasuredParams):
     max_displacement_mm: float = param(
         0.0, "If > 0: no vertex moves farther than this (bounds the Hausdorff distance)", unit="mm", ge=0
     )
+    avoid_self_intersections: bool = param(
+        False, "Put back the vertices of faces that smoothing made self-intersecting (PyMeshLab test)"
+    )
     preserve_volume: bool = param(
         False,
         "Closed meshes: move smoothed vertices along their normals to restore the volume (before the limit)",
@@ -217,6 +220,7 @@ def smooth_fragments(fragments: Fragments, mask: Record | None, params, variant:
         displacement_summary,
         limit_displacement,
         restore_volume,
+        revert_new_self_intersections,
     )
     from bonegraph.geometry.topology import is_watertight, signed_volume
     from bonegraph.geometry.validation import checked_mesh
@@ -230,8 +234,12 @@ def smooth_fragments(fragments: Fragments, mask: Record | None, params, variant:
         closed = is_watertight(mesh.faces)
         if params.preserve_volume and closed:
             vertices = restore_volume(vertices, mesh.faces, before, movable)
-        if params.max_displacement_mm > 0:  # last, so the limit holds exactly
+        if params.max_displacement_mm > 0:  # after the volume step, so the limit holds exactly
             vertices = limit_displacement(mesh.vertices, vertices, params.max_displacement_mm)
+        checks = {}
+        if params.avoid_self_intersections:
+            vertices, reverted, left = revert_new_self_intersections(mesh.vertices, vertices, mesh.faces)
+            checks = {"reverted_vertices": reverted, "new_self_intersecting_faces": left}
         out[name] = mesh.replace(vertices=vertices)
         after = signed_volume(vertices, mesh.faces)
         row = {
@@ -241,6 +249,7 @@ def smooth_fragments(fragments: Fragments, mask: Record | None, params, variant:
             **displacement_summary(mesh.vertices, vertices),
             "volume_change_pct": 100.0 * (after - before) / before if before else 0.0,
             "volume_restored": bool(params.preserve_volume and closed),
+            **checks,
         }
         if params.surface_deviation:
             surface = deviation(vertices, mesh.faces, mesh.vertices, mesh.faces)

@@ -101,3 +101,21 @@ def test_restore_volume_after_laplacian_shrink(noisy_sphere):
     partial = smoothing.restore_volume(shrunk, faces, target, mask)
     assert np.array_equal(partial[~mask], shrunk[~mask])
     assert topology.signed_volume(partial, faces) == pytest.approx(target, rel=1e-4)
+
+
+def test_new_self_intersections_are_reverted():
+    from bonegraph.geometry.self_intersections import self_intersecting_faces
+
+    outer = trimesh.creation.icosphere(subdivisions=3, radius=10.2)
+    inner = trimesh.creation.icosphere(subdivisions=3, radius=10.0)
+    vertices = np.vstack([outer.vertices, inner.vertices])
+    faces = np.vstack([outer.faces, inner.faces + len(outer.vertices)])
+    mask = np.arange(len(vertices)) < len(outer.vertices)  # only the outer shell shrinks onto the inner
+    shrunk = smoothing.laplacian_smooth(vertices, faces, 2, mask=mask)  # some of it crosses the inner one
+    assert len(self_intersecting_faces(vertices, faces)) == 0
+    assert len(self_intersecting_faces(shrunk, faces)) > 0
+    fixed, reverted, left = smoothing.revert_new_self_intersections(vertices, shrunk, faces)
+    assert left == 0 and reverted > 0
+    assert len(self_intersecting_faces(fixed, faces)) == 0
+    moved = np.linalg.norm(fixed - vertices, axis=1) > 0
+    assert np.array_equal(fixed[moved], shrunk[moved])  # vertices kept smoothed are untouched

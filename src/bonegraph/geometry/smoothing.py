@@ -184,3 +184,32 @@ def displacement_summary(before: np.ndarray, after: np.ndarray) -> dict:
         "displacement_rms_mm": float(np.sqrt(np.mean(moved**2))) if len(moved) else 0.0,
         "moved_vertices": int(np.count_nonzero(moved > 0)),
     }
+
+
+def revert_new_self_intersections(
+    before: np.ndarray, after: np.ndarray, faces: np.ndarray, rounds: int = 4
+) -> tuple[np.ndarray, int, int]:
+    """Put back the vertices of faces that smoothing made self-intersecting.
+
+    ``before`` / ``after`` (n, 3) mm positions of one mesh ``faces`` (m, 3). Faces that
+    intersect after but not before get their vertices' original positions, repeated up to
+    ``rounds`` times (a put-back face can still cross a moved neighbour). Returns
+    ``(positions, reverted_vertices, new_intersecting_faces_left)``.
+    """
+    from bonegraph.geometry.self_intersections import self_intersecting_faces
+
+    faces = np.asarray(faces)
+    existing = np.zeros(len(faces), dtype=bool)
+    existing[self_intersecting_faces(before, faces)] = True
+    result = np.array(after, dtype=np.float64)
+    reverted = np.zeros(len(result), dtype=bool)
+    for attempt in range(rounds + 1):
+        new = np.zeros(len(faces), dtype=bool)
+        new[self_intersecting_faces(result, faces)] = True
+        new &= ~existing
+        if not new.any() or attempt == rounds:
+            break
+        corners = np.unique(faces[new])
+        result[corners] = before[corners]
+        reverted[corners] = True
+    return result, int(reverted.sum()), int(new.sum())
