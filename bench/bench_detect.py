@@ -121,12 +121,15 @@ def _area_median_point(vertices, faces, normal):
     return centroids[ring].mean(axis=0)
 
 
-def fractured_femur_pair(faces_per_fragment: int, push_mm: float = 0.5, seed: int = 0):
+def fractured_femur_pair(
+    faces_per_fragment: int, push_mm: float = 0.5, seed: int = 0, angle_deg: float = 35.0
+):
     """Two closed parts of the refined femur, interpenetrating by ``push_mm`` across a rough cut.
 
     Returns (va, fa, vb, fb) float64 mm / int32, cached as .npz under bench/results.
     """
-    cache = RESULTS / "detect_inputs" / f"femur_{faces_per_fragment}_{push_mm}_{seed}.npz"
+    tag = f"{faces_per_fragment}_{push_mm}_{seed}" + ("" if angle_deg == 35.0 else f"_{angle_deg:g}deg")
+    cache = RESULTS / "detect_inputs" / f"femur_{tag}.npz"
     if cache.is_file():
         with np.load(cache) as z:
             return z["va"], z["fa"], z["vb"], z["fb"]
@@ -141,7 +144,7 @@ def fractured_femur_pair(faces_per_fragment: int, push_mm: float = 0.5, seed: in
         if abs(ratio - 1) < 0.05:
             break
         edge *= np.sqrt(ratio)
-    normal = np.array([np.sin(np.radians(35.0)), 0.0, np.cos(np.radians(35.0))])
+    normal = np.array([np.sin(np.radians(angle_deg)), 0.0, np.cos(np.radians(angle_deg))])
     centre = _area_median_point(vertices, faces, normal)
     cutter = _cutter(centre, normal, edge, seed)
     va, fa = _arrays(bone ^ cutter)
@@ -172,23 +175,25 @@ def _median_time(function, repeat):
     return statistics.median(times), result
 
 
-def bench_size(target: int, repeat: int) -> dict:
+def bench_size(target: int, repeat: int, angle_deg: float) -> dict:
     import igl
     import igl.predicates
 
     from bonegraph.artifacts.stl import write_binary_stl
+    from bonegraph.geometry.broadphase import candidate_pairs
     from bonegraph.geometry.intersections import intersecting_faces
     from bonegraph.geometry.mesh_io import read_stl
     from bonegraph.geometry.overlap_regions import detect_pair_overlap
 
-    va, fa, vb, fb = fractured_femur_pair(target)
+    va, fa, vb, fb = fractured_femur_pair(target, angle_deg=angle_deg)
     fa64, fb64 = fa.astype(np.int64), fb.astype(np.int64)
-    stl = [RESULTS / "detect_inputs" / f"femur_{target}_{side}.stl" for side in "ab"]
+    stl = [RESULTS / "detect_inputs" / f"femur_{target}_{angle_deg:g}deg_{side}.stl" for side in "ab"]
     for path, (v, f) in zip(stl, ((va, fa), (vb, fb)), strict=True):
         if not path.is_file():
             path.write_bytes(write_binary_stl(v, f))
     load_s, _ = _median_time(lambda: [read_stl(path) for path in stl], repeat)
     intersecting_faces(va, fa, vb, fb)  # warm-up: numba caches, page cache
+    broad = candidate_pairs(va, fa, vb, fb)
     search_s, ours = _median_time(lambda: intersecting_faces(va, fa, vb, fb, with_segments=False), repeat)
     full_s, overlap = _median_time(lambda: detect_pair_overlap(va, fa, vb, fb), repeat)
     igl.predicates.find_intersections(va, fa64, vb, fb64)
@@ -204,6 +209,7 @@ def bench_size(target: int, repeat: int) -> dict:
         "faces_a": len(fa),
         "faces_b": len(fb),
         "load_two_stl_s": load_s,
+        "ibb_face_share": (broad.faces_in_box_a + broad.faces_in_box_b) / (len(fa) + len(fb)),
         "candidates": ours.candidates,
         "intersecting_pairs": len(ours.pairs),
         "intersecting_faces_a": len(ours.faces_a),
@@ -224,14 +230,15 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[50_000, 250_000, 1_000_000])
     parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--angle", type=float, default=35.0, help="cut obliquity vs the femur axis, deg")
     args = parser.parse_args()
     rows = []
     for target in args.sizes:
-        row = bench_size(target, args.repeat)
+        row = bench_size(target, args.repeat, args.angle)
         rows.append(row)
         print(
             f"{row['faces_a']:>8}+{row['faces_b']:<8} cand {row['candidates']:>8}"
-            f" hits {row['intersecting_pairs']:>6}"
+            f" hits {row['intersecting_pairs']:>6} in IBB {100 * row['ibb_face_share']:.0f}%"
             f"  search {row['search_s']:.3f}s  igl {row['igl_find_intersections_s']:.3f}s"
             f"  igl/ours {row['igl_over_ours_search']:.2f}x  full {row['full_s']:.3f}s"
             f"  identical {row['identical_face_sets']}/{row['identical_pairs']}"
@@ -241,8 +248,9 @@ def main() -> None:
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"peak RSS {peak_mb:.0f} MB")
     RESULTS.mkdir(parents=True, exist_ok=True)
-    out = {"python": sys.version.split()[0], "peak_rss_mb": peak_mb, "sizes": rows}
-    (RESULTS / "detect.json").write_text(json.dumps(out, indent=2, default=float) + "\n")
+    out = {"python": sys.version.split()[0], "angle_deg": args.angle, "peak_rss_mb": peak_mb, "sizes": rows}
+    name = "detect.json" if args.angle == 35.0 else f"detect_{args.angle:g}deg.json"
+    (RESULTS / name).write_text(json.dumps(out, indent=2, default=float) + "\n")
 
 
 if __name__ == "__main__":

@@ -178,7 +178,7 @@ def _grid_distances(points, vertices, faces, ids, start, members, origin, invers
     out = np.full(len(points), np.inf)
     for i in range(len(points)):
         p = points[i]
-        reach = cell
+        reach = min(cell, radius[i])
         while True:
             best = np.inf
             x0, x1 = (
