@@ -40,7 +40,8 @@ class Case:
     """One hostile input: run ``bonegraph *args`` and expect ``exit_code`` and ``message``.
 
     ``nodes`` are the real node types the case goes through (the case is meaningless
-    without them); ``prepare_out`` plants things (links) in the out dir before the run.
+    without them); ``prepare_out`` plants things (links) in the out dir before the run;
+    a run still going after ``timeout_s`` is a hang.
     """
 
     name: str
@@ -50,6 +51,7 @@ class Case:
     message: str
     nodes: tuple[str, ...] = ()
     prepare_out: Callable[[Path], None] | None = field(default=None, compare=False)
+    timeout_s: float = 60.0
 
 
 def cli_env(extra_paths: tuple[str, ...] = ()) -> dict[str, str]:
@@ -80,11 +82,14 @@ def run_cli(
     )
 
 
-def run_case(case: Case, out: Path, cache: Path, timeout: float = 120) -> subprocess.CompletedProcess:
-    """Run ``case`` with its own out dir and the given cache (serial executor: one process)."""
+def run_case(case: Case, out: Path, cache: Path) -> subprocess.CompletedProcess:
+    """Run ``case`` with the out dir ``out`` (its parent must exist) and ``cache``, serial executor.
+
+    Raises ``subprocess.TimeoutExpired`` after ``case.timeout_s``.
+    """
     return run_cli(
         [*case.args, "--out", str(out), "--cache-dir", str(cache), "--quiet", "--executor", "serial"],
-        timeout=timeout,
+        timeout=case.timeout_s,
         cwd=out.parent,
     )
 
@@ -444,7 +449,7 @@ def _mesh_cases(folder: Path) -> list[Case]:
                 "outputs",
                 ("run", str(export), "--input", f"mesh={good}", "--set", f"stl.folder={folder_param}"),
                 2,
-                "folder",
+                f"$.nodes.stl.params.folder: Value error, output path {folder_param!r} must not contain '..'",
                 ("io.load_fragments", "io.export_stl"),
             )
         )
@@ -837,13 +842,13 @@ def _landmark_cases(folder: Path) -> list[Case]:
 
 
 # --- graph cases -------------------------------------------------------------------------------
-def chain_document(**extra: object) -> dict:
-    """c -> a (toy nodes): the smallest graph that computes something."""
+def chain_document(c_params: object = None, **extra: object) -> dict:
+    """c -> a (toy nodes): the smallest graph that computes something; ``c_params`` replaces c's params."""
     return {
         "bonegraph": 1,
         "name": "chain",
         "nodes": {
-            "c": {"type": "test.const", "params": {"value": 2.0}},
+            "c": {"type": "test.const", "params": {"value": 2.0} if c_params is None else c_params},
             "a": {"type": "test.add", "params": {"amount": 1.0}, "inputs": {"a": "c.out"}},
         },
         "outputs": {"result": "a.out"},
@@ -875,7 +880,7 @@ def _graph_cases(folder: Path) -> list[Case]:
             "unknown node type 'mesh.teleport'",
         ),
         "param_wrong_type": (
-            chain_document(nodes={"c": {"type": "test.const", "params": {"value": [1, 2]}}}),
+            chain_document({"value": [1, 2]}),
             "$.nodes.c.params.value",
         ),
         "param_out_of_range": (
@@ -889,11 +894,11 @@ def _graph_cases(folder: Path) -> list[Case]:
             "$.nodes.r.params.digits",
         ),
         "unknown_param": (
-            chain_document(nodes={"c": {"type": "test.const", "params": {"valu": 1}}}),
+            chain_document({"valu": 1}),
             "$.nodes.c.params.valu",
         ),
         "params_as_list": (
-            chain_document(nodes={"c": {"type": "test.const", "params": [1]}}),
+            chain_document([1]),
             "params are always named",
         ),
         "wire_wrong_type": (
@@ -984,8 +989,23 @@ def _graph_cases(folder: Path) -> list[Case]:
         handle.write('", "nodes": {"c": {"type": "test.const"}}}')
     messages["huge_100mb"], files["huge_100mb"] = "over the 10 MB limit", big
 
+    fifo = root / "fifo.json"  # a named pipe nobody writes: reading it blocks forever
+    if not fifo.exists():
+        os.mkfifo(fifo)
+    messages["graph_is_fifo"], files["graph_is_fifo"] = "fifo.json", fifo
+    via = _write_json(root / "extends_fifo.json", {**chain_document(), "extends": "fifo.json"})
+    messages["extends_fifo"], files["extends_fifo"] = "fifo.json", via
+
     cases = [
-        Case(f"graph/{name}", "graph", ("run", str(path)), 2, messages[name]) for name, path in files.items()
+        Case(
+            f"graph/{name}",
+            "graph",
+            ("run", str(path)),
+            2,
+            messages[name],
+            timeout_s=20 if "fifo" in name else 60,
+        )
+        for name, path in files.items()
     ]
     cases += [
         Case("graph/set_unknown_node", "graph", ("run", str(good), "--set", "zz.value=1"), 2, "no node 'zz'"),

@@ -22,7 +22,6 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "corpus"))
 from make_corpus import Case, baseline_cases, make_corpus, run_case, run_cli  # noqa: E402
 
-CASE_TIMEOUT_S = 90
 CORPUS_DIR = Path(tempfile.mkdtemp(prefix="bonegraph-corpus-"))
 atexit.register(shutil.rmtree, CORPUS_DIR, True)
 INPUTS = CORPUS_DIR / "inputs"
@@ -76,7 +75,7 @@ def primed_cache(tmp_path_factory) -> Path:
     """A cache holding good runs of the corpus graphs."""
     cache = tmp_path_factory.mktemp("cache") / "store"
     for case in baseline_cases(INPUTS):
-        result = run_case(case, tmp_path_factory.mktemp("baseline") / "out", cache, CASE_TIMEOUT_S)
+        result = run_case(case, tmp_path_factory.mktemp("baseline") / "out", cache)
         assert result.returncode == 0, f"{case.name}: {result.stderr}"
     return cache
 
@@ -97,7 +96,7 @@ def outcomes(primed_cache, tmp_path_factory) -> dict[str, Outcome]:
         result, timed_out = None, False
         if not missing:
             try:
-                result = run_case(case, out, cache, CASE_TIMEOUT_S)
+                result = run_case(case, out, cache)
             except subprocess.TimeoutExpired:
                 timed_out = True
         return Outcome(result, out, cache, planted, before, cache_snapshot(cache), missing, timed_out)
@@ -120,6 +119,11 @@ def test_corpus_is_large_and_spans_every_entry_point():
 
 #: Cases showing a framework bug not fixed yet (strict: the fix turns them into failures to remove).
 KNOWN_BUGS = {
+    "graph/graph_is_fifo": (
+        "graph._read_file: a FIFO or device passes the st_size check (0) and read_text blocks "
+        "forever (/dev/zero: reads until memory runs out)"
+    ),
+    "graph/extends_fifo": "graph._read_file: an 'extends' naming a FIFO or device hangs the loader",
     "outputs/export_folder_is_link_outside": (
         "scheduler.Scheduler.run: an error while writing outputs propagates before the manifest is "
         "written, so the nodes it computed and the error are not recorded"
@@ -142,7 +146,7 @@ def test_hostile_input_fails_cleanly(case, outcomes):
     assert not outcome.missing_nodes, (
         f"node types {sorted(outcome.missing_nodes)} are not in the catalogue yet"
     )
-    assert not outcome.timed_out, f"no answer within {CASE_TIMEOUT_S} s"
+    assert not outcome.timed_out, f"no answer within {case.timeout_s} s: the CLI hangs"
     result = outcome.result
     stderr = result.stderr
     assert result.returncode == case.exit_code, stderr
@@ -186,6 +190,6 @@ def test_good_run_after_a_bad_one_is_all_cache_hits(outcomes, tmp_path):
             if c.args[1] == baseline.args[1] and o.result is not None and o.result.returncode != 0
         )
         out = tmp_path / baseline.name.replace("/", "_")
-        result = run_case(baseline, out, used.cache, CASE_TIMEOUT_S)
+        result = run_case(baseline, out, used.cache)
         assert result.returncode == 0, result.stderr
         assert {n["status"] for n in json.loads((out / "manifest.json").read_text())["nodes"]} == {"hit"}
