@@ -5,13 +5,16 @@
 - ``overlap.remove.project``: penetrating vertices projected to the clearance along the other
   fragment's normal, relaxed and re-projected; nothing outside region + one ring moves;
 - ``overlap.remove.boolean``: exact Boolean differences (manifold3d) with the other fragment
-  grown by the clearance, slivers dropped.
+  grown by the clearance, slivers dropped; a pair whose cut fails the proof falls back to the
+  projection of its inputs (column ``fallback`` = "project").
 
 Pairs are processed in reduction ``order`` (earlier fragments are references; ``split`` is the
 share of each pair's overlap the later fragment gives up). After every pass all pairs whose
 boxes meet are checked, and pairs still too near are processed again (``passes``), so fixing
 A–B cannot leave a new A–C overlap unseen. The ``report`` has one row per checked pair with the
-proof (``overlap_check.pair_check``) and the cost (deviation, faces, watertightness, seconds).
+proof (``overlap_check.pair_check``) and the cost (deviation, faces, watertightness, seconds);
+a pair that still fails after the last pass has ``passed`` False and a ``warning`` saying what
+is left (never a silent success).
 The optional ``overlap`` input (from ``overlap.detect``) supplies the fracture zone (its face
 labels) for the "outside the fracture zone" deviation when it describes these meshes; otherwise
 the zone is the input vertices within ``zone_mm`` of another fragment. The methods recompute the
@@ -128,7 +131,7 @@ def _remove(
     keeps_faces: bool,
 ) -> dict:
     """Run ``method(va, fa, vb, fb, share_a, names)`` over the pairs in order, check, repeat."""
-    from bonegraph.geometry.overlap_check import deviation, pair_check
+    from bonegraph.geometry.overlap_check import deviation, pair_check, passes_check
     from bonegraph.geometry.signed_distance import SurfaceQuery
     from bonegraph.geometry.topology import is_watertight, nonmanifold_vertices
 
@@ -154,7 +157,7 @@ def _remove(
             current[a], current[b] = (va, fa), (vb, fb)
             info[(a, b)] = details
         checks = {(a, b): pair_check(*current[a], *current[b], c) for a, b in pairs}
-        todo = [p for p in pairs if not _passes(checks[p], c)]
+        todo = [p for p in pairs if not passes_check(checks[p], c)]
         if not todo:
             break
 
@@ -187,10 +190,12 @@ def _remove(
         stats[n]["moved"] = moved
     rows = []
     for a, b in pairs:
+        passed = passes_check(checks[(a, b)], c)
         row = {
             "pair": f"{a}|{b}",
             **checks[(a, b)],
-            "passed": _passes(checks[(a, b)], c),
+            "passed": passed,
+            "warning": "" if passed else _failure(checks[(a, b)], c, params.passes),
             "former_overlap_gap_mean_mm": _former_gap(original, current, meshes, a, b, keeps_faces),
             "seconds": seconds[(a, b)],
             **info[(a, b)],
@@ -202,13 +207,13 @@ def _remove(
     return {"fragments": out, "report": Table(tuple(rows), f"overlap removal, clearance {c} mm")}
 
 
-def _passes(check: dict, clearance_mm: float) -> bool:
-    """The done-when test of one pair: no volume, no vertex inside, clearance within 0.01 mm."""
-    return bool(
-        check["overlap_volume_mm3"] < 1e-3
-        and check["inside_vertices_a"] == 0
-        and check["inside_vertices_b"] == 0
-        and check["min_surface_gap_mm"] >= clearance_mm - 0.01
+def _failure(check: dict, clearance_mm: float, passes: int) -> str:
+    """One line saying what is left of a pair that failed the check and what to do."""
+    return (
+        f"NOT CLEAN after {passes} passes: {check['inside_vertices_a']}/{check['inside_vertices_b']} "
+        f"vertices inside, {check['overlap_volume_mm3']:.3g} mm3 overlap, "
+        f"gap {check['min_surface_gap_mm']:.3f} mm (clearance {clearance_mm} mm); do not print as is: "
+        "raise passes, try overlap.remove.project, or fix the reduction"
     )
 
 
@@ -246,7 +251,7 @@ def _same_faces(result, fa: np.ndarray, fb: np.ndarray) -> tuple:
 
 @node(
     "overlap.remove.laplacian",
-    version=1,
+    version=2,
     interface="overlap.remove",
     inputs=INPUTS,
     outputs=OUTPUTS,
@@ -268,7 +273,7 @@ def remove_laplacian(*, fragments: Fragments, overlap: OverlapMap | None, params
 
 @node(
     "overlap.remove.project",
-    version=1,
+    version=2,
     interface="overlap.remove",
     inputs=INPUTS,
     outputs=OUTPUTS,
@@ -298,7 +303,7 @@ def remove_project(*, fragments: Fragments, overlap: OverlapMap | None, params: 
 
 @node(
     "overlap.remove.boolean",
-    version=1,
+    version=2,
     interface="overlap.remove",
     inputs=INPUTS,
     outputs=OUTPUTS,
@@ -321,6 +326,7 @@ def remove_boolean(*, fragments: Fragments, overlap: OverlapMap | None, params: 
             params.seam_tolerance_mm,
             names,
         )
-        return result.va, result.fa, result.vb, result.fb, {"slivers_dropped": result.slivers_dropped}
+        details = {"slivers_dropped": result.slivers_dropped, "fallback": result.fallback}
+        return result.va, result.fa, result.vb, result.fb, details
 
     return _remove(fragments, overlap, params, method, keeps_faces=False)

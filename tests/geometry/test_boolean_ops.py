@@ -15,7 +15,7 @@ from bonegraph.geometry.boolean_ops import (
     solid_arrays,
     welded,
 )
-from bonegraph.geometry.overlap_check import pair_check
+from bonegraph.geometry.overlap_check import pair_check, passes_check
 from bonegraph.geometry.topology import is_watertight, nonmanifold_vertices
 from overlap_cases import cut_cylinder_pair, helical_pair, sphere_pair
 
@@ -93,12 +93,27 @@ def test_spheres_meet_every_criterion(share):
     reason="known: the vertex-normal clearance offset is short at the knife-edge rims of a cut "
     "(surfaces crossing at small angles), leaving a few vertices at zero gap",
 )
-def test_rough_and_helical_cuts(case):
+def test_rough_and_helical_cuts_by_the_boolean_alone(case):
     va, fa, vb, fb = case()
-    result = boolean_pair(va, fa, vb, fb, C, 0.5)
+    result = boolean_pair(va, fa, vb, fb, C, 0.5, fall_back=False)
     check = pair_check(result.va, result.fa, result.vb, result.fb, C)
     assert check["inside_vertices_a"] == check["inside_vertices_b"] == 0
     assert check["min_surface_gap_mm"] >= C - 0.01
+
+
+@pytest.mark.parametrize("case", [cut_cylinder_pair, helical_pair])
+def test_a_cut_that_fails_the_proof_falls_back_to_projecting_the_inputs(case):
+    va, fa, vb, fb = case()
+    result = boolean_pair(va, fa, vb, fb, C, 0.5)
+    assert result.fallback == "project"
+    assert np.array_equal(result.fa, fa) and np.array_equal(result.fb, fb)
+    assert passes_check(pair_check(result.va, result.fa, result.vb, result.fb, C), C)
+
+
+def test_a_clean_cut_keeps_the_boolean_result():
+    va, fa, vb, fb = sphere_pair()
+    result = boolean_pair(va, fa, vb, fb, C, 0.5)
+    assert result.fallback == "" and len(result.fa) != len(fa)
 
 
 def test_an_engulfed_fragment_is_an_input_error():

@@ -21,7 +21,8 @@ closed 2-manifold (manifold3d refuses anything else). After it, components small
 ``min_volume_mm3`` (Boolean slivers) are dropped and near-degenerate seam triangles are
 collapsed (manifold3d ``simplify`` at ``seam_tolerance_mm``, off by default). Where the offset
 still falls short, ``touched_up`` pushes the few too-near vertices of the last-cut fragment
-out to the clearance (no topology change).
+out to the clearance (no topology change); if its pushes do not settle and the proof fails,
+the pair falls back to the clearance projection of the inputs (``BooleanPair.fallback``).
 """
 
 from __future__ import annotations
@@ -125,13 +126,16 @@ def degenerate_faces(vertices: np.ndarray, faces: np.ndarray, min_angle_deg: flo
 
 @dataclass(frozen=True)
 class BooleanPair:
-    """Result of the Boolean removal on one pair: new arrays of A and B, slivers dropped."""
+    """Result of the Boolean removal on one pair: new arrays of A and B, slivers dropped, and
+    ``fallback`` = "project" when the cut and its touch-up failed the proof and the arrays are
+    the clearance projection of the input pair instead ("" otherwise)."""
 
     va: np.ndarray
     fa: np.ndarray
     vb: np.ndarray
     fb: np.ndarray
     slivers_dropped: int
+    fallback: str = ""
 
 
 def cleaned(solid, min_volume_mm3: float, seam_tolerance_mm: float):
@@ -156,8 +160,9 @@ def touched_up(
     clearance_mm: float,
     share_a: float,
     rounds: int,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Vertices of the cut fragments after pushing the spots still nearer than ``clearance_mm``.
+) -> tuple[np.ndarray, np.ndarray, bool]:
+    """Vertices of the cut fragments after pushing the spots still nearer than ``clearance_mm``,
+    and whether the last round still found some (then the pushes did not settle).
 
     Where the vertex-normal offset falls short (knife-edge rims of a cut) the last-cut fragment
     (A unless it gave up nothing) moves its too-near vertices and edge midpoints out to the
@@ -171,7 +176,7 @@ def touched_up(
     tolerance = 0.005
     setup = pair_setup(va, fa, vb, fb, clearance_mm + tolerance)
     if not (setup.region_a.any() or setup.region_b.any()):
-        return va, vb
+        return va, vb, False
     samples = (
         np.flatnonzero(setup.free_a),
         free_edges(fa, setup.free_a),
@@ -184,8 +189,8 @@ def touched_up(
             va, fa, vb, fb, setup, samples, shares, clearance_mm, clearance_mm + tolerance
         )
         if not (near_a.any() or near_b.any()):
-            break
-    return va, vb
+            return va, vb, False
+    return va, vb, True
 
 
 def boolean_pair(
@@ -199,9 +204,14 @@ def boolean_pair(
     seam_tolerance_mm: float = 0.0,
     names: tuple[str, str] = ("A", "B"),
     touch_up_rounds: int = 8,
+    fall_back: bool = True,
 ) -> BooleanPair:
     """Remove the overlap of A (``va`` (na, 3) mm, ``fa``) and B by Boolean differences, A
-    giving up ``share_a`` of it and B the rest, leaving ``clearance_mm`` between them."""
+    giving up ``share_a`` of it and B the rest, leaving ``clearance_mm`` between them.
+
+    When the touch-up does not settle and the proof (``overlap_check.pair_check``) fails,
+    ``fall_back`` runs the clearance projection on the input pair instead (faces kept,
+    ``BooleanPair.fallback == "project"``)."""
     from bonegraph.geometry.clearance_projection import pulled_back
 
     solid_a, solid_b = manifold_solid(va, fa, names[0]), manifold_solid(vb, fb, names[1])
@@ -221,12 +231,25 @@ def boolean_pair(
         solid_a, dropped = cleaned(cut, min_volume_mm3, seam_tolerance_mm)
         va_new, fa_new = solid_arrays(solid_a)
         slivers += dropped
-    if touch_up_rounds and len(fa_new) and len(fb_new):
-        va_new, vb_new = touched_up(va_new, fa_new, vb_new, fb_new, clearance_mm, share_a, touch_up_rounds)
     if len(fa_new) == 0 or len(fb_new) == 0:
         empty = names[0] if len(fa_new) == 0 else names[1]
         raise InputDataError(
             f"{empty}: the Boolean removal left nothing of this fragment (it lies inside the other); "
             "check the reduction or give the overlap to the other fragment (split)"
         )
+    unsettled = False
+    if touch_up_rounds:
+        va_new, vb_new, unsettled = touched_up(
+            va_new, fa_new, vb_new, fb_new, clearance_mm, share_a, touch_up_rounds
+        )
+    if fall_back and unsettled:
+        from bonegraph.geometry.overlap_check import pair_check, passes_check
+
+        if not passes_check(pair_check(va_new, fa_new, vb_new, fb_new, clearance_mm), clearance_mm):
+            # knife-edge rims the offset and the pushes miss; projecting the cut meshes was tried
+            # and does not settle on their seams either, so the input pair is projected instead
+            from bonegraph.geometry.clearance_projection import project_pair
+
+            projected = project_pair(va, fa, vb, fb, clearance_mm, share_a)
+            return BooleanPair(projected.va, np.asarray(fa), projected.vb, np.asarray(fb), 0, "project")
     return BooleanPair(va_new, fa_new, vb_new, fb_new, slivers)

@@ -330,6 +330,17 @@ def pair_check(
     }
 
 
+def passes_check(check: dict[str, float], clearance_mm: float) -> bool:
+    """The done-when test of one ``pair_check``: no volume (< 0.001 mm³), no vertex inside,
+    surface gap within 0.01 mm of ``clearance_mm``."""
+    return bool(
+        check["overlap_volume_mm3"] < 1e-3
+        and check["inside_vertices_a"] == 0
+        and check["inside_vertices_b"] == 0
+        and check["min_surface_gap_mm"] >= clearance_mm - 0.01
+    )
+
+
 def deviation(
     v_in: np.ndarray,
     f_in: np.ndarray,
