@@ -38,9 +38,13 @@ from scipy.sparse.csgraph import connected_components
 from bonegraph.geometry.broadphase import boxes_touching, vertex_bounds
 from bonegraph.geometry.fracture_zone import fracture_zone_labels
 from bonegraph.geometry.intersections import Intersections, intersecting_faces
-from bonegraph.geometry.signed_distance import SurfaceQuery, bounded_distances
+from bonegraph.geometry.signed_distance import SurfaceQuery, all_faces_distances, bounded_distances
 from bonegraph.geometry.tri_tri import orient3d
 from bonegraph.geometry.validation import checked_mesh
+
+# up to this many points deeper than the search margin are measured against every face of the
+# other fragment instead of building a BVH of it (4 points x 256k faces ~ 20 ms here)
+FEW_POINTS = 64
 
 
 @dataclass(frozen=True)
@@ -335,7 +339,8 @@ def _local_distance(
     A grid search over the other's faces within the box [lo, hi] answers first, up to
     ``contact_mm`` for outside points and up to the box border for inside ones; a result is
     exact when it is no larger than the point's distance to the box border (anything outside
-    is farther). Inside points beyond that are asked again on ``full_query()``; outside ones
+    is farther). Inside points beyond that are measured against every face of the other (a
+    few) or on ``full_query()`` (many); outside ones
     farther than ``contact_mm`` are left NaN (not in contact)."""
     distance = np.full(len(vertices), np.nan)
     if len(points_ids) == 0:
@@ -348,7 +353,9 @@ def _local_distance(
     exact = local <= room
     distance[points_ids[exact]] = local[exact]
     deep = points_ids[~exact & inside[points_ids]]
-    if len(deep):
+    if 0 < len(deep) <= FEW_POINTS:
+        distance[deep] = all_faces_distances(vertices[deep], v_other, f_other)
+    elif len(deep):
         distance[deep] = full_query().distance(vertices[deep])
     return distance
 

@@ -207,7 +207,21 @@ def _grid_distances(points, vertices, faces, ids, start, members, origin, invers
                 break
             if reach >= radius[i]:
                 break
-            reach = min(2.0 * reach, radius[i])
+            # the nearest face is within the best distance seen: one more pass at that reach
+            reach = min(best if best < np.inf else 2.0 * reach, radius[i])
+    return out
+
+
+@nb.njit(cache=True, nogil=True)
+def all_faces_distances(points, vertices, faces):
+    """(k,) float64 exact distance (mm) of ``points`` (k, 3) to the closed surface (V, F) by
+    testing every face: for a handful of points, cheaper than building any search structure."""
+    out = np.full(len(points), np.inf)
+    for i in range(len(points)):
+        for f in range(len(faces)):
+            d = _point_triangle_distance(points[i], vertices, faces[f, 0], faces[f, 1], faces[f, 2])
+            if d < out[i]:
+                out[i] = d
     return out
 
 
@@ -223,7 +237,8 @@ def bounded_distances(
     (V, F), inf where it exceeds ``radius_mm`` (scalar or (k,)); ``face_boxes`` (f, 6) boxes.
 
     A uniform grid (cell ~ 1.5 x mean edge) over the faces; each point searches a cube that
-    doubles until the nearest face found lies inside it (or the cube reaches ``radius_mm``).
+    grows (doubling, or straight to the nearest distance seen) until the nearest face found lies
+    inside it (or the cube reaches ``radius_mm``).
     Exact w.r.t. the whole surface for points whose every other face is farther than the result.
     """
     points = np.ascontiguousarray(points, dtype=np.float64)
