@@ -10,7 +10,8 @@ A graph file::
 
 Wires are ``"node_id.port"`` or ``"$inputs.name"``. In a graph that ``extends``
 another, ``nodes`` entries are merged into the base's (``params`` and ``inputs`` key
-by key, ``type`` replaced, ``null`` removes a node). Validation collects every
+by key, ``type`` replaced, ``null`` removes a node, a param back to its default or
+an optional input wire). Validation collects every
 problem with its JSON location before raising one ``GraphError``.
 """
 
@@ -151,7 +152,8 @@ def _merge_node(base: dict, child: dict) -> dict:
     node = dict(base)
     for key, value in child.items():
         if key in ("params", "inputs") and isinstance(value, dict) and isinstance(base.get(key), dict):
-            node[key] = {**base[key], **value}
+            merged = {**base[key], **value}
+            node[key] = {k: v for k, v in merged.items() if v is not None}  # null unwires / resets
         else:
             node[key] = value
     if "type" in child and child["type"] != base.get("type") and "params" not in child:

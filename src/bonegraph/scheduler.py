@@ -126,15 +126,17 @@ class Scheduler:
         self.progress_enabled = progress
 
     # --- inputs -----------------------------------------------------------------------
-    def resolve_inputs(self, given: dict[str, str]) -> dict[str, InputPath]:
-        """Hash every graph input (``--input`` or its default, relative to the graph file)."""
+    def resolve_inputs(self, given: dict[str, str], nodes: list[str] | None = None) -> dict[str, InputPath]:
+        """Hash the graph inputs that ``nodes`` (default: all) read: ``--input`` or the default
+        (relative to the graph file)."""
         unknown = set(given) - set(self.graph.inputs)
         if unknown:
             known = ", ".join(self.graph.inputs) or "none"
             raise UserError(f"--input {sorted(unknown)[0]}: the graph declares no such input (inputs: {known})")
         needed = {
             wire.partition(".")[2]
-            for decl in self.graph.nodes.values()
+            for node_id, decl in self.graph.nodes.items()
+            if nodes is None or node_id in nodes
             for wire in decl.inputs.values()
             if wire.startswith("$inputs.")
         }
@@ -165,7 +167,7 @@ class Scheduler:
         self.cache.ensure_writable()
         selected = self._selected(until)
         forced = self._forced(force)
-        resolved_inputs = self.resolve_inputs(inputs or {})
+        resolved_inputs = self.resolve_inputs(inputs or {}, selected)
         history = self._load_history()
         states = {nid: NodeState() for nid in selected}
         progress = Progress({nid: self.graph.nodes[nid].type for nid in selected}, self.progress_enabled)

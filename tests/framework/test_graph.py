@@ -122,3 +122,13 @@ def test_schema_top_level_keys_match_the_parser():
     assert set(node_schema["properties"]) == NODE_KEYS
     input_schema = schema["properties"]["inputs"]["additionalProperties"]["anyOf"][1]
     assert set(input_schema["properties"]) == INPUT_KEYS
+
+
+def test_extends_can_unwire_an_optional_input_and_reset_a_param(tmp_path):
+    document = chain_graph()
+    document["nodes"]["a"]["inputs"]["b"] = "c2.out"
+    write_graph(tmp_path, document, "base.json")
+    child = {"bonegraph": 1, "extends": "base.json", "nodes": {"a": {"inputs": {"b": None}, "params": {"amount": None}}}}
+    graph = load_graph(write_graph(tmp_path, child, "child.json"))
+    assert graph.nodes["a"].inputs == {"a": "c.out"}
+    assert graph.nodes["a"].params.amount == 0.0  # back to the declared default

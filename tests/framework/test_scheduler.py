@@ -137,3 +137,21 @@ def test_input_file_content_enters_the_key(tmp_path):
     assert run(path, tmp_path, executor="serial").outputs["size"].data == {"value": 6.0}
     manifest_text = (tmp_path / "out/manifest.json").read_text()
     assert str(tmp_path) not in manifest_text  # input paths (may name a patient) are not recorded
+
+
+def test_until_needs_only_the_inputs_of_the_selected_nodes(tmp_path):
+    (tmp_path / "data.txt").write_text("abc")
+    document = {
+        "bonegraph": 1,
+        "inputs": {"data": {"type": "path"}, "later": {"type": "path"}},
+        "nodes": {
+            "r": {"type": "test.read_text", "inputs": {"path": "$inputs.data"}},
+            "r2": {"type": "test.read_text", "inputs": {"path": "$inputs.later"}},
+            "a": {"type": "test.add", "inputs": {"a": "r.out", "b": "r2.out"}},
+        },
+    }
+    path = write_graph(tmp_path, document)
+    partial = run(path, tmp_path, inputs={"data": str(tmp_path / "data.txt")}, until="r", executor="serial")
+    assert statuses(partial.manifest) == {"r": "miss"}
+    with pytest.raises(bonegraph.BonegraphError, match="graph input 'later' is required"):
+        run(path, tmp_path, inputs={"data": str(tmp_path / "data.txt")}, executor="serial")
