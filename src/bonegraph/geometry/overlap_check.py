@@ -17,6 +17,7 @@ between their iterations.
 
 from __future__ import annotations
 
+import numba as nb
 import numpy as np
 
 from bonegraph.geometry.signed_distance import SurfaceQuery
@@ -74,8 +75,22 @@ def clearance_field(
 
 def longest_edge(vertices: np.ndarray, faces: np.ndarray) -> float:
     """Length mm of the longest edge of (V (n, 3) mm, F (m, 3))."""
-    tri = vertices[faces]
-    return max(float(np.sqrt(((tri[:, k] - tri[:, (k + 1) % 3]) ** 2).sum(axis=1).max())) for k in range(3))
+    return _longest_edge(np.ascontiguousarray(vertices, dtype=np.float64), np.ascontiguousarray(faces))
+
+
+@nb.njit(cache=True, nogil=True)
+def _longest_edge(vertices, faces):
+    longest = 0.0
+    for f in range(len(faces)):
+        for c in range(3):
+            a, b = faces[f, c], faces[f, (c + 1) % 3]
+            d = (
+                (vertices[a, 0] - vertices[b, 0]) ** 2
+                + (vertices[a, 1] - vertices[b, 1]) ** 2
+                + (vertices[a, 2] - vertices[b, 2]) ** 2
+            )
+            longest = max(longest, d)
+    return np.sqrt(longest)
 
 
 def face_neighbours(faces: np.ndarray) -> np.ndarray:
