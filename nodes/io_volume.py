@@ -66,12 +66,16 @@ def _single_file(path: InputPath) -> Path:
       params=NoParams, libraries=("nibabel", "pynrrd"))
 def load_volume(*, path: InputPath, params: NoParams) -> dict:
     """A CT volume in HU from NIfTI (.nii/.nii.gz) or NRRD (.nrrd/.nhdr); affine turned into LPS."""
+    import numpy as np
+
     from bonegraph.imaging.volume_io import read_volume_file, volume_format
 
     file = _single_file(path)
     array, spacing, origin, direction = read_volume_file(file)
     if array.dtype.kind not in "iuf":
         raise InputFileError(file, f"voxel type {array.dtype} is not numeric")
+    if array.dtype.kind == "f" and not np.isfinite(array).all():
+        raise InputFileError(file, "holds NaN or infinite voxels; re-export the volume with finite HU")
     fits_int16 = array.dtype.kind in "iu" and array.min() >= -32768 and array.max() <= 32767
     voxels = array.astype("int16" if fits_int16 else "float32")
     metadata = {"file_format": volume_format(file)}

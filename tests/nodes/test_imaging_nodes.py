@@ -14,7 +14,7 @@ from scipy.spatial import cKDTree
 import bonegraph.scheduler
 from bonegraph.artifacts import Files
 from bonegraph.artifacts.volume import LabelMap
-from bonegraph.errors import InputDataError, ParamError
+from bonegraph.errors import InputDataError, InputFileError, ParamError
 from bonegraph.filehash import FileHashMemo, hash_input
 from bonegraph.imaging.phantom import render_phantom, truth_occupancy
 from bonegraph.params import validate_params
@@ -174,3 +174,14 @@ def test_fracsegnet_fragment_labels_to_meshes(shared_data):
         assert watertight(mesh.faces)
         assert signed_volume(mesh.vertices, mesh.faces) / 1000 == pytest.approx(cm3, rel=0.01)
     assert components(meshes["fragment_3"].faces, meshes["fragment_3"].n_vertices) >= 2
+
+
+def test_load_volume_refuses_nan_voxels(tmp_path):
+    import nibabel
+
+    data = np.zeros((4, 4, 4), np.float32)
+    data[1, 2, 3] = np.nan
+    nibabel.save(nibabel.Nifti1Image(data, np.eye(4)), tmp_path / "nan.nii")
+    with pytest.raises(InputFileError, match="NaN or infinite"):
+        io_volume.load_volume(path=hash_input(str(tmp_path / "nan.nii"), FileHashMemo(None)),
+                              params=params(io_volume.NoParams))
