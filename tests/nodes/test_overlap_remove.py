@@ -116,3 +116,30 @@ def test_detect_feeds_remove_and_its_fracture_zone_is_used():
     assert np.array_equal(with_map["fragments"]["b"].vertices, without["fragments"]["b"].vertices)
     zone_rms = [r["deviation_outside_zone_rms_mm_b"] for r in with_map["report"].rows]
     assert all(np.isfinite(zone_rms))
+
+
+@pytest.mark.shared_data
+@pytest.mark.parametrize("variant", VARIANTS)
+@pytest.mark.parametrize("case", ["136682", "469456"])
+def test_real_multi_fragment_cases_end_clean_against_every_neighbour(shared_data, variant, case):
+    """A host with two or three fragments, fragments touching each other too (136682's
+    host–fragment1 cut fails the Boolean proof and is projected instead: ``fallback``)."""
+    out = run(variant, fracture_case(shared_data, case))
+    rows = out["report"].rows
+    assert len(rows) >= 3
+    for row in rows:
+        assert row["passed"] and row["warning"] == "", row
+        assert row["watertight_after_a"] and row["watertight_after_b"]
+        if row["pair"].startswith("host|"):
+            assert row["deviation_rms_mm_a"] <= 0.15
+    if variant.endswith("boolean"):
+        assert {row["fallback"] for row in rows} <= {"", "project"}
+
+
+def test_a_pair_left_unclean_is_reported_loudly_never_as_passed():
+    va, fa, vb, fb = sphere_pair()
+    fragments = Fragments.from_dict({"a": Mesh(va, fa), "b": Mesh(vb, fb)})
+    out = run("overlap.remove.laplacian", fragments, iterations=1, batch=1, passes=1)
+    (row,) = out["report"].rows
+    assert not row["passed"] and not row["converged"]
+    assert row["warning"].startswith("NOT CLEAN after 1 passes") and "do not print" in row["warning"]
