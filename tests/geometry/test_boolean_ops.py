@@ -7,6 +7,7 @@ import pytest
 
 from bonegraph.errors import InputDataError
 from bonegraph.geometry.boolean_ops import (
+    already_welded,
     boolean_pair,
     degenerate_faces,
     drop_slivers,
@@ -123,3 +124,18 @@ def test_an_engulfed_fragment_is_an_input_error():
     vb, fb = solid_arrays(manifold3d.Manifold.sphere(1.0, 24))
     with pytest.raises(InputDataError, match="left nothing"):
         boolean_pair(va, fa, vb, fb, C, 0.0, names=("host", "chip"))
+
+
+def test_already_welded_arrays_pass_through_and_signed_zeros_still_merge():
+    soup_v, soup_f = cube_soup()
+    assert not already_welded(soup_v, soup_f)
+    vertices, faces = welded(soup_v, soup_f)
+    assert already_welded(vertices, faces)
+    again_v, again_f = welded(vertices, faces)
+    assert np.array_equal(again_v, vertices) and np.array_equal(again_f, faces)
+    negative = soup_v.copy()
+    negative[soup_v == 0.0] = -0.0  # the same corners, written as -0.0 in one copy
+    mixed_v = np.vstack([vertices, negative[:3]])
+    mixed_f = np.vstack([faces, [[len(vertices), len(vertices) + 1, len(vertices) + 2]]])
+    merged_v, _ = welded(mixed_v, mixed_f)
+    assert len(merged_v) == len(vertices)

@@ -37,13 +37,39 @@ from bonegraph.geometry.validation import checked_mesh
 
 def welded(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``(vertices (k, 3) float64, faces (m', 3) int32)`` with coincident vertices merged,
-    faces that collapse onto a repeated vertex dropped and unreferenced vertices removed."""
-    unique, inverse = np.unique(np.asarray(vertices, dtype=np.float64), axis=0, return_inverse=True)
+    faces that collapse onto a repeated vertex dropped and unreferenced vertices removed.
+
+    Arrays that need none of this (the usual case: every mesh after its first weld) come back
+    as they are, in their own order; the test is one sort of a 64-bit hash per vertex."""
+    vertices = np.asarray(vertices, dtype=np.float64) + 0.0  # + 0.0 turns -0.0 into 0.0
+    faces = np.asarray(faces)
+    if already_welded(vertices, faces):
+        return vertices, faces.astype(np.int32)
+    unique, inverse = np.unique(vertices, axis=0, return_inverse=True)
     faces = inverse.reshape(-1)[np.asarray(faces, dtype=np.int64)]
     keep = (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 2] != faces[:, 0])
     faces = faces[keep]
     used, compact = np.unique(faces, return_inverse=True)
     return unique[used], compact.reshape(-1, 3).astype(np.int32)
+
+
+def already_welded(vertices: np.ndarray, faces: np.ndarray) -> bool:
+    """True when (V (n, 3) float64, F (m, 3)) has no two equal vertex rows (-0.0 already made
+    0.0), no face with a repeated corner and no unreferenced vertex. Equal rows have equal
+    hashes of their bits; if no two hashes are equal no rows are (equal hashes of different rows
+    only cost the caller the exact path)."""
+    if len(vertices) == 0 or len(faces) == 0:
+        return False
+    bits = np.ascontiguousarray(vertices).view(np.uint64)
+    with np.errstate(over="ignore"):
+        key = bits[:, 0] * np.uint64(0x9E3779B97F4A7C15)
+        key ^= bits[:, 1] * np.uint64(0xC2B2AE3D27D4EB4F)
+        key ^= bits[:, 2] * np.uint64(0x165667B19E3779F9)
+    key.sort()
+    if np.any(key[1:] == key[:-1]):
+        return False
+    distinct = (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 2] != faces[:, 0])
+    return bool(distinct.all() and np.bincount(faces.ravel(), minlength=len(vertices)).all())
 
 
 def manifold_solid(vertices: np.ndarray, faces: np.ndarray, name: str = "mesh"):

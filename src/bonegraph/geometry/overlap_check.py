@@ -314,13 +314,6 @@ def intersection_volume(va: np.ndarray, fa: np.ndarray, vb: np.ndarray, fb: np.n
     return float((manifold_solid(va, fa, "A") ^ manifold_solid(vb, fb, "B")).volume())
 
 
-def surface_gap(va: np.ndarray, fa: np.ndarray, vb: np.ndarray, fb: np.ndarray, search_mm: float) -> float:
-    """Exact smallest distance mm between the two surfaces, capped at ``search_mm`` (0 if they meet)."""
-    from bonegraph.geometry.boolean_ops import manifold_solid
-
-    return float(manifold_solid(va, fa, "A").min_gap(manifold_solid(vb, fb, "B"), search_mm))
-
-
 def pair_check(
     va: np.ndarray, fa: np.ndarray, vb: np.ndarray, fb: np.ndarray, clearance_mm: float
 ) -> dict[str, float]:
@@ -331,17 +324,20 @@ def pair_check(
     signed vertex distance both ways, ``inf`` when the boxes are apart), ``min_surface_gap_mm``
     (exact, searched up to 2 × clearance + 1 mm).
     """
+    from bonegraph.geometry.boolean_ops import manifold_solid
+
     reach = 2.0 * clearance_mm + 1.0
     sd_a = clearance_field(va, SurfaceQuery(vb, fb), vb, fb, reach)
     sd_b = clearance_field(vb, SurfaceQuery(va, fa), va, fa, reach)
     low = min(sd_a.min(), sd_b.min())
+    solid_a, solid_b = manifold_solid(va, fa, "A"), manifold_solid(vb, fb, "B")  # built once for both
     return {
-        "overlap_volume_mm3": intersection_volume(va, fa, vb, fb),
+        "overlap_volume_mm3": float((solid_a ^ solid_b).volume()),
         "inside_vertices_a": int(np.count_nonzero(sd_a < 0)),
         "inside_vertices_b": int(np.count_nonzero(sd_b < 0)),
         "max_depth_mm": float(max(0.0, -low)),
         "min_vertex_clearance_mm": float(low),
-        "min_surface_gap_mm": surface_gap(va, fa, vb, fb, reach),
+        "min_surface_gap_mm": float(solid_a.min_gap(solid_b, reach)),
     }
 
 
