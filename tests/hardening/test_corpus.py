@@ -124,10 +124,6 @@ KNOWN_BUGS = {
         "forever (/dev/zero: reads until memory runs out)"
     ),
     "graph/extends_fifo": "graph._read_file: an 'extends' naming a FIFO or device hangs the loader",
-    "outputs/export_folder_is_link_outside": (
-        "scheduler.Scheduler.run: an error while writing outputs propagates before the manifest is "
-        "written, so the nodes it computed and the error are not recorded"
-    ),
 }
 
 

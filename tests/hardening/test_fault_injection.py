@@ -207,11 +207,6 @@ def test_kill_9_at_random_moments_then_verify_and_rerun(pipeline, tmp_path):
     assert all(counts.values()), f"every phase was hit at least once: {counts}"
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="scheduler.write_outputs: a killed run's .bonegraph-staging-<uuid> folder "
-    "stays in the out dir; nothing removes staging folders of dead runs",
-)
 def test_rerun_after_a_kill_during_export_leaves_no_staging_debris(pipeline, tmp_path):
     graph, inputs = pipeline
     cache, out = tmp_path / "cache", tmp_path / "out"
@@ -344,11 +339,6 @@ def member_data_ranges(npz: bytes) -> list[range]:
     return ranges
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="artifacts.base.read_artifact lets NotImplementedError (zip header "
-    "fields) and KeyError (meta.json keys) escape instead of ValueError -> CorruptEntry",
-)
 def test_every_single_flipped_byte_is_detected_or_harmless(tmp_path):
     """Flip each byte of arrays.npz and meta.json in turn: the cache never returns a wrong artefact,
     and never fails with anything but ``CorruptEntry`` (which evicts the entry so it is recomputed)."""
@@ -403,15 +393,9 @@ def flip_zip_version(npz: bytearray) -> None:
     npz[bytes(npz).rfind(b"PK\x01\x02") + 6] ^= 0x5A
 
 
-ZIP_FLIP_BUG = pytest.mark.xfail(
-    strict=True,
-    reason="read_artifact: NotImplementedError escapes; verify crashes, each run reading it fails (exit 1)",
-)
-
-
 @pytest.mark.parametrize(
     "flip",
-    [flip_array_byte, pytest.param(flip_zip_version, marks=ZIP_FLIP_BUG)],
+    [flip_array_byte, flip_zip_version],
     ids=["array-data", "zip-directory"],
 )
 def test_flipped_payload_byte_is_reported_by_verify_and_healed_by_a_run(pipeline, tmp_path, flip):

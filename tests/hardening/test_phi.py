@@ -212,11 +212,6 @@ def test_no_dicom_header_phi_in_any_cache_file(phi_run):
     assert not leaks(cache_chunks(cache), [*PHI.values(), *DERIVED, *uids])
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="filehash.FileHashMemo keys memo/files.json by absolute input path, "
-    "which names the patient in clinical exports",
-)
 def test_no_phi_from_folder_and_file_names_in_any_cache_file(phi_run):
     """Input paths name the patient; the cache must not keep them (the file-digest memo included)."""
     _, cache, _, _ = phi_run
