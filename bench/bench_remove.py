@@ -4,11 +4,13 @@ Input: the detection benchmark's pair (``bench_detect.fractured_femur_pair``: th
 refined to a uniform edge, cut by an oblique rough surface, the distal part pushed 0.5 mm into
 the proximal one), ~250k faces per fragment, cached under bench/results/detect_inputs/.
 
-Timed (median of ``--repeat``), each variant in its own spawned process so its peak memory is
-its own (peak RSS of the process, which includes the ~0.3 GB of imported libraries, and the
-tracemalloc peak of the numpy/Python allocations during the call):
-- ours: ``project_pair``, ``boolean_pair``, ``laplacian_flatten_pair`` (clearance 0.2 mm,
-  overlap shared 50/50);
+Timed (median of ``--repeat``, wall and CPU seconds: the machine is shared), each variant in
+its own spawned process so its peak memory is its own (peak RSS of the process, which
+includes the ~0.3 GB of imported libraries, and the tracemalloc peak of the numpy/Python
+allocations during the call):
+- ours: ``project_pair``, ``boolean_pair`` (with its fall-back to the projection when the cut
+  fails the proof, and alone), ``laplacian_flatten_pair`` (clearance 0.2 mm, overlap shared
+  50/50);
 - peer: manifold3d ``B − A`` called directly on the same arrays (Manifold construction
   included, as our Boolean includes it).
 After timing, each result is checked once (``overlap_check.pair_check``, not timed).
@@ -22,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import multiprocessing
+import os
 import resource
 import statistics
 import sys
@@ -51,11 +54,11 @@ def _run(variant: str):
 
         r = project_pair(va, fa, vb, fb, CLEARANCE, 0.5)
         return (r.va, fa, r.vb, fb), {"converged": r.converged, "rounds": r.iterations}
-    if variant == "boolean":
+    if variant in ("boolean", "boolean alone"):
         from bonegraph.geometry.boolean_ops import boolean_pair
 
-        r = boolean_pair(va, fa, vb, fb, CLEARANCE, 0.5)
-        return (r.va, r.fa, r.vb, r.fb), {"slivers_dropped": r.slivers_dropped}
+        r = boolean_pair(va, fa, vb, fb, CLEARANCE, 0.5, fall_back=variant == "boolean")
+        return (r.va, r.fa, r.vb, r.fb), {"slivers_dropped": r.slivers_dropped, "fallback": r.fallback}
     if variant == "laplacian":
         from bonegraph.geometry.laplacian_flatten import laplacian_flatten_pair
 
@@ -86,13 +89,14 @@ def _child(variant: str, faces: int, repeat: int, queue) -> None:
     import manifold3d  # noqa: F401  (imports outside the timing)
 
     _ARRAYS = _pair(faces)
-    times, peaks = [], []
+    times, cpu, peaks = [], [], []
     result, info = None, {}
     for _ in range(repeat):
         tracemalloc.start()
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         result, info = _run(variant)
         times.append(time.perf_counter() - start)
+        cpu.append(time.process_time() - start_cpu)
         peaks.append(tracemalloc.get_traced_memory()[1])
         tracemalloc.stop()
     check = {}
@@ -106,6 +110,9 @@ def _child(variant: str, faces: int, repeat: int, queue) -> None:
             "faces": [len(_ARRAYS[1]), len(_ARRAYS[3])],
             "seconds": times,
             "median_s": statistics.median(times),
+            "cpu_seconds": cpu,
+            "median_cpu_s": statistics.median(cpu),
+            "load_average": os.getloadavg()[0],
             "tracemalloc_peak_mb": max(peaks) / 2**20,
             "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
             "check": check,
@@ -118,7 +125,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--faces", type=int, default=250000)
     parser.add_argument("--repeat", type=int, default=3)
-    variants = ["manifold3d B-A", "project", "boolean", "laplacian"]
+    variants = ["manifold3d B-A", "project", "boolean", "boolean alone", "laplacian"]
     parser.add_argument("--variants", nargs="*", default=variants)
     args = parser.parse_args()
     _pair(args.faces)  # build and cache the input once, outside the timed processes
@@ -131,10 +138,15 @@ def main() -> None:
         rows.append(queue.get())
         process.join()
     peer = next((r["median_s"] for r in rows if r["variant"] == "manifold3d B-A"), None)
+    peer_cpu = next((r["median_cpu_s"] for r in rows if r["variant"] == "manifold3d B-A"), None)
     print(f"overlap removal, clearance {CLEARANCE} mm, faces {rows[0]['faces']}, median of {args.repeat}")
-    print(f"{'variant':16s} {'median s':>9s} {'vs B-A':>7s} {'RSS MB':>7s} {'py MB':>6s}  check")
+    print("wall s on a shared machine (load average at the end of each variant beside it); CPU s")
+    print("(time.process_time, all threads) is the steadier measure there")
+    header = f"{'variant':16s} {'wall s':>8s} {'vs B-A':>7s} {'CPU s':>7s} {'vs B-A':>7s} {'load':>5s}"
+    print(f"{header} {'RSS MB':>7s} {'py MB':>6s}  check")
     for row in rows:
         ratio = f"{row['median_s'] / peer:6.2f}x" if peer else "-"
+        cpu_ratio = f"{row['median_cpu_s'] / peer_cpu:6.2f}x" if peer_cpu else "-"
         check = row["check"]
         summary = (
             f"vol {check['overlap_volume_mm3']:.2e} "
@@ -142,9 +154,11 @@ def main() -> None:
             f"gap {check['min_surface_gap_mm']:.3f}"
             if check
             else ""
-        )
+        ) + (f" fallback {row['fallback']}" if row.get("fallback") else "")
         print(
-            f"{row['variant']:16s} {row['median_s']:9.3f} {ratio:>7s} {row['peak_rss_mb']:7.0f} "
+            f"{row['variant']:16s} {row['median_s']:8.3f} {ratio:>7s} "
+            f"{row['median_cpu_s']:7.3f} {cpu_ratio:>7s} "
+            f"{row['load_average']:5.1f} {row['peak_rss_mb']:7.0f} "
             f"{row['tracemalloc_peak_mb']:6.0f}  {summary}"
         )
     RESULTS.mkdir(parents=True, exist_ok=True)
