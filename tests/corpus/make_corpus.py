@@ -33,6 +33,7 @@ TOY_NODES = PROJECT / "tests" / "framework"
 BONEGRAPH = [sys.executable, "-m", "bonegraph.cli"]
 DUPLICATE_FACES = 2_000_000
 NAN_COORDINATES = "coordinates contain NaN or infinity"
+NOT_FINITE = "NaN or infinity is not a valid parameter value"
 
 
 @dataclass(frozen=True)
@@ -940,6 +941,7 @@ def _graph_cases(folder: Path) -> list[Case]:
         ),
         "extends_not_string": (chain_document(extends=["base.json"]), "extends: must be a file name"),
         "extends_missing": (chain_document(extends="no_such_base.json"), "no such graph file"),
+        "nan_literal_param": (chain_document({"value": float("nan")}), NOT_FINITE),
         "input_type_unknown": (
             {**chain_document(), "inputs": {"data": {"type": "url"}}},
             "$.inputs.data.type",
@@ -1023,6 +1025,8 @@ def _graph_cases(folder: Path) -> list[Case]:
             2,
             "$.nodes.c.params.value",
         ),
+        Case("graph/set_nan", "graph", ("run", str(good), "--set", "c.value=NaN"), 2, NOT_FINITE),
+        Case("graph/set_overflow", "graph", ("run", str(good), "--set", "c.value=1e999"), 2, NOT_FINITE),
         Case(
             "graph/input_undeclared",
             "graph",

@@ -119,3 +119,39 @@ def test_two_runs_with_different_params_share_only_the_common_prefix(tmp_path):
     assert [s["b"] for s in status] == ["miss", "miss"] and [s["round"] for s in status] == ["miss", "miss"]
     keys = [{n["id"]: n["key"] for n in m["nodes"]} for m in manifests]
     assert keys[0]["a"] == keys[1]["a"] and keys[0]["b"] != keys[1]["b"]
+
+
+def test_runs_survive_cache_gc_and_verify_running_meanwhile(tmp_path):
+    """Maintenance (``cache gc`` / ``cache verify``, e.g. from cron) while two runs commit results."""
+    log, cache = tmp_path / "computed.log", tmp_path / "cache"
+    graph = tmp_path / "g.json"
+    graph.write_text(json.dumps(shared_prefix_graph(log, sleep_s=0.5)))
+    outs = [tmp_path / "quarter", tmp_path / "half"]
+    runs = [
+        start(graph, outs[0], cache, "serial"),
+        start(graph, outs[1], cache, "pool", "--set", "b.amount=0.5"),
+    ]
+    maintenance = []
+    while any(proc.poll() is None for proc in runs):
+        for action in ("gc", "verify"):
+            done = subprocess.run(
+                [*BONEGRAPH, "cache", action, "--cache-dir", str(cache)],
+                capture_output=True,
+                text=True,
+                env=cli_env(),
+                timeout=60,
+            )
+            assert "Traceback" not in done.stderr, done.stderr
+            maintenance.append((action, done.returncode))
+    finish(runs)
+    assert len(maintenance) >= 2, "maintenance ran while the runs were going"
+    assert json.loads((outs[0] / "result.json").read_text()) == {"value": 3.25}
+    assert json.loads((outs[1] / "result.json").read_text()) == {"value": 3.5}
+    verify = subprocess.run(
+        [*BONEGRAPH, "cache", "verify", "--cache-dir", str(cache)],
+        capture_output=True,
+        text=True,
+        env=cli_env(),
+        timeout=60,
+    )
+    assert verify.returncode == 0 and "clean" in verify.stdout, verify.stdout + verify.stderr
