@@ -171,12 +171,14 @@ def _remove(
         else:
             moved = np.abs(SurfaceQuery(v0, f0).signed_distance(v1))
         closed = lambda f: bool(is_watertight(f) and len(nonmanifold_vertices(f)) == 0)  # noqa: E731
+        closed_before = closed(f0)
+        same_faces = f1 is f0 or (f1.shape == f0.shape and np.array_equal(f1, f0))
         stats[n] = {
             **dev,
             "faces_before": len(f0),
             "faces_after": len(f1),
-            "watertight_before": closed(f0),
-            "watertight_after": closed(f1),
+            "watertight_before": closed_before,
+            "watertight_after": closed_before if same_faces else closed(f1),
         }
         mesh = fragments[n]
         if keeps_faces:
@@ -220,13 +222,15 @@ def _failure(check: dict, clearance_mm: float, passes: int) -> str:
 def _former_gap(original, current, meshes, a: str, b: str, keeps_faces: bool) -> float:
     """Mean gap (mm) to the other output fragment over the vertices of both that were inside the
     other input (same faces), or that moved and now face it within 2 mm (Boolean seams)."""
+    from bonegraph.geometry.overlap_check import clearance_field
     from bonegraph.geometry.signed_distance import SurfaceQuery
 
     gaps = []
     for x, y in ((a, b), (b, a)):
         vx, vy = current[x][0], current[y]
         if keeps_faces:
-            inside = SurfaceQuery(*original[y]).signed_distance(original[x][0]) < 0
+            vy0, fy0 = original[y]
+            inside = clearance_field(original[x][0], SurfaceQuery(vy0, fy0), vy0, fy0, 0.0) < 0
             points = vx[inside]
             sd = SurfaceQuery(*vy).signed_distance(points)
         else:
