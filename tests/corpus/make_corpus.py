@@ -84,12 +84,13 @@ def run_cli(
 
 
 def run_case(case: Case, out: Path, cache: Path) -> subprocess.CompletedProcess:
-    """Run ``case`` with the out dir ``out`` (its parent must exist) and ``cache``, serial executor.
+    """Run ``case`` with the out dir ``out`` (its parent must exist) and ``cache`` (``run``: serial executor).
 
     Raises ``subprocess.TimeoutExpired`` after ``case.timeout_s``.
     """
+    quiet = ["--quiet", "--executor", "serial"] if case.args[0] == "run" else []
     return run_cli(
-        [*case.args, "--out", str(out), "--cache-dir", str(cache), "--quiet", "--executor", "serial"],
+        [*case.args, "--out", str(out), "--cache-dir", str(cache), *quiet],
         timeout=case.timeout_s,
         cwd=out.parent,
     )
@@ -1090,6 +1091,57 @@ def _graph_cases(folder: Path) -> list[Case]:
     return cases
 
 
+def _batch_cases(folder: Path) -> list[Case]:
+    """Cases CSVs for ``bonegraph batch`` (one graph input, ``data``)."""
+    root = folder / "batch"
+    root.mkdir(parents=True, exist_ok=True)
+    (root / "d.txt").write_text("data")
+    graph = _write_json(
+        root / "reader.json",
+        {
+            "bonegraph": 1,
+            "inputs": {"data": {"type": "path"}},
+            "nodes": {"r": {"type": "test.read_text", "inputs": {"path": "$inputs.data"}}},
+            "outputs": {"size": "r.out"},
+        },
+    )
+    sheets: dict[str, tuple[bytes, str]] = {
+        "empty.csv": (b"", "needs a header with a 'case' column"),
+        "no_case_column.csv": (b"name,data\na,d.txt\n", "needs a header with a 'case' column"),
+        "unknown_column.csv": (b"case,data,ct\na,d.txt,d.txt\n", "column 'ct' is not a graph input"),
+        "case_name_traversal.csv": (b"case,data\n../../escaped,d.txt\n", "case name '../../escaped' must be"),
+        "case_name_absolute.csv": (b"case,data\n/tmp/escaped,d.txt\n", "case name '/tmp/escaped' must be"),
+        "duplicate_case.csv": (b"case,data\na,d.txt\na,d.txt\n", "case names must be unique"),
+        "extra_field_in_a_row.csv": (b"case,data\na,d.txt\nb,d.txt,surplus\n", "extra_field_in_a_row.csv"),
+        "not_utf8.csv": (b"case,data\n\xff\xfe,d.txt\n", "not_utf8.csv"),
+    }
+    cases = []
+    for name, (content, message) in sheets.items():
+        (root / name).write_bytes(content)
+        cases.append(
+            Case(f"batch/{name}", "batch", ("batch", str(graph), "--cases", str(root / name)), 2, message)
+        )
+    cases.append(
+        Case(
+            "batch/glob_matches_nothing",
+            "batch",
+            ("batch", str(graph), "--cases", f"{root}/*.none"),
+            2,
+            "the pattern matches nothing",
+        )
+    )
+    cases.append(
+        Case(
+            "batch/missing_csv",
+            "batch",
+            ("batch", str(graph), "--cases", str(root / "absent.csv")),
+            2,
+            "absent.csv: no such file",
+        )
+    )
+    return cases
+
+
 def baseline_cases(folder: Path) -> list[Case]:
     """Good runs of the corpus graphs (exit 0): prime the cache the bad cases must not disturb."""
     folder = Path(folder)
@@ -1127,6 +1179,7 @@ def make_corpus(folder: str | Path) -> list[Case]:
         + _mesh_cases(folder)
         + _dicom_cases(folder)
         + _volume_cases(folder)
+        + _batch_cases(folder)
     )
     names = [c.name for c in cases]
     assert len(names) == len(set(names)), "case names must be unique"

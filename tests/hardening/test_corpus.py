@@ -114,7 +114,7 @@ def outcomes(primed_cache, tmp_path_factory) -> dict[str, Outcome]:
 def test_corpus_is_large_and_spans_every_entry_point():
     groups = {case.group for case in CASES}
     assert len(CASES) >= 40
-    assert groups == {"graph", "outputs", "landmarks", "mesh", "dicom", "volume"}
+    assert groups == {"graph", "outputs", "landmarks", "mesh", "dicom", "volume", "batch"}
 
 
 #: Cases showing a framework bug not fixed yet (strict: the fix turns them into failures to remove).
@@ -124,6 +124,11 @@ KNOWN_BUGS = {
         "forever (/dev/zero: reads until memory runs out)"
     ),
     "graph/extends_fifo": "graph._read_file: an 'extends' naming a FIFO or device hangs the loader",
+    "batch/extra_field_in_a_row.csv": (
+        "batch.read_cases: a row with more fields than the header gets key None (a list) from "
+        "csv.DictReader; path / list raises TypeError (traceback, exit 1)"
+    ),
+    "batch/not_utf8.csv": "batch.read_cases: a non-UTF-8 CSV raises UnicodeDecodeError (traceback, exit 1)",
 }
 
 
