@@ -88,23 +88,28 @@ def test_spheres_meet_every_criterion(share):
     assert degenerate_faces(result.va, result.fa) < 0.01 * len(result.fa)
 
 
-@pytest.mark.parametrize("case", [cut_cylinder_pair, helical_pair])
+def test_rough_cut_by_the_boolean_and_its_touch_up_alone():
+    """The touch-up's region takes both ends of every edge whose midpoint is too near, which
+    settles the rough cut's knife-edge rims without the fall-back."""
+    va, fa, vb, fb = cut_cylinder_pair()
+    result = boolean_pair(va, fa, vb, fb, C, 0.5)
+    assert result.fallback == ""
+    assert passes_check(pair_check(result.va, result.fa, result.vb, result.fb, C), C)
+
+
 @pytest.mark.xfail(
     strict=True,
-    reason="known: the vertex-normal clearance offset is short at the knife-edge rims of a cut "
-    "(surfaces crossing at small angles), leaving a few vertices at zero gap",
+    reason="known: the vertex-normal clearance offset is short at the knife-edge rims of the helical "
+    "cut (surfaces crossing at small angles) and the touch-up does not settle them",
 )
-def test_rough_and_helical_cuts_by_the_boolean_alone(case):
-    va, fa, vb, fb = case()
+def test_helical_cut_by_the_boolean_alone():
+    va, fa, vb, fb = helical_pair()
     result = boolean_pair(va, fa, vb, fb, C, 0.5, fall_back=False)
-    check = pair_check(result.va, result.fa, result.vb, result.fb, C)
-    assert check["inside_vertices_a"] == check["inside_vertices_b"] == 0
-    assert check["min_surface_gap_mm"] >= C - 0.01
+    assert passes_check(pair_check(result.va, result.fa, result.vb, result.fb, C), C)
 
 
-@pytest.mark.parametrize("case", [cut_cylinder_pair, helical_pair])
-def test_a_cut_that_fails_the_proof_falls_back_to_projecting_the_inputs(case):
-    va, fa, vb, fb = case()
+def test_a_cut_that_fails_the_proof_falls_back_to_projecting_the_inputs():
+    va, fa, vb, fb = helical_pair()
     result = boolean_pair(va, fa, vb, fb, C, 0.5)
     assert result.fallback == "project"
     assert np.array_equal(result.fa, fa) and np.array_equal(result.fb, fb)

@@ -9,10 +9,12 @@ from bonegraph.geometry.laplacian_flatten import (
     grow,
     label_regions,
     laplacian_flatten_pair,
+    too_near,
     vertex_adjacency,
 )
-from bonegraph.geometry.overlap_check import pair_check
-from overlap_cases import cut_cylinder_pair, helical_pair, sphere_pair
+from bonegraph.geometry.overlap_check import clearance_field, longest_edge, pair_check
+from bonegraph.geometry.signed_distance import SurfaceQuery
+from overlap_cases import arrays, cut_cylinder_pair, helical_pair, sphere_pair
 
 C = 0.2
 
@@ -111,3 +113,18 @@ def test_keeping_one_fragment_fixed_is_reported_when_flattening_cannot_clear_it(
     assert np.array_equal(result.vb, vb)
     assert not result.converged and result.remaining_a.any()
     assert pair_check(result.va, fa, result.vb, fb, C)["min_vertex_clearance_mm"] < C
+
+
+def test_too_near_takes_the_ends_of_an_edge_passing_near_the_other_fragment():
+    """A coarse tetra whose long edge runs 0.05 mm below a box face while its corners are far."""
+    import manifold3d
+
+    vb, fb = arrays(manifold3d.Manifold.cube([20.0, 20.0, 5.0]).translate([-10.0, -10.0, 0.0]))
+    tip = np.array([[-30.0, 0.0, -0.05], [30.0, 0.0, -0.05], [0.0, -3.0, -30.0], [0.0, 3.0, -30.0]])
+    va, fa = arrays(manifold3d.Manifold.hull_points(tip))
+    box = SurfaceQuery(vb, fb)
+    reach = 0.2 + 0.5 * longest_edge(va, fa)
+    sd = clearance_field(va, box, vb, fb, reach)
+    assert not (sd < 0.2).any()
+    region = too_near(va, fa, sd, box, 0.2, reach)
+    assert region.sum() == 2 and np.allclose(np.abs(va[region, 0]), 30.0)

@@ -22,7 +22,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-from bonegraph.geometry.overlap_check import MovingSurface, clearance_field
+from bonegraph.geometry.overlap_check import MovingSurface, clearance_field, longest_edge
 from bonegraph.geometry.signed_distance import SurfaceQuery
 
 
@@ -141,17 +141,50 @@ class PairSetup:
     surface_b: MovingSurface
 
 
+def too_near(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    sd: np.ndarray,
+    other: SurfaceQuery,
+    clearance_mm: float,
+    reach: float,
+) -> np.ndarray:
+    """(n,) bool vertices nearer than ``clearance_mm`` to the other fragment, and both ends of
+    every edge whose midpoint is (``sd`` (n,) mm exact below ``reach``, which must exceed the
+    clearance by half the longest edge): a face can pass nearer than its corners."""
+    region = sd < clearance_mm
+    edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    edges = edges[(sd[edges] < reach).all(axis=1) & ~region[edges].all(axis=1)]
+    if len(edges):
+        midpoint_sd = other.signed_distance(0.5 * (vertices[edges[:, 0]] + vertices[edges[:, 1]]))
+        region[edges[midpoint_sd < clearance_mm].ravel()] = True
+    return region
+
+
 QUERY_MARGIN_MM = 1.5  # how far beyond clearance + depth the local query pieces reach
 
 
 def pair_setup(
-    va: np.ndarray, fa: np.ndarray, vb: np.ndarray, fb: np.ndarray, clearance_mm: float
+    va: np.ndarray,
+    fa: np.ndarray,
+    vb: np.ndarray,
+    fb: np.ndarray,
+    clearance_mm: float,
+    midpoints: bool = True,
 ) -> PairSetup:
-    """Regions, free sets and queries of fragments A (``va`` (na, 3) mm, ``fa``) and B."""
+    """Regions, free sets and queries of fragments A (``va`` (na, 3) mm, ``fa``) and B; the
+    regions include the ends of too-near edge midpoints (``too_near``) unless ``midpoints`` is
+    False (the reference method's vertex-only regions)."""
     query_a, query_b = SurfaceQuery(va, fa), SurfaceQuery(vb, fb)
-    sd_a = clearance_field(va, query_b, vb, fb, clearance_mm)
-    sd_b = clearance_field(vb, query_a, va, fa, clearance_mm)
-    region_a, region_b = sd_a < clearance_mm, sd_b < clearance_mm
+    reach_a = clearance_mm + 0.5 * longest_edge(va, fa)  # any edge midpoint nearer than the
+    reach_b = clearance_mm + 0.5 * longest_edge(vb, fb)  # clearance has both ends within these
+    sd_a = clearance_field(va, query_b, vb, fb, reach_a)
+    sd_b = clearance_field(vb, query_a, va, fa, reach_b)
+    if midpoints:
+        region_a = too_near(va, fa, sd_a, query_b, clearance_mm, reach_a)
+        region_b = too_near(vb, fb, sd_b, query_a, clearance_mm, reach_b)
+    else:
+        region_a, region_b = sd_a < clearance_mm, sd_b < clearance_mm
     adj_a, adj_b = vertex_adjacency(fa, len(va)), vertex_adjacency(fb, len(vb))
     free_a, free_b = grow(region_a, adj_a, 1), grow(region_b, adj_b, 1)
     # queries come from the other fragment's free vertices, which move about the overlap depth
@@ -192,7 +225,7 @@ def laplacian_flatten_pair(
     vertex is ≥ ``clearance_mm`` outside the other or ``iterations`` is hit. The method has no
     proportional split: ``share_a`` 0 keeps A fixed, 1 keeps B fixed, anything between frees both."""
     va, vb = np.array(va, dtype=np.float64), np.array(vb, dtype=np.float64)
-    setup = pair_setup(va, fa, vb, fb, clearance_mm)
+    setup = pair_setup(va, fa, vb, fb, clearance_mm, midpoints=False)
     free_a = setup.free_a & (share_a > 0.0)
     free_b = setup.free_b & (share_a < 1.0)
     smooth_a, smooth_b = UmbrellaOperator(setup.adj_a, free_a), UmbrellaOperator(setup.adj_b, free_b)
