@@ -124,9 +124,10 @@ class PairSetup:
     """What every removal method needs about a pair before moving anything.
 
     ``sd_a`` (na,) / ``sd_b`` (nb,) mm signed distance of each vertex to the other input
-    fragment (``inf`` beyond the clearance box); ``region_*`` (n,) bool ``sd < clearance``;
-    ``free_*`` region + one ring; ``adj_*`` vertex adjacency; ``surface_a``/``_b`` the
-    ``MovingSurface`` of each fragment (its free vertices may move).
+    fragment (exact up to the clearance + half the longest edge, ``inf`` beyond); ``region_*``
+    (n,) bool ``sd < clearance`` (and ``too_near`` edge ends); ``free_*`` region + one ring;
+    ``adj_*`` vertex adjacency; ``surface_a``/``_b`` the ``MovingSurface`` of each fragment
+    (its free vertices may move).
     """
 
     sd_a: np.ndarray
