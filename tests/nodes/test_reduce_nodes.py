@@ -47,6 +47,15 @@ def phantom():
     return rendered, phantom_meshes(rendered)
 
 
+@pytest.fixture(scope="module")
+def phantom_chain():
+    """Four fragments: fragment_2 borders only fragment_4, which borders fragment_1."""
+    from bonegraph.imaging.phantom import render_phantom
+
+    rendered = render_phantom(seed=3, n_fragments=4, landmark_noise_mm=0.0)
+    return rendered, phantom_meshes(rendered)
+
+
 def reductions(phantom) -> dict[str, np.ndarray]:
     return {name: invert(pose) for name, pose in phantom.poses.items()}
 
@@ -112,27 +121,27 @@ def test_phantom_noisy_landmarks_then_icp_below_0_3_mm_on_the_fracture(phantom, 
         assert row["fitness"] > 0.5 and row["change_rms_mm"] > 0 and row["zone_faces"] > 100
 
 
-def test_explicit_order_reduces_onto_an_already_reduced_fragment(phantom):
-    rendered, fragments = phantom
+def test_explicit_order_reduces_onto_an_already_reduced_fragment(phantom_chain):
+    rendered, fragments = phantom_chain
     landmarks = Landmarks.from_dict(rendered.landmarks)
     params = validate_params(reduce.PairedPointsParams,
                              {"reference": "fragment_1",
-                              "order": ["fragment_3", ["fragment_2", "fragment_3"]]}, "reduce")
+                              "order": ["fragment_4", ["fragment_2", "fragment_4"]]}, "reduce")
     transforms = reduce.paired_points(fragments=fragments, landmarks=landmarks, params=params)["transforms"]
-    assert transforms.names == ("fragment_1", "fragment_3", "fragment_2")
+    assert transforms.names[:3] == ("fragment_1", "fragment_4", "fragment_2")
     np.testing.assert_allclose(transforms["fragment_2"], reductions(rendered)["fragment_2"], atol=1e-9)
 
 
-def test_bad_orders_and_unpaired_fragments_are_named(phantom):
-    rendered, fragments = phantom
+def test_bad_orders_and_unpaired_fragments_are_named(phantom_chain):
+    rendered, fragments = phantom_chain
     landmarks = Landmarks.from_dict(rendered.landmarks)
 
     def run(**values):
         params = validate_params(reduce.PairedPointsParams, values, "reduce")
         return reduce.paired_points(fragments=fragments, landmarks=landmarks, params=params)
 
-    with pytest.raises(ParamError, match="'fragment_3' is not reduced yet"):
-        run(reference="fragment_1", order=[["fragment_2", "fragment_3"]])
+    with pytest.raises(ParamError, match="'fragment_4' is not reduced yet"):
+        run(reference="fragment_1", order=[["fragment_2", "fragment_4"]])
     with pytest.raises(InputDataError, match="fragment 'fragment_2' onto 'fragment_1': 0 paired points"):
         run(reference="fragment_1", order=[["fragment_2", "fragment_1"]])
     with pytest.raises(ParamError, match="no fragment 'tibia'"):
