@@ -34,8 +34,14 @@ def read_cases(spec: str, graph: Graph) -> list[tuple[str, dict[str, str]]]:
     if path.suffix.lower() == ".csv":
         if not path.is_file():
             raise UserError(f"--cases {spec}: no such file")
-        with open(path, newline="") as handle:
-            rows = list(csv.DictReader(handle))
+        try:
+            with open(path, newline="", encoding="utf-8") as handle:
+                rows = list(csv.DictReader(handle))
+        except UnicodeDecodeError:
+            raise UserError(f"--cases {spec}: not UTF-8 text; save the cases file as UTF-8 CSV") from None
+        for number, row in enumerate(rows, start=2):
+            if None in row:
+                raise UserError(f"--cases {spec}: line {number} has more fields than the header")
         if not rows or "case" not in rows[0]:
             raise UserError(f"--cases {spec}: needs a header with a 'case' column and one column per graph input")
         unknown = set(rows[0]) - {"case"} - set(graph.inputs)

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 import re
+import stat
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -71,15 +72,27 @@ class Graph:
         return {nid: decl.params.model_dump(mode="json") for nid, decl in self.nodes.items()}
 
 
+def _no_duplicate_keys(pairs: list[tuple[str, object]]) -> dict:
+    """JSON object hook: a key given twice (e.g. a copy-pasted node id) is an error, not a silent overwrite."""
+    seen: dict[str, object] = {}
+    for key, value in pairs:
+        if key in seen:
+            raise ValueError(f"duplicate key {key!r} in one object; each id may appear once")
+        seen[key] = value
+    return seen
+
+
 def _parse_json(text: str, source: str) -> dict:
     try:
-        document = json.loads(text)
+        document = json.loads(text, object_pairs_hook=_no_duplicate_keys)
     except json.JSONDecodeError as exc:
         raise GraphError(
             f"invalid JSON at line {exc.lineno}, column {exc.colno}: {exc.msg}", source
         ) from None
     except RecursionError:
         raise GraphError("JSON nested too deeply", source) from None
+    except ValueError as exc:  # raised by the duplicate-key hook
+        raise GraphError(str(exc), source) from None
     if not isinstance(document, dict):
         raise GraphError("a graph file must hold a JSON object", source)
     return document
@@ -91,17 +104,21 @@ def read_graph_document(path: Path) -> dict:
 
 
 def _read_file(path: Path) -> dict:
+    limit_mb = MAX_GRAPH_BYTES // 1024 // 1024
     try:
-        size = path.stat().st_size
+        info = path.stat()
     except OSError:
         raise GraphError("no such graph file; check the path", str(path)) from None
-    if size > MAX_GRAPH_BYTES:
-        raise GraphError(
-            f"graph file is {size // 1024 // 1024} MB, over the {MAX_GRAPH_BYTES // 1024 // 1024} MB limit",
-            str(path),
-        )
+    if not stat.S_ISREG(info.st_mode):
+        raise GraphError("not a regular file (a folder, pipe or device); give a graph JSON file", str(path))
+    if info.st_size > MAX_GRAPH_BYTES:
+        raise GraphError(f"graph file is {info.st_size // 1024 // 1024} MB, over the {limit_mb} MB limit", str(path))
     try:
-        text = path.read_text(encoding="utf-8")
+        with open(path, "rb") as handle:
+            data = handle.read(MAX_GRAPH_BYTES + 1)  # the file may grow after the size check
+        if len(data) > MAX_GRAPH_BYTES:
+            raise GraphError(f"graph file is over the {limit_mb} MB limit", str(path))
+        text = data.decode("utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise GraphError(f"cannot read graph file: {exc}", str(path)) from None
     return _parse_json(text, str(path))

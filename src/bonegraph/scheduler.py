@@ -186,7 +186,7 @@ class Scheduler:
         self._save_history(history, states)
         manifest = self._manifest(states, resolved_inputs, time.perf_counter() - started, written)
         if output_error is not None:
-            manifest["status"], manifest["error"] = "failed", str(output_error)
+            manifest["status"], manifest["error"] = "failed", scrub_paths(str(output_error), resolved_inputs)
         if out_dir is not None:
             write_json_atomic(out_dir / "manifest.json", manifest)
         if output_error is not None:
@@ -392,7 +392,7 @@ class Scheduler:
                     "seconds": round(state.seconds, 4),
                     "outputs": state.outputs,
                     **({"waited_for_other_run": True} if state.waited else {}),
-                    **({"error": state.error} if state.error else {}),
+                    **({"error": scrub_paths(state.error, inputs)} if state.error else {}),
                 }
                 for node_id, state in states.items()
             ],
@@ -402,6 +402,16 @@ class Scheduler:
             "seconds": round(seconds, 4),
             "executor": self.executor.name,
         }
+
+
+def scrub_paths(text: str, inputs: dict[str, InputPath]) -> str:
+    """``text`` with every input folder replaced by ``$inputs.<name>``: clinical folder names
+    often name the patient, and the manifest must not."""
+    for name, artifact in inputs.items():
+        for location in sorted({str(artifact.root), artifact.spec}, key=len, reverse=True):
+            if location and location != "/":
+                text = text.replace(location, f"$inputs.{name}")
+    return text
 
 
 def prepare_out_dir(out: Path) -> Path:

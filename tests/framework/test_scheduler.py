@@ -155,3 +155,19 @@ def test_until_needs_only_the_inputs_of_the_selected_nodes(tmp_path):
     assert statuses(partial.manifest) == {"r": "miss"}
     with pytest.raises(bonegraph.BonegraphError, match="graph input 'later' is required"):
         run(path, tmp_path, inputs={"data": str(tmp_path / "data.txt")}, executor="serial")
+
+
+def test_manifest_errors_do_not_name_the_input_folder(tmp_path):
+    folder = tmp_path / "Doe_John_1970"
+    folder.mkdir()
+    (folder / "data.txt").write_text("abc")
+    document = {
+        "bonegraph": 1,
+        "inputs": {"data": {"type": "path"}},
+        "nodes": {"r": {"type": "test.read_text", "params": {"fail": True}, "inputs": {"path": "$inputs.data"}}},
+    }
+    path = write_graph(tmp_path, document)
+    with pytest.raises(NodeExecutionError, match="Doe_John_1970"):  # the user's console names the file
+        run(path, tmp_path, inputs={"data": str(folder)}, executor="serial")
+    assert "$inputs.data/data.txt: asked to fail" in (tmp_path / "out/manifest.json").read_text()
+    assert "Doe_John" not in (tmp_path / "out/manifest.json").read_text()

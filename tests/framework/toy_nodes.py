@@ -10,7 +10,7 @@ import os
 import time
 
 from bonegraph.artifacts import InputPath, Record
-from bonegraph.errors import InputDataError
+from bonegraph.errors import InputDataError, InputFileError
 from bonegraph.params import Params, param
 from bonegraph.registry import node
 
@@ -58,7 +58,13 @@ def round_value(*, a: Record, params: RoundParams) -> dict:
     return {"out": Record({"value": round(a.data["value"], params.digits)})}
 
 
-@node("test.read_text", version=1, inputs={"path": InputPath}, outputs={"out": Record})
-def read_text(*, path: InputPath, params) -> dict:
+class ReadParams(Params):
+    fail: bool = param(False, "raise an input-file error naming the first file")
+
+
+@node("test.read_text", version=1, inputs={"path": InputPath}, outputs={"out": Record}, params=ReadParams)
+def read_text(*, path: InputPath, params: ReadParams) -> dict:
     """Count bytes of every input file."""
+    if params.fail:
+        raise InputFileError(path.files[0], "asked to fail")
     return {"out": Record({"value": float(sum(f.stat().st_size for f in path.files))})}

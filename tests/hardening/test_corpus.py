@@ -118,18 +118,7 @@ def test_corpus_is_large_and_spans_every_entry_point():
 
 
 #: Cases showing a framework bug not fixed yet (strict: the fix turns them into failures to remove).
-KNOWN_BUGS = {
-    "graph/graph_is_fifo": (
-        "graph._read_file: a FIFO or device passes the st_size check (0) and read_text blocks "
-        "forever (/dev/zero: reads until memory runs out)"
-    ),
-    "graph/extends_fifo": "graph._read_file: an 'extends' naming a FIFO or device hangs the loader",
-    "batch/extra_field_in_a_row.csv": (
-        "batch.read_cases: a row with more fields than the header gets key None (a list) from "
-        "csv.DictReader; path / list raises TypeError (traceback, exit 1)"
-    ),
-    "batch/not_utf8.csv": "batch.read_cases: a non-UTF-8 CSV raises UnicodeDecodeError (traceback, exit 1)",
-}
+KNOWN_BUGS: dict[str, str] = {}  # case name -> cause, for bugs found and not yet fixed
 
 
 @pytest.mark.parametrize(
