@@ -57,9 +57,21 @@ def main() -> dict:
         results["cached_rerun_api_s"] = median_time(
             lambda: bonegraph.run(graph, out=tmp / "out", cache_dir=cache, executor="pool")
         )
-        command = [sys.executable, "-m", "bonegraph.cli", "run", str(graph), "--out", str(tmp / "out"),
-                   "--cache-dir", str(cache), "--quiet"]
-        results["cached_rerun_cli_s"] = median_time(lambda: subprocess.run(command, check=True, capture_output=True))
+        command = [
+            sys.executable,
+            "-m",
+            "bonegraph.cli",
+            "run",
+            str(graph),
+            "--out",
+            str(tmp / "out"),
+            "--cache-dir",
+            str(cache),
+            "--quiet",
+        ]
+        results["cached_rerun_cli_s"] = median_time(
+            lambda: subprocess.run(command, check=True, capture_output=True)
+        )
         results["python_startup_s"] = median_time(
             lambda: subprocess.run([sys.executable, "-c", "import bonegraph.cli"], check=True)
         )

@@ -11,8 +11,7 @@ def test_every_package_folder_is_listed_in_pyproject():
     config = tomllib.loads((PROJECT / "pyproject.toml").read_text())
     listed = set(config["tool"]["setuptools"]["packages"])
     found = {
-        ".".join(p.parent.relative_to(PROJECT / "src").parts)
-        for p in (PROJECT / "src").rglob("__init__.py")
+        ".".join(p.parent.relative_to(PROJECT / "src").parts) for p in (PROJECT / "src").rglob("__init__.py")
     } | {"bonegraph_nodes"}
     assert found == listed
 

@@ -43,11 +43,18 @@ def read_cases(spec: str, graph: Graph) -> list[tuple[str, dict[str, str]]]:
             if None in row:
                 raise UserError(f"--cases {spec}: line {number} has more fields than the header")
         if not rows or "case" not in rows[0]:
-            raise UserError(f"--cases {spec}: needs a header with a 'case' column and one column per graph input")
+            raise UserError(
+                f"--cases {spec}: needs a header with a 'case' column and one column per graph input"
+            )
         unknown = set(rows[0]) - {"case"} - set(graph.inputs)
         if unknown:
-            raise UserError(f"--cases {spec}: column {sorted(unknown)[0]!r} is not a graph input ({', '.join(graph.inputs)})")
-        cases = [(row["case"], {k: str(path.parent / v) for k, v in row.items() if k != "case" and v}) for row in rows]
+            raise UserError(
+                f"--cases {spec}: column {sorted(unknown)[0]!r} is not a graph input ({', '.join(graph.inputs)})"
+            )
+        cases = [
+            (row["case"], {k: str(path.parent / v) for k, v in row.items() if k != "case" and v})
+            for row in rows
+        ]
     else:
         if len(graph.inputs) != 1:
             raise UserError(f"--cases {spec}: a folder glob needs a graph with exactly one input; use a CSV")
@@ -129,7 +136,9 @@ def _run_on_dask(graph, cache, cases, out, address, workers) -> list[dict]:
 
     cluster = None
     if address is None:
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
+        cluster = LocalCluster(
+            n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None
+        )
         address = cluster
     client = Client(address)
     try:
@@ -165,13 +174,21 @@ def run_batch(args) -> int:
     from bonegraph.cli import _overrides
 
     rows = batch(
-        Path(args.graph), args.cases, Path(args.out), args.executor, args.scheduler_address,
-        args.workers, _overrides(args.set), Path(args.cache_dir) if args.cache_dir else None,
+        Path(args.graph),
+        args.cases,
+        Path(args.out),
+        args.executor,
+        args.scheduler_address,
+        args.workers,
+        _overrides(args.set),
+        Path(args.cache_dir) if args.cache_dir else None,
     )
     for row in rows:
         note = f"  {row['error']}" if row["error"] else ""
-        print(f"  {row['status']:<6} {row['case']:<20} {row['seconds']:7.2f}s "
-              f"({row['computed']} computed, {row['cached']} cached){note}")
+        print(
+            f"  {row['status']:<6} {row['case']:<20} {row['seconds']:7.2f}s "
+            f"({row['computed']} computed, {row['cached']} cached){note}"
+        )
     failed = sum(row["status"] != "ok" for row in rows)
     print(f"{len(rows) - failed}/{len(rows)} cases ok -> {Path(args.out) / 'batch_summary.csv'}")
     return 1 if failed else 0

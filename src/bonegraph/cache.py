@@ -189,14 +189,18 @@ class Cache:
         """The record of a computed key whose output objects all exist, else None."""
         try:
             data = json.loads(self.key_file(key).read_text())
-            record = KeyRecord(key, data["node_type"], dict(data["outputs"]), data["created"], data["seconds"])
+            record = KeyRecord(
+                key, data["node_type"], dict(data["outputs"]), data["created"], data["seconds"]
+            )
         except (OSError, ValueError, KeyError, TypeError):
             return None
         if not all(self.has_object(h) for h in record.outputs.values()):
             return None
         return record
 
-    def commit(self, key: str, node_type: str, outputs: dict[str, Artifact], seconds: float) -> dict[str, str]:
+    def commit(
+        self, key: str, node_type: str, outputs: dict[str, Artifact], seconds: float
+    ) -> dict[str, str]:
         """Store every output, then the key record (atomically); return port -> hash."""
         hashes = {port: self.put(artifact) for port, artifact in outputs.items()}
         record = {"node_type": node_type, "outputs": hashes, "created": time.time(), "seconds": seconds}

@@ -47,7 +47,9 @@ def _cache_for(args, graph=None):
 
     if getattr(args, "cache_dir", None):
         return Cache(Path(args.cache_dir))
-    source = graph.source if graph is not None else (Path(args.graph) if getattr(args, "graph", None) else None)
+    source = (
+        graph.source if graph is not None else (Path(args.graph) if getattr(args, "graph", None) else None)
+    )
     return Cache(default_cache_root(source))
 
 
@@ -55,7 +57,9 @@ def cmd_run(args) -> int:
     from bonegraph.scheduler import Scheduler
 
     graph = _load(args)
-    scheduler = Scheduler(graph, _cache_for(args, graph), executor=args.executor, jobs=args.jobs, progress=not args.quiet)
+    scheduler = Scheduler(
+        graph, _cache_for(args, graph), executor=args.executor, jobs=args.jobs, progress=not args.quiet
+    )
     if args.explain:
         return _print_explain(scheduler.explain(_pairs(args.input, "--input")))
     out = Path(args.out) if args.out else Path("out") / graph.name
@@ -66,11 +70,16 @@ def cmd_run(args) -> int:
         node_id, state = failed[0]
         if args.debug and state.traceback:
             print(state.traceback, file=sys.stderr)
-        print(f"bonegraph: error: node '{node_id}' ({graph.nodes[node_id].type}): {state.error}", file=sys.stderr)
+        print(
+            f"bonegraph: error: node '{node_id}' ({graph.nodes[node_id].type}): {state.error}",
+            file=sys.stderr,
+        )
         return state.exit_code or 1
     counts = {s: sum(1 for n in result.manifest["nodes"] if n["status"] == s) for s in ("hit", "miss")}
-    print(f"{graph.name}: {counts['miss']} computed, {counts['hit']} cached, "
-          f"{result.manifest['seconds']:.2f} s -> {out}/manifest.json")
+    print(
+        f"{graph.name}: {counts['miss']} computed, {counts['hit']} cached, "
+        f"{result.manifest['seconds']:.2f} s -> {out}/manifest.json"
+    )
     return 0
 
 
@@ -137,7 +146,10 @@ def cmd_nodes(args) -> int:
             return 0
         print(f"{spec.type}  v{spec.version}" + (f"  (interface {spec.interface})" if spec.interface else ""))
         print(f"  {spec.description}")
-        print("  inputs:  " + ", ".join(f"{n}: {v['types']}{'?' if v['optional'] else ''}" for n, v in doc["inputs"].items()))
+        print(
+            "  inputs:  "
+            + ", ".join(f"{n}: {v['types']}{'?' if v['optional'] else ''}" for n, v in doc["inputs"].items())
+        )
         print("  outputs: " + ", ".join(f"{n}: {t}" for n, t in doc["outputs"].items()))
         print("  params:")
         for p in doc["params"]:
@@ -146,12 +158,25 @@ def cmd_nodes(args) -> int:
             print(f"    {p['name']}: {p['type']} = {p['default']!r}{unit} {bounds}  {p['description']}")
         return 0
     if args.json:
-        print(json.dumps({t: {"version": s.version, "interface": s.interface, "summary": s.description.split("\n")[0]}
-                          for t, s in nodes.items()}, indent=2))
+        print(
+            json.dumps(
+                {
+                    t: {
+                        "version": s.version,
+                        "interface": s.interface,
+                        "summary": s.description.split("\n")[0],
+                    }
+                    for t, s in nodes.items()
+                },
+                indent=2,
+            )
+        )
         return 0
     width = max((len(t) for t in nodes), default=10)
     for type_name, spec in nodes.items():
-        print(f"{type_name:<{width}}  v{spec.version}  {spec.description.splitlines()[0] if spec.description else ''}")
+        print(
+            f"{type_name:<{width}}  v{spec.version}  {spec.description.splitlines()[0] if spec.description else ''}"
+        )
     return 0
 
 
@@ -184,7 +209,9 @@ def cmd_cache(args) -> int:
     if args.action == "ls":
         records = cache.records() if cache.root.exists() else []
         for record in records:
-            print(f"{record.key[:16]}  {record.node_type:<28} {record.seconds:8.2f}s  {len(record.outputs)} outputs")
+            print(
+                f"{record.key[:16]}  {record.node_type:<28} {record.seconds:8.2f}s  {len(record.outputs)} outputs"
+            )
         print(f"{len(records)} entries in {cache.root}")
     elif args.action == "verify":
         problems = cache.verify() if cache.root.exists() else []
@@ -217,7 +244,9 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("graph", help="graph JSON file")
         p.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE")
         p.add_argument("--input", action="append", default=[], metavar="NAME=PATH")
-        p.add_argument("--cache-dir", help="cache folder (default $BONEGRAPH_CACHE or .bonegraph-cache beside the graph)")
+        p.add_argument(
+            "--cache-dir", help="cache folder (default $BONEGRAPH_CACHE or .bonegraph-cache beside the graph)"
+        )
         p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help="show tracebacks")
         return p
 
@@ -231,7 +260,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress display")
     p.set_defaults(func=cmd_run)
     graph_command("validate", "check a graph file").set_defaults(func=cmd_validate)
-    graph_command("explain", "per node: hit or miss, and which key component changed").set_defaults(func=cmd_explain)
+    graph_command("explain", "per node: hit or miss, and which key component changed").set_defaults(
+        func=cmd_explain
+    )
     p = graph_command("show", "print the DAG, or write it as Graphviz dot / PNG")
     p.add_argument("--dot", metavar="FILE")
     p.add_argument("--png", metavar="FILE")

@@ -80,7 +80,9 @@ def _check_result(spec, result: object) -> None:
         raise TypeError(f"{spec.type} returned {got}, declared outputs are {sorted(spec.outputs)}")
     for port, artifact in result.items():
         if not isinstance(artifact, spec.outputs[port].types):
-            raise TypeError(f"{spec.type}.{port} returned {type(artifact).__name__}, declared {spec.outputs[port].type_names}")
+            raise TypeError(
+                f"{spec.type}.{port} returned {type(artifact).__name__}, declared {spec.outputs[port].type_names}"
+            )
 
 
 class SerialExecutor:
@@ -153,7 +155,9 @@ class DaskExecutor:
         self.client = client
 
     def submit(self, task: dict):
-        return self.client.submit(execute_task, task, pure=False, key=f"{task['node_id']}-{task['key'][:16]}-{time.time_ns()}")
+        return self.client.submit(
+            execute_task, task, pure=False, key=f"{task['node_id']}-{task['key'][:16]}-{time.time_ns()}"
+        )
 
     def wait(self, handles: list) -> list:
         from distributed import wait
@@ -165,7 +169,13 @@ class DaskExecutor:
         try:
             return handle.result()
         except Exception as exc:  # a worker lost or killed: report as a node failure
-            return {"status": "failed", "error": f"dask worker failed: {exc}", "exit_code": 1, "traceback": "", "seconds": 0.0}
+            return {
+                "status": "failed",
+                "error": f"dask worker failed: {exc}",
+                "exit_code": 1,
+                "traceback": "",
+                "seconds": 0.0,
+            }
 
     def shutdown(self) -> None:
         pass

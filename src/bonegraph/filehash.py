@@ -82,6 +82,6 @@ def hash_input(spec: str, memo: FileHashMemo) -> InputPath:
     root, files = resolve_input_files(spec)
     h = hashlib.sha256()
     artifact = InputPath(spec, root, files, "")
-    for name, file in zip(artifact.relative_names(), files):
+    for name, file in zip(artifact.relative_names(), files, strict=True):
         h.update(name.encode() + b"\0" + memo.digest(file).encode() + b"\n")
     return InputPath(spec, root, files, h.hexdigest())

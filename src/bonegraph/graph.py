@@ -112,7 +112,9 @@ def _read_file(path: Path) -> dict:
     if not stat.S_ISREG(info.st_mode):
         raise GraphError("not a regular file (a folder, pipe or device); give a graph JSON file", str(path))
     if info.st_size > MAX_GRAPH_BYTES:
-        raise GraphError(f"graph file is {info.st_size // 1024 // 1024} MB, over the {limit_mb} MB limit", str(path))
+        raise GraphError(
+            f"graph file is {info.st_size // 1024 // 1024} MB, over the {limit_mb} MB limit", str(path)
+        )
     try:
         with open(path, "rb") as handle:
             data = handle.read(MAX_GRAPH_BYTES + 1)  # the file may grow after the size check
@@ -238,9 +240,8 @@ def build_graph(document: dict, source: Path | None = None) -> Graph:
         if decl is not None:
             nodes[node_id] = decl
             dag.add_node(node_id)
-    for node_id, raw in raw_nodes.items():
-        if node_id in nodes:
-            _check_wires(node_id, nodes, inputs, dag, problems)
+    for node_id in nodes:
+        _check_wires(node_id, nodes, inputs, dag, problems)
     outputs = document.get("outputs", {})
     if not isinstance(outputs, dict):
         problems.append("$.outputs: must be an object of name -> 'node.port'")
@@ -350,7 +351,9 @@ def _check_reference(
         return None
     if tail not in nodes[head].spec.outputs:
         known = ", ".join(nodes[head].spec.outputs)
-        problems.append(f"{loc}: node {head!r} ({nodes[head].type}) has no output {tail!r} (outputs: {known})")
+        problems.append(
+            f"{loc}: node {head!r} ({nodes[head].type}) has no output {tail!r} (outputs: {known})"
+        )
         return None
     return head, tail
 
@@ -364,7 +367,9 @@ def _check_wires(
         port = decl.spec.inputs.get(port_name)
         if port is None:
             known = ", ".join(decl.spec.inputs) or "none"
-            problems.append(f"{loc}.{port_name}: {decl.type} has no input port {port_name!r} (ports: {known})")
+            problems.append(
+                f"{loc}.{port_name}: {decl.type} has no input port {port_name!r} (ports: {known})"
+            )
             continue
         source = _check_reference(f"{loc}.{port_name}", wire, nodes, inputs, problems)
         if source is None:

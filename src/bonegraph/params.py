@@ -85,7 +85,9 @@ def params_doc(model: type[Params]) -> list[dict]:
     rows = []
     for name, field in model.model_fields.items():
         prop = props.get(name, {})
-        bounds = {k: prop[k] for k in ("minimum", "maximum", "exclusiveMinimum", "exclusiveMaximum") if k in prop}
+        bounds = {
+            k: prop[k] for k in ("minimum", "maximum", "exclusiveMinimum", "exclusiveMaximum") if k in prop
+        }
         rows.append(
             {
                 "name": name,

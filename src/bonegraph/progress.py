@@ -5,8 +5,22 @@ from __future__ import annotations
 import sys
 import time
 
-STYLES = {"pending": "dim", "hit": "cyan", "running": "yellow", "miss": "green", "failed": "bold red", "skipped": "magenta"}
-LABELS = {"hit": "cached", "miss": "done", "pending": "pending", "running": "running", "failed": "failed", "skipped": "skipped"}
+STYLES = {
+    "pending": "dim",
+    "hit": "cyan",
+    "running": "yellow",
+    "miss": "green",
+    "failed": "bold red",
+    "skipped": "magenta",
+}
+LABELS = {
+    "hit": "cached",
+    "miss": "done",
+    "pending": "pending",
+    "running": "running",
+    "failed": "failed",
+    "skipped": "skipped",
+}
 
 
 class Progress:
@@ -24,7 +38,9 @@ class Progress:
             from rich.console import Console
             from rich.live import Live
 
-            self.live = Live(self._table(), console=Console(file=self.stream), refresh_per_second=4, transient=False)
+            self.live = Live(
+                self._table(), console=Console(file=self.stream), refresh_per_second=4, transient=False
+            )
             self.live.start()
 
     def _table(self):

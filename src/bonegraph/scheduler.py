@@ -65,7 +65,11 @@ def changed_components(old: dict | None, new: dict, prefix: str) -> list[str]:
     for name in sorted(set(old) | set(new)):
         a, b = old.get(name), new.get(name)
         if isinstance(a, dict) and isinstance(b, dict):
-            changes += [f"{prefix}.{name}.{k}" for k in sorted(set(a) | set(b)) if canonical(a.get(k)) != canonical(b.get(k))]
+            changes += [
+                f"{prefix}.{name}.{k}"
+                for k in sorted(set(a) | set(b))
+                if canonical(a.get(k)) != canonical(b.get(k))
+            ]
         elif canonical(a) != canonical(b):
             changes.append(f"{prefix}.{name}")
     return changes
@@ -132,7 +136,9 @@ class Scheduler:
         unknown = set(given) - set(self.graph.inputs)
         if unknown:
             known = ", ".join(self.graph.inputs) or "none"
-            raise UserError(f"--input {sorted(unknown)[0]}: the graph declares no such input (inputs: {known})")
+            raise UserError(
+                f"--input {sorted(unknown)[0]}: the graph declares no such input (inputs: {known})"
+            )
         needed = {
             wire.partition(".")[2]
             for node_id, decl in self.graph.nodes.items()
@@ -149,7 +155,7 @@ class Scheduler:
                 if default is None:
                     raise UserError(f"graph input {name!r} is required: pass --input {name}=PATH")
                 base = self.graph.source.parent if self.graph.source else Path.cwd()
-                spec = str((base / default))
+                spec = str(base / default)
             resolved[name] = hash_input(str(spec), memo)
         memo.save()
         return resolved
@@ -290,11 +296,17 @@ class Scheduler:
         state.seconds = result.get("seconds", 0.0)
         state.waited = result.get("waited", False)
         if status == "failed":
-            state.error, state.exit_code, state.traceback = result["error"], result["exit_code"], result["traceback"]
+            state.error, state.exit_code, state.traceback = (
+                result["error"],
+                result["exit_code"],
+                result["traceback"],
+            )
             progress.update(node_id, "failed", state.seconds, note=state.error)
         else:
             state.outputs = result["outputs"]
-            progress.update(node_id, status, state.seconds, note="computed by another run" if state.waited else "")
+            progress.update(
+                node_id, status, state.seconds, note="computed by another run" if state.waited else ""
+            )
 
     def _producer_of(self, artifact_hash: str, states: dict[str, NodeState]) -> str | None:
         for node_id, state in states.items():
@@ -362,7 +374,9 @@ class Scheduler:
             else:
                 states[node_id].status = "miss"
                 changed = changed_components(history.get(node_id), components, node_id)
-                rows.append({"node": node_id, "status": "miss", "changed": changed or ["cache entry missing"]})
+                rows.append(
+                    {"node": node_id, "status": "miss", "changed": changed or ["cache entry missing"]}
+                )
         return rows
 
     def _manifest(self, states, inputs, seconds, written) -> dict:
@@ -380,7 +394,9 @@ class Scheduler:
                 "resolved": self.graph.document,
                 "params": self.graph.resolved_params(),
             },
-            "status": "failed" if failed else ("ok" if all(s.status in ("hit", "miss") for s in states.values()) else "incomplete"),
+            "status": "failed"
+            if failed
+            else ("ok" if all(s.status in ("hit", "miss") for s in states.values()) else "incomplete"),
             "inputs": {name: {"digest": a.digest, "files": len(a.files)} for name, a in inputs.items()},
             "nodes": [
                 {
@@ -423,7 +439,9 @@ def prepare_out_dir(out: Path) -> Path:
         probe.write_bytes(b"")
         probe.unlink()
     except OSError as exc:
-        raise UserError(f"--out {out}: cannot write there ({exc.strerror}); choose a writable folder") from None
+        raise UserError(
+            f"--out {out}: cannot write there ({exc.strerror}); choose a writable folder"
+        ) from None
     remove_dead_staging(out)
     return out.resolve()
 
@@ -513,7 +531,9 @@ def run(
     failures = [(n, s) for n, s in result.states.items() if s.status == "failed"]
     if failures:
         node_id, state = failures[0]
-        error = NodeExecutionError(node_id, graph.nodes[node_id].type, state.error or "failed", state.exit_code or 1)
+        error = NodeExecutionError(
+            node_id, graph.nodes[node_id].type, state.error or "failed", state.exit_code or 1
+        )
         error.result = result
         error.node_traceback = state.traceback
         raise error

@@ -53,8 +53,17 @@ def write_png(graph: Graph, path: Path) -> None:
     labels = {n: f"{n}\n{graph.nodes[n].type}" for n in dag}
     width = max(6, 2.2 * (max(nx.get_node_attributes(dag, "layer").values(), default=0) + 1))
     figure, axes = plt.subplots(figsize=(width, 4))
-    nx.draw_networkx(dag, positions, ax=axes, labels=labels, node_shape="s", node_color="#dde8f5",
-                     node_size=2600, font_size=7, arrows=True)
+    nx.draw_networkx(
+        dag,
+        positions,
+        ax=axes,
+        labels=labels,
+        node_shape="s",
+        node_color="#dde8f5",
+        node_size=2600,
+        font_size=7,
+        arrows=True,
+    )
     axes.set_axis_off()
     figure.tight_layout()
     figure.savefig(path, dpi=120)

@@ -25,16 +25,22 @@ def summary_lines(metrics: dict) -> list[str]:
     fragments = metrics.get("fragments") or {}
     deviation = metrics.get("deviation") or {}
     if fragments:
-        lines.append(f"{'fragment':<16}{'faces':>9}{'watertight':>12}{'volume mm3':>13}{'dev max mm':>12}{'dev rms mm':>12}")
+        lines.append(
+            f"{'fragment':<16}{'faces':>9}{'watertight':>12}{'volume mm3':>13}"
+            f"{'dev max mm':>12}{'dev rms mm':>12}"
+        )
         for name, row in fragments.items():
             dev = deviation.get(name) or {}
             lines.append(
                 f"{name:<16}{_number(row.get('faces')):>9}{_number(row.get('watertight')):>12}"
-                f"{_number(row.get('volume_mm3'), 1):>13}{_number(dev.get('max_mm')):>12}{_number(dev.get('rms_mm')):>12}"
+                f"{_number(row.get('volume_mm3'), 1):>13}"
+                f"{_number(dev.get('max_mm')):>12}{_number(dev.get('rms_mm')):>12}"
             )
     pairs = metrics.get("pairs") or {}
     if pairs:
-        lines.append(f"{'pair':<28}{'overlap mm3 before':>20}{'after':>10}{'gap mean mm':>13}{'gap max mm':>12}")
+        lines.append(
+            f"{'pair':<28}{'overlap mm3 before':>20}{'after':>10}{'gap mean mm':>13}{'gap max mm':>12}"
+        )
         for name, row in pairs.items():
             lines.append(
                 f"{name:<28}{_number(row.get('overlap_volume_before_mm3')):>20}"

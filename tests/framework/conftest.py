@@ -46,7 +46,11 @@ def chain_graph(log: Path | None = None, amount: float = 1.0, sleep_s: float = 0
         "name": "chain",
         "nodes": {
             "c": {"type": "test.const", "params": {"value": 2.0}},
-            "a": {"type": "test.add", "params": {"amount": amount, "sleep_s": sleep_s, **extra}, "inputs": {"a": "c.out"}},
+            "a": {
+                "type": "test.add",
+                "params": {"amount": amount, "sleep_s": sleep_s, **extra},
+                "inputs": {"a": "c.out"},
+            },
             "round": {"type": "test.round", "inputs": {"a": "a.out"}},
             "c2": {"type": "test.const", "params": {"value": 5.0}},
             "b": {"type": "test.add", "params": {"amount": 1.0, **extra}, "inputs": {"a": "c2.out"}},

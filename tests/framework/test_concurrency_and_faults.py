@@ -7,9 +7,9 @@ import subprocess
 import time
 
 import pytest
-from conftest import BONEGRAPH, chain_graph, cli, write_graph
 
 from bonegraph.cache import Cache
+from conftest import BONEGRAPH, chain_graph, cli, write_graph
 
 
 def test_two_concurrent_runs_compute_each_node_once(tmp_path):
@@ -17,8 +17,21 @@ def test_two_concurrent_runs_compute_each_node_once(tmp_path):
     path = write_graph(tmp_path, chain_graph(log=log, sleep_s=1.0))
     cache = str(tmp_path / "cache")
     procs = [
-        subprocess.Popen([*BONEGRAPH, "run", str(path), "--out", str(tmp_path / f"out{i}"), "--cache-dir", cache, "--quiet"],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        subprocess.Popen(
+            [
+                *BONEGRAPH,
+                "run",
+                str(path),
+                "--out",
+                str(tmp_path / f"out{i}"),
+                "--cache-dir",
+                cache,
+                "--quiet",
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         for i in range(2)
     ]
     for proc in procs:
@@ -37,8 +50,21 @@ def test_two_concurrent_runs_compute_each_node_once(tmp_path):
 def test_kill_9_mid_node_leaves_nothing_trusted(tmp_path):
     path = write_graph(tmp_path, chain_graph(sleep_s=3.0))
     cache_dir = tmp_path / "cache"
-    proc = subprocess.Popen([*BONEGRAPH, "run", str(path), "--out", str(tmp_path / "out"), "--cache-dir", str(cache_dir),
-                             "--executor", "serial", "--quiet"], start_new_session=True)
+    proc = subprocess.Popen(
+        [
+            *BONEGRAPH,
+            "run",
+            str(path),
+            "--out",
+            str(tmp_path / "out"),
+            "--cache-dir",
+            str(cache_dir),
+            "--executor",
+            "serial",
+            "--quiet",
+        ],
+        start_new_session=True,
+    )
     time.sleep(2.0)
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
@@ -57,14 +83,32 @@ def test_interrupted_commit_debris_is_ignored_and_collected(tmp_path):
     debris = cache.root / "tmp" / "999999-deadbeef"
     debris.mkdir()
     (debris / "meta.json").write_text("{")
-    result = cli("run", str(path), "--out", str(tmp_path / "out"), "--cache-dir", str(cache.root), "--quiet",
-                 "--executor", "serial")
+    result = cli(
+        "run",
+        str(path),
+        "--out",
+        str(tmp_path / "out"),
+        "--cache-dir",
+        str(cache.root),
+        "--quiet",
+        "--executor",
+        "serial",
+    )
     assert result.returncode == 0, result.stderr
     record = cache.records()[0]
     cache.evict_object(next(iter(record.outputs.values())))
     assert cache.lookup(record.key) is None
-    rerun = cli("run", str(path), "--out", str(tmp_path / "out"), "--cache-dir", str(cache.root), "--quiet",
-                "--executor", "serial")
+    rerun = cli(
+        "run",
+        str(path),
+        "--out",
+        str(tmp_path / "out"),
+        "--cache-dir",
+        str(cache.root),
+        "--quiet",
+        "--executor",
+        "serial",
+    )
     assert rerun.returncode == 0, rerun.stderr
     assert cache.gc()["tmp"] >= 1 and not debris.exists()
 
@@ -72,22 +116,41 @@ def test_interrupted_commit_debris_is_ignored_and_collected(tmp_path):
 @pytest.mark.parametrize(
     "document, message, code",
     [
-        ("{\"bonegraph\": 1, \"nodes\": {", "invalid JSON at line 1, column 28", 2),
+        ('{"bonegraph": 1, "nodes": {', "invalid JSON at line 1, column 28", 2),
         ({"bonegraph": 1, "nodes": {"a": {"type": "test.nope"}}}, "unknown node type 'test.nope'", 2),
-        ({"bonegraph": 1, "nodes": {"a": {"type": "test.const", "params": {"value": "x"}}}},
-         "$.nodes.a.params.value: Input should be a valid number", 2),
-        ({"bonegraph": 1, "inputs": {"data": {"type": "path", "default": "missing.txt"}},
-          "nodes": {"r": {"type": "test.read_text", "inputs": {"path": "$inputs.data"}}}},
-         "missing.txt: no such file or folder", 2),
-        ({"bonegraph": 1, "nodes": {"c": {"type": "test.const"},
-                                     "a": {"type": "test.add", "params": {"fail": True}, "inputs": {"a": "c.out"}}}},
-         "node 'a' (test.add): asked to fail", 2),
+        (
+            {"bonegraph": 1, "nodes": {"a": {"type": "test.const", "params": {"value": "x"}}}},
+            "$.nodes.a.params.value: Input should be a valid number",
+            2,
+        ),
+        (
+            {
+                "bonegraph": 1,
+                "inputs": {"data": {"type": "path", "default": "missing.txt"}},
+                "nodes": {"r": {"type": "test.read_text", "inputs": {"path": "$inputs.data"}}},
+            },
+            "missing.txt: no such file or folder",
+            2,
+        ),
+        (
+            {
+                "bonegraph": 1,
+                "nodes": {
+                    "c": {"type": "test.const"},
+                    "a": {"type": "test.add", "params": {"fail": True}, "inputs": {"a": "c.out"}},
+                },
+            },
+            "node 'a' (test.add): asked to fail",
+            2,
+        ),
     ],
 )
 def test_cli_errors_are_one_line_without_traceback(tmp_path, document, message, code):
     path = tmp_path / "g.json"
     path.write_text(document if isinstance(document, str) else json.dumps(document))
-    result = cli("run", str(path), "--out", str(tmp_path / "out"), "--cache-dir", str(tmp_path / "cache"), "--quiet")
+    result = cli(
+        "run", str(path), "--out", str(tmp_path / "out"), "--cache-dir", str(tmp_path / "cache"), "--quiet"
+    )
     assert result.returncode == code, result.stderr
     assert message in result.stderr
     assert "Traceback" not in result.stderr
@@ -148,7 +211,16 @@ def test_show_and_diff(tmp_path):
 def test_cli_matches_python_api_bytes(tmp_path):
     path = write_graph(tmp_path, chain_graph())
     cli("run", str(path), "--out", str(tmp_path / "a"), "--cache-dir", str(tmp_path / "c1"), "--quiet")
-    cli("run", str(path), "--out", str(tmp_path / "b"), "--cache-dir", str(tmp_path / "c2"), "--quiet",
-        "--executor", "serial")
+    cli(
+        "run",
+        str(path),
+        "--out",
+        str(tmp_path / "b"),
+        "--cache-dir",
+        str(tmp_path / "c2"),
+        "--quiet",
+        "--executor",
+        "serial",
+    )
     for name in ("result.json", "other.json"):
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes()

@@ -3,10 +3,10 @@ from pathlib import Path
 
 import jsonschema
 import pytest
-from conftest import chain_graph, write_graph
 
 from bonegraph.errors import GraphError
 from bonegraph.graph import load_graph
+from conftest import chain_graph, write_graph
 
 PROJECT = Path(__file__).resolve().parents[2]
 
@@ -23,7 +23,11 @@ def test_every_problem_is_reported_at_once(tmp_path):
         "nodes": {
             "c": {"type": "test.cnst"},
             "a": {"type": "test.add", "params": {"amount": "x", "bogus": 1}, "inputs": {"a": "c.out"}},
-            "r": {"type": "test.round", "params": {"digits": 99}, "inputs": {"a": "nowhere.out", "zz": "a.out"}},
+            "r": {
+                "type": "test.round",
+                "params": {"digits": 99},
+                "inputs": {"a": "nowhere.out", "zz": "a.out"},
+            },
             "r2": {"type": "test.round"},
             "s": {"type": "test.add", "inputs": {"a": "r2.nope"}},
             "t": {"type": "test.read_text", "inputs": {"path": "s.out"}},
@@ -100,13 +104,17 @@ def test_overrides_are_validated(tmp_path):
     assert load_graph(path, {"a.amount": 4}).nodes["a"].params.amount == 4.0
     with pytest.raises(GraphError, match="no node 'zz'"):
         load_graph(path, {"zz.amount": 1})
-    with pytest.raises(GraphError, match=r"\$\.nodes\.round\.params\.digits: Input should be a valid integer"):
+    with pytest.raises(
+        GraphError, match=r"\$\.nodes\.round\.params\.digits: Input should be a valid integer"
+    ):
         load_graph(path, {"round.digits": "two"})
 
 
 def test_shipped_graphs_match_the_schema_and_validate():
     schema = json.loads((PROJECT / "src/bonegraph/schema/graph.schema.json").read_text())
-    graphs = sorted(p for p in (PROJECT / "graphs").rglob("*.json") if not any(s.startswith(".") for s in p.parts))
+    graphs = sorted(
+        p for p in (PROJECT / "graphs").rglob("*.json") if not any(s.startswith(".") for s in p.parts)
+    )
     assert graphs
     for path in graphs:
         jsonschema.validate(json.loads(path.read_text()), schema)
@@ -128,7 +136,11 @@ def test_extends_can_unwire_an_optional_input_and_reset_a_param(tmp_path):
     document = chain_graph()
     document["nodes"]["a"]["inputs"]["b"] = "c2.out"
     write_graph(tmp_path, document, "base.json")
-    child = {"bonegraph": 1, "extends": "base.json", "nodes": {"a": {"inputs": {"b": None}, "params": {"amount": None}}}}
+    child = {
+        "bonegraph": 1,
+        "extends": "base.json",
+        "nodes": {"a": {"inputs": {"b": None}, "params": {"amount": None}}},
+    }
     graph = load_graph(write_graph(tmp_path, child, "child.json"))
     assert graph.nodes["a"].inputs == {"a": "c.out"}
     assert graph.nodes["a"].params.amount == 0.0  # back to the declared default

@@ -3,10 +3,10 @@
 import json
 
 import pytest
-from conftest import chain_graph, statuses, write_graph
 
 import bonegraph
 from bonegraph.errors import NodeExecutionError
+from conftest import chain_graph, statuses, write_graph
 
 
 def run(path, tmp_path, **kwargs):
@@ -37,7 +37,11 @@ def test_set_reruns_exactly_the_node_and_its_descendants(tmp_path):
 
 def test_early_cutoff_keeps_downstream_hits(tmp_path):
     document = chain_graph()
-    document["nodes"]["after"] = {"type": "test.add", "params": {"amount": 10.0}, "inputs": {"a": "round.out"}}
+    document["nodes"]["after"] = {
+        "type": "test.add",
+        "params": {"amount": 10.0},
+        "inputs": {"a": "round.out"},
+    }
     path = write_graph(tmp_path, document)
     run(path, tmp_path, executor="serial")
     changed = run(path, tmp_path, overrides={"a.amount": 1.2}, executor="serial")
@@ -115,7 +119,9 @@ def test_explain_names_the_changed_parameter(tmp_path):
     path = write_graph(tmp_path, chain_graph())
     run(path, tmp_path, executor="serial")
     graph = load_graph(path, {"a.amount": 5.0})
-    rows = {r["node"]: r for r in Scheduler(graph, Cache(tmp_path / "cache"), "serial", progress=False).explain()}
+    rows = {
+        r["node"]: r for r in Scheduler(graph, Cache(tmp_path / "cache"), "serial", progress=False).explain()
+    }
     assert rows["c"]["status"] == "hit"
     assert rows["a"]["changed"] == ["a.params.amount"]
     assert rows["round"]["changed"] == ["upstream a"]
@@ -164,7 +170,9 @@ def test_manifest_errors_do_not_name_the_input_folder(tmp_path):
     document = {
         "bonegraph": 1,
         "inputs": {"data": {"type": "path"}},
-        "nodes": {"r": {"type": "test.read_text", "params": {"fail": True}, "inputs": {"path": "$inputs.data"}}},
+        "nodes": {
+            "r": {"type": "test.read_text", "params": {"fail": True}, "inputs": {"path": "$inputs.data"}}
+        },
     }
     path = write_graph(tmp_path, document)
     with pytest.raises(NodeExecutionError, match="Doe_John_1970"):  # the user's console names the file

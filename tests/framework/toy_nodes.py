@@ -33,7 +33,9 @@ class AddParams(Params):
     log: str = param("", "file to which one line per real computation is appended")
 
 
-@node("test.add", version=1, inputs={"a": Record, "b": Record | None}, outputs={"out": Record}, params=AddParams)
+@node(
+    "test.add", version=1, inputs={"a": Record, "b": Record | None}, outputs={"out": Record}, params=AddParams
+)
 def add(*, a: Record, b: Record | None, params: AddParams) -> dict:
     """a.value + b.value + amount."""
     if params.log:

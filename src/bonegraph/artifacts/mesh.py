@@ -125,7 +125,7 @@ class Fragments(Artifact, kind="fragments"):
         return iter(self.names)
 
     def items(self) -> Iterator[tuple[str, Mesh]]:
-        return zip(self.names, self.meshes)
+        return zip(self.names, self.meshes, strict=True)
 
     def map(self, function) -> Fragments:
         """Apply ``function(name, mesh) -> Mesh`` to every fragment, keeping the order."""

@@ -36,7 +36,8 @@ def resolve_input_files(spec: str) -> tuple[Path, tuple[Path, ...]]:
             roots.append(matches[0].parent)
         elif path.is_dir():
             found = sorted(
-                p for p in path.rglob("*")
+                p
+                for p in path.rglob("*")
                 if p.is_file() and not any(s.startswith(".") for s in p.relative_to(path).parts)
             )
             if not found:
