@@ -11,6 +11,7 @@ out dir and moved into place; the manifest records every node and no patient dat
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -347,10 +348,9 @@ class Scheduler:
         for node_id, state in states.items():
             if state.components is not None and state.status in ("hit", "miss"):
                 history[node_id] = state.components
-        try:
+        # The history only feeds `explain`; a run must not fail because it cannot be written.
+        with contextlib.suppress(OSError):
             write_json_atomic(self.cache.history_file(self._graph_id()), history)
-        except OSError:
-            pass
 
     def explain(self, inputs: dict[str, str] | None = None) -> list[dict]:
         """Per node: would it hit, and which key components changed since the last run."""
