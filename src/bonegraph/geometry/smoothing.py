@@ -80,6 +80,20 @@ def limit_displacement(before: np.ndarray, after: np.ndarray, max_mm: float) -> 
     return before + move * scale
 
 
+def _umbrella_steps(
+    vertices: np.ndarray, faces: np.ndarray, weights: tuple[float, ...], iterations: int, mask: np.ndarray | None
+) -> np.ndarray:
+    """``iterations`` rounds of umbrella steps x += w (L x - x), one per weight in ``weights``."""
+    vertices = np.asarray(vertices, dtype=np.float64)
+    mask = _checked_mask(mask, len(vertices))
+    operator = umbrella_operator(faces, len(vertices), mask)
+    x = vertices.copy()
+    for _ in range(iterations):
+        for weight in weights:
+            x += weight * (operator @ x - x)
+    return _pinned(x, vertices, mask)
+
+
 def laplacian_smooth(
     vertices: np.ndarray,
     faces: np.ndarray,
@@ -88,13 +102,7 @@ def laplacian_smooth(
     mask: np.ndarray | None = None,
 ) -> np.ndarray:
     """(n, 3) float64 mm vertices after ``iterations`` umbrella steps of weight ``lam``."""
-    vertices = np.asarray(vertices, dtype=np.float64)
-    mask = _checked_mask(mask, len(vertices))
-    operator = umbrella_operator(faces, len(vertices), mask)
-    x = vertices.copy()
-    for _ in range(iterations):
-        x += lam * (operator @ x - x)
-    return _pinned(x, vertices, mask)
+    return _umbrella_steps(vertices, faces, (lam,), iterations, mask)
 
 
 def taubin_smooth(
@@ -106,14 +114,7 @@ def taubin_smooth(
     mask: np.ndarray | None = None,
 ) -> np.ndarray:
     """(n, 3) float64 mm vertices after ``iterations`` Taubin lambda/mu step pairs."""
-    vertices = np.asarray(vertices, dtype=np.float64)
-    mask = _checked_mask(mask, len(vertices))
-    operator = umbrella_operator(faces, len(vertices), mask)
-    x = vertices.copy()
-    for _ in range(iterations):
-        x += lam * (operator @ x - x)
-        x += mu * (operator @ x - x)
-    return _pinned(x, vertices, mask)
+    return _umbrella_steps(vertices, faces, (lam, mu), iterations, mask)
 
 
 def hc_smooth(
