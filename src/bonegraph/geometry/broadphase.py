@@ -86,23 +86,25 @@ def cell_index(value, origin, inverse, count):
 
 
 @nb.njit(cache=True, nogil=True)
+def cell_span(box, origin, inverse, nx, ny, nz):
+    """First and last cell index along x, y, z covered by one box (6,) = (min xyz, max xyz)."""
+    return (
+        cell_index(box[0], origin[0], inverse, nx),
+        cell_index(box[3], origin[0], inverse, nx),
+        cell_index(box[1], origin[1], inverse, ny),
+        cell_index(box[4], origin[1], inverse, ny),
+        cell_index(box[2], origin[2], inverse, nz),
+        cell_index(box[5], origin[2], inverse, nz),
+    )
+
+
+@nb.njit(cache=True, nogil=True)
 def bucket_boxes(boxes, origin, inverse, dims):
     """Counting sort of ``boxes`` (k, 6) into the cells they cover: (start, members)."""
     nx, ny, nz = dims[0], dims[1], dims[2]
     start = np.zeros(nx * ny * nz + 1, dtype=np.int64)
     for f in range(len(boxes)):
-        x0, x1 = (
-            cell_index(boxes[f, 0], origin[0], inverse, nx),
-            cell_index(boxes[f, 3], origin[0], inverse, nx),
-        )
-        y0, y1 = (
-            cell_index(boxes[f, 1], origin[1], inverse, ny),
-            cell_index(boxes[f, 4], origin[1], inverse, ny),
-        )
-        z0, z1 = (
-            cell_index(boxes[f, 2], origin[2], inverse, nz),
-            cell_index(boxes[f, 5], origin[2], inverse, nz),
-        )
+        x0, x1, y0, y1, z0, z1 = cell_span(boxes[f], origin, inverse, nx, ny, nz)
         for x in range(x0, x1 + 1):
             for y in range(y0, y1 + 1):
                 for z in range(z0, z1 + 1):
@@ -112,18 +114,7 @@ def bucket_boxes(boxes, origin, inverse, dims):
     fill = start[:-1].copy()
     members = np.empty(start[-1], dtype=np.int32)
     for f in range(len(boxes)):
-        x0, x1 = (
-            cell_index(boxes[f, 0], origin[0], inverse, nx),
-            cell_index(boxes[f, 3], origin[0], inverse, nx),
-        )
-        y0, y1 = (
-            cell_index(boxes[f, 1], origin[1], inverse, ny),
-            cell_index(boxes[f, 4], origin[1], inverse, ny),
-        )
-        z0, z1 = (
-            cell_index(boxes[f, 2], origin[2], inverse, nz),
-            cell_index(boxes[f, 5], origin[2], inverse, nz),
-        )
+        x0, x1, y0, y1, z0, z1 = cell_span(boxes[f], origin, inverse, nx, ny, nz)
         for x in range(x0, x1 + 1):
             for y in range(y0, y1 + 1):
                 for z in range(z0, z1 + 1):
