@@ -128,18 +128,7 @@ def bucket_boxes(boxes, origin, inverse, dims):
 def _visit(boxes_a, boxes_b, fb, start, members, origin, inverse, dims, out, offset):
     """Pairs of B face ``fb`` with the A faces sharing its cells (count only if ``out`` empty)."""
     nx, ny, nz = dims[0], dims[1], dims[2]
-    x0, x1 = (
-        cell_index(boxes_b[fb, 0], origin[0], inverse, nx),
-        cell_index(boxes_b[fb, 3], origin[0], inverse, nx),
-    )
-    y0, y1 = (
-        cell_index(boxes_b[fb, 1], origin[1], inverse, ny),
-        cell_index(boxes_b[fb, 4], origin[1], inverse, ny),
-    )
-    z0, z1 = (
-        cell_index(boxes_b[fb, 2], origin[2], inverse, nz),
-        cell_index(boxes_b[fb, 5], origin[2], inverse, nz),
-    )
+    x0, x1, y0, y1, z0, z1 = cell_span(boxes_b[fb], origin, inverse, nx, ny, nz)
     n = 0
     for x in range(x0, x1 + 1):
         for y in range(y0, y1 + 1):
