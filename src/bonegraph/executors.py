@@ -64,14 +64,19 @@ def execute_task(task: dict) -> dict:
         return _failure(f"{type(exc).__name__}: {exc}", 1, started)
 
 
-def _failure(message: str, exit_code: int, started: float) -> dict:
+def failure_result(message: str, exit_code: int = 1, trace: str = "", seconds: float = 0.0) -> dict:
+    """The task result of a failed node: its one-line error, exit code and traceback."""
     return {
         "status": "failed",
         "error": message.splitlines()[0] if message else "failed",
         "exit_code": exit_code,
-        "traceback": traceback.format_exc(),
-        "seconds": time.perf_counter() - started,
+        "traceback": trace,
+        "seconds": seconds,
     }
+
+
+def _failure(message: str, exit_code: int, started: float) -> dict:
+    return failure_result(message, exit_code, traceback.format_exc(), time.perf_counter() - started)
 
 
 def _check_result(spec, result: object) -> None:
@@ -132,13 +137,7 @@ class PoolExecutor:
             return handle.result()
         except cf.process.BrokenProcessPool:
             self._pool = None  # a worker died (e.g. a native library crashed); start afresh
-            return {
-                "status": "failed",
-                "error": "the worker process died (a native library crashed on this input)",
-                "exit_code": 1,
-                "traceback": "",
-                "seconds": 0.0,
-            }
+            return failure_result("the worker process died (a native library crashed on this input)")
 
     def shutdown(self) -> None:
         if self._pool is not None:
@@ -169,13 +168,7 @@ class DaskExecutor:
         try:
             return handle.result()
         except Exception as exc:  # a worker lost or killed: report as a node failure
-            return {
-                "status": "failed",
-                "error": f"dask worker failed: {exc}",
-                "exit_code": 1,
-                "traceback": "",
-                "seconds": 0.0,
-            }
+            return failure_result(f"dask worker failed: {exc}")
 
     def shutdown(self) -> None:
         pass

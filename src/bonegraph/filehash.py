@@ -14,7 +14,7 @@ import os
 import time
 from pathlib import Path
 
-from bonegraph.artifacts.paths import InputPath, resolve_input_files
+from bonegraph.artifacts.paths import InputPath, relative_names, resolve_input_files
 from bonegraph.errors import InputFileError
 
 FRESH_SECONDS = 2.0
@@ -81,7 +81,6 @@ def hash_input(spec: str, memo: FileHashMemo) -> InputPath:
     """``InputPath`` for a user spec (file, folder, glob, comma list), digested by content."""
     root, files = resolve_input_files(spec)
     h = hashlib.sha256()
-    artifact = InputPath(spec, root, files, "")
-    for name, file in zip(artifact.relative_names(), files, strict=True):
+    for name, file in zip(relative_names(root, files), files, strict=True):
         h.update(name.encode() + b"\0" + memo.digest(file).encode() + b"\n")
     return InputPath(spec, root, files, h.hexdigest())

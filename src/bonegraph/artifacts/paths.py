@@ -53,6 +53,17 @@ def resolve_input_files(spec: str) -> tuple[Path, tuple[Path, ...]]:
     return root.resolve(), tuple(f.resolve() for f in files)
 
 
+def relative_names(root: Path, files: tuple[Path, ...]) -> list[str]:
+    """POSIX name of each file relative to ``root`` (its bare name when it lies elsewhere)."""
+    out = []
+    for file in files:
+        try:
+            out.append(file.relative_to(root).as_posix())
+        except ValueError:
+            out.append(file.name)
+    return out
+
+
 @dataclass(frozen=True, eq=False)
 class InputPath(Artifact, kind="input_path"):
     """Files given by the user; ``digest`` is their content hash (see module doc)."""
@@ -68,13 +79,7 @@ class InputPath(Artifact, kind="input_path"):
         return self.files[0] if len(self.files) == 1 and Path(self.spec).is_file() else self.root
 
     def relative_names(self) -> list[str]:
-        out = []
-        for f in self.files:
-            try:
-                out.append(f.relative_to(self.root).as_posix())
-            except ValueError:
-                out.append(f.name)
-        return out
+        return relative_names(self.root, self.files)
 
     def content_hash(self) -> str:
         return self.digest
