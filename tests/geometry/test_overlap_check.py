@@ -87,6 +87,19 @@ def test_patch_query_sign_matches_the_closed_surface():
     assert face.min() >= 0
 
 
+def test_patch_query_within_a_radius_is_exact_or_says_farther():
+    va, fa, _, _ = cut_cylinder_pair()
+    rng = np.random.default_rng(5)
+    points = va[rng.choice(len(va), 3000)] + rng.normal(0.0, 0.4, (3000, 3))
+    exact = SurfaceQuery(va, fa).signed_distance(points)
+    patch = PatchQuery(va, fa, np.ones(len(fa), dtype=bool), face_neighbours(fa))
+    sd, _, face = patch.signed_distance(points, 0.25)
+    within, beyond = np.abs(exact) < 0.25 - 1e-4, np.abs(exact) > 0.25 + 1e-4
+    assert within.sum() > 500 and beyond.sum() > 500
+    assert np.allclose(sd[within], exact[within], atol=1e-4) and face[within].min() >= 0
+    assert np.all(np.isinf(sd[beyond])) and np.all(face[beyond] == -1)
+
+
 def test_deviation_is_displacement_for_same_faces_and_surface_distance_otherwise():
     va, fa, _, _ = sphere_pair(segments=48)
     zone = va[:, 0] > 6.0
@@ -136,3 +149,12 @@ def test_moving_surface_piece_answers_like_the_whole_surface():
     exact = SurfaceQuery(current, fb).signed_distance(points)
     assert np.allclose(sd, exact, atol=1e-4)
     assert np.allclose(np.linalg.norm(outward, axis=1), 1.0)
+    # within a radius: the same answer; beyond it inf (or the exact answer where the piece
+    # cannot tell and the whole surface was asked), never a wrong distance
+    sd, _, face = surface.signed_distance(points, current, 0.3)
+    within, beyond = np.abs(exact) < 0.3 - 1e-4, np.abs(exact) > 0.3 + 1e-4
+    assert within.sum() > 100 and beyond.sum() > 100
+    assert np.allclose(sd[within], exact[within], atol=1e-4)
+    farther = np.isinf(sd[beyond])
+    assert farther.sum() > 100 and np.all(face[beyond][farther] == -1)
+    assert np.allclose(sd[beyond][~farther], exact[beyond][~farther], atol=1e-4)

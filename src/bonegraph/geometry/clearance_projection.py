@@ -75,20 +75,29 @@ class Pushes:
 
 class SampleBounds:
     """Lower bounds (mm) on each sample's signed distance to the other fragment, kept between
-    rounds so that only samples that may have come nearer than the clearance are queried.
+    rounds so that only samples that may have come nearer than the clearance are queried, each
+    no farther than it can be from the other's surface.
 
     ``samples`` = ``(ids_a, edges_a, ids_b, edges_b)`` (vertex ids and (e, 2) edges whose
-    midpoints are samples); ``free_a`` / ``free_b`` (n,) bool the only vertices that move.
+    midpoints are samples); ``free_a`` / ``free_b`` (n,) bool the only vertices that move;
+    ``sd_a`` / ``sd_b`` (n,) mm each vertex's signed distance to the other at ``va`` / ``vb``
+    when known (``inf``: farther than anything that matters), else the bounds start at ``-inf``.
     Signed distance is 1-Lipschitz in the point, and moving a surface's vertices by at most
     ``m`` changes it by at most ``m``; so after each query the bound is the distance found, and
     every round lowers it by the sample's own movement plus the other's largest vertex movement.
     """
 
-    def __init__(self, samples, va: np.ndarray, vb: np.ndarray, free_a: np.ndarray, free_b: np.ndarray):
+    def __init__(self, samples, va, vb, free_a, free_b, sd_a=None, sd_b=None):
         self.samples = ((samples[0], samples[1]), (samples[2], samples[3]))
         self.free = (np.flatnonzero(free_a), np.flatnonzero(free_b))
         self.previous = [va[self.free[0]].copy(), vb[self.free[1]].copy()]
-        self.lower = [np.full(len(ids) + len(edges), -np.inf) for ids, edges in self.samples]
+        self.lower = []
+        for (ids, edges), vertices, sd in zip(self.samples, (va, vb), (sd_a, sd_b), strict=True):
+            if sd is None:
+                self.lower.append(np.full(len(ids) + len(edges), -np.inf))
+                continue
+            half = 0.5 * np.linalg.norm(vertices[edges[:, 0]] - vertices[edges[:, 1]], axis=1)
+            self.lower.append(np.concatenate([sd[ids], np.minimum(sd[edges[:, 0]], sd[edges[:, 1]]) - half]))
 
     def rows_to_query(self, va: np.ndarray, vb: np.ndarray, clearance_mm: float) -> list[np.ndarray]:
         """Lower the bounds by the movement since the last call; per side the sample rows whose
@@ -108,6 +117,16 @@ class SampleBounds:
             rows.append(np.flatnonzero(self.lower[side] < clearance_mm))
         return rows
 
+    def radius(self, side: int, rows: np.ndarray, clearance_mm: float) -> np.ndarray:
+        """(r,) mm how far the nearest face of the other can be for the ``rows`` to matter: the
+        clearance, or farther for a sample that may lie deeper inside (its bound is below
+        ``-clearance_mm``); a sample with nothing within that is at least that far outside."""
+        return np.maximum(clearance_mm, -self.lower[side][rows]) + 1e-6
+
+    def found(self, side: int, rows: np.ndarray, sd: np.ndarray, radius: np.ndarray) -> None:
+        """Record the queried ``sd`` (r,) mm of the ``rows`` (``inf``: beyond ``radius``)."""
+        self.lower[side][rows] = np.where(np.isinf(sd), radius, sd)
+
 
 def request_pushes(
     vertices: np.ndarray,
@@ -121,10 +140,11 @@ def request_pushes(
     clearance_mm: float,
     target_mm: float,
     rows: np.ndarray | None = None,
+    radius: np.ndarray | float = np.inf,
 ) -> np.ndarray:
     """Test the ``ids`` vertices and ``edges`` (e, 2) midpoints of one fragment against the other
-    (only the sample ``rows``, vertices first then edges, when given); returns their (r,) mm
-    signed distances.
+    (only the sample ``rows``, vertices first then edges, when given, each searched within its
+    ``radius`` mm); returns their (r,) mm signed distances (``inf`` beyond the radius).
 
     Every sample nearer than ``clearance_mm`` asks its own vertices (the vertex, or both edge
     ends) to go out along the other's outward normal by the deficit to ``target_mm``; a sample
@@ -141,7 +161,7 @@ def request_pushes(
     samples = np.empty((len(rows), 3))
     samples[is_vertex] = vertices[ids[rows[is_vertex]]]
     samples[~is_vertex] = 0.5 * (vertices[edges[edge_rows, 0]] + vertices[edges[edge_rows, 1]])
-    sd, outward, face = other.signed_distance(samples, other_now)
+    sd, outward, face = other.signed_distance(samples, other_now, radius)
     bad = np.flatnonzero(sd < clearance_mm)
     if len(bad) == 0:
         return sd
@@ -174,47 +194,37 @@ def clearance_round(
     """One test-and-push round on both fragments (in place); returns the (n,) bool masks of
     vertices of A and B that had a too-near sample (before this round's pushes). With
     ``bounds`` (built on these ``samples``) only the samples that may be too near are queried."""
-    ids_a, edges_a, ids_b, edges_b = samples
     push_a, push_b = Pushes(len(va)), Pushes(len(vb))
-    before_a, before_b = va.copy(), vb.copy()
+    before = (va.copy(), vb.copy())
     rows = bounds.rows_to_query(va, vb, clearance_mm) if bounds is not None else [None, None]
-    sd_a = request_pushes(
-        before_a,
-        ids_a,
-        edges_a,
-        setup.surface_b,
-        before_b,
-        fb,
-        push_a,
-        push_b,
-        clearance_mm,
-        target_mm,
-        rows[0],
+    sides = (
+        (samples[0], samples[1], setup.surface_b, fb, push_a, push_b),
+        (samples[2], samples[3], setup.surface_a, fa, push_b, push_a),
     )
-    sd_b = request_pushes(
-        before_b,
-        ids_b,
-        edges_b,
-        setup.surface_a,
-        before_a,
-        fa,
-        push_b,
-        push_a,
-        clearance_mm,
-        target_mm,
-        rows[1],
-    )
-    if bounds is not None:
-        bounds.lower[0][rows[0]] = sd_a
-        bounds.lower[1][rows[1]] = sd_b
+    for side, (ids, edges, other, other_faces, own, theirs) in enumerate(sides):
+        radius = bounds.radius(side, rows[side], clearance_mm) if bounds is not None else np.inf
+        sd = request_pushes(
+            before[side],
+            ids,
+            edges,
+            other,
+            before[1 - side],
+            other_faces,
+            own,
+            theirs,
+            clearance_mm,
+            target_mm,
+            rows[side],
+            radius,
+        )
+        if bounds is not None:
+            bounds.found(side, rows[side], sd, radius)
     near_a = push_a.apply(va, setup.free_a, shares[0])
     near_b = push_b.apply(vb, setup.free_b, shares[1])
     return near_a, near_b
 
 
-def relax_displacement(
-    operator: UmbrellaOperator, vertices: np.ndarray, start: np.ndarray, iterations: int
-) -> None:
+def relax_displacement(operator: UmbrellaOperator, vertices: np.ndarray, start: np.ndarray, iterations: int) -> None:
     """Umbrella steps on the displacement field ``vertices − start`` (n, 3) mm of the free
     vertices (the others keep a zero displacement), in place: folds from neighbours pushed
     along diverging normals are evened out while the input's surface detail rides along."""
@@ -253,10 +263,7 @@ def project_pair(
     setup = pair_setup(va, fa, vb, fb, clearance_mm + tolerance_mm)
     target = clearance_mm + tolerance_mm
     shares = (share_a, 1.0 - share_a)
-    relax = [
-        UmbrellaOperator(adj, free)
-        for adj, free in ((setup.adj_a, setup.free_a), (setup.adj_b, setup.free_b))
-    ]
+    relax = [UmbrellaOperator(adj, free) for adj, free in ((setup.adj_a, setup.free_a), (setup.adj_b, setup.free_b))]
     no_edges = np.zeros((0, 2), dtype=np.int64)
     region = (np.flatnonzero(setup.region_a), no_edges, np.flatnonzero(setup.region_b), no_edges)
     full = (
@@ -266,9 +273,9 @@ def project_pair(
         free_edges(fb, setup.free_b),
     )
     starts = (va.copy(), vb.copy())
+    bounds = SampleBounds(full, va, vb, setup.free_a, setup.free_b, setup.sd_a, setup.sd_b)
     # first projection: the region vertices of both against the input surfaces at once
     clearance_round(va, fa, vb, fb, setup, region, shares, target, target)
-    bounds = SampleBounds(full, va, vb, setup.free_a, setup.free_b)
     done, detail_rounds = 0, rounds
     near_a = near_b = np.ones(1, dtype=bool)
     counts: list[int] = []
@@ -284,9 +291,7 @@ def project_pair(
         if done < detail_rounds and stalled(counts):
             detail_rounds = done
     if near_a.any() or near_b.any():  # the last pushes moved vertices: test again, move nothing
-        near_a, near_b = clearance_round(
-            va, fa, vb, fb, setup, full, (0.0, 0.0), clearance_mm, target, bounds
-        )
+        near_a, near_b = clearance_round(va, fa, vb, fb, setup, full, (0.0, 0.0), clearance_mm, target, bounds)
     remaining_a, remaining_b = near_a, near_b
     converged = not (remaining_a.any() or remaining_b.any())
     return PairRemoval(

@@ -20,7 +20,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from bonegraph.geometry.signed_distance import SurfaceQuery
+from bonegraph.geometry.signed_distance import FEATURE_EDGE, FEATURE_INSIDE, FaceGrid, SurfaceQuery
 
 
 def in_box(points: np.ndarray, vertices: np.ndarray, reach: float) -> np.ndarray:
@@ -142,81 +142,67 @@ class PatchQuery:
     """Closest points and signed distance against a *part* of a closed surface.
 
     ``vertices`` (n, 3) mm (current positions), ``faces`` (m, 3) int of the whole surface,
-    ``face_mask`` (m,) bool of the part, ``neighbours`` (m, 3) from ``face_neighbours``. The
-    sign is that of the angle-weighted pseudonormal at the closest point (face normal inside a
-    face, the sum of the two face normals on an edge, the angle-weighted vertex normal at a
-    vertex), which is exact for a closed surface (Bærentzen & Aanæs 2005) as long as the
-    closest point of the patch is the closest point of the whole surface; the final proof
-    (``pair_check``) uses the whole surface instead.
+    ``face_mask`` (m,) bool of the part, ``neighbours`` (m, 3) from ``face_neighbours``. A
+    ``FaceGrid`` over the part finds the nearest face and the feature of it holding the closest
+    point; the sign is that of the angle-weighted pseudonormal there (face normal inside a face,
+    the sum of the two face normals on an edge, the angle-weighted vertex normal at a corner),
+    which is exact for a closed surface (Bærentzen & Aanæs 2005) as long as the closest point of
+    the patch is the closest point of the whole surface; the final proof (``pair_check``) uses
+    the whole surface instead.
     """
 
-    def __init__(
-        self, vertices: np.ndarray, faces: np.ndarray, face_mask: np.ndarray, neighbours: np.ndarray
-    ):
-        self.faces = np.asarray(faces)
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray, face_mask: np.ndarray, neighbours: np.ndarray):
+        self.faces = np.ascontiguousarray(faces)
         self.ids = np.flatnonzero(face_mask)
         self.neighbours = neighbours
-        self.empty = len(self.ids) == 0
-        # the query gets only the patch's own vertices (a small BVH and copy); vertex pseudonormals
-        # need every face around a patch vertex: the patch faces and their one-ring (``ring``)
-        self.used, local = np.unique(self.faces[self.ids], return_inverse=True)
-        self.local = local.reshape(-1, 3)
+        # vertex pseudonormals need every face around a patch vertex: the patch and its one-ring
         touching = np.zeros(len(vertices), dtype=bool)
-        touching[self.used] = True
+        touching[self.faces[self.ids]] = True
         self.ring = np.flatnonzero(touching[self.faces].any(axis=1))
         self.at(vertices)
 
     def at(self, vertices: np.ndarray) -> PatchQuery:
         """Re-place the patch at ``vertices`` (n, 3) mm (same faces, new positions), in place."""
         self.vertices = vertices
-        if not self.empty:
-            self.query = SurfaceQuery(vertices[self.used], self.local)
+        self.grid = FaceGrid(vertices, self.faces, self.ids)
         return self
 
-    def _pseudonormals(self, points: np.ndarray, face_ids: np.ndarray) -> np.ndarray:
-        faces = self.faces[face_ids]
-        tri = self.vertices[faces]
-        e0, e1, e2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0], points - tri[:, 0]
-        d00, d01, d11 = (e0 * e0).sum(1), (e0 * e1).sum(1), (e1 * e1).sum(1)
-        d20, d21 = (e2 * e0).sum(1), (e2 * e1).sum(1)
-        denominator = np.maximum(d00 * d11 - d01 * d01, 1e-300)
-        b1 = (d11 * d20 - d01 * d21) / denominator
-        b2 = (d00 * d21 - d01 * d20) / denominator
-        bary = np.column_stack([1.0 - b1 - b2, b1, b2])
-        small = bary < 1e-4
-        normal = _unit(np.cross(e0, e1))
-        # on an edge: the corner with a ~0 coordinate is opposite it; corner-edge (j+1) -> (j+2)
-        on_edge = small.sum(axis=1) == 1
+    def _pseudonormals(self, face_ids: np.ndarray, features: np.ndarray) -> np.ndarray:
+        tri = self.vertices[self.faces[face_ids]]
+        normal = _unit(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]))
+        on_edge = (features >= FEATURE_EDGE) & (features < FEATURE_INSIDE)
         if on_edge.any():
-            opposite = np.argmax(small[on_edge], axis=1)
-            across = self.neighbours[face_ids[on_edge], (opposite + 1) % 3]
+            across = self.neighbours[face_ids[on_edge], features[on_edge] - FEATURE_EDGE]
             other = self.vertices[self.faces[np.maximum(across, 0)]]
             other_normal = _unit(np.cross(other[:, 1] - other[:, 0], other[:, 2] - other[:, 0]))
             normal[on_edge] += np.where((across >= 0)[:, None], other_normal, 0.0)
-        at_vertex = small.sum(axis=1) >= 2
-        if at_vertex.any():
-            corner = faces[at_vertex, np.argmax(bary[at_vertex], axis=1)]
+        at_corner = features < FEATURE_EDGE
+        if at_corner.any():
+            corner = self.faces[face_ids[at_corner], features[at_corner]]
             around = self.faces[self.ring]
             around = around[np.isin(around, corner).any(axis=1)]
             ids, local = np.unique(around, return_inverse=True)
             vertex_normals = angle_weighted_normals(self.vertices[ids], local.reshape(-1, 3), len(ids))
-            normal[at_vertex] = vertex_normals[np.searchsorted(ids, corner)]
+            normal[at_corner] = vertex_normals[np.searchsorted(ids, corner)]
         return normal
 
-    def signed_distance(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def signed_distance(
+        self, points: np.ndarray, radius_mm: float = np.inf
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(sd (k,) mm, outward (k, 3) unit, face (k,) int64)``: distance to the patch (negative
         behind it), the unit direction from the closest point towards outside and the face
-        holding it (``+inf``, 0 and -1 when the patch is empty)."""
-        if self.empty or len(points) == 0:
-            return np.full(len(points), np.inf), np.zeros((len(points), 3)), np.full(len(points), -1)
-        closest, local_ids, normals = self.query.closest_points(points)
-        offset = points - closest
-        distance = np.linalg.norm(offset, axis=1)
-        face_ids = self.ids[local_ids]
-        pseudo = self._pseudonormals(closest, face_ids)
-        sign = np.where(np.einsum("ij,ij->i", offset, pseudo) < 0.0, -1.0, 1.0)
-        sd = sign * distance
-        return sd, outward_direction(offset, sd, normals), face_ids
+        holding it; ``+inf``, 0 and -1 where the patch is empty or farther than ``radius_mm``."""
+        distance, face_ids, features, closest = self.grid.nearest(points, radius_mm)
+        sd, outward = distance, np.zeros((len(points), 3))
+        found = np.flatnonzero(face_ids >= 0)
+        if len(found):
+            offset = points[found] - closest[found]
+            pseudo = self._pseudonormals(face_ids[found], features[found])
+            sd[found] = np.where(np.einsum("ij,ij->i", offset, pseudo) < 0.0, -1.0, 1.0) * distance[found]
+            tri = self.vertices[self.faces[face_ids[found]]]
+            normals = _unit(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]))
+            outward[found] = outward_direction(offset, sd[found], normals)
+        return sd, outward, face_ids
 
 
 def outward_direction(offset: np.ndarray, sd: np.ndarray, normals: np.ndarray) -> np.ndarray:
@@ -282,16 +268,21 @@ class MovingSurface:
         self.piece = PatchQuery(vertices, self.faces, piece, self.neighbours) if self.tree else None
 
     def signed_distance(
-        self, points: np.ndarray, current: np.ndarray
+        self, points: np.ndarray, current: np.ndarray, radius_mm: float | np.ndarray = np.inf
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(sd (k,) mm, outward (k, 3) unit, face (k,) int64)`` of ``points`` (k, 3) mm to the
-        surface whose vertices are now ``current`` (n, 3) mm, and the face nearest each."""
+        surface whose vertices are now ``current`` (n, 3) mm, and the face nearest each; ``inf``
+        and face -1 for points with no face within ``radius_mm`` (scalar or (k,)) — outside,
+        when the caller knows none can lie deeper inside than that (points the piece cannot
+        answer get the whole surface's exact answer, within the radius or not)."""
         if len(points) == 0:
             return np.zeros(0), np.zeros((0, 3)), np.zeros(0, dtype=np.int64)
         if self.piece is None:
             return self._whole(points, current)
-        sd, outward, face = self.piece.at(current).signed_distance(points)
-        unsure = np.flatnonzero(np.abs(sd) > self.exact_within - self.tree.query(points)[0])
+        radius = np.broadcast_to(np.minimum(radius_mm, self.exact_within), len(points))
+        sd, outward, face = self.piece.at(current).signed_distance(points, radius)
+        room = self.exact_within - self.tree.query(points)[0]  # the piece is exact up to here
+        unsure = np.flatnonzero(np.where(face >= 0, np.abs(sd) > room, radius > room))
         if len(unsure):
             sd[unsure], outward[unsure], face[unsure] = self._whole(points[unsure], current)
         return sd, outward, face
@@ -314,9 +305,7 @@ def intersection_volume(va: np.ndarray, fa: np.ndarray, vb: np.ndarray, fb: np.n
     return float((manifold_solid(va, fa, "A") ^ manifold_solid(vb, fb, "B")).volume())
 
 
-def pair_check(
-    va: np.ndarray, fa: np.ndarray, vb: np.ndarray, fb: np.ndarray, clearance_mm: float
-) -> dict[str, float]:
+def pair_check(va: np.ndarray, fa: np.ndarray, vb: np.ndarray, fb: np.ndarray, clearance_mm: float) -> dict[str, float]:
     """The no-overlap proof for fragments A (``va`` (n, 3) mm, ``fa`` (m, 3)) and B.
 
     Keys: ``overlap_volume_mm3``, ``inside_vertices_a`` / ``_b`` (vertices with negative signed

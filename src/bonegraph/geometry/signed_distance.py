@@ -70,11 +70,7 @@ class SurfaceQuery:
         """(k,) float64 mm distance of ``points`` (k, 3) mm to the surface, negative inside."""
         if len(points) == 0:
             return np.zeros(0)
-        return (
-            self._scene.compute_signed_distance(self._tensor(points), nthreads=THREADS)
-            .numpy()
-            .astype(np.float64)
-        )
+        return self._scene.compute_signed_distance(self._tensor(points), nthreads=THREADS).numpy().astype(np.float64)
 
     def distance(self, points: np.ndarray) -> np.ndarray:
         """(k,) float64 mm unsigned distance of ``points`` (k, 3) mm to the surface (no ray cast)."""
@@ -90,13 +86,9 @@ class SurfaceQuery:
         """
         if len(points) == 0:
             return np.zeros(0, dtype=bool)
-        return (
-            self._scene.compute_occupancy(self._tensor(points), nthreads=THREADS, nsamples=rays).numpy() > 0.5
-        )
+        return self._scene.compute_occupancy(self._tensor(points), nthreads=THREADS, nsamples=rays).numpy() > 0.5
 
-    def signed_closest_points(
-        self, points: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def signed_closest_points(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``(sd (k,) mm, closest (k, 3) mm, face ids (k,) int64, unit face normals (k, 3))`` of
         ``points`` (k, 3) mm from one closest-point pass and one ray-parity pass (what
         ``signed_distance`` and ``closest_points`` called one after the other compute, with one
@@ -132,84 +124,107 @@ def _dot3(ax, ay, az, bx, by, bz):
     return ax * bx + ay * by + az * bz
 
 
+# closest-point features of a triangle (i, j, k): its corners, its edges (i-j, j-k, k-i), inside
+FEATURE_EDGE = 3  # 3 + c: the edge from corner c to corner c + 1
+FEATURE_INSIDE = 6
+
+
 @nb.njit(cache=True, nogil=True)
-def _point_triangle_distance(p, vertices, i, j, k):
-    """Distance (mm) from ``p`` (3,) to the closed triangle of vertex rows i, j, k (Ericson's
-    region tests, scalar float64 arithmetic: no temporaries)."""
+def closest_on_triangle(p, vertices, i, j, k):
+    """``(squared distance mm², closest x, y, z, feature)`` from ``p`` (3,) to the closed triangle
+    of vertex rows i, j, k (Ericson's region tests, scalar float64 arithmetic: no temporaries);
+    feature 0–2 a corner, ``FEATURE_EDGE + c`` the edge from corner c, ``FEATURE_INSIDE``."""
     ax, ay, az = vertices[i, 0], vertices[i, 1], vertices[i, 2]
     abx, aby, abz = vertices[j, 0] - ax, vertices[j, 1] - ay, vertices[j, 2] - az
     acx, acy, acz = vertices[k, 0] - ax, vertices[k, 1] - ay, vertices[k, 2] - az
     apx, apy, apz = p[0] - ax, p[1] - ay, p[2] - az
     d1, d2 = _dot3(abx, aby, abz, apx, apy, apz), _dot3(acx, acy, acz, apx, apy, apz)
-    if d1 <= 0.0 and d2 <= 0.0:  # vertex a
-        return np.sqrt(_dot3(apx, apy, apz, apx, apy, apz))
+    if d1 <= 0.0 and d2 <= 0.0:  # corner i
+        return _dot3(apx, apy, apz, apx, apy, apz), ax, ay, az, 0
     bpx, bpy, bpz = apx - abx, apy - aby, apz - abz
     d3, d4 = _dot3(abx, aby, abz, bpx, bpy, bpz), _dot3(acx, acy, acz, bpx, bpy, bpz)
-    if d3 >= 0.0 and d4 <= d3:  # vertex b
-        return np.sqrt(_dot3(bpx, bpy, bpz, bpx, bpy, bpz))
+    if d3 >= 0.0 and d4 <= d3:  # corner j
+        return _dot3(bpx, bpy, bpz, bpx, bpy, bpz), ax + abx, ay + aby, az + abz, 1
     cpx, cpy, cpz = apx - acx, apy - acy, apz - acz
     d5, d6 = _dot3(abx, aby, abz, cpx, cpy, cpz), _dot3(acx, acy, acz, cpx, cpy, cpz)
-    if d6 >= 0.0 and d5 <= d6:  # vertex c
-        return np.sqrt(_dot3(cpx, cpy, cpz, cpx, cpy, cpz))
+    if d6 >= 0.0 and d5 <= d6:  # corner k
+        return _dot3(cpx, cpy, cpz, cpx, cpy, cpz), ax + acx, ay + acy, az + acz, 2
     vc = d1 * d4 - d3 * d2
-    if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:  # edge ab
+    if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:  # edge i-j
         t = d1 / (d1 - d3)
-        rx, ry, rz = apx - t * abx, apy - t * aby, apz - t * abz
-        return np.sqrt(_dot3(rx, ry, rz, rx, ry, rz))
-    vb = d5 * d2 - d1 * d6
-    if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:  # edge ac
-        t = d2 / (d2 - d6)
-        rx, ry, rz = apx - t * acx, apy - t * acy, apz - t * acz
-        return np.sqrt(_dot3(rx, ry, rz, rx, ry, rz))
-    va = d3 * d6 - d5 * d4
-    if va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:  # edge bc
-        t = (d4 - d3) / ((d4 - d3) + (d5 - d6))
-        rx, ry, rz = bpx - t * (acx - abx), bpy - t * (acy - aby), bpz - t * (acz - abz)
-        return np.sqrt(_dot3(rx, ry, rz, rx, ry, rz))
-    scale = 1.0 / (va + vb + vc)  # interior
-    v, w = vb * scale, vc * scale
-    rx, ry, rz = apx - abx * v - acx * w, apy - aby * v - acy * w, apz - abz * v - acz * w
-    return np.sqrt(_dot3(rx, ry, rz, rx, ry, rz))
+        u, v = t, 0.0
+        feature = FEATURE_EDGE
+    else:
+        vb = d5 * d2 - d1 * d6
+        if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:  # edge k-i
+            u, v = 0.0, d2 / (d2 - d6)
+            feature = FEATURE_EDGE + 2
+        else:
+            va = d3 * d6 - d5 * d4
+            if va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:  # edge j-k
+                t = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+                u, v = 1.0 - t, t
+                feature = FEATURE_EDGE + 1
+            else:  # inside
+                scale = 1.0 / (va + vb + vc)
+                u, v = vb * scale, vc * scale
+                feature = FEATURE_INSIDE
+    cx, cy, cz = ax + abx * u + acx * v, ay + aby * u + acy * v, az + abz * u + acz * v
+    rx, ry, rz = p[0] - cx, p[1] - cy, p[2] - cz
+    return _dot3(rx, ry, rz, rx, ry, rz), cx, cy, cz, feature
+
+
+@nb.njit(cache=True, nogil=True, inline="always")
+def _box_distance2(p, box):
+    """Squared distance mm² from ``p`` (3,) to the box (6,) = (min xyz, max xyz)."""
+    total = 0.0
+    for d in range(3):
+        gap = max(box[d] - p[d], p[d] - box[d + 3], 0.0)
+        total += gap * gap
+    return total
 
 
 @nb.njit(cache=True, nogil=True)
-def _grid_distances(points, vertices, faces, ids, start, members, origin, inverse, dims, cell, radius):
+def grid_nearest(points, vertices, faces, ids, boxes, start, members, origin, inverse, dims, cell, radius):
+    """Nearest of the faces ``ids`` (boxes (f, 6), bucketed: ``start``/``members`` over the grid) to each point:
+    ``(distance (k,) mm, face (k,) int64, feature (k,) int8, closest (k, 3) mm)``; distance inf and
+    face -1 where the nearest is farther than ``radius`` (k,) mm."""
     nx, ny, nz = dims[0], dims[1], dims[2]
     out = np.full(len(points), np.inf)
+    nearest_face = np.full(len(points), -1, dtype=np.int64)
+    nearest_feature = np.zeros(len(points), dtype=np.int8)
+    closest = np.zeros((len(points), 3))
     for i in range(len(points)):
         p = points[i]
         reach = min(cell, radius[i])
         while True:
-            best = np.inf
-            x0, x1 = (
-                cell_index(p[0] - reach, origin[0], inverse, nx),
-                cell_index(p[0] + reach, origin[0], inverse, nx),
-            )
-            y0, y1 = (
-                cell_index(p[1] - reach, origin[1], inverse, ny),
-                cell_index(p[1] + reach, origin[1], inverse, ny),
-            )
-            z0, z1 = (
-                cell_index(p[2] - reach, origin[2], inverse, nz),
-                cell_index(p[2] + reach, origin[2], inverse, nz),
-            )
+            best, best_face, best_feature, bx, by, bz = np.inf, -1, 0, 0.0, 0.0, 0.0
+            x0, x1 = cell_index(p[0] - reach, origin[0], inverse, nx), cell_index(p[0] + reach, origin[0], inverse, nx)
+            y0, y1 = cell_index(p[1] - reach, origin[1], inverse, ny), cell_index(p[1] + reach, origin[1], inverse, ny)
+            z0, z1 = cell_index(p[2] - reach, origin[2], inverse, nz), cell_index(p[2] + reach, origin[2], inverse, nz)
             for x in range(x0, x1 + 1):
                 for y in range(y0, y1 + 1):
                     for z in range(z0, z1 + 1):
                         c = (x * ny + y) * nz + z
-                        for k in range(start[c], start[c + 1]):
-                            f = ids[members[k]]
-                            d = _point_triangle_distance(p, vertices, faces[f, 0], faces[f, 1], faces[f, 2])
-                            if d < best:
-                                best = d
+                        for m in range(start[c], start[c + 1]):
+                            if _box_distance2(p, boxes[members[m]]) >= best:
+                                continue
+                            f = ids[members[m]]
+                            d2, cx, cy, cz, feature = closest_on_triangle(
+                                p, vertices, faces[f, 0], faces[f, 1], faces[f, 2]
+                            )
+                            if d2 < best:
+                                best, best_face, best_feature, bx, by, bz = d2, f, feature, cx, cy, cz
+            best = np.sqrt(best)
             if best <= reach:
-                out[i] = best
+                out[i], nearest_face[i], nearest_feature[i] = best, best_face, best_feature
+                closest[i, 0], closest[i, 1], closest[i, 2] = bx, by, bz
                 break
             if reach >= radius[i]:
                 break
             # the nearest face is within the best distance seen: one more pass at that reach
             reach = min(best if best < np.inf else 2.0 * reach, radius[i])
-    return out
+    return out, nearest_face, nearest_feature, closest
 
 
 @nb.njit(cache=True, nogil=True)
@@ -219,10 +234,57 @@ def all_faces_distances(points, vertices, faces):
     out = np.full(len(points), np.inf)
     for i in range(len(points)):
         for f in range(len(faces)):
-            d = _point_triangle_distance(points[i], vertices, faces[f, 0], faces[f, 1], faces[f, 2])
-            if d < out[i]:
-                out[i] = d
-    return out
+            d2 = closest_on_triangle(points[i], vertices, faces[f, 0], faces[f, 1], faces[f, 2])[0]
+            if d2 < out[i]:
+                out[i] = d2
+    return np.sqrt(out)
+
+
+class FaceGrid:
+    """A uniform grid (cell ~ 1.5 x mean edge) over the faces ``face_ids`` (f,) of (V, F) at
+    their current positions ``vertices`` (n, 3) mm, for nearest-face searches (``nearest``);
+    ``boxes`` (f, 6) their boxes when the caller has them."""
+
+    def __init__(
+        self, vertices: np.ndarray, faces: np.ndarray, face_ids: np.ndarray, boxes: np.ndarray | None = None
+    ) -> None:
+        self.vertices = np.ascontiguousarray(vertices, dtype=np.float64)
+        self.faces = np.ascontiguousarray(faces)
+        self.ids = np.ascontiguousarray(face_ids, dtype=np.int64)
+        if len(self.ids) == 0:
+            return
+        if boxes is None:
+            corners = self.vertices[self.faces[self.ids]]
+            boxes = np.concatenate([corners.min(axis=1), corners.max(axis=1)], axis=1)
+        self.origin = boxes[:, :3].min(axis=0)
+        extent = np.maximum(boxes[:, 3:].max(axis=0) - self.origin, 1e-9)
+        edge = mean_edge_length(self.vertices, self.faces, self.ids)
+        self.cell = max(1.5 * edge, float(np.cbrt(np.prod(extent) / MAX_CELLS)), 1e-9)
+        self.dims = np.maximum(np.ceil(extent / self.cell).astype(np.int64), 1)
+        self.boxes = np.ascontiguousarray(boxes, dtype=np.float64)
+        self.start, self.members = bucket_boxes(self.boxes, self.origin, 1.0 / self.cell, self.dims)
+
+    def nearest(self, points: np.ndarray, radius_mm: float | np.ndarray = np.inf):
+        """``grid_nearest`` of ``points`` (k, 3) mm within ``radius_mm`` (scalar or (k,))."""
+        points = np.ascontiguousarray(points, dtype=np.float64)
+        if len(points) == 0 or len(self.ids) == 0:
+            k = len(points)
+            return np.full(k, np.inf), np.full(k, -1, dtype=np.int64), np.zeros(k, dtype=np.int8), np.zeros((k, 3))
+        radius = np.ascontiguousarray(np.broadcast_to(np.asarray(radius_mm, dtype=np.float64), len(points)))
+        return grid_nearest(
+            points,
+            self.vertices,
+            self.faces,
+            self.ids,
+            self.boxes,
+            self.start,
+            self.members,
+            self.origin,
+            1.0 / self.cell,
+            self.dims,
+            self.cell,
+            radius,
+        )
 
 
 def bounded_distances(
@@ -236,30 +298,9 @@ def bounded_distances(
     """(k,) float64 exact distance (mm) of ``points`` (k, 3) to the faces ``face_ids`` (f,) of
     (V, F), inf where it exceeds ``radius_mm`` (scalar or (k,)); ``face_boxes`` (f, 6) boxes.
 
-    A uniform grid (cell ~ 1.5 x mean edge) over the faces; each point searches a cube that
-    grows (doubling, or straight to the nearest distance seen) until the nearest face found lies
-    inside it (or the cube reaches ``radius_mm``).
+    ``FaceGrid.nearest``: each point searches a cube that grows (doubling, or straight to the
+    nearest distance seen) until the nearest face found lies inside it (or the cube reaches
+    ``radius_mm``).
     Exact w.r.t. the whole surface for points whose every other face is farther than the result.
     """
-    points = np.ascontiguousarray(points, dtype=np.float64)
-    if len(points) == 0 or len(face_ids) == 0:
-        return np.full(len(points), np.inf)
-    lo, hi = face_boxes[:, :3].min(axis=0), face_boxes[:, 3:].max(axis=0)
-    extent = np.maximum(hi - lo, 1e-9)
-    edge = mean_edge_length(vertices, faces, face_ids)
-    cell = max(1.5 * edge, float(np.cbrt(np.prod(extent) / MAX_CELLS)), 1e-9)
-    dims = np.maximum(np.ceil(extent / cell).astype(np.int64), 1)
-    start, members = bucket_boxes(face_boxes, lo, 1.0 / cell, dims)
-    return _grid_distances(
-        points,
-        vertices,
-        faces,
-        face_ids,
-        start,
-        members,
-        lo,
-        1.0 / cell,
-        dims,
-        cell,
-        np.ascontiguousarray(np.broadcast_to(np.asarray(radius_mm, dtype=np.float64), len(points))),
-    )
+    return FaceGrid(vertices, faces, face_ids, face_boxes).nearest(points, radius_mm)[0]
