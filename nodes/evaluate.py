@@ -6,7 +6,7 @@ from typing import Literal
 
 import numpy as np
 
-from bonegraph.artifacts import Fragments, Record, Table
+from bonegraph.artifacts import Fragments, Mesh, Record, Table
 from bonegraph.artifacts.overlap import OverlapMap
 from bonegraph.errors import InputDataError
 from bonegraph.params import Params, param
@@ -141,15 +141,26 @@ def gap_overlap(*, fragments: Fragments, overlap: OverlapMap | None, params: Gap
 
 class DeviationParams(Params):
     zone_label: str = param(
-        "fracture_zone", "Vertex scalar of the output (> 0.5 = fracture zone) excluded from 'outside zone'"
+        "fracture_zone", "Vertex scalar of the reference (> 0.5 = fracture zone) excluded from 'outside zone'"
     )
     max_mm: float = param(1.0, "Histogram range (beyond it falls into the last bin)", unit="mm", gt=0)
     bins: int = param(20, "Histogram bins", ge=1, le=1000)
 
 
+def reference_zone(reference: Mesh, zone_label: str) -> np.ndarray | None:
+    """(r,) bool fracture zone of a reference mesh: its ``zone_label`` scalar > 0.5, else its finite
+    ``gap_mm`` (evaluate.gap_overlap on the input), else None (no zone known)."""
+    scalars = reference.vertex_scalars
+    if zone_label in scalars:
+        return scalars[zone_label] > 0.5
+    if "gap_mm" in scalars:
+        return np.isfinite(scalars["gap_mm"])
+    return None
+
+
 @node(
     "evaluate.deviation",
-    version=1,
+    version=2,
     inputs={"fragments": Fragments, "reference": Fragments},
     outputs={"fragments": Fragments, "table": Table, "metrics": Record},
     params=DeviationParams,
@@ -158,10 +169,13 @@ class DeviationParams(Params):
 def deviation(*, fragments: Fragments, reference: Fragments, params: DeviationParams) -> dict:
     """Distance of each output fragment to its input: max, RMS, mean, histogram; overall and off the zone.
 
-    Adds the signed vertex scalar ``deviation_mm`` (negative = material removed). Zone
-    vertices come from ``zone_label``, else from ``gap_mm`` (set by evaluate.gap_overlap).
+    Adds the signed vertex scalar ``deviation_mm`` (negative = material removed). The zone is
+    the reference's (the step's input: wire evaluate.gap_overlap's fragments of the input), from
+    its ``zone_label``, else its ``gap_mm``; a zone measured on the output would drop exactly the
+    fracture surfaces the step pulled away from the other fragment. No zone: outside = everything.
     """
     from bonegraph.geometry.deviation import deviation as measure
+    from bonegraph.geometry.deviation import zone_on_output
 
     checked_fragments(fragments, "evaluate.deviation")
     missing = [n for n in fragments.names if n not in reference.names]
@@ -174,14 +188,10 @@ def deviation(*, fragments: Fragments, reference: Fragments, params: DeviationPa
     edges = np.linspace(0.0, params.max_mm, params.bins + 1)
     meshes, entries, rows = {}, {}, []
     for name, mesh in fragments.items():
-        scalars = mesh.vertex_scalars
-        if params.zone_label in scalars:
-            zone = scalars[params.zone_label] > 0.5
-        elif "gap_mm" in scalars:
-            zone = np.isfinite(scalars["gap_mm"])
-        else:
-            zone = None
-        ref = reference[name]
+        scalars, ref = mesh.vertex_scalars, reference[name]
+        zone = reference_zone(ref, params.zone_label)
+        if zone is not None:
+            zone = zone_on_output(mesh.vertices, mesh.faces, ref.vertices, ref.faces, zone)
         result = measure(mesh.vertices, mesh.faces, ref.vertices, ref.faces, zone=zone, bin_edges=edges)
         meshes[name] = mesh.replace(vertex_scalars={**scalars, "deviation_mm": result.deviation_mm})
         entries[name] = {

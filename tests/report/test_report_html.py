@@ -45,7 +45,7 @@ def evaluated():
     before, after = blocks(-0.4), blocks(0.2)
     gap_before = gap_overlap(fragments=before, overlap=None, params=GapOverlapParams())
     gap_after = gap_overlap(fragments=after, overlap=None, params=GapOverlapParams(zone_mm=0.5))
-    dev = deviation(fragments=gap_after["fragments"], reference=before, params=DeviationParams())
+    dev = deviation(fragments=gap_after["fragments"], reference=gap_before["fragments"], params=DeviationParams())
     return before, gap_before, gap_after, dev
 
 
@@ -73,6 +73,35 @@ def test_deviation_node_measures_the_moved_block(evaluated):
     assert rows["upper"]["max_mm"] == pytest.approx(0.6, abs=1e-4)
     assert rows["upper"]["outside_zone_max_mm"] == pytest.approx(0.0, abs=1e-4)
     assert "deviation_mm" in dev["fragments"]["upper"].vertex_scalars
+
+
+def pulled_back(fragments: Fragments, bottom_mm: float, top_mm: float) -> Fragments:
+    """The upper block's vertices moved (same faces) so its bottom face rises to ``bottom_mm`` and
+    its top face to ``top_mm``; its side vertices stay on the side walls."""
+    upper = fragments["upper"]
+    v = upper.vertices.copy()
+    lo, hi = v[:, 2].min(), v[:, 2].max()
+    v[:, 2] = bottom_mm + (v[:, 2] - lo) * (top_mm - bottom_mm) / (hi - lo)
+    return Fragments.from_dict({"lower": fragments["lower"], "upper": upper.replace(vertices=v)})
+
+
+@pytest.mark.parametrize("same_faces", [True, False], ids=["moved-vertices", "new-mesh"])
+def test_deviation_zone_is_the_inputs_fracture_zone(same_faces):
+    """A fracture face pulled back beyond zone_mm (1.2 mm gap after a 0.4 mm overlap) is still
+    fracture surface: only the anatomical surface (the top face, moved 0.3 mm when the vertices
+    move) counts as outside the zone, whether the step kept the faces or made a new mesh."""
+    before = blocks(-0.4)
+    after = pulled_back(before, 11.2, 20.3) if same_faces else blocks(1.2)
+    gap_before = gap_overlap(fragments=before, overlap=None, params=GapOverlapParams())
+    gap_after = gap_overlap(fragments=after, overlap=None, params=GapOverlapParams())
+    assert np.isnan(gap_after["fragments"]["upper"].vertex_scalars["gap_mm"]).all()  # no zone left after
+    dev = deviation(fragments=gap_after["fragments"], reference=gap_before["fragments"], params=DeviationParams())
+    rows = {r["fragment"]: r for r in dev["table"].rows}
+    assert rows["upper"]["max_mm"] == pytest.approx(1.6, abs=1e-4)
+    assert rows["upper"]["outside_zone_max_mm"] == pytest.approx(0.3 if same_faces else 0.0, abs=1e-4)
+    assert rows["lower"]["max_mm"] == pytest.approx(0.0, abs=1e-4)
+    unzoned = deviation(fragments=after, reference=before, params=DeviationParams())
+    assert unzoned["table"].rows[1]["outside_zone_max_mm"] == pytest.approx(1.6, abs=1e-4)  # no zone: all
 
 
 def test_report_is_self_contained_with_tables_and_pictures(evaluated):

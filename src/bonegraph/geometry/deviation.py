@@ -2,7 +2,8 @@
 
 The reference study's Table 2: for every vertex of the output mesh, the distance to the
 input (reference) surface, summarised as max, RMS and mean with a histogram — over the
-whole fragment and over the vertices outside the fracture zone (where nothing should move).
+whole fragment and over the vertices outside the fracture zone (where nothing should move); the
+zone is the input's, carried to the output by ``zone_on_output``.
 The per-vertex value is signed (negative = the output lies inside the input solid, i.e.
 material was removed); the statistics use its magnitude. ``hausdorff_mm`` adds the reverse
 direction (input vertices to the output surface), so a removed feature also shows.
@@ -33,6 +34,28 @@ def distance_summary(distance: np.ndarray, bin_edges: np.ndarray) -> dict:
         "mean_mm": float(magnitude.mean()),
         "histogram": counts.tolist(),
     }
+
+
+def zone_on_output(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    reference_vertices: np.ndarray,
+    reference_faces: np.ndarray,
+    reference_zone: np.ndarray,
+) -> np.ndarray:
+    """(n,) bool: the fracture zone (r,) bool of the reference (the step's input) carried to the
+    output (V (n, 3) mm, F (m, 3)).
+
+    With the reference's faces (the step only moved vertices) vertex ``i`` is reference vertex
+    ``i``; otherwise an output vertex is in the zone when its closest reference face has a zone
+    corner. The zone belongs to the input: a fracture surface the step pulled far from the other
+    fragment is still fracture surface.
+    """
+    zone = np.asarray(reference_zone, dtype=bool)
+    if len(vertices) == len(reference_vertices) and np.array_equal(faces, reference_faces):
+        return zone
+    _, face, _ = SurfaceQuery(reference_vertices, reference_faces).closest_points(vertices)
+    return zone[np.asarray(reference_faces)[face]].any(axis=1)
 
 
 @dataclass(frozen=True)

@@ -129,7 +129,7 @@ def metric_warnings(metrics: dict, deviation_warn_mm: float = 0.5) -> list[str]:
     for name, entry in metrics["deviation"].items():
         if entry["outside_zone_max_mm"] > deviation_warn_mm:
             warnings.append(
-                f"fragment {name!r} moved up to {entry['outside_zone_max_mm']:.2f} mm outside the fracture "
-                f"zone (more than {deviation_warn_mm} mm)"
+                f"fragment {name!r} moved up to {entry['outside_zone_max_mm']:.2f} mm outside the input's "
+                f"fracture zone (more than {deviation_warn_mm} mm): bone away from the fracture changed shape"
             )
     return warnings
