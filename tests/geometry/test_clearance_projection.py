@@ -142,9 +142,11 @@ def test_sample_bounds_skip_only_samples_that_stay_outside_the_clearance():
     be at least the clearance outside the other's moved surface."""
     va, fa, vb, fb = sphere_pair()
     setup = pair_setup(va, fa, vb, fb, C)
-    ids_a, ids_b = np.flatnonzero(setup.free_a), np.flatnonzero(setup.free_b)
-    samples = (ids_a, free_edges(fa, setup.free_a), ids_b, free_edges(fb, setup.free_b))
-    bounds = SampleBounds(samples, va, vb, setup.free_a, setup.free_b)
+    free_a = setup.part_a.scatter(setup.free_a, np.zeros(len(va), dtype=bool))
+    free_b = setup.part_b.scatter(setup.free_b, np.zeros(len(vb), dtype=bool))
+    ids_a, ids_b = np.flatnonzero(free_a), np.flatnonzero(free_b)
+    samples = (ids_a, free_edges(fa, free_a), ids_b, free_edges(fb, free_b))
+    bounds = SampleBounds(samples, va, vb, free_a, free_b)
     sample_points = lambda v, ids, edges: np.vstack([v[ids], 0.5 * (v[edges[:, 0]] + v[edges[:, 1]])])  # noqa: E731
     bounds.rows_to_query(va, vb, C)
     bounds.lower[0][:] = SurfaceQuery(vb, fb).signed_distance(sample_points(va, *samples[:2]))

@@ -12,7 +12,8 @@ from bonegraph.geometry.laplacian_flatten import (
     too_near,
     vertex_adjacency,
 )
-from bonegraph.geometry.overlap_check import clearance_field, longest_edge, pair_check
+from bonegraph.geometry.overlap_check import longest_edge, pair_check
+from bonegraph.geometry.pair_parts import Part, PartDistance, signed_distances, window
 from bonegraph.geometry.signed_distance import SurfaceQuery
 from overlap_cases import arrays, cut_cylinder_pair, helical_pair, sphere_pair
 
@@ -122,9 +123,11 @@ def test_too_near_takes_the_ends_of_an_edge_passing_near_the_other_fragment():
     vb, fb = arrays(manifold3d.Manifold.cube([20.0, 20.0, 5.0]).translate([-10.0, -10.0, 0.0]))
     tip = np.array([[-30.0, 0.0, -0.05], [30.0, 0.0, -0.05], [0.0, -3.0, -30.0], [0.0, 3.0, -30.0]])
     va, fa = arrays(manifold3d.Manifold.hull_points(tip))
-    box = SurfaceQuery(vb, fb)
+    lo, hi = window(va, vb, 100.0)
+    box = PartDistance(Part(vb, fb, lo, hi), lo, hi)
     reach = 0.2 + 0.5 * longest_edge(va, fa)
-    sd = clearance_field(va, box, vb, fb, reach)
+    sd = signed_distances(Part(va, fa, lo, hi), box, reach)
+    assert np.allclose(sd, SurfaceQuery(vb, fb).signed_distance(va), atol=1e-4)
     assert not (sd < 0.2).any()
     region = too_near(va, fa, sd, box, 0.2, reach)
     assert region.sum() == 2 and np.allclose(np.abs(va[region, 0]), 30.0)

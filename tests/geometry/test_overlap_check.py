@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from bonegraph.geometry.overlap_check import (
-    MovingSurface,
     PatchQuery,
     deviation,
     face_neighbours,
@@ -14,6 +13,7 @@ from bonegraph.geometry.overlap_check import (
     near_surface,
     pair_check,
 )
+from bonegraph.geometry.pair_parts import MovingSurface, Part
 from bonegraph.geometry.signed_distance import SurfaceQuery
 from overlap_cases import arrays, cut_cylinder_pair, helical_pair, sphere_pair
 
@@ -144,7 +144,8 @@ def test_moving_surface_piece_answers_like_the_whole_surface():
     points = np.vstack(
         [near[rng.choice(len(near), 2000)] + rng.normal(0, 0.4, (2000, 3)), [[0.0, 0.0, -30.0]]]
     )
-    surface = MovingSurface(SurfaceQuery(vb, fb), vb, fb, moved_faces, moved_faces, near, 1.0)
+    everything = Part(vb, fb, np.full(3, -np.inf), np.full(3, np.inf))
+    surface = MovingSurface(everything, moved_faces, moved_faces, near, 1.0)
     sd, outward, face = surface.signed_distance(points, current)
     exact = SurfaceQuery(current, fb).signed_distance(points)
     assert np.allclose(sd, exact, atol=1e-4)

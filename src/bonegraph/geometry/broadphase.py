@@ -79,6 +79,19 @@ def boxes_touching(vertices, faces, lo, hi, margin):
     return ids[:n].copy(), boxes[:n].copy()
 
 
+@nb.njit(cache=True, nogil=True)
+def face_boxes(vertices, faces, ids):
+    """(k, 6) float64 boxes [min xyz, max xyz] of the faces ``ids`` (k,) of (V, F), in one pass."""
+    boxes = np.empty((len(ids), 6))
+    for n in range(len(ids)):
+        f = ids[n]
+        for d in range(3):
+            a, b, c = vertices[faces[f, 0], d], vertices[faces[f, 1], d], vertices[faces[f, 2], d]
+            boxes[n, d] = min(a, b, c)
+            boxes[n, d + 3] = max(a, b, c)
+    return boxes
+
+
 @nb.njit(cache=True, inline="always")
 def cell_index(value, origin, inverse, count):
     c = int((value - origin) * inverse)

@@ -21,8 +21,10 @@ from __future__ import annotations
 import numpy as np
 
 from bonegraph.geometry.laplacian_flatten import PairRemoval, UmbrellaOperator, pair_setup
-from bonegraph.geometry.overlap_check import MovingSurface, clearance_field, outward_direction
+from bonegraph.geometry.overlap_check import clearance_field, outward_direction
+from bonegraph.geometry.pair_parts import MovingSurface
 from bonegraph.geometry.signed_distance import SurfaceQuery
+from bonegraph.geometry.topology import directed_edges, unique_edges
 
 
 def pulled_back(
@@ -43,10 +45,8 @@ def pulled_back(
 
 def free_edges(faces: np.ndarray, free: np.ndarray) -> np.ndarray:
     """(e, 2) int64 unique edges of ``faces`` (m, 3) with at least one ``free`` (n,) endpoint."""
-    faces = np.asarray(faces, dtype=np.int64)
-    edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-    edges = np.unique(np.sort(edges[free[edges].any(axis=1)], axis=1), axis=0)
-    return edges
+    edges = directed_edges(faces)
+    return unique_edges(edges[free[edges].any(axis=1)], len(free))
 
 
 class Pushes:
@@ -141,10 +141,13 @@ def request_pushes(
     target_mm: float,
     rows: np.ndarray | None = None,
     radius: np.ndarray | float = np.inf,
+    spread_mm: float | None = None,
 ) -> np.ndarray:
     """Test the ``ids`` vertices and ``edges`` (e, 2) midpoints of one fragment against the other
     (only the sample ``rows``, vertices first then edges, when given, each searched within its
-    ``radius`` mm); returns their (r,) mm signed distances (``inf`` beyond the radius).
+    ``radius`` mm; ``spread_mm`` bounds their distance to the other's near points, see
+    ``MovingSurface.signed_distance``); returns their (r,) mm signed distances (``inf`` beyond
+    the radius).
 
     Every sample nearer than ``clearance_mm`` asks its own vertices (the vertex, or both edge
     ends) to go out along the other's outward normal by the deficit to ``target_mm``; a sample
@@ -161,7 +164,7 @@ def request_pushes(
     samples = np.empty((len(rows), 3))
     samples[is_vertex] = vertices[ids[rows[is_vertex]]]
     samples[~is_vertex] = 0.5 * (vertices[edges[edge_rows, 0]] + vertices[edges[edge_rows, 1]])
-    sd, outward, face = other.signed_distance(samples, other_now, radius)
+    sd, outward, face = other.signed_distance(samples, other_now, radius, spread_mm)
     bad = np.flatnonzero(sd < clearance_mm)
     if len(bad) == 0:
         return sd
@@ -172,11 +175,20 @@ def request_pushes(
     own.add(ids[bad_rows[is_vertex]], deficit[is_vertex], direction[is_vertex])
     for end in (0, 1):
         own.add(edges[bad_edges, end], deficit[~is_vertex], direction[~is_vertex])
-    outside = sd[bad] >= 0.0  # only near misses, never deep samples: their own side projects them
-    corners = other_faces[face[bad[outside]]]
+    # only near misses, never deep samples (their own side projects them), on the other's part
+    outside = bad[(sd[bad] >= 0.0) & (face[bad] >= 0)]
+    corners = other_faces[face[outside]]
     for k in range(3):
-        theirs.add(corners[:, k], deficit[outside], -direction[outside])
+        theirs.add(corners[:, k], target_mm - sd[outside], -outward[outside])
     return sd
+
+
+def max_movement(vertices: np.ndarray, origins: np.ndarray, ids: np.ndarray) -> float:
+    """Largest distance mm of the ``ids`` rows of ``vertices`` (n, 3) from ``origins`` (n, 3)."""
+    if len(ids) == 0:
+        return 0.0
+    moved = vertices[ids] - origins[ids]
+    return float(np.sqrt(np.einsum("ij,ij->i", moved, moved).max()))
 
 
 def clearance_round(
@@ -201,8 +213,11 @@ def clearance_round(
         (samples[0], samples[1], setup.surface_b, fb, push_a, push_b),
         (samples[2], samples[3], setup.surface_a, fa, push_b, push_a),
     )
+    origins = (setup.part_a.vertices, setup.part_b.vertices)
     for side, (ids, edges, other, other_faces, own, theirs) in enumerate(sides):
         radius = bounds.radius(side, rows[side], clearance_mm) if bounds is not None else np.inf
+        # every sample is within its vertices' movement + half an edge of an input free vertex
+        spread = max_movement(before[side], origins[side], ids) + 0.5 * setup.edge_mm
         sd = request_pushes(
             before[side],
             ids,
@@ -216,6 +231,7 @@ def clearance_round(
             target_mm,
             rows[side],
             radius,
+            spread,
         )
         if bounds is not None:
             bounds.found(side, rows[side], sd, radius)
@@ -259,8 +275,9 @@ def project_pair(
     themselves (umbrella smoothing of the free vertices, which also untangles folds that a
     displacement relaxation cannot), trading some surface detail for the guarantee.
     """
-    va, vb = np.array(va, dtype=np.float64), np.array(vb, dtype=np.float64)
     setup = pair_setup(va, fa, vb, fb, clearance_mm + tolerance_mm)
+    va, vb = setup.part_a.vertices.copy(), setup.part_b.vertices.copy()
+    fa, fb = setup.part_a.faces, setup.part_b.faces
     target = clearance_mm + tolerance_mm
     shares = (share_a, 1.0 - share_a)
     relax = [UmbrellaOperator(adj, free) for adj, free in ((setup.adj_a, setup.free_a), (setup.adj_b, setup.free_b))]
@@ -292,17 +309,4 @@ def project_pair(
             detail_rounds = done
     if near_a.any() or near_b.any():  # the last pushes moved vertices: test again, move nothing
         near_a, near_b = clearance_round(va, fa, vb, fb, setup, full, (0.0, 0.0), clearance_mm, target, bounds)
-    remaining_a, remaining_b = near_a, near_b
-    converged = not (remaining_a.any() or remaining_b.any())
-    return PairRemoval(
-        va,
-        vb,
-        setup.region_a,
-        setup.region_b,
-        setup.free_a,
-        setup.free_b,
-        remaining_a,
-        remaining_b,
-        done,
-        converged,
-    )
+    return setup.removal(va, vb, near_a, near_b, done)

@@ -22,8 +22,8 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-from bonegraph.geometry.overlap_check import MovingSurface, clearance_field, longest_edge
-from bonegraph.geometry.signed_distance import SurfaceQuery
+from bonegraph.geometry.overlap_check import longest_edge
+from bonegraph.geometry.pair_parts import MovingSurface, Part, PartDistance, signed_distances, window
 
 
 def vertex_adjacency(faces: np.ndarray, n_vertices: int) -> sp.csr_matrix:
@@ -121,15 +121,18 @@ class PairRemoval:
 
 @dataclass
 class PairSetup:
-    """What every removal method needs about a pair before moving anything.
+    """What every removal method needs about a pair before moving anything, on the two
+    fragments' parts (``part_a`` / ``part_b``: local numbering, see ``pair_parts``).
 
-    ``sd_a`` (na,) / ``sd_b`` (nb,) mm signed distance of each vertex to the other input
+    ``sd_a`` (pa,) / ``sd_b`` (pb,) mm signed distance of each part vertex to the other input
     fragment (exact up to the clearance + half the longest edge, ``inf`` beyond); ``region_*``
-    (n,) bool ``sd < clearance`` (and ``too_near`` edge ends); ``free_*`` region + one ring;
-    ``adj_*`` vertex adjacency; ``surface_a``/``_b`` the ``MovingSurface`` of each fragment
-    (its free vertices may move).
+    (p,) bool ``sd < clearance`` (and ``too_near`` edge ends); ``free_*`` region + one ring;
+    ``adj_*`` vertex adjacency of the parts; ``surface_a``/``_b`` the ``MovingSurface`` of each
+    fragment (its free vertices may move); ``edge_mm`` the longest edge of both.
     """
 
+    part_a: Part
+    part_b: Part
     sd_a: np.ndarray
     sd_b: np.ndarray
     region_a: np.ndarray
@@ -140,13 +143,42 @@ class PairSetup:
     adj_b: sp.csr_matrix
     surface_a: MovingSurface
     surface_b: MovingSurface
+    edge_mm: float
+
+    def removal(
+        self,
+        va: np.ndarray,
+        vb: np.ndarray,
+        remaining_a: np.ndarray,
+        remaining_b: np.ndarray,
+        iterations: int,
+        free: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> PairRemoval:
+        """The ``PairRemoval`` on the whole fragments of the parts' new vertices ``va`` (pa, 3) /
+        ``vb`` (pb, 3) mm, the (p,) bool vertices still too near and the ``free`` ones (the
+        setup's unless given)."""
+        a, b = self.part_a, self.part_b
+        free_a, free_b = free if free is not None else (self.free_a, self.free_b)
+        none_a, none_b = np.zeros(len(a.whole[0]), dtype=bool), np.zeros(len(b.whole[0]), dtype=bool)
+        return PairRemoval(
+            a.scatter(va, a.whole[0]),
+            b.scatter(vb, b.whole[0]),
+            a.scatter(self.region_a, none_a),
+            b.scatter(self.region_b, none_b),
+            a.scatter(free_a, none_a),
+            b.scatter(free_b, none_b),
+            a.scatter(remaining_a, none_a),
+            b.scatter(remaining_b, none_b),
+            iterations,
+            not (remaining_a.any() or remaining_b.any()),
+        )
 
 
 def too_near(
     vertices: np.ndarray,
     faces: np.ndarray,
     sd: np.ndarray,
-    other: SurfaceQuery,
+    other: PartDistance,
     clearance_mm: float,
     reach: float,
 ) -> np.ndarray:
@@ -157,12 +189,16 @@ def too_near(
     edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
     edges = edges[(sd[edges] < reach).all(axis=1) & ~region[edges].all(axis=1)]
     if len(edges):
-        midpoint_sd = other.signed_distance(0.5 * (vertices[edges[:, 0]] + vertices[edges[:, 1]]))
+        ends = vertices[edges]
+        # a midpoint is within half the edge of either end: its distance is within that of theirs
+        radius = np.abs(sd[edges]).max(axis=1) + 0.5 * np.linalg.norm(ends[:, 0] - ends[:, 1], axis=1)
+        midpoint_sd = other.signed_distance(0.5 * (ends[:, 0] + ends[:, 1]), radius + 1e-6)
         region[edges[midpoint_sd < clearance_mm].ravel()] = True
     return region
 
 
 QUERY_MARGIN_MM = 1.5  # how far beyond clearance + depth the local query pieces reach
+DEPTH_ALLOWANCE_MM = 2.0  # overlap depth the first window is sized for (a deeper one widens it)
 
 
 def pair_setup(
@@ -173,41 +209,62 @@ def pair_setup(
     clearance_mm: float,
     midpoints: bool = True,
 ) -> PairSetup:
-    """Regions, free sets and queries of fragments A (``va`` (na, 3) mm, ``fa``) and B; the
-    regions include the ends of too-near edge midpoints (``too_near``) unless ``midpoints`` is
-    False (the reference method's vertex-only regions)."""
-    query_a, query_b = SurfaceQuery(va, fa), SurfaceQuery(vb, fb)
-    reach_a = clearance_mm + 0.5 * longest_edge(va, fa)  # any edge midpoint nearer than the
-    reach_b = clearance_mm + 0.5 * longest_edge(vb, fb)  # clearance has both ends within these
-    sd_a = clearance_field(va, query_b, vb, fb, reach_a)
-    sd_b = clearance_field(vb, query_a, va, fa, reach_b)
+    """Regions, free sets and queries of fragments A (``va`` (na, 3) mm, ``fa``) and B, on their
+    parts in the window (``pair_parts``); the regions include the ends of too-near edge
+    midpoints (``too_near``) unless ``midpoints`` is False (the reference method's vertex-only
+    regions).
+
+    The window's margin covers a region vertex's distance to the other (clearance), the query
+    reach from it (clearance + ``QUERY_MARGIN_MM`` + depth) and three longest edges (the rings
+    around the regions, the faces at the reach); a pair deeper than ``DEPTH_ALLOWANCE_MM`` is
+    set up again in a window widened by its depth."""
+    va, vb = np.asarray(va, dtype=np.float64), np.asarray(vb, dtype=np.float64)
+    edge = max(longest_edge(va, fa), longest_edge(vb, fb))
+    depth = DEPTH_ALLOWANCE_MM
+    while True:
+        margin = 2.0 * clearance_mm + QUERY_MARGIN_MM + depth + 3.0 * edge
+        setup, found_depth = _setup_in_window(va, fa, vb, fb, clearance_mm, midpoints, margin, edge, depth)
+        if setup is not None:
+            return setup
+        depth = 2.0 * max(found_depth, depth)
+
+
+def _setup_in_window(va, fa, vb, fb, clearance_mm, midpoints, margin, edge, depth):
+    """``(PairSetup, depth)``, or ``(None, depth mm)`` when the overlap is deeper than the
+    window was sized for (``depth``)."""
+    lo, hi = window(va, vb, margin)
+    part_a, part_b = Part(va, fa, lo, hi), Part(vb, fb, lo, hi)
+    to_a, to_b = PartDistance(part_a, lo, hi), PartDistance(part_b, lo, hi)
+    reach_a = clearance_mm + 0.5 * edge  # any edge midpoint nearer than the clearance has both
+    reach_b = reach_a  # ends within this
+    sd_a = signed_distances(part_a, to_b, reach_a)
+    sd_b = signed_distances(part_b, to_a, reach_b)
+    found_depth = max(0.0, -float(min(sd_a.min(initial=np.inf), sd_b.min(initial=np.inf))))
+    if found_depth > depth:
+        return None, found_depth
     if midpoints:
-        region_a = too_near(va, fa, sd_a, query_b, clearance_mm, reach_a)
-        region_b = too_near(vb, fb, sd_b, query_a, clearance_mm, reach_b)
+        region_a = too_near(part_a.vertices, part_a.faces, sd_a, to_b, clearance_mm, reach_a)
+        region_b = too_near(part_b.vertices, part_b.faces, sd_b, to_a, clearance_mm, reach_b)
     else:
         region_a, region_b = sd_a < clearance_mm, sd_b < clearance_mm
-    adj_a, adj_b = vertex_adjacency(fa, len(va)), vertex_adjacency(fb, len(vb))
+    adj_a, adj_b = vertex_adjacency(part_a.faces, len(sd_a)), vertex_adjacency(part_b.faces, len(sd_b))
     free_a, free_b = grow(region_a, adj_a, 1), grow(region_b, adj_b, 1)
     # queries come from the other fragment's free vertices, which move about the overlap depth
-    depth = max(0.0, -float(min(sd_a.min(), sd_b.min())))
-    reach = clearance_mm + QUERY_MARGIN_MM + depth
+    reach = clearance_mm + QUERY_MARGIN_MM + found_depth
 
-    def moving(query, v, f, adj, free, near) -> MovingSurface:
-        moved, buffer = faces_touching(f, free), faces_touching(f, grow(free, adj, 2))
-        return MovingSurface(query, v, f, moved, buffer, near, reach)
+    def moving(part, adj, free, near) -> MovingSurface:
+        rings = grow(free, adj, 2)
+        if not part.inner[rings].all():  # the window is sized so that this cannot happen
+            raise AssertionError("pair_setup: the rings around an overlap region leave the window")
+        moved, buffer = faces_touching(part.faces, free), faces_touching(part.faces, rings)
+        return MovingSurface(part, moved, buffer, near, reach)
 
-    return PairSetup(
-        sd_a,
-        sd_b,
-        region_a,
-        region_b,
-        free_a,
-        free_b,
-        adj_a,
-        adj_b,
-        moving(query_a, va, fa, adj_a, free_a, vb[free_b]),
-        moving(query_b, vb, fb, adj_b, free_b, va[free_a]),
+    surface_a = moving(part_a, adj_a, free_a, part_b.vertices[free_b])
+    surface_b = moving(part_b, adj_b, free_b, part_a.vertices[free_a])
+    setup = PairSetup(
+        part_a, part_b, sd_a, sd_b, region_a, region_b, free_a, free_b, adj_a, adj_b, surface_a, surface_b, edge
     )
+    return setup, found_depth
 
 
 def laplacian_flatten_pair(
@@ -225,8 +282,8 @@ def laplacian_flatten_pair(
     steps on region + one ring of each, re-tested every ``batch`` iterations, until every free
     vertex is ≥ ``clearance_mm`` outside the other or ``iterations`` is hit. The method has no
     proportional split: ``share_a`` 0 keeps A fixed, 1 keeps B fixed, anything between frees both."""
-    va, vb = np.array(va, dtype=np.float64), np.array(vb, dtype=np.float64)
     setup = pair_setup(va, fa, vb, fb, clearance_mm, midpoints=False)
+    va, vb = setup.part_a.vertices.copy(), setup.part_b.vertices.copy()
     free_a = setup.free_a & (share_a > 0.0)
     free_b = setup.free_b & (share_a < 1.0)
     smooth_a, smooth_b = UmbrellaOperator(setup.adj_a, free_a), UmbrellaOperator(setup.adj_b, free_b)
@@ -239,10 +296,7 @@ def laplacian_flatten_pair(
         done += steps
         remaining_a = violating(va, setup.free_a, setup.surface_b, vb, clearance_mm)
         remaining_b = violating(vb, setup.free_b, setup.surface_a, va, clearance_mm)
-    converged = not (remaining_a.any() or remaining_b.any())
-    return PairRemoval(
-        va, vb, setup.region_a, setup.region_b, free_a, free_b, remaining_a, remaining_b, done, converged
-    )
+    return setup.removal(va, vb, remaining_a, remaining_b, done, (free_a, free_b))
 
 
 def violating(

@@ -107,20 +107,6 @@ def face_neighbours(faces: np.ndarray) -> np.ndarray:
     return out.reshape(-1, 3)
 
 
-def local_face_neighbours(faces: np.ndarray, face_mask: np.ndarray) -> np.ndarray:
-    """(m, 3) int64 ``face_neighbours`` for the ``face_mask`` faces and their one-ring of faces
-    (-1 elsewhere): enough for pseudonormals on a patch, without a pass over the whole mesh."""
-    faces = np.asarray(faces)
-    touching = np.zeros(int(faces.max()) + 1, dtype=bool)
-    touching[faces[face_mask].ravel()] = True
-    local = np.flatnonzero(touching[faces].any(axis=1))
-    out = np.full((len(faces), 3), -1, dtype=np.int64)
-    if len(local):
-        sub = face_neighbours(faces[local])
-        out[local] = np.where(sub >= 0, local[np.maximum(sub, 0)], -1)
-    return out
-
-
 def _unit(vectors: np.ndarray) -> np.ndarray:
     return vectors / np.maximum(np.linalg.norm(vectors, axis=1, keepdims=True), 1e-300)
 
@@ -216,86 +202,6 @@ def outward_direction(offset: np.ndarray, sd: np.ndarray, normals: np.ndarray) -
     on_surface = np.abs(sd) < 1e-6
     direction[on_surface] = normals[on_surface]
     return direction
-
-
-class MovingSurface:
-    """Signed distance to a closed surface of which only some vertices have moved.
-
-    ``original``: the ``SurfaceQuery`` of the surface as it was, ``vertices`` (n, 3) mm /
-    ``faces`` (m, 3) its arrays; ``moved_faces`` (m,) bool the faces touching vertices that may
-    move, ``buffer_faces`` (m,) bool a superset (the moved faces and a few rings around them).
-
-    ``near_points`` (k, 3) mm, when given, are where the queries will come from (the other
-    fragment's free vertices) and ``reach_mm`` how far: the *piece* = the buffer and every face
-    with a vertex within ``reach_mm`` + the longest edge of a near point is then queried alone,
-    at its current positions, in one closest-point pass with the pseudonormal sign
-    (``PatchQuery``). Any face outside the piece is farther than ``reach_mm − |p − nearest near
-    point|`` from a query point ``p``, so the piece's answer is the whole surface's answer
-    wherever it is nearer than that bound; the other points (and every point without ``near_points``) take the
-    full-surface path: the original surface where its closest face is unmoved, else the buffer
-    at its current positions, the nearer answer winning.
-    """
-
-    def __init__(
-        self,
-        original: SurfaceQuery,
-        vertices: np.ndarray,
-        faces: np.ndarray,
-        moved_faces: np.ndarray,
-        buffer_faces: np.ndarray,
-        near_points: np.ndarray | None = None,
-        reach_mm: float = 0.0,
-    ) -> None:
-        self.faces = np.asarray(faces)
-        self.original = original
-        self.moved_faces = np.asarray(moved_faces, dtype=bool)
-        self.buffer_faces = np.asarray(buffer_faces, dtype=bool) | self.moved_faces
-        self.tree = None
-        piece = self.buffer_faces
-        if near_points is not None and len(near_points):
-            from scipy.spatial import cKDTree
-
-            grown = reach_mm + longest_edge(vertices, self.faces)
-            self.tree = cKDTree(near_points)
-            candidates = np.flatnonzero(in_box(vertices, near_points, grown))
-            distance, _ = self.tree.query(vertices[candidates], distance_upper_bound=grown)
-            close = np.zeros(len(vertices), dtype=bool)
-            close[candidates[np.isfinite(distance)]] = True
-            piece = piece | close[self.faces].any(axis=1)
-            self.exact_within = reach_mm
-        self.neighbours = local_face_neighbours(self.faces, piece)
-        self.buffer = PatchQuery(vertices, self.faces, self.buffer_faces, self.neighbours)
-        self.piece = PatchQuery(vertices, self.faces, piece, self.neighbours) if self.tree else None
-
-    def signed_distance(
-        self, points: np.ndarray, current: np.ndarray, radius_mm: float | np.ndarray = np.inf
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(sd (k,) mm, outward (k, 3) unit, face (k,) int64)`` of ``points`` (k, 3) mm to the
-        surface whose vertices are now ``current`` (n, 3) mm, and the face nearest each; ``inf``
-        and face -1 for points with no face within ``radius_mm`` (scalar or (k,)) — outside,
-        when the caller knows none can lie deeper inside than that (points the piece cannot
-        answer get the whole surface's exact answer, within the radius or not)."""
-        if len(points) == 0:
-            return np.zeros(0), np.zeros((0, 3)), np.zeros(0, dtype=np.int64)
-        if self.piece is None:
-            return self._whole(points, current)
-        radius = np.broadcast_to(np.minimum(radius_mm, self.exact_within), len(points))
-        sd, outward, face = self.piece.at(current).signed_distance(points, radius)
-        room = self.exact_within - self.tree.query(points)[0]  # the piece is exact up to here
-        unsure = np.flatnonzero(np.where(face >= 0, np.abs(sd) > room, radius > room))
-        if len(unsure):
-            sd[unsure], outward[unsure], face[unsure] = self._whole(points[unsure], current)
-        return sd, outward, face
-
-    def _whole(self, points: np.ndarray, current: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The full-surface answer: original where its closest face is unmoved, else the buffer."""
-        sd_original, closest, face_ids, normals = self.original.signed_closest_points(points)
-        dir_original = outward_direction(points - closest, sd_original, normals)
-        sd_patch, dir_patch, patch_faces = self.buffer.at(current).signed_distance(points)
-        use_original = ~self.moved_faces[face_ids] & (np.abs(sd_original) <= np.abs(sd_patch))
-        sd = np.where(use_original, sd_original, sd_patch)
-        outward = np.where(use_original[:, None], dir_original, dir_patch)
-        return sd, outward, np.where(use_original, face_ids, patch_faces)
 
 
 def intersection_volume(va: np.ndarray, fa: np.ndarray, vb: np.ndarray, fb: np.ndarray) -> float:

@@ -18,7 +18,7 @@ import numba as nb
 import numpy as np
 
 from bonegraph.errors import InputDataError
-from bonegraph.geometry.broadphase import MAX_CELLS, bucket_boxes, cell_index, mean_edge_length
+from bonegraph.geometry.broadphase import MAX_CELLS, bucket_boxes, cell_index, face_boxes, mean_edge_length
 
 # Open3D's default (all hardware threads) oversubscribes a shared machine: a 5k-point query
 # took 0.29 s with it and 0.05 s with one thread here. Callers parallelise over fragments.
@@ -198,7 +198,8 @@ def grid_nearest(points, vertices, faces, ids, boxes, start, members, origin, in
         p = points[i]
         reach = min(cell, radius[i])
         while True:
-            best, best_face, best_feature, bx, by, bz = np.inf, -1, 0, 0.0, 0.0, 0.0
+            # only faces within the reach count: the box test then skips most of the rest
+            best, best_face, best_feature, bx, by, bz = reach * reach * (1.0 + 1e-12), -1, 0, 0.0, 0.0, 0.0
             x0, x1 = cell_index(p[0] - reach, origin[0], inverse, nx), cell_index(p[0] + reach, origin[0], inverse, nx)
             y0, y1 = cell_index(p[1] - reach, origin[1], inverse, ny), cell_index(p[1] + reach, origin[1], inverse, ny)
             z0, z1 = cell_index(p[2] - reach, origin[2], inverse, nz), cell_index(p[2] + reach, origin[2], inverse, nz)
@@ -215,15 +216,13 @@ def grid_nearest(points, vertices, faces, ids, boxes, start, members, origin, in
                             )
                             if d2 < best:
                                 best, best_face, best_feature, bx, by, bz = d2, f, feature, cx, cy, cz
-            best = np.sqrt(best)
-            if best <= reach:
-                out[i], nearest_face[i], nearest_feature[i] = best, best_face, best_feature
+            if best_face >= 0:
+                out[i], nearest_face[i], nearest_feature[i] = np.sqrt(best), best_face, best_feature
                 closest[i, 0], closest[i, 1], closest[i, 2] = bx, by, bz
                 break
             if reach >= radius[i]:
                 break
-            # the nearest face is within the best distance seen: one more pass at that reach
-            reach = min(best if best < np.inf else 2.0 * reach, radius[i])
+            reach = min(2.0 * reach, radius[i])
     return out, nearest_face, nearest_feature, closest
 
 
@@ -254,8 +253,7 @@ class FaceGrid:
         if len(self.ids) == 0:
             return
         if boxes is None:
-            corners = self.vertices[self.faces[self.ids]]
-            boxes = np.concatenate([corners.min(axis=1), corners.max(axis=1)], axis=1)
+            boxes = face_boxes(self.vertices, self.faces, self.ids)
         self.origin = boxes[:, :3].min(axis=0)
         extent = np.maximum(boxes[:, 3:].max(axis=0) - self.origin, 1e-9)
         edge = mean_edge_length(self.vertices, self.faces, self.ids)
@@ -298,9 +296,8 @@ def bounded_distances(
     """(k,) float64 exact distance (mm) of ``points`` (k, 3) to the faces ``face_ids`` (f,) of
     (V, F), inf where it exceeds ``radius_mm`` (scalar or (k,)); ``face_boxes`` (f, 6) boxes.
 
-    ``FaceGrid.nearest``: each point searches a cube that grows (doubling, or straight to the
-    nearest distance seen) until the nearest face found lies inside it (or the cube reaches
-    ``radius_mm``).
+    ``FaceGrid.nearest``: each point searches the faces within a reach that doubles (from one
+    cell) until one is found or the reach is ``radius_mm``.
     Exact w.r.t. the whole surface for points whose every other face is farther than the result.
     """
     return FaceGrid(vertices, faces, face_ids, face_boxes).nearest(points, radius_mm)[0]

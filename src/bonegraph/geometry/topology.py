@@ -79,6 +79,12 @@ def _edge_keys(pairs: np.ndarray, n: int) -> np.ndarray:
     return lo * np.int64(n) + hi
 
 
+def unique_edges(pairs: np.ndarray, n: int) -> np.ndarray:
+    """(e, 2) int64 the distinct unordered vertex pairs of ``pairs`` (k, 2) (ids < ``n``), lo < hi."""
+    keys = np.unique(_edge_keys(np.asarray(pairs, dtype=np.int64), n))
+    return np.stack([keys // n, keys % n], axis=1)
+
+
 def edge_topology(faces: np.ndarray) -> EdgeTopology:
     """Undirected edges of ``faces`` (m, 3) int with face counts and orientation agreement."""
     faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
