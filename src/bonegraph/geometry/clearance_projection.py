@@ -141,13 +141,13 @@ def request_pushes(
     target_mm: float,
     rows: np.ndarray | None = None,
     radius: np.ndarray | float = np.inf,
-    spread_mm: float | None = None,
+    origins: np.ndarray | None = None,
 ) -> np.ndarray:
     """Test the ``ids`` vertices and ``edges`` (e, 2) midpoints of one fragment against the other
     (only the sample ``rows``, vertices first then edges, when given, each searched within its
-    ``radius`` mm; ``spread_mm`` bounds their distance to the other's near points, see
-    ``MovingSurface.signed_distance``); returns their (r,) mm signed distances (``inf`` beyond
-    the radius).
+    ``radius`` mm); returns their (r,) mm signed distances (``inf`` beyond the radius).
+    ``origins`` (n, 3) mm, when given, are the input positions of ``vertices``, the other's near
+    points being the input free vertices (see ``MovingSurface.signed_distance``).
 
     Every sample nearer than ``clearance_mm`` asks its own vertices (the vertex, or both edge
     ends) to go out along the other's outward normal by the deficit to ``target_mm``; a sample
@@ -164,7 +164,16 @@ def request_pushes(
     samples = np.empty((len(rows), 3))
     samples[is_vertex] = vertices[ids[rows[is_vertex]]]
     samples[~is_vertex] = 0.5 * (vertices[edges[edge_rows, 0]] + vertices[edges[edge_rows, 1]])
-    sd, outward, face = other.signed_distance(samples, other_now, radius, spread_mm)
+    spread = None
+    if origins is not None:  # a sample is within its vertices' movement (+ half its edge) of an input free vertex
+        moved = np.linalg.norm(vertices - origins, axis=1)
+        ends = edges[edge_rows]
+        spread = np.empty(len(rows))
+        spread[is_vertex] = moved[ids[rows[is_vertex]]]
+        spread[~is_vertex] = moved[ends].max(axis=1) + 0.5 * np.linalg.norm(
+            origins[ends[:, 0]] - origins[ends[:, 1]], axis=1
+        )
+    sd, outward, face = other.signed_distance(samples, other_now, radius, spread)
     bad = np.flatnonzero(sd < clearance_mm)
     if len(bad) == 0:
         return sd
@@ -181,14 +190,6 @@ def request_pushes(
     for k in range(3):
         theirs.add(corners[:, k], target_mm - sd[outside], -outward[outside])
     return sd
-
-
-def max_movement(vertices: np.ndarray, origins: np.ndarray, ids: np.ndarray) -> float:
-    """Largest distance mm of the ``ids`` rows of ``vertices`` (n, 3) from ``origins`` (n, 3)."""
-    if len(ids) == 0:
-        return 0.0
-    moved = vertices[ids] - origins[ids]
-    return float(np.sqrt(np.einsum("ij,ij->i", moved, moved).max()))
 
 
 def clearance_round(
@@ -216,8 +217,6 @@ def clearance_round(
     origins = (setup.part_a.vertices, setup.part_b.vertices)
     for side, (ids, edges, other, other_faces, own, theirs) in enumerate(sides):
         radius = bounds.radius(side, rows[side], clearance_mm) if bounds is not None else np.inf
-        # every sample is within its vertices' movement + half an edge of an input free vertex
-        spread = max_movement(before[side], origins[side], ids) + 0.5 * setup.edge_mm
         sd = request_pushes(
             before[side],
             ids,
@@ -231,7 +230,7 @@ def clearance_round(
             target_mm,
             rows[side],
             radius,
-            spread,
+            origins[side],
         )
         if bounds is not None:
             bounds.found(side, rows[side], sd, radius)

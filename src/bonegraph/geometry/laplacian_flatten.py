@@ -128,7 +128,7 @@ class PairSetup:
     fragment (exact up to the clearance + half the longest edge, ``inf`` beyond); ``region_*``
     (p,) bool ``sd < clearance`` (and ``too_near`` edge ends); ``free_*`` region + one ring;
     ``adj_*`` vertex adjacency of the parts; ``surface_a``/``_b`` the ``MovingSurface`` of each
-    fragment (its free vertices may move); ``edge_mm`` the longest edge of both.
+    fragment (its free vertices may move).
     """
 
     part_a: Part
@@ -143,7 +143,6 @@ class PairSetup:
     adj_b: sp.csr_matrix
     surface_a: MovingSurface
     surface_b: MovingSurface
-    edge_mm: float
 
     def removal(
         self,
@@ -190,9 +189,10 @@ def too_near(
     edges = edges[(sd[edges] < reach).all(axis=1) & ~region[edges].all(axis=1)]
     if len(edges):
         ends = vertices[edges]
-        # a midpoint is within half the edge of either end: its distance is within that of theirs
-        radius = np.abs(sd[edges]).max(axis=1) + 0.5 * np.linalg.norm(ends[:, 0] - ends[:, 1], axis=1)
-        midpoint_sd = other.signed_distance(0.5 * (ends[:, 0] + ends[:, 1]), radius + 1e-6)
+        # a midpoint lies within half the edge of either end, so no deeper inside than this bound:
+        # searching that far (at least the clearance) tells whether it is nearer than the clearance
+        lower = sd[edges].min(axis=1) - 0.5 * np.linalg.norm(ends[:, 0] - ends[:, 1], axis=1)
+        midpoint_sd = other.signed_distance(0.5 * (ends[:, 0] + ends[:, 1]), np.maximum(clearance_mm, -lower) + 1e-6)
         region[edges[midpoint_sd < clearance_mm].ravel()] = True
     return region
 
@@ -262,7 +262,7 @@ def _setup_in_window(va, fa, vb, fb, clearance_mm, midpoints, margin, edge, dept
     surface_a = moving(part_a, adj_a, free_a, part_b.vertices[free_b])
     surface_b = moving(part_b, adj_b, free_b, part_a.vertices[free_a])
     setup = PairSetup(
-        part_a, part_b, sd_a, sd_b, region_a, region_b, free_a, free_b, adj_a, adj_b, surface_a, surface_b, edge
+        part_a, part_b, sd_a, sd_b, region_a, region_b, free_a, free_b, adj_a, adj_b, surface_a, surface_b
     )
     return setup, found_depth
 

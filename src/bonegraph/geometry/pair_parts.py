@@ -226,15 +226,16 @@ class MovingSurface:
         points: np.ndarray,
         current: np.ndarray,
         radius_mm: float | np.ndarray = np.inf,
-        spread_mm: float | None = None,
+        spread_mm: float | np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(sd (k,) mm, outward (k, 3) unit, face (k,) int64)`` of ``points`` (k, 3) mm to the
         fragment whose part's vertices are now ``current`` (p, 3) mm, and the part's face
         nearest each (-1: a face outside the part); ``inf`` and face -1 for points with no face
         within ``radius_mm`` (scalar or (k,)) — outside, when the caller knows none can lie
         deeper inside than that (points the piece cannot answer get the whole fragment's exact
-        answer, within the radius or not). ``spread_mm``, when given, bounds every point's
-        distance to the near points: only answers beyond the reach less that are checked."""
+        answer, within the radius or not). ``spread_mm`` (scalar or (k,)), when given, bounds
+        each point's distance to the near points: only answers beyond the reach less that are
+        checked against them."""
         if len(points) == 0:
             return np.zeros(0), np.zeros((0, 3)), np.zeros(0, dtype=np.int64)
         if self.piece is None:
