@@ -11,8 +11,11 @@ from bonegraph.geometry.boolean_ops import (
     boolean_pair,
     degenerate_faces,
     drop_slivers,
+    fails_for_sure,
     manifold_solid,
+    offset_tool,
     offset_vertices,
+    own_order,
     solid_arrays,
     welded,
 )
@@ -61,14 +64,46 @@ def test_offset_moves_every_face_plane_by_at_least_the_distance():
         assert height.min() >= 0.3 - 1e-9
 
 
+def test_the_offset_tool_warps_the_built_solid_into_the_offset_surface():
+    va, fa, _, _ = sphere_pair(segments=64)
+    shuffle = np.random.default_rng(0).permutation(len(va))  # rows not in the solid's own order
+    va, fa = va[shuffle], np.argsort(shuffle)[fa]
+    solid = manifold_solid(va, fa, "A")
+    order = own_order(solid, va)
+    own_vertices = solid_arrays(solid)[0]
+    assert not np.array_equal(own_vertices, va)
+    assert order is not None and np.array_equal(own_vertices, va[order])
+    moved = va * 1.01
+    tool = offset_tool(solid, va, fa, moved, 0.3, "A")
+    built = manifold_solid(offset_vertices(moved, fa, 0.3), fa, "A")
+    assert tool.num_tri() == len(fa) and tool.status() == built.status()
+    assert tool.volume() == pytest.approx(built.volume(), rel=1e-12)
+    assert (tool ^ built).volume() == pytest.approx(built.volume(), rel=1e-9)
+    assert own_order(solid, va[:-1]) is None and own_order(solid, va + 1e-9) is None
+
+
+def test_a_vertex_nearer_than_the_proof_accepts_condemns_the_cut():
+    va, fa = cube_soup()
+    va, fa = welded(va, fa)
+    near = np.ones(len(va), dtype=bool)
+    none = np.zeros(len(va), dtype=bool)
+    for gap, condemned in ((0.15, True), (0.195, False)):
+        vb = va + [1.0 + gap, 0.0, 0.0]
+        assert fails_for_sure(va, fa, vb, fa, near, none, C) is condemned
+        assert fails_for_sure(va, fa, vb, fa, none, near, C) is condemned
+        assert not fails_for_sure(va, fa, vb, fa, none, none, C)
+
+
 def test_slivers_below_the_volume_threshold_are_dropped():
     import manifold3d
 
     big = manifold3d.Manifold.cube([10.0, 10.0, 10.0])
     sliver = manifold3d.Manifold.cube([0.05, 0.05, 0.05]).translate([20.0, 0.0, 0.0])
-    kept, dropped = drop_slivers(big + sliver, 0.01)
+    vertices, faces, dropped = drop_slivers(*solid_arrays(big + sliver), 0.01)
     assert dropped == 1
-    assert kept.volume() == pytest.approx(1000.0)
+    assert len(vertices) == 8 and len(faces) == 12 and is_watertight(faces)
+    assert manifold_solid(vertices, faces).volume() == pytest.approx(1000.0)
+    assert drop_slivers(vertices, faces, 0.01)[2] == 0
 
 
 @pytest.mark.parametrize("share", [0.5, 1.0, 0.0])

@@ -22,7 +22,10 @@ closed 2-manifold (manifold3d refuses anything else). After it, components small
 collapsed (manifold3d ``simplify`` at ``seam_tolerance_mm``, off by default). Where the offset
 still falls short, ``touched_up`` pushes the few too-near vertices of the last-cut fragment
 out to the clearance (no topology change); if its pushes do not settle and the proof fails,
-the pair falls back to the clearance projection of the inputs (``BooleanPair.fallback``).
+the pair falls back to the clearance projection of the inputs (``BooleanPair.fallback``). A
+vertex the last push round left nearer than the proof accepts condemns the cut at once (the
+full proof is skipped). Each offset tool has the topology of a manifold already built (A, or
+the cut B'), so it is that manifold warped to the offset positions rather than rebuilt.
 """
 
 from __future__ import annotations
@@ -53,6 +56,17 @@ def welded(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndar
     return unique[used], compact.reshape(-1, 3).astype(np.int32)
 
 
+def position_keys(vertices: np.ndarray) -> np.ndarray:
+    """(n,) uint64 hash of the bits of each (n, 3) float64 row: equal rows, equal keys (-0.0
+    and 0.0 differ: add 0.0 first where that matters)."""
+    bits = np.ascontiguousarray(vertices, dtype=np.float64).view(np.uint64)
+    with np.errstate(over="ignore"):
+        key = bits[:, 0] * np.uint64(0x9E3779B97F4A7C15)
+        key ^= bits[:, 1] * np.uint64(0xC2B2AE3D27D4EB4F)
+        key ^= bits[:, 2] * np.uint64(0x165667B19E3779F9)
+    return key
+
+
 def already_welded(vertices: np.ndarray, faces: np.ndarray) -> bool:
     """True when (V (n, 3) float64, F (m, 3)) has no two equal vertex rows (-0.0 already made
     0.0), no face with a repeated corner and no unreferenced vertex. Equal rows have equal
@@ -60,11 +74,7 @@ def already_welded(vertices: np.ndarray, faces: np.ndarray) -> bool:
     only cost the caller the exact path)."""
     if len(vertices) == 0 or len(faces) == 0:
         return False
-    bits = np.ascontiguousarray(vertices).view(np.uint64)
-    with np.errstate(over="ignore"):
-        key = bits[:, 0] * np.uint64(0x9E3779B97F4A7C15)
-        key ^= bits[:, 1] * np.uint64(0xC2B2AE3D27D4EB4F)
-        key ^= bits[:, 2] * np.uint64(0x165667B19E3779F9)
+    key = position_keys(vertices)
     key.sort()
     if np.any(key[1:] == key[:-1]):
         return False
@@ -124,16 +134,61 @@ def offset_vertices(vertices: np.ndarray, faces: np.ndarray, distance: float) ->
     return vertices + normal * (distance * factor)[:, None]
 
 
-def drop_slivers(solid, min_volume_mm3: float):
-    """``(solid, dropped)``: the components of ``solid`` with volume ≥ ``min_volume_mm3`` and
-    how many smaller ones were removed."""
-    import manifold3d
+def own_order(solid, vertices: np.ndarray) -> np.ndarray | None:
+    """(k,) int64: for each vertex of ``solid`` in its own order (the order of ``to_mesh64``
+    and ``warp_batch``) the row of ``vertices`` (n, 3) mm at exactly its position; None when
+    the solid's vertices are not exactly those rows (its construction welded or dropped some)."""
+    own = solid_arrays(solid)[0]
+    if len(own) != len(vertices):
+        return None
+    if np.array_equal(own, vertices):
+        return np.arange(len(own))
+    # rows sorted by their hash line up when the sets are equal (a hash tie between different
+    # rows only fails the exact comparison: the caller then builds instead of warping)
+    mine, theirs = np.argsort(position_keys(own)), np.argsort(position_keys(vertices + 0.0))
+    if not np.array_equal(own[mine], vertices[theirs]):
+        return None
+    order = np.empty(len(own), dtype=np.int64)
+    order[mine] = theirs
+    return order
 
-    parts = solid.decompose()
-    keep = [p for p in parts if p.volume() >= min_volume_mm3]
-    if len(keep) == len(parts):
-        return solid, 0
-    return manifold3d.Manifold.compose(keep), len(parts) - len(keep)
+
+def offset_tool(solid, vertices: np.ndarray, faces: np.ndarray, moved: np.ndarray, distance: float, name: str):
+    """The surface (``moved`` (n, 3) mm, ``faces``) offset outward by ``distance`` mm, as a
+    ``manifold3d.Manifold``, where ``solid`` is the manifold built from (``vertices``, ``faces``).
+
+    Same topology, new positions: the solid is warped (``Manifold.warp_batch``: no new
+    halfedge structure, ~0.13 s instead of ~0.3 s at 250k faces) when its vertices are exactly
+    the rows of ``vertices``; otherwise the offset arrays are welded, checked and built."""
+    order = own_order(solid, vertices)
+    if order is None:
+        return manifold_solid(offset_vertices(moved, faces, distance), faces, f"{name} (offset tool)")
+    grown = offset_vertices(moved[order], solid_arrays(solid)[1], distance)
+    return solid.warp_batch(lambda _: grown)
+
+
+def drop_slivers(vertices: np.ndarray, faces: np.ndarray, min_volume_mm3: float) -> tuple[np.ndarray, np.ndarray, int]:
+    """``(vertices (k, 3) mm, faces (m', 3) int32, dropped)``: the connected components of the
+    closed surface (``vertices`` (n, 3) mm, ``faces`` (m, 3)) enclosing at least
+    ``min_volume_mm3`` and how many smaller ones were removed (vertices renumbered)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    faces = np.asarray(faces, dtype=np.int64)
+    n = len(vertices)
+    graph = coo_matrix((np.ones(2 * len(faces)), (faces[:, :2].ravel(), faces[:, 1:].ravel())), shape=(n, n))
+    count, label = connected_components(graph, directed=False)
+    if count <= 1:
+        return vertices, faces.astype(np.int32), 0
+    tri = vertices[faces] - vertices.mean(axis=0)  # centred: less cancellation in the sums
+    tet = np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0
+    keep = np.bincount(label[faces[:, 0]], weights=tet, minlength=count) >= min_volume_mm3
+    if keep.all():
+        return vertices, faces.astype(np.int32), 0
+    kept_vertex = keep[label]
+    renumber = np.cumsum(kept_vertex) - 1
+    kept_faces = renumber[faces[keep[label[faces[:, 0]]]]].astype(np.int32)
+    return vertices[kept_vertex], kept_faces, int(count - np.count_nonzero(keep))
 
 
 def degenerate_faces(vertices: np.ndarray, faces: np.ndarray, min_angle_deg: float = 1.0) -> int:
@@ -164,18 +219,13 @@ class BooleanPair:
     fallback: str = ""
 
 
-def cleaned(solid, min_volume_mm3: float, seam_tolerance_mm: float):
-    """``(solid, slivers)`` after dropping small components and collapsing degenerate faces."""
-    solid, slivers = drop_slivers(solid, min_volume_mm3)
+def cleaned(solid, min_volume_mm3: float, seam_tolerance_mm: float) -> tuple[np.ndarray, np.ndarray, int]:
+    """``(vertices (k, 3) mm, faces (m, 3) int32, slivers)`` of ``solid`` after dropping small
+    components and collapsing degenerate faces."""
+    vertices, faces, slivers = drop_slivers(*solid_arrays(solid), min_volume_mm3)
     if seam_tolerance_mm > 0:
-        solid = solid.simplify(seam_tolerance_mm)
-    return solid, slivers
-
-
-def cut_by(solid, tool_vertices: np.ndarray, tool_faces: np.ndarray, offset_mm: float, name: str):
-    """``solid − (tool offset by offset_mm)``; the offset tool is welded and checked first."""
-    grown = offset_vertices(tool_vertices, tool_faces, offset_mm)
-    return solid - manifold_solid(grown, tool_faces, f"{name} (offset tool)")
+        vertices, faces = solid_arrays(manifold_solid(vertices, faces).simplify(seam_tolerance_mm))
+    return vertices, faces, slivers
 
 
 def touched_up(
@@ -186,9 +236,10 @@ def touched_up(
     clearance_mm: float,
     share_a: float,
     rounds: int,
-) -> tuple[np.ndarray, np.ndarray, bool]:
-    """Vertices of the cut fragments after pushing the spots still nearer than ``clearance_mm``,
-    and whether the last round still found some (then the pushes did not settle).
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(va, vb, near_a (na,) bool, near_b (nb,) bool)``: vertices of the cut fragments after
+    pushing the spots still nearer than ``clearance_mm``, and the vertices the last round still
+    found too near (before its pushes; all False when the pushes settled).
 
     Where the vertex-normal offset falls short (knife-edge rims of a cut) the last-cut fragment
     (A unless it gave up nothing) moves its too-near vertices and edge midpoints out to the
@@ -198,25 +249,63 @@ def touched_up(
     from bonegraph.geometry.clearance_projection import clearance_round, free_edges
     from bonegraph.geometry.laplacian_flatten import pair_setup
 
-    va, vb = np.array(va, dtype=np.float64), np.array(vb, dtype=np.float64)
     tolerance = 0.005
     setup = pair_setup(va, fa, vb, fb, clearance_mm + tolerance)
+    part_a, part_b = setup.part_a, setup.part_b
+    settled = np.zeros(len(va), dtype=bool), np.zeros(len(vb), dtype=bool)
     if not (setup.region_a.any() or setup.region_b.any()):
-        return va, vb, False
+        return np.array(va, dtype=np.float64), np.array(vb, dtype=np.float64), *settled
+    pa, pb = part_a.vertices.copy(), part_b.vertices.copy()  # the pushes move the parts only
     samples = (
         np.flatnonzero(setup.free_a),
-        free_edges(fa, setup.free_a),
+        free_edges(part_a.faces, setup.free_a),
         np.flatnonzero(setup.free_b),
-        free_edges(fb, setup.free_b),
+        free_edges(part_b.faces, setup.free_b),
     )
     shares = (1.0, 0.0) if share_a > 0 else (0.0, 1.0)
     for _ in range(rounds):
         near_a, near_b = clearance_round(
-            va, fa, vb, fb, setup, samples, shares, clearance_mm, clearance_mm + tolerance
+            pa, part_a.faces, pb, part_b.faces, setup, samples, shares, clearance_mm, clearance_mm + tolerance
         )
         if not (near_a.any() or near_b.any()):
-            return va, vb, False
-    return va, vb, True
+            return part_a.scatter(pa, va), part_b.scatter(pb, vb), *settled
+    near = part_a.scatter(near_a, settled[0]), part_b.scatter(near_b, settled[1])
+    return part_a.scatter(pa, va), part_b.scatter(pb, vb), *near
+
+
+def fails_for_sure(
+    va: np.ndarray,
+    fa: np.ndarray,
+    vb: np.ndarray,
+    fb: np.ndarray,
+    near_a: np.ndarray,
+    near_b: np.ndarray,
+    clearance_mm: float,
+) -> bool:
+    """True when a ``near_a`` (na,) bool vertex of A lies so near B's surface (or a ``near_b``
+    vertex of B so near A's) that ``passes_check`` must fail: the distance of a surface point
+    to any part of the other surface bounds the surface gap from above, so the full proof can
+    be skipped. The part is the other's faces touching the box of the near vertices grown by
+    the clearance (a small query instead of the whole fragment's).
+
+    The distances come from float32 queries (~1e-5 mm at bone coordinates), so each bound is
+    raised by 1e-4 mm: a pair this cannot condemn goes to the full proof."""
+    from bonegraph.geometry.overlap_check import passes_check
+    from bonegraph.geometry.signed_distance import SurfaceQuery
+
+    gap = np.inf
+    for vertices, near, other_v, other_f in ((va, near_a, vb, fb), (vb, near_b, va, fa)):
+        points = vertices[near]
+        if len(points) == 0:
+            continue
+        in_box = np.all(
+            (other_v >= points.min(axis=0) - clearance_mm) & (other_v <= points.max(axis=0) + clearance_mm), axis=1
+        )
+        part = np.asarray(other_f)[in_box[other_f].any(axis=1)]
+        if len(part):
+            gap = min(gap, float(SurfaceQuery(other_v, part).distance(points).min()) + 1e-4)
+    bound = {"overlap_volume_mm3": 0.0, "inside_vertices_a": 0, "inside_vertices_b": 0, "min_surface_gap_mm": gap}
+    return not passes_check(bound, clearance_mm)
 
 
 def boolean_pair(
@@ -247,15 +336,13 @@ def boolean_pair(
     va_new, fa_new, vb_new, fb_new = va, fa, vb, fb
     if share_a < 1.0:
         partial = pulled_back(va, fa, vb, fb, clearance_mm, share_a)
-        solid_b, dropped = cleaned(
-            cut_by(solid_b, partial, fa, offset, names[0]), min_volume_mm3, seam_tolerance_mm
-        )
-        vb_new, fb_new = solid_arrays(solid_b)
+        solid_b = solid_b - offset_tool(solid_a, va, fa, partial, offset, names[0])
+        vb_new, fb_new, dropped = cleaned(solid_b, min_volume_mm3, seam_tolerance_mm)
         slivers += dropped
     if share_a > 0.0:
-        cut = cut_by(solid_a, vb_new, fb_new, offset, names[1])
-        solid_a, dropped = cleaned(cut, min_volume_mm3, seam_tolerance_mm)
-        va_new, fa_new = solid_arrays(solid_a)
+        # B' is warped when it is the cut itself (no sliver dropped, no simplify), else built
+        cut = solid_a - offset_tool(solid_b, vb_new, fb_new, vb_new, offset, names[1])
+        va_new, fa_new, dropped = cleaned(cut, min_volume_mm3, seam_tolerance_mm)
         slivers += dropped
     if len(fa_new) == 0 or len(fb_new) == 0:
         empty = names[0] if len(fa_new) == 0 else names[1]
@@ -263,15 +350,18 @@ def boolean_pair(
             f"{empty}: the Boolean removal left nothing of this fragment (it lies inside the other); "
             "check the reduction or give the overlap to the other fragment (split)"
         )
-    unsettled = False
+    near_a = np.zeros(len(va_new), dtype=bool)
+    near_b = np.zeros(len(vb_new), dtype=bool)
     if touch_up_rounds:
-        va_new, vb_new, unsettled = touched_up(
+        va_new, vb_new, near_a, near_b = touched_up(
             va_new, fa_new, vb_new, fb_new, clearance_mm, share_a, touch_up_rounds
         )
-    if fall_back and unsettled:
+    if fall_back and (near_a.any() or near_b.any()):
         from bonegraph.geometry.overlap_check import pair_check, passes_check
 
-        if not passes_check(pair_check(va_new, fa_new, vb_new, fb_new, clearance_mm), clearance_mm):
+        if fails_for_sure(va_new, fa_new, vb_new, fb_new, near_a, near_b, clearance_mm) or not passes_check(
+            pair_check(va_new, fa_new, vb_new, fb_new, clearance_mm), clearance_mm
+        ):
             # knife-edge rims the offset and the pushes miss; projecting the cut meshes was tried
             # and does not settle on their seams either, so the input pair is projected instead
             from bonegraph.geometry.clearance_projection import project_pair
