@@ -113,18 +113,28 @@ def solid_arrays(solid) -> tuple[np.ndarray, np.ndarray]:
     )
 
 
+def face_cross(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(m, 3) mm²: ``(v1 − v0) × (v2 − v0)`` of each face (twice its area along its normal),
+    written out per component (``np.cross`` on (m, 3) rows costs several times more)."""
+    v0, v1, v2 = (vertices[faces[:, k]] for k in range(3))
+    e1, e2 = v1 - v0, v2 - v0
+    cross = np.empty_like(e1)
+    cross[:, 0] = e1[:, 1] * e2[:, 2] - e1[:, 2] * e2[:, 1]
+    cross[:, 1] = e1[:, 2] * e2[:, 0] - e1[:, 0] * e2[:, 2]
+    cross[:, 2] = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+    return cross
+
+
 def offset_vertices(vertices: np.ndarray, faces: np.ndarray, distance: float) -> np.ndarray:
     """(n, 3) mm vertices moved outward by ``distance`` mm so each face plane moves ≥ distance.
 
     Each vertex goes along its area-weighted normal ``n_v`` by ``distance / min_f(n_v · n_f)``
     over its faces, the factor capped at 2 (see the module doc for why this offset suffices).
     """
-    tri = vertices[faces]
-    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    cross = face_cross(vertices, faces)
     n = len(vertices)
-    normal = np.zeros((n, 3))
-    for k in range(3):  # the three corners of every face at once
-        np.add.at(normal, faces[:, k], cross)
+    corners = np.asarray(faces).ravel()  # face j's three corners are rows 3j, 3j + 1, 3j + 2
+    normal = np.stack([np.bincount(corners, np.repeat(cross[:, j], 3), minlength=n) for j in range(3)], axis=1)
     normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-300)
     face_normal = cross / np.maximum(np.linalg.norm(cross, axis=1, keepdims=True), 1e-300)
     cosine = np.full(n, 1.0)
@@ -180,8 +190,8 @@ def drop_slivers(vertices: np.ndarray, faces: np.ndarray, min_volume_mm3: float)
     count, label = connected_components(graph, directed=False)
     if count <= 1:
         return vertices, faces.astype(np.int32), 0
-    tri = vertices[faces] - vertices.mean(axis=0)  # centred: less cancellation in the sums
-    tet = np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0
+    centred = vertices - vertices.mean(axis=0)  # less cancellation in the sums
+    tet = np.einsum("ij,ij->i", centred[faces[:, 0]], face_cross(centred, faces)) / 6.0  # v0 · (v1 × v2) / 6
     keep = np.bincount(label[faces[:, 0]], weights=tet, minlength=count) >= min_volume_mm3
     if keep.all():
         return vertices, faces.astype(np.int32), 0
