@@ -69,26 +69,28 @@ def test_giving_the_overlap_to_one_fragment_leaves_the_other_bit_identical():
 def test_rough_cut_cylinder_meets_the_guarantee_with_small_deviation():
     """0.5 mm lens over the whole cross-section of a 16 mm cylinder: the moved share of the
     vertices is large, and the rounds that fall back to position relaxation cost detail, so RMS
-    here is 0.2–0.26 mm (measured), not the 0.15 mm of the done-when criterion."""
+    here is 0.17–0.18 mm (measured), not the 0.15 mm of the done-when criterion."""
     va, fa, vb, fb = cut_cylinder_pair()
     result = project_pair(va, fa, vb, fb, C, share_a=0.5)
     assert result.converged
     assert_no_overlap(result.va, fa, result.vb, fb)
     assert np.abs(result.va - va)[~result.free_a].max() < 1e-6
     assert np.abs(result.vb - vb)[~result.free_b].max() < 1e-6
-    assert rms(va, result.va) <= 0.3 and rms(vb, result.vb) <= 0.3
+    assert rms(va, result.va) <= 0.2 and rms(vb, result.vb) <= 0.2
     assert former_gap(va, fa, vb, fb, result.va, result.vb) <= C + 0.2
 
 
 def test_helical_cut_meets_the_guarantee():
     """Passes clearance and the untouched-outside rule; the position-relaxation fallback it
-    needs here flattens the helical faces (RMS ~1.1 mm measured), so deviation is not asserted."""
+    needs here flattens part of the helical faces (RMS ~0.95 mm measured), so deviation is not
+    asserted; the former overlap ends about 0.37 mm apart."""
     va, fa, vb, fb = helical_pair()
     result = project_pair(va, fa, vb, fb, C, share_a=0.5)
     assert result.converged
     assert_no_overlap(result.va, fa, result.vb, fb)
     assert np.abs(result.va - va)[~result.free_a].max() < 1e-6
     assert np.abs(result.vb - vb)[~result.free_b].max() < 1e-6
+    assert former_gap(va, fa, vb, fb, result.va, result.vb) <= C + 0.2
 
 
 def test_pulled_back_puts_the_region_on_the_offset_of_the_other():

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from bonegraph.geometry.laplacian_flatten import PairRemoval, UmbrellaOperator, pair_setup
+from bonegraph.geometry.laplacian_flatten import PairRemoval, UmbrellaOperator, grow, pair_setup
 from bonegraph.geometry.overlap_check import clearance_field, outward_direction
 from bonegraph.geometry.pair_parts import MovingSurface
 from bonegraph.geometry.signed_distance import SurfaceQuery
@@ -253,6 +253,9 @@ def stalled(counts: list[int], rounds: int = 2, drop: float = 0.1) -> bool:
     return len(counts) > rounds and counts[-1] > (1.0 - drop) * counts[-1 - rounds]
 
 
+RELAX_RINGS = 3  # first reach (edge rings) of the position relaxation around the too-near vertices
+
+
 def project_pair(
     va: np.ndarray,
     fa: np.ndarray,
@@ -270,16 +273,18 @@ def project_pair(
     Up to ``rounds`` rounds relax the displacement field (detail-preserving) before each
     re-projection, fewer when the too-near count stalls (``stalled``: the displacement
     relaxation and the pushes then only undo each other); if vertices are still too near, up
-    to ``rounds`` more relax the positions
-    themselves (umbrella smoothing of the free vertices, which also untangles folds that a
-    displacement relaxation cannot), trading some surface detail for the guarantee.
+    to ``rounds`` more relax the positions themselves (umbrella smoothing, which also untangles
+    folds that a displacement relaxation cannot), trading some surface detail for the
+    guarantee: only the free vertices within ``RELAX_RINGS`` edge rings of the too-near ones,
+    the reach doubling whenever the count stalls, so the rest of the region keeps its detail.
     """
     setup = pair_setup(va, fa, vb, fb, clearance_mm + tolerance_mm)
     va, vb = setup.part_a.vertices.copy(), setup.part_b.vertices.copy()
     fa, fb = setup.part_a.faces, setup.part_b.faces
     target = clearance_mm + tolerance_mm
     shares = (share_a, 1.0 - share_a)
-    relax = [UmbrellaOperator(adj, free) for adj, free in ((setup.adj_a, setup.free_a), (setup.adj_b, setup.free_b))]
+    sides = ((setup.adj_a, setup.free_a), (setup.adj_b, setup.free_b))
+    relax = [UmbrellaOperator(adj, free) for adj, free in sides]
     no_edges = np.zeros((0, 2), dtype=np.int64)
     region = (np.flatnonzero(setup.region_a), no_edges, np.flatnonzero(setup.region_b), no_edges)
     full = (
@@ -291,21 +296,25 @@ def project_pair(
     starts = (va.copy(), vb.copy())
     bounds = SampleBounds(full, va, vb, setup.free_a, setup.free_b, setup.sd_a, setup.sd_b)
     # first projection: the region vertices of both against the input surfaces at once
-    clearance_round(va, fa, vb, fb, setup, region, shares, target, target)
-    done, detail_rounds = 0, rounds
-    near_a = near_b = np.ones(1, dtype=bool)
+    near = clearance_round(va, fa, vb, fb, setup, region, shares, target, target)
+    done, detail_rounds, rings = 0, rounds, RELAX_RINGS
     counts: list[int] = []
-    while done < detail_rounds + rounds and (near_a.any() or near_b.any()):
-        for operator, vertices, start, share in zip(relax, (va, vb), starts, shares, strict=True):
+    while done < detail_rounds + rounds and (near[0].any() or near[1].any()):
+        for operator, (adj, free), vertices, start, share, too_near in zip(
+            relax, sides, (va, vb), starts, shares, near, strict=True
+        ):
             if share > 0 and done < detail_rounds:
                 relax_displacement(operator, vertices, start, relax_iterations)
-            elif share > 0:
-                operator.step(vertices, relax_iterations, 0.5)
-        near_a, near_b = clearance_round(va, fa, vb, fb, setup, full, shares, clearance_mm, target, bounds)
+            elif share > 0 and too_near.any():
+                UmbrellaOperator(adj, free & grow(too_near, adj, rings)).step(vertices, relax_iterations, 0.5)
+        near = clearance_round(va, fa, vb, fb, setup, full, shares, clearance_mm, target, bounds)
         done += 1
-        counts.append(int(np.count_nonzero(near_a) + np.count_nonzero(near_b)))
-        if done < detail_rounds and stalled(counts):
-            detail_rounds = done
-    if near_a.any() or near_b.any():  # the last pushes moved vertices: test again, move nothing
-        near_a, near_b = clearance_round(va, fa, vb, fb, setup, full, (0.0, 0.0), clearance_mm, target, bounds)
-    return setup.removal(va, vb, near_a, near_b, done)
+        counts.append(int(np.count_nonzero(near[0]) + np.count_nonzero(near[1])))
+        if stalled(counts):
+            if done < detail_rounds:
+                detail_rounds = done
+            elif done > detail_rounds + 2:
+                rings *= 2
+    if near[0].any() or near[1].any():  # the last pushes moved vertices: test again, move nothing
+        near = clearance_round(va, fa, vb, fb, setup, full, (0.0, 0.0), clearance_mm, target, bounds)
+    return setup.removal(va, vb, near[0], near[1], done)
