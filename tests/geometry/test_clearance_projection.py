@@ -15,7 +15,7 @@ from bonegraph.geometry.clearance_projection import (
     stalled,
 )
 from bonegraph.geometry.laplacian_flatten import UmbrellaOperator, pair_setup, vertex_adjacency
-from bonegraph.geometry.overlap_check import pair_check
+from bonegraph.geometry.overlap_check import longest_edge, pair_check
 from bonegraph.geometry.signed_distance import SurfaceQuery
 from overlap_cases import cut_cylinder_pair, helical_pair, sphere_pair
 
@@ -148,7 +148,7 @@ def test_sample_bounds_skip_only_samples_that_stay_outside_the_clearance():
     free_b = setup.part_b.scatter(setup.free_b, np.zeros(len(vb), dtype=bool))
     ids_a, ids_b = np.flatnonzero(free_a), np.flatnonzero(free_b)
     samples = (ids_a, free_edges(fa, free_a), ids_b, free_edges(fb, free_b))
-    bounds = SampleBounds(samples, va, vb, free_a, free_b)
+    bounds = SampleBounds(samples, va, vb, max(longest_edge(va, fa), longest_edge(vb, fb)))
     sample_points = lambda v, ids, edges: np.vstack([v[ids], 0.5 * (v[edges[:, 0]] + v[edges[:, 1]])])  # noqa: E731
     bounds.rows_to_query(va, vb, C)
     bounds.lower[0][:] = SurfaceQuery(vb, fb).signed_distance(sample_points(va, *samples[:2]))
@@ -165,6 +165,31 @@ def test_sample_bounds_skip_only_samples_that_stay_outside_the_clearance():
     true_b = SurfaceQuery(moved_a, fa).signed_distance(sample_points(moved_b, *samples[2:]))
     assert np.all(true_a[skipped_a] >= C) and np.all(true_b[skipped_b] >= C)
     assert np.all(true_a >= bounds.lower[0] - 1e-5)
+
+
+def test_sample_bounds_are_local_a_moved_spot_requeries_only_the_samples_near_it():
+    """The cut cylinder's upper part lifted 1 mm clear, then its free vertices within 2 mm of
+    one rim point sunk 0.6 mm back: the samples of the lower part far from that spot keep their
+    bounds (skipped), and every skipped one is truly at least the clearance outside."""
+    va, fa, vb, fb = cut_cylinder_pair()
+    setup = pair_setup(va, fa, vb, fb, C)
+    free_a = setup.part_a.scatter(setup.free_a, np.zeros(len(va), dtype=bool))
+    free_b = setup.part_b.scatter(setup.free_b, np.zeros(len(vb), dtype=bool))
+    samples = (np.flatnonzero(free_a), free_edges(fa, free_a), np.flatnonzero(free_b), free_edges(fb, free_b))
+    lifted = vb + [0.0, 0.0, 1.0]
+    bounds = SampleBounds(samples, va, lifted, max(longest_edge(va, fa), longest_edge(vb, fb)))
+    points_a = bounds.positions(0, va)
+    bounds.lower[0][:] = SurfaceQuery(lifted, fb).signed_distance(points_a)
+    sunk = lifted.copy()
+    spot = free_b & (np.linalg.norm(vb[:, :2] - [6.0, 0.0], axis=1) < 2.0)
+    sunk[spot] -= [0.0, 0.0, 0.6]
+    rows_a, _ = bounds.rows_to_query(va, sunk, C)
+    skipped = np.setdiff1d(np.arange(len(points_a)), rows_a)
+    truth = SurfaceQuery(sunk, fb).signed_distance(points_a)
+    # a global bound (the largest movement, 0.6 mm, beyond the 0.5 mm gap) would skip none
+    assert spot.sum() > 10 and len(skipped) > len(points_a) // 3 and len(rows_a) > 10
+    assert np.all(truth[skipped] >= C)
+    assert np.all(truth >= bounds.lower[0] - 1e-5)
 
 
 def test_stalled_needs_a_tenth_fewer_too_near_vertices_over_two_rounds():

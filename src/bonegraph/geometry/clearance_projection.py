@@ -19,9 +19,10 @@ Vertices outside the region (``sd < c``) + one ring are never written: they move
 from __future__ import annotations
 
 import numpy as np
+from scipy.ndimage import maximum_filter
 
 from bonegraph.geometry.laplacian_flatten import PairRemoval, UmbrellaOperator, grow, pair_setup
-from bonegraph.geometry.overlap_check import clearance_field, outward_direction
+from bonegraph.geometry.overlap_check import clearance_field, longest_edge, outward_direction
 from bonegraph.geometry.pair_parts import MovingSurface
 from bonegraph.geometry.signed_distance import SurfaceQuery
 from bonegraph.geometry.topology import directed_edges, unique_edges
@@ -73,24 +74,52 @@ class Pushes:
         return requested
 
 
+def nearby_maximum(points: np.ndarray, values: np.ndarray, queries: np.ndarray, reach_mm: float) -> np.ndarray:
+    """(k,) an upper bound on the largest of ``values`` (n,) >= 0 over the ``points`` (n, 3) mm
+    within ``reach_mm`` of each of ``queries`` (k, 3) mm: the 27-cell neighbourhood maximum on a
+    grid of cells that size (0 where no point with a value is)."""
+    moved = values > 0
+    if not moved.any() or len(queries) == 0:
+        return np.zeros(len(queries))
+    points, values = points[moved], values[moved]
+    lo = np.minimum(points.min(axis=0), queries.min(axis=0))
+    hi = np.maximum(points.max(axis=0), queries.max(axis=0))
+    cell = reach_mm
+    while np.prod(np.floor((hi - lo) / cell) + 1) > 1 << 22:  # coarser cells keep the grid small
+        cell *= 2.0
+    grid = np.zeros(tuple(np.floor((hi - lo) / cell).astype(np.int64) + 1))
+    index = np.floor((points - lo) / cell).astype(np.int64)
+    np.maximum.at(grid, (index[:, 0], index[:, 1], index[:, 2]), values)
+    grid = maximum_filter(grid, size=3, mode="constant")
+    cells = np.floor((queries - lo) / cell).astype(np.int64)
+    return grid[cells[:, 0], cells[:, 1], cells[:, 2]]
+
+
 class SampleBounds:
     """Lower bounds (mm) on each sample's signed distance to the other fragment, kept between
     rounds so that only samples that may have come nearer than the clearance are queried, each
     no farther than it can be from the other's surface.
 
     ``samples`` = ``(ids_a, edges_a, ids_b, edges_b)`` (vertex ids and (e, 2) edges whose
-    midpoints are samples); ``free_a`` / ``free_b`` (n,) bool the only vertices that move;
-    ``sd_a`` / ``sd_b`` (n,) mm each vertex's signed distance to the other at ``va`` / ``vb``
-    when known (``inf``: farther than anything that matters), else the bounds start at ``-inf``.
-    Signed distance is 1-Lipschitz in the point, and moving a surface's vertices by at most
-    ``m`` changes it by at most ``m``; so after each query the bound is the distance found, and
-    every round lowers it by the sample's own movement plus the other's largest vertex movement.
+    midpoints are samples); ``edge_mm`` the longest edge of both; ``sd_a`` / ``sd_b`` (n,) mm
+    each vertex's signed distance to the other at ``va`` / ``vb`` when known (``inf``: farther
+    than anything that matters), else the bounds start at ``-inf``.
+
+    Signed distance is 1-Lipschitz in the point, and moving a face by at most ``m`` changes a
+    point's distance to it by at most ``m``. So after each query the bound is the distance
+    found, and every round lowers it by the sample's own movement plus the largest movement of
+    the other's vertices near it: a face with a vertex farther than ``D`` from the sample is
+    farther than ``D − edge``, so with ``D`` = ``LOCAL_MARGIN_MM`` + clearance + edge + the
+    other's largest movement such faces stay that margin beyond the clearance, and only the
+    other's vertices within ``D + edge`` count (a bound is never kept above the margin).
     """
 
-    def __init__(self, samples, va, vb, free_a, free_b, sd_a=None, sd_b=None):
+    LOCAL_MARGIN_MM = 0.5
+
+    def __init__(self, samples, va, vb, edge_mm: float, sd_a=None, sd_b=None):
         self.samples = ((samples[0], samples[1]), (samples[2], samples[3]))
-        self.free = (np.flatnonzero(free_a), np.flatnonzero(free_b))
-        self.previous = [va[self.free[0]].copy(), vb[self.free[1]].copy()]
+        self.edge = edge_mm
+        self.previous = [va.copy(), vb.copy()]
         self.lower = []
         for (ids, edges), vertices, sd in zip(self.samples, (va, vb), (sd_a, sd_b), strict=True):
             if sd is None:
@@ -99,22 +128,25 @@ class SampleBounds:
             half = 0.5 * np.linalg.norm(vertices[edges[:, 0]] - vertices[edges[:, 1]], axis=1)
             self.lower.append(np.concatenate([sd[ids], np.minimum(sd[edges[:, 0]], sd[edges[:, 1]]) - half]))
 
+    def positions(self, side: int, vertices: np.ndarray) -> np.ndarray:
+        """(s, 3) mm the samples of ``side`` on ``vertices`` (vertices first, then midpoints)."""
+        ids, edges = self.samples[side]
+        return np.vstack([vertices[ids], 0.5 * (vertices[edges[:, 0]] + vertices[edges[:, 1]])])
+
     def rows_to_query(self, va: np.ndarray, vb: np.ndarray, clearance_mm: float) -> list[np.ndarray]:
         """Lower the bounds by the movement since the last call; per side the sample rows whose
         bound is below ``clearance_mm`` (the others are certainly at least that far outside)."""
-        moves = []
-        for side, vertices in enumerate((va, vb)):
-            now = vertices[self.free[side]]
-            move = np.zeros(len(vertices))
-            move[self.free[side]] = np.linalg.norm(now - self.previous[side], axis=1)
-            self.previous[side] = now
-            moves.append(move)
+        moves = [np.linalg.norm(now - before, axis=1) for now, before in zip((va, vb), self.previous, strict=True)]
         rows = []
         for side, (ids, edges) in enumerate(self.samples):
             own, other = moves[side], moves[1 - side]
             sample_move = np.concatenate([own[ids], np.maximum(own[edges[:, 0]], own[edges[:, 1]])])
-            self.lower[side] -= sample_move + (other.max() if len(other) else 0.0)
+            kept = clearance_mm + self.LOCAL_MARGIN_MM
+            reach = kept + 2.0 * self.edge + (other.max() if len(other) else 0.0)
+            nearby = nearby_maximum(self.previous[1 - side], other, self.positions(side, self.previous[side]), reach)
+            self.lower[side] = np.minimum(self.lower[side] - nearby, kept) - sample_move
             rows.append(np.flatnonzero(self.lower[side] < clearance_mm))
+        self.previous = [va.copy(), vb.copy()]
         return rows
 
     def radius(self, side: int, rows: np.ndarray, clearance_mm: float) -> np.ndarray:
@@ -294,7 +326,8 @@ def project_pair(
         free_edges(fb, setup.free_b),
     )
     starts = (va.copy(), vb.copy())
-    bounds = SampleBounds(full, va, vb, setup.free_a, setup.free_b, setup.sd_a, setup.sd_b)
+    edge = max(longest_edge(va, fa), longest_edge(vb, fb))
+    bounds = SampleBounds(full, va, vb, edge, setup.sd_a, setup.sd_b)
     # first projection: the region vertices of both against the input surfaces at once
     near = clearance_round(va, fa, vb, fb, setup, region, shares, target, target)
     done, detail_rounds, rings = 0, rounds, RELAX_RINGS
