@@ -4,10 +4,10 @@ Input: the detection benchmark's pair (``bench_detect.fractured_femur_pair``: th
 refined to a uniform edge, cut by an oblique rough surface, the distal part pushed 0.5 mm into
 the proximal one), ~250k faces per fragment, cached under bench/results/detect_inputs/.
 
-Timed (median of ``--repeat``, wall and CPU seconds: the machine is shared), each variant in
-its own spawned process so its peak memory is its own (peak RSS of the process, which
-includes the ~0.3 GB of imported libraries, and the tracemalloc peak of the numpy/Python
-allocations during the call):
+Timed (median of ``--repeat`` after one warm-up call, wall and CPU seconds: the machine is
+shared), each variant in its own spawned process so its peak memory is its own (peak RSS of
+the process, which includes the ~0.3 GB of imported libraries, and the tracemalloc peak of the
+numpy/Python allocations of one more, untimed call: tracing slows allocation-heavy code):
 - ours: ``project_pair``, ``boolean_pair`` (with its fall-back to the projection when the cut
   fails the proof, and alone), ``laplacian_flatten_pair`` (clearance 0.2 mm, overlap shared
   50/50);
@@ -89,16 +89,18 @@ def _child(variant: str, faces: int, repeat: int, queue) -> None:
     import manifold3d  # noqa: F401  (imports outside the timing)
 
     _ARRAYS = _pair(faces)
-    times, cpu, peaks = [], [], []
+    _run(variant)  # warm-up: numba kernels load (or compile) and Open3D starts, outside the timing
+    times, cpu = [], []
     result, info = None, {}
     for _ in range(repeat):
-        tracemalloc.start()
         start, start_cpu = time.perf_counter(), time.process_time()
         result, info = _run(variant)
         times.append(time.perf_counter() - start)
         cpu.append(time.process_time() - start_cpu)
-        peaks.append(tracemalloc.get_traced_memory()[1])
-        tracemalloc.stop()
+    tracemalloc.start()  # one more run for the allocation peak: tracing slows numpy, so never timed
+    _run(variant)
+    peaks = [tracemalloc.get_traced_memory()[1]]
+    tracemalloc.stop()
     check = {}
     if result is not None:
         from bonegraph.geometry.overlap_check import pair_check

@@ -286,6 +286,7 @@ def stalled(counts: list[int], rounds: int = 2, drop: float = 0.1) -> bool:
 
 
 RELAX_RINGS = 3  # first reach (edge rings) of the position relaxation around the too-near vertices
+DETAIL_DROP = 0.25  # the displacement relaxation goes on while each 2 rounds remove this share of the too-near
 
 
 def project_pair(
@@ -303,10 +304,11 @@ def project_pair(
 
     Aims at ``clearance_mm + tolerance_mm`` so float32 queries still meet ``clearance_mm``.
     Up to ``rounds`` rounds relax the displacement field (detail-preserving) before each
-    re-projection, fewer when the too-near count stalls (``stalled``: the displacement
-    relaxation and the pushes then only undo each other); if vertices are still too near, up
-    to ``rounds`` more relax the positions themselves (umbrella smoothing, which also untangles
-    folds that a displacement relaxation cannot), trading some surface detail for the
+    re-projection, fewer when the too-near count drops by less than ``DETAIL_DROP`` over two
+    rounds (``stalled``: the displacement relaxation and the pushes then mostly undo each
+    other); if vertices are still too near, up to ``rounds`` more relax the positions
+    themselves (umbrella smoothing, which also untangles folds that a displacement relaxation
+    cannot), trading some surface detail for the
     guarantee: only the free vertices within ``RELAX_RINGS`` edge rings of the too-near ones,
     the reach doubling whenever the count stalls, so the rest of the region keeps its detail.
     """
@@ -343,11 +345,10 @@ def project_pair(
         near = clearance_round(va, fa, vb, fb, setup, full, shares, clearance_mm, target, bounds)
         done += 1
         counts.append(int(np.count_nonzero(near[0]) + np.count_nonzero(near[1])))
-        if stalled(counts):
-            if done < detail_rounds:
-                detail_rounds = done
-            elif done > detail_rounds + 2:
-                rings *= 2
+        if done < detail_rounds and stalled(counts, drop=DETAIL_DROP):
+            detail_rounds = done
+        elif done > detail_rounds + 2 and stalled(counts):
+            rings *= 2
     if near[0].any() or near[1].any():  # the last pushes moved vertices: test again, move nothing
         near = clearance_round(va, fa, vb, fb, setup, full, (0.0, 0.0), clearance_mm, target, bounds)
     return setup.removal(va, vb, near[0], near[1], done)
