@@ -256,8 +256,9 @@ def touched_up(
     clearance along the other's normal, the other kept as is, for up to ``rounds`` rounds
     (the clearance-projection pushes, without relaxation: the deficits are small).
     """
-    from bonegraph.geometry.clearance_projection import clearance_round, free_edges
+    from bonegraph.geometry.clearance_projection import SampleBounds, clearance_round, free_edges
     from bonegraph.geometry.laplacian_flatten import pair_setup
+    from bonegraph.geometry.overlap_check import longest_edge
 
     tolerance = 0.005
     setup = pair_setup(va, fa, vb, fb, clearance_mm + tolerance)
@@ -273,9 +274,11 @@ def touched_up(
         free_edges(part_b.faces, setup.free_b),
     )
     shares = (1.0, 0.0) if share_a > 0 else (0.0, 1.0)
+    edge = max(longest_edge(pa, part_a.faces), longest_edge(pb, part_b.faces))
+    bounds = SampleBounds(samples, pa, pb, edge, setup.sd_a, setup.sd_b)
     for _ in range(rounds):
         near_a, near_b = clearance_round(
-            pa, part_a.faces, pb, part_b.faces, setup, samples, shares, clearance_mm, clearance_mm + tolerance
+            pa, part_a.faces, pb, part_b.faces, setup, samples, shares, clearance_mm, clearance_mm + tolerance, bounds
         )
         if not (near_a.any() or near_b.any()):
             return part_a.scatter(pa, va), part_b.scatter(pb, vb), *settled
