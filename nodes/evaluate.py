@@ -21,12 +21,8 @@ class GapOverlapParams(Params):
         gt=0,
         le=20,
     )
-    coverage_mm: float = param(
-        0.5, "Coverage counts the zone area within this distance", unit="mm", gt=0, le=10
-    )
-    n_locations: int = param(
-        10, "Points along the fracture line for the reference study's protocol", ge=1, le=1000
-    )
+    coverage_mm: float = param(0.5, "Coverage counts the zone area within this distance", unit="mm", gt=0, le=10)
+    n_locations: int = param(10, "Points along the fracture line for the reference study's protocol", ge=1, le=1000)
     zone_label: str = param(
         "fracture_zone",
         "Vertex scalar (> 0.5 = fracture surface) that replaces the distance rule when present",
@@ -43,9 +39,7 @@ class GapOverlapParams(Params):
         "clipped zone surfaces (no Boolean: 0.3 % off at 0.3 mm edges, up to 10 % at 1.2 mm); auto = Boolean "
         "for pairs up to boolean_max_faces faces",
     )
-    boolean_max_faces: int = param(
-        100_000, "Largest pair (faces of both) that 'auto' intersects by Boolean", ge=0
-    )
+    boolean_max_faces: int = param(100_000, "Largest pair (faces of both) that 'auto' intersects by Boolean", ge=0)
 
 
 def checked_fragments(fragments: Fragments, where: str) -> None:
@@ -74,19 +68,50 @@ def overlap_zone_labels(fragments: Fragments, overlap: OverlapMap) -> dict[str, 
     return labels
 
 
+def reference_zones(fragments: Fragments, reference: Fragments, zone_label: str) -> dict[str, np.ndarray]:
+    """{name: (n,) bool} the fracture zone of each fragment's reference mesh carried to the fragment
+    (``deviation.zone_on_output``), for the fragments whose reference has a zone."""
+    from bonegraph.geometry.deviation import zone_on_output
+
+    zones = {}
+    for name, mesh in fragments.items():
+        zone = reference_zone(reference[name], zone_label) if name in reference.names else None
+        if zone is not None:
+            zones[name] = zone_on_output(
+                mesh.vertices, mesh.faces, reference[name].vertices, reference[name].faces, zone
+            )
+    return zones
+
+
+def reference_zone(reference: Mesh, zone_label: str) -> np.ndarray | None:
+    """(r,) bool fracture zone of a reference mesh: its ``zone_label`` scalar > 0.5, else its finite
+    ``gap_mm`` (evaluate.gap_overlap on the input), else None (no zone known)."""
+    scalars = reference.vertex_scalars
+    if zone_label in scalars:
+        return scalars[zone_label] > 0.5
+    if "gap_mm" in scalars:
+        return np.isfinite(scalars["gap_mm"])
+    return None
+
+
 @node(
     "evaluate.gap_overlap",
-    version=1,
-    inputs={"fragments": Fragments, "overlap": OverlapMap | None},
+    version=2,
+    inputs={"fragments": Fragments, "overlap": OverlapMap | None, "reference": Fragments | None},
     outputs={"fragments": Fragments, "table": Table, "metrics": Record},
     params=GapOverlapParams,
     libraries=("open3d-cpu", "manifold3d"),
 )
-def gap_overlap(*, fragments: Fragments, overlap: OverlapMap | None, params: GapOverlapParams) -> dict:
+def gap_overlap(
+    *, fragments: Fragments, overlap: OverlapMap | None, params: GapOverlapParams, reference: Fragments | None = None
+) -> dict:
     """Signed gap of every fracture-zone vertex to its counterpart: gap/overlap/coverage statistics per pair.
 
-    Zones come from the vertex scalar ``zone_label``, else from the fracture-zone face labels
-    of ``overlap`` (overlap.detect on these same meshes), else from the distance rule.
+    Zones come from the vertex scalar ``zone_label``, else from ``reference`` (the step's input
+    as evaluated before it: its zone carried to these meshes, so a fracture face the step pulled
+    farther than ``zone_mm`` from the other fragment is still measured), else from the
+    fracture-zone face labels of ``overlap`` (overlap.detect on these same meshes), else from
+    the distance rule.
     Adds vertex scalars ``gap_mm`` (NaN outside the zones) and ``gap_partner`` (index of the
     counterpart) to the fragments; the record holds {"pairs": {"a|b": statistics}}.
     """
@@ -94,6 +119,7 @@ def gap_overlap(*, fragments: Fragments, overlap: OverlapMap | None, params: Gap
 
     checked_fragments(fragments, "evaluate.gap_overlap")
     labels = overlap_zone_labels(fragments, overlap) if overlap is not None else {}
+    labels.update(reference_zones(fragments, reference, params.zone_label) if reference is not None else {})
     labels.update(
         {
             name: mesh.vertex_scalars[params.zone_label] > 0.5
@@ -132,9 +158,7 @@ def gap_overlap(*, fragments: Fragments, overlap: OverlapMap | None, params: Gap
             for name, mesh in fragments.items()
         }
     )
-    rows = tuple(
-        {"pair": key, **{k: v for k, v in entry.items() if np.isscalar(v)}} for key, entry in pairs.items()
-    )
+    rows = tuple({"pair": key, **{k: v for k, v in entry.items() if np.isscalar(v)}} for key, entry in pairs.items())
     record = {"zone_mm": params.zone_mm, "coverage_mm": params.coverage_mm, "pairs": pairs}
     return {"fragments": out, "table": Table(rows, "gap and overlap per pair"), "metrics": Record(record)}
 
@@ -145,17 +169,6 @@ class DeviationParams(Params):
     )
     max_mm: float = param(1.0, "Histogram range (beyond it falls into the last bin)", unit="mm", gt=0)
     bins: int = param(20, "Histogram bins", ge=1, le=1000)
-
-
-def reference_zone(reference: Mesh, zone_label: str) -> np.ndarray | None:
-    """(r,) bool fracture zone of a reference mesh: its ``zone_label`` scalar > 0.5, else its finite
-    ``gap_mm`` (evaluate.gap_overlap on the input), else None (no zone known)."""
-    scalars = reference.vertex_scalars
-    if zone_label in scalars:
-        return scalars[zone_label] > 0.5
-    if "gap_mm" in scalars:
-        return np.isfinite(scalars["gap_mm"])
-    return None
 
 
 @node(
@@ -175,7 +188,6 @@ def deviation(*, fragments: Fragments, reference: Fragments, params: DeviationPa
     fracture surfaces the step pulled away from the other fragment. No zone: outside = everything.
     """
     from bonegraph.geometry.deviation import deviation as measure
-    from bonegraph.geometry.deviation import zone_on_output
 
     checked_fragments(fragments, "evaluate.deviation")
     missing = [n for n in fragments.names if n not in reference.names]
@@ -186,12 +198,11 @@ def deviation(*, fragments: Fragments, reference: Fragments, params: DeviationPa
             "wire the same fragments before and after the step"
         )
     edges = np.linspace(0.0, params.max_mm, params.bins + 1)
+    zones = reference_zones(fragments, reference, params.zone_label)
     meshes, entries, rows = {}, {}, []
     for name, mesh in fragments.items():
         scalars, ref = mesh.vertex_scalars, reference[name]
-        zone = reference_zone(ref, params.zone_label)
-        if zone is not None:
-            zone = zone_on_output(mesh.vertices, mesh.faces, ref.vertices, ref.faces, zone)
+        zone = zones.get(name)
         result = measure(mesh.vertices, mesh.faces, ref.vertices, ref.faces, zone=zone, bin_edges=edges)
         meshes[name] = mesh.replace(vertex_scalars={**scalars, "deviation_mm": result.deviation_mm})
         entries[name] = {

@@ -104,6 +104,25 @@ def test_deviation_zone_is_the_inputs_fracture_zone(same_faces):
     assert unzoned["table"].rows[1]["outside_zone_max_mm"] == pytest.approx(1.6, abs=1e-4)  # no zone: all
 
 
+@pytest.mark.parametrize("same_faces", [True, False], ids=["moved-vertices", "new-mesh"])
+def test_gap_after_a_step_is_measured_on_the_inputs_zone(same_faces):
+    """A fracture face pulled back to a 1.2 mm gap leaves the 1 mm distance zone, so the gap is
+    only seen when the zone is the input's (``reference``): 1.2 mm across the faces, not nothing."""
+    before = blocks(-0.4)
+    after = pulled_back(before, 11.2, 20.3) if same_faces else blocks(1.2)
+    gap_before = gap_overlap(fragments=before, overlap=None, params=GapOverlapParams())
+    alone = gap_overlap(fragments=after, overlap=None, params=GapOverlapParams())
+    assert np.isnan(alone["fragments"]["upper"].vertex_scalars["gap_mm"]).all()
+    measured = gap_overlap(
+        fragments=after, overlap=None, reference=gap_before["fragments"], params=GapOverlapParams()
+    )
+    lower = measured["fragments"]["lower"]
+    on_top = np.isclose(lower.vertices[:, 2], 10.0)
+    np.testing.assert_allclose(lower.vertex_scalars["gap_mm"][on_top], 1.2, atol=1e-4)
+    (row,) = measured["table"].rows  # the zone's side-wall rims open wider than the faces
+    assert row["gap_max_mm"] >= 1.2 - 1e-4 and row["overlap_volume_mm3"] == pytest.approx(0.0, abs=1e-6)
+
+
 def test_report_is_self_contained_with_tables_and_pictures(evaluated):
     before, gap_before, gap_after, dev = evaluated
     files = report_html(
