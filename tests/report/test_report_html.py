@@ -85,16 +85,24 @@ def pulled_back(fragments: Fragments, bottom_mm: float, top_mm: float) -> Fragme
     return Fragments.from_dict({"lower": fragments["lower"], "upper": upper.replace(vertices=v)})
 
 
-@pytest.mark.parametrize("same_faces", [True, False], ids=["moved-vertices", "new-mesh"])
-def test_deviation_zone_is_the_inputs_fracture_zone(same_faces):
-    """A fracture face pulled back beyond zone_mm (1.2 mm gap after a 0.4 mm overlap) is still
-    fracture surface: only the anatomical surface (the top face, moved 0.3 mm when the vertices
-    move) counts as outside the zone, whether the step kept the faces or made a new mesh."""
+def pulled_apart(same_faces: bool):
+    """``(before, after, gap before, gap after on its own zone)``: the blocks overlapping by 0.4 mm,
+    then 1.2 mm apart (the upper one's vertices moved, or a new mesh); the after-gap's own zone
+    is empty, as the faces are farther apart than zone_mm."""
     before = blocks(-0.4)
     after = pulled_back(before, 11.2, 20.3) if same_faces else blocks(1.2)
     gap_before = gap_overlap(fragments=before, overlap=None, params=GapOverlapParams())
     gap_after = gap_overlap(fragments=after, overlap=None, params=GapOverlapParams())
     assert np.isnan(gap_after["fragments"]["upper"].vertex_scalars["gap_mm"]).all()  # no zone left after
+    return before, after, gap_before, gap_after
+
+
+@pytest.mark.parametrize("same_faces", [True, False], ids=["moved-vertices", "new-mesh"])
+def test_deviation_zone_is_the_inputs_fracture_zone(same_faces):
+    """A fracture face pulled back beyond zone_mm (1.2 mm gap after a 0.4 mm overlap) is still
+    fracture surface: only the anatomical surface (the top face, moved 0.3 mm when the vertices
+    move) counts as outside the zone, whether the step kept the faces or made a new mesh."""
+    before, after, gap_before, gap_after = pulled_apart(same_faces)
     dev = deviation(fragments=gap_after["fragments"], reference=gap_before["fragments"], params=DeviationParams())
     rows = {r["fragment"]: r for r in dev["table"].rows}
     assert rows["upper"]["max_mm"] == pytest.approx(1.6, abs=1e-4)
@@ -108,11 +116,7 @@ def test_deviation_zone_is_the_inputs_fracture_zone(same_faces):
 def test_gap_after_a_step_is_measured_on_the_inputs_zone(same_faces):
     """A fracture face pulled back to a 1.2 mm gap leaves the 1 mm distance zone, so the gap is
     only seen when the zone is the input's (``reference``): 1.2 mm across the faces, not nothing."""
-    before = blocks(-0.4)
-    after = pulled_back(before, 11.2, 20.3) if same_faces else blocks(1.2)
-    gap_before = gap_overlap(fragments=before, overlap=None, params=GapOverlapParams())
-    alone = gap_overlap(fragments=after, overlap=None, params=GapOverlapParams())
-    assert np.isnan(alone["fragments"]["upper"].vertex_scalars["gap_mm"]).all()
+    _, after, gap_before, _ = pulled_apart(same_faces)
     measured = gap_overlap(
         fragments=after, overlap=None, reference=gap_before["fragments"], params=GapOverlapParams()
     )
