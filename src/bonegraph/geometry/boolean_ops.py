@@ -256,9 +256,8 @@ def touched_up(
     clearance along the other's normal, the other kept as is, for up to ``rounds`` rounds
     (the clearance-projection pushes, without relaxation: the deficits are small).
     """
-    from bonegraph.geometry.clearance_projection import SampleBounds, clearance_round, free_edges
+    from bonegraph.geometry.clearance_projection import clearance_round, free_samples
     from bonegraph.geometry.laplacian_flatten import pair_setup
-    from bonegraph.geometry.overlap_check import longest_edge
 
     tolerance = 0.005
     setup = pair_setup(va, fa, vb, fb, clearance_mm + tolerance)
@@ -267,15 +266,8 @@ def touched_up(
     if not (setup.region_a.any() or setup.region_b.any()):
         return np.array(va, dtype=np.float64), np.array(vb, dtype=np.float64), *settled
     pa, pb = part_a.vertices.copy(), part_b.vertices.copy()  # the pushes move the parts only
-    samples = (
-        np.flatnonzero(setup.free_a),
-        free_edges(part_a.faces, setup.free_a),
-        np.flatnonzero(setup.free_b),
-        free_edges(part_b.faces, setup.free_b),
-    )
+    samples, bounds = free_samples(setup)
     shares = (1.0, 0.0) if share_a > 0 else (0.0, 1.0)
-    edge = max(longest_edge(pa, part_a.faces), longest_edge(pb, part_b.faces))
-    bounds = SampleBounds(samples, pa, pb, edge, setup.sd_a, setup.sd_b)
     for _ in range(rounds):
         near_a, near_b = clearance_round(
             pa, part_a.faces, pb, part_b.faces, setup, samples, shares, clearance_mm, clearance_mm + tolerance, bounds

@@ -22,7 +22,7 @@ import numpy as np
 from scipy.ndimage import maximum_filter
 
 from bonegraph.geometry.laplacian_flatten import PairRemoval, UmbrellaOperator, grow, pair_setup
-from bonegraph.geometry.overlap_check import clearance_field, longest_edge, outward_direction
+from bonegraph.geometry.overlap_check import clearance_field, outward_direction
 from bonegraph.geometry.pair_parts import MovingSurface
 from bonegraph.geometry.signed_distance import SurfaceQuery
 from bonegraph.geometry.topology import directed_edges, unique_edges
@@ -158,6 +158,20 @@ class SampleBounds:
     def found(self, side: int, rows: np.ndarray, sd: np.ndarray, radius: np.ndarray) -> None:
         """Record the queried ``sd`` (r,) mm of the ``rows`` (``inf``: beyond ``radius``)."""
         self.lower[side][rows] = np.where(np.isinf(sd), radius, sd)
+
+
+def free_samples(setup) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], SampleBounds]:
+    """The samples of a ``PairSetup``'s parts, ``(ids_a, edges_a, ids_b, edges_b)`` (the free
+    vertices and the edges with a free end), and their ``SampleBounds`` at the input positions."""
+    a, b = setup.part_a, setup.part_b
+    samples = (
+        np.flatnonzero(setup.free_a),
+        free_edges(a.faces, setup.free_a),
+        np.flatnonzero(setup.free_b),
+        free_edges(b.faces, setup.free_b),
+    )
+    edge = max(a.edge_mm, b.edge_mm)
+    return samples, SampleBounds(samples, a.vertices, b.vertices, edge, setup.sd_a, setup.sd_b)
 
 
 def request_pushes(
@@ -321,15 +335,8 @@ def project_pair(
     relax = [UmbrellaOperator(adj, free) for adj, free in sides]
     no_edges = np.zeros((0, 2), dtype=np.int64)
     region = (np.flatnonzero(setup.region_a), no_edges, np.flatnonzero(setup.region_b), no_edges)
-    full = (
-        np.flatnonzero(setup.free_a),
-        free_edges(fa, setup.free_a),
-        np.flatnonzero(setup.free_b),
-        free_edges(fb, setup.free_b),
-    )
+    full, bounds = free_samples(setup)
     starts = (va.copy(), vb.copy())
-    edge = max(longest_edge(va, fa), longest_edge(vb, fb))
-    bounds = SampleBounds(full, va, vb, edge, setup.sd_a, setup.sd_b)
     # first projection: the region vertices of both against the input surfaces at once
     near = clearance_round(va, fa, vb, fb, setup, region, shares, target, target)
     done, detail_rounds, rings = 0, rounds, RELAX_RINGS

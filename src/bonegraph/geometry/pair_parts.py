@@ -47,7 +47,8 @@ class Part:
     """The faces of one fragment (``vertices`` (n, 3) mm, ``faces`` (m, 3)) with a vertex in the
     window [lo, hi]: ``ids`` (k,) int64 its vertices, ``face_ids`` (f,) its faces, ``faces``
     (f, 3) in local numbering, ``vertices`` (k, 3) mm a copy, ``inner`` (k,) bool the vertices
-    inside the window (all their faces are here), ``box`` the whole fragment's (lo, hi)."""
+    inside the window (all their faces are here), ``box`` the whole fragment's (lo, hi),
+    ``edge_mm`` the part's longest edge."""
 
     def __init__(self, vertices: np.ndarray, faces: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
         self.whole = (np.asarray(vertices, dtype=np.float64), np.asarray(faces))
@@ -58,6 +59,7 @@ class Part:
         self.vertices = self.whole[0][self.ids]
         self.inner = inside[self.ids]
         self.box = (self.whole[0].min(axis=0), self.whole[0].max(axis=0))
+        self.edge_mm = longest_edge(self.vertices, self.faces) if len(self.faces) else 0.0
         self._query: SurfaceQuery | None = None
         self._local_faces: np.ndarray | None = None
         self._neighbours: np.ndarray | None = None
@@ -94,10 +96,7 @@ class PartDistance:
 
     def __init__(self, part: Part, lo: np.ndarray, hi: np.ndarray) -> None:
         self.part, self.lo, self.hi = part, lo, hi
-        self.patch = PatchQuery(
-            part.vertices, part.faces, np.ones(len(part.faces), dtype=bool), face_neighbours(part.faces)
-        )
-        self.edge = longest_edge(part.vertices, part.faces) if len(part.faces) else 0.0
+        self.patch = PatchQuery(part.vertices, part.faces, np.ones(len(part.faces), dtype=bool), part.neighbours())
 
     def signed_distance(self, points: np.ndarray, radius_mm: float | np.ndarray) -> np.ndarray:
         """(k,) mm signed distance of ``points`` (k, 3) mm, exact within ``radius_mm`` (scalar or
@@ -105,7 +104,7 @@ class PartDistance:
         radius = np.broadcast_to(np.asarray(radius_mm, dtype=np.float64), len(points))
         if len(points) == 0:
             return np.zeros(0)
-        sure = np.minimum(radius, room_inside(points, self.lo, self.hi) - self.edge)
+        sure = np.minimum(radius, room_inside(points, self.lo, self.hi) - self.part.edge_mm)
         sd, _, face = self.patch.signed_distance(points, np.maximum(sure, 0.0))
         unsure = np.flatnonzero((face < 0) & (sure < radius))
         if len(unsure):
@@ -127,8 +126,7 @@ def signed_distances(part: Part, other: PartDistance, reach_mm: float) -> np.nda
     """
     v = part.vertices
     sd = np.full(len(v), np.inf)
-    edge = longest_edge(v, part.faces) if len(part.faces) else 0.0
-    radius = max(reach_mm, edge) + 1e-6
+    radius = max(reach_mm, part.edge_mm) + 1e-6
     gap = box_gap(v, *other.part.box)
     ids = np.flatnonzero(part.inner & (gap < radius))
     if len(ids) == 0:
@@ -210,7 +208,7 @@ class MovingSurface:
         if near_points is not None and len(near_points):
             from scipy.spatial import cKDTree
 
-            grown = reach_mm + longest_edge(part.vertices, part.faces)
+            grown = reach_mm + part.edge_mm
             self.tree = cKDTree(near_points)
             candidates = np.flatnonzero(in_box(part.vertices, near_points, grown))
             distance, _ = self.tree.query(part.vertices[candidates], distance_upper_bound=grown)
