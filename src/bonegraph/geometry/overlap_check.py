@@ -153,14 +153,16 @@ class PatchQuery:
         self.grid = FaceGrid(vertices, self.faces, self.ids)
         return self
 
-    def _pseudonormals(self, face_ids: np.ndarray, features: np.ndarray) -> np.ndarray:
+    def _face_normals(self, face_ids: np.ndarray) -> np.ndarray:
         tri = self.vertices[self.faces[face_ids]]
-        normal = _unit(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]))
+        return _unit(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]))
+
+    def _pseudonormals(self, face_ids: np.ndarray, features: np.ndarray, face_normals: np.ndarray) -> np.ndarray:
+        normal = face_normals.copy()
         on_edge = (features >= FEATURE_EDGE) & (features < FEATURE_INSIDE)
         if on_edge.any():
             across = self.neighbours[face_ids[on_edge], features[on_edge] - FEATURE_EDGE]
-            other = self.vertices[self.faces[np.maximum(across, 0)]]
-            other_normal = _unit(np.cross(other[:, 1] - other[:, 0], other[:, 2] - other[:, 0]))
+            other_normal = self._face_normals(np.maximum(across, 0))
             normal[on_edge] += np.where((across >= 0)[:, None], other_normal, 0.0)
         at_corner = features < FEATURE_EDGE
         if at_corner.any():
@@ -183,10 +185,9 @@ class PatchQuery:
         found = np.flatnonzero(face_ids >= 0)
         if len(found):
             offset = points[found] - closest[found]
-            pseudo = self._pseudonormals(face_ids[found], features[found])
+            normals = self._face_normals(face_ids[found])
+            pseudo = self._pseudonormals(face_ids[found], features[found], normals)
             sd[found] = np.where(np.einsum("ij,ij->i", offset, pseudo) < 0.0, -1.0, 1.0) * distance[found]
-            tri = self.vertices[self.faces[face_ids[found]]]
-            normals = _unit(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]))
             outward[found] = outward_direction(offset, sd[found], normals)
         return sd, outward, face_ids
 
