@@ -295,7 +295,7 @@ def fails_for_sure(
 
     The distances come from float32 queries (~1e-5 mm at bone coordinates), so each bound is
     raised by 1e-4 mm: a pair this cannot condemn goes to the full proof."""
-    from bonegraph.geometry.overlap_check import passes_check
+    from bonegraph.geometry.overlap_check import in_box, passes_check
     from bonegraph.geometry.signed_distance import SurfaceQuery
 
     gap = np.inf
@@ -303,10 +303,8 @@ def fails_for_sure(
         points = vertices[near]
         if len(points) == 0:
             continue
-        in_box = np.all(
-            (other_v >= points.min(axis=0) - clearance_mm) & (other_v <= points.max(axis=0) + clearance_mm), axis=1
-        )
-        part = np.asarray(other_f)[in_box[other_f].any(axis=1)]
+        nearby = in_box(other_v, points, clearance_mm)
+        part = np.asarray(other_f)[nearby[other_f].any(axis=1)]
         if len(part):
             gap = min(gap, float(SurfaceQuery(other_v, part).distance(points).min()) + 1e-4)
     bound = {"overlap_volume_mm3": 0.0, "inside_vertices_a": 0, "inside_vertices_b": 0, "min_surface_gap_mm": gap}
