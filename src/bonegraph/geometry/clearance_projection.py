@@ -21,6 +21,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.ndimage import maximum_filter
 
+from bonegraph.geometry.broadphase import vertex_bounds
 from bonegraph.geometry.laplacian_flatten import PairRemoval, UmbrellaOperator, grow, pair_setup
 from bonegraph.geometry.overlap_check import clearance_field, outward_direction
 from bonegraph.geometry.pair_parts import MovingSurface
@@ -82,8 +83,8 @@ def nearby_maximum(points: np.ndarray, values: np.ndarray, queries: np.ndarray, 
     if not moved.any() or len(queries) == 0:
         return np.zeros(len(queries))
     points, values = points[moved], values[moved]
-    lo = np.minimum(points.min(axis=0), queries.min(axis=0))
-    hi = np.maximum(points.max(axis=0), queries.max(axis=0))
+    (lo_p, hi_p), (lo_q, hi_q) = vertex_bounds(points), vertex_bounds(queries)
+    lo, hi = np.minimum(lo_p, lo_q), np.maximum(hi_p, hi_q)
     cell = reach_mm
     while np.prod(np.floor((hi - lo) / cell) + 1) > 1 << 22:  # coarser cells keep the grid small
         cell *= 2.0
@@ -216,7 +217,7 @@ def request_pushes(
         ends = edges[edge_rows]
         spread = np.empty(len(rows))
         spread[is_vertex] = moved[ids[rows[is_vertex]]]
-        spread[~is_vertex] = moved[ends].max(axis=1) + 0.5 * np.linalg.norm(
+        spread[~is_vertex] = np.maximum(moved[ends[:, 0]], moved[ends[:, 1]]) + 0.5 * np.linalg.norm(
             origins[ends[:, 0]] - origins[ends[:, 1]], axis=1
         )
     sd, outward, face = other.signed_distance(samples, other_now, radius, spread)

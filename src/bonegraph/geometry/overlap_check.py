@@ -20,14 +20,14 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
+from bonegraph.geometry.broadphase import vertex_bounds
 from bonegraph.geometry.signed_distance import FEATURE_EDGE, FEATURE_INSIDE, FaceGrid, SurfaceQuery
 
 
 def in_box(points: np.ndarray, vertices: np.ndarray, reach: float) -> np.ndarray:
     """(k,) bool: ``points`` (k, 3) inside the bounding box of ``vertices`` grown by ``reach`` mm."""
-    lo = vertices.min(axis=0) - reach
-    hi = vertices.max(axis=0) + reach
-    return np.all((points >= lo) & (points <= hi), axis=1)
+    lo, hi = vertex_bounds(np.asarray(vertices, dtype=np.float64))
+    return np.all((points >= lo - reach) & (points <= hi + reach), axis=1)
 
 
 def near_surface(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray, reach: float) -> np.ndarray:

@@ -16,10 +16,12 @@ farther from it than the edge is long.
 
 from __future__ import annotations
 
+import numba as nb
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
+from bonegraph.geometry.broadphase import vertex_bounds
 from bonegraph.geometry.overlap_check import PatchQuery, face_neighbours, in_box, longest_edge, outward_direction
 from bonegraph.geometry.signed_distance import SurfaceQuery
 from bonegraph.geometry.topology import directed_edges, unique_edges
@@ -28,9 +30,8 @@ from bonegraph.geometry.topology import directed_edges, unique_edges
 def window(va: np.ndarray, vb: np.ndarray, margin_mm: float) -> tuple[np.ndarray, np.ndarray]:
     """``(lo (3,), hi (3,))`` mm: the intersection of the boxes of ``va`` and ``vb`` (n, 3) mm
     grown by ``margin_mm`` (empty, lo > hi on some axis, when they are farther apart)."""
-    lo = np.maximum(va.min(axis=0), vb.min(axis=0)) - margin_mm
-    hi = np.minimum(va.max(axis=0), vb.max(axis=0)) + margin_mm
-    return lo, hi
+    (lo_a, hi_a), (lo_b, hi_b) = vertex_bounds(va), vertex_bounds(vb)
+    return np.maximum(lo_a, lo_b) - margin_mm, np.minimum(hi_a, hi_b) + margin_mm
 
 
 def room_inside(points: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -43,6 +44,24 @@ def box_gap(points: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return np.linalg.norm(np.maximum(np.maximum(lo - points, points - hi), 0.0), axis=1)
 
 
+@nb.njit(cache=True, nogil=True)
+def window_faces(vertices, faces, lo, hi):
+    """``(inside (n,) bool, face_ids (f,) int64)``: the ``vertices`` (n, 3) mm inside the box
+    [lo, hi] and the ``faces`` (m, 3) with a corner among them, in one pass over each."""
+    inside = np.empty(len(vertices), dtype=np.bool_)
+    for v in range(len(vertices)):
+        inside[v] = (
+            lo[0] <= vertices[v, 0] <= hi[0] and lo[1] <= vertices[v, 1] <= hi[1] and lo[2] <= vertices[v, 2] <= hi[2]
+        )
+    ids = np.empty(len(faces), dtype=np.int64)
+    n = 0
+    for f in range(len(faces)):
+        if inside[faces[f, 0]] or inside[faces[f, 1]] or inside[faces[f, 2]]:
+            ids[n] = f
+            n += 1
+    return inside, ids[:n].copy()
+
+
 class Part:
     """The faces of one fragment (``vertices`` (n, 3) mm, ``faces`` (m, 3)) with a vertex in the
     window [lo, hi]: ``ids`` (k,) int64 its vertices, ``face_ids`` (f,) its faces, ``faces``
@@ -51,14 +70,13 @@ class Part:
     ``edge_mm`` the part's longest edge."""
 
     def __init__(self, vertices: np.ndarray, faces: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
-        self.whole = (np.asarray(vertices, dtype=np.float64), np.asarray(faces))
-        inside = np.all((self.whole[0] >= lo) & (self.whole[0] <= hi), axis=1)
-        self.face_ids = np.flatnonzero(inside[self.whole[1]].any(axis=1))
+        self.whole = (np.ascontiguousarray(vertices, dtype=np.float64), np.ascontiguousarray(faces))
+        inside, self.face_ids = window_faces(*self.whole, lo, hi)
         self.ids, local = np.unique(self.whole[1][self.face_ids], return_inverse=True)
         self.faces = local.reshape(-1, 3).astype(np.int64)
         self.vertices = self.whole[0][self.ids]
         self.inner = inside[self.ids]
-        self.box = (self.whole[0].min(axis=0), self.whole[0].max(axis=0))
+        self.box = vertex_bounds(self.whole[0])
         self.edge_mm = longest_edge(self.vertices, self.faces) if len(self.faces) else 0.0
         self._query: SurfaceQuery | None = None
         self._local_faces: np.ndarray | None = None

@@ -18,7 +18,14 @@ import numba as nb
 import numpy as np
 
 from bonegraph.errors import InputDataError
-from bonegraph.geometry.broadphase import MAX_CELLS, bucket_boxes, cell_index, face_boxes, mean_edge_length
+from bonegraph.geometry.broadphase import (
+    MAX_CELLS,
+    bucket_boxes,
+    cell_index,
+    face_boxes,
+    mean_edge_length,
+    vertex_bounds,
+)
 
 # Open3D's default (all hardware threads) oversubscribes a shared machine: a 5k-point query
 # took 0.29 s with it and 0.05 s with one thread here. Callers parallelise over fragments.
@@ -254,8 +261,8 @@ class FaceGrid:
             return
         if boxes is None:
             boxes = face_boxes(self.vertices, self.faces, self.ids)
-        self.origin = boxes[:, :3].min(axis=0)
-        extent = np.maximum(boxes[:, 3:].max(axis=0) - self.origin, 1e-9)
+        self.origin, _ = vertex_bounds(boxes[:, :3])
+        extent = np.maximum(vertex_bounds(boxes[:, 3:])[1] - self.origin, 1e-9)
         edge = mean_edge_length(self.vertices, self.faces, self.ids)
         self.cell = max(1.5 * edge, float(np.cbrt(np.prod(extent) / MAX_CELLS)), 1e-9)
         self.dims = np.maximum(np.ceil(extent / self.cell).astype(np.int64), 1)

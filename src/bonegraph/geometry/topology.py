@@ -74,8 +74,8 @@ def directed_edges(faces: np.ndarray) -> np.ndarray:
 
 def _edge_keys(pairs: np.ndarray, n: int) -> np.ndarray:
     """(k,) int64 key of each unordered vertex pair, ``lo * n + hi``."""
-    lo = pairs.min(axis=1)
-    hi = pairs.max(axis=1)
+    lo = np.minimum(pairs[:, 0], pairs[:, 1])  # the axis=1 reductions cost several times more
+    hi = np.maximum(pairs[:, 0], pairs[:, 1])
     return lo * np.int64(n) + hi
 
 
