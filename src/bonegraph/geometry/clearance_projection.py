@@ -343,13 +343,13 @@ def project_pair(
     done, detail_rounds, rings = 0, rounds, RELAX_RINGS
     counts: list[int] = []
     while done < detail_rounds + rounds and (near[0].any() or near[1].any()):
-        for operator, (adj, free), vertices, start, share, too_near in zip(
+        for operator, (adj, _), vertices, start, share, too_near in zip(
             relax, sides, (va, vb), starts, shares, near, strict=True
         ):
             if share > 0 and done < detail_rounds:
                 relax_displacement(operator, vertices, start, relax_iterations)
             elif share > 0 and too_near.any():
-                UmbrellaOperator(adj, free & grow(too_near, adj, rings)).step(vertices, relax_iterations, 0.5)
+                operator.step(vertices, relax_iterations, 0.5, only=grow(too_near, adj, rings))
         near = clearance_round(va, fa, vb, fb, setup, full, shares, clearance_mm, target, bounds)
         done += 1
         counts.append(int(np.count_nonzero(near[0]) + np.count_nonzero(near[1])))

@@ -54,7 +54,9 @@ class UmbrellaOperator:
     """Umbrella steps restricted to the ``free`` vertices of a mesh, the others held fixed.
 
     ``adjacency`` (n, n) CSR, ``free`` (n,) bool. ``step(vertices, iterations, weight)`` updates
-    the free rows of ``vertices`` (n, 3) mm in place with ``x ← x + weight · (mean nbr − x)``.
+    the free rows of ``vertices`` (n, 3) mm in place with ``x ← x + weight · (mean nbr − x)``;
+    with ``only`` (n,) bool just those free rows move, the other free ones held like the fixed
+    ones (the operator of ``free & only`` without building it).
     """
 
     def __init__(self, adjacency: sp.csr_matrix, free: np.ndarray) -> None:
@@ -66,13 +68,14 @@ class UmbrellaOperator:
         self.free_part = (scale @ rows[:, self.free]).tocsr()
         self.fixed_part = (scale @ rows[:, self.fixed]).tocsr()
 
-    def step(self, vertices: np.ndarray, iterations: int, weight: float) -> None:
+    def step(self, vertices: np.ndarray, iterations: int, weight: float, only: np.ndarray | None = None) -> None:
         if len(self.free) == 0 or iterations <= 0:
             return
         pinned = self.fixed_part @ vertices[self.fixed]
         x = vertices[self.free]
+        rate = weight if only is None else weight * only[self.free][:, None]
         for _ in range(iterations):  # each iteration is one sparse product over all free vertices
-            x += weight * (self.free_part @ x + pinned - x)
+            x += rate * (self.free_part @ x + pinned - x)
         vertices[self.free] = x
 
 
