@@ -140,7 +140,9 @@ FEATURE_INSIDE = 6
 def closest_on_triangle(p, vertices, i, j, k):
     """``(squared distance mm², closest x, y, z, feature)`` from ``p`` (3,) to the closed triangle
     of vertex rows i, j, k (Ericson's region tests, scalar float64 arithmetic: no temporaries);
-    feature 0–2 a corner, ``FEATURE_EDGE + c`` the edge from corner c, ``FEATURE_INSIDE``."""
+    feature 0–2 a corner, ``FEATURE_EDGE + c`` the edge from corner c, ``FEATURE_INSIDE``.
+    A degenerate triangle (a zero-length edge, collinear corners: Boolean seams have them)
+    answers with a point of it, never divides by zero; its edges are its neighbours' too."""
     ax, ay, az = vertices[i, 0], vertices[i, 1], vertices[i, 2]
     abx, aby, abz = vertices[j, 0] - ax, vertices[j, 1] - ay, vertices[j, 2] - az
     acx, acy, acz = vertices[k, 0] - ax, vertices[k, 1] - ay, vertices[k, 2] - az
@@ -158,22 +160,24 @@ def closest_on_triangle(p, vertices, i, j, k):
         return _dot3(cpx, cpy, cpz, cpx, cpy, cpz), ax + acx, ay + acy, az + acz, 2
     vc = d1 * d4 - d3 * d2
     if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:  # edge i-j
-        t = d1 / (d1 - d3)
+        t = d1 / (d1 - d3) if d1 > d3 else 0.0
         u, v = t, 0.0
         feature = FEATURE_EDGE
     else:
         vb = d5 * d2 - d1 * d6
         if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:  # edge k-i
-            u, v = 0.0, d2 / (d2 - d6)
+            u, v = 0.0, d2 / (d2 - d6) if d2 > d6 else 0.0
             feature = FEATURE_EDGE + 2
         else:
             va = d3 * d6 - d5 * d4
             if va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:  # edge j-k
-                t = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+                span = (d4 - d3) + (d5 - d6)
+                t = (d4 - d3) / span if span > 0.0 else 0.0
                 u, v = 1.0 - t, t
                 feature = FEATURE_EDGE + 1
             else:  # inside
-                scale = 1.0 / (va + vb + vc)
+                total = va + vb + vc
+                scale = 1.0 / total if total > 0.0 else 0.0
                 u, v = vb * scale, vc * scale
                 feature = FEATURE_INSIDE
     cx, cy, cz = ax + abx * u + acx * v, ay + aby * u + acy * v, az + abz * u + acz * v
