@@ -83,32 +83,14 @@ def test_interrupted_commit_debris_is_ignored_and_collected(tmp_path):
     debris = cache.root / "tmp" / "999999-deadbeef"
     debris.mkdir()
     (debris / "meta.json").write_text("{")
-    result = cli(
-        "run",
-        str(path),
-        "--out",
-        str(tmp_path / "out"),
-        "--cache-dir",
-        str(cache.root),
-        "--quiet",
-        "--executor",
-        "serial",
-    )
+    run = ("run", str(path), "--out", str(tmp_path / "out"), "--cache-dir", str(cache.root), "--quiet")
+    serial = (*run, "--executor", "serial")
+    result = cli(*serial)
     assert result.returncode == 0, result.stderr
     record = cache.records()[0]
     cache.evict_object(next(iter(record.outputs.values())))
     assert cache.lookup(record.key) is None
-    rerun = cli(
-        "run",
-        str(path),
-        "--out",
-        str(tmp_path / "out"),
-        "--cache-dir",
-        str(cache.root),
-        "--quiet",
-        "--executor",
-        "serial",
-    )
+    rerun = cli(*serial)
     assert rerun.returncode == 0, rerun.stderr
     assert cache.gc()["tmp"] >= 1 and not debris.exists()
 
