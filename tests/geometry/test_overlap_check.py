@@ -75,12 +75,18 @@ def test_near_surface_keeps_every_point_within_reach():
     assert not kept.all()  # it does prune
 
 
-def test_patch_query_sign_matches_the_closed_surface():
+def _points_near_the_cut_cylinder(seed: int, spread_mm: float):
+    """3000 points scattered ``spread_mm`` about the cylinder's vertices, their exact signed
+    distance (Open3D) and the whole surface as a ``PatchQuery``."""
     va, fa, _, _ = cut_cylinder_pair()
-    rng = np.random.default_rng(1)
-    points = va[rng.choice(len(va), 3000)] + rng.normal(0.0, 0.3, (3000, 3))
+    rng = np.random.default_rng(seed)
+    points = va[rng.choice(len(va), 3000)] + rng.normal(0.0, spread_mm, (3000, 3))
     exact = SurfaceQuery(va, fa).signed_distance(points)
-    patch = PatchQuery(va, fa, np.ones(len(fa), dtype=bool), face_neighbours(fa))
+    return points, exact, PatchQuery(va, fa, np.ones(len(fa), dtype=bool), face_neighbours(fa))
+
+
+def test_patch_query_sign_matches_the_closed_surface():
+    points, exact, patch = _points_near_the_cut_cylinder(1, 0.3)
     sd, outward, face = patch.signed_distance(points)
     assert np.allclose(sd, exact, atol=1e-4)
     assert np.allclose(np.linalg.norm(outward, axis=1), 1.0)
@@ -88,11 +94,7 @@ def test_patch_query_sign_matches_the_closed_surface():
 
 
 def test_patch_query_within_a_radius_is_exact_or_says_farther():
-    va, fa, _, _ = cut_cylinder_pair()
-    rng = np.random.default_rng(5)
-    points = va[rng.choice(len(va), 3000)] + rng.normal(0.0, 0.4, (3000, 3))
-    exact = SurfaceQuery(va, fa).signed_distance(points)
-    patch = PatchQuery(va, fa, np.ones(len(fa), dtype=bool), face_neighbours(fa))
+    points, exact, patch = _points_near_the_cut_cylinder(5, 0.4)
     sd, _, face = patch.signed_distance(points, 0.25)
     within, beyond = np.abs(exact) < 0.25 - 1e-4, np.abs(exact) > 0.25 + 1e-4
     assert within.sum() > 500 and beyond.sum() > 500
