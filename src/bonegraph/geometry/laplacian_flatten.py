@@ -24,6 +24,7 @@ from scipy.sparse.csgraph import connected_components
 
 from bonegraph.geometry.overlap_check import longest_edge
 from bonegraph.geometry.pair_parts import MovingSurface, Part, PartDistance, signed_distances, window
+from bonegraph.geometry.topology import directed_edges
 
 
 def vertex_adjacency(faces: np.ndarray, n_vertices: int) -> sp.csr_matrix:
@@ -188,7 +189,7 @@ def too_near(
     every edge whose midpoint is (``sd`` (n,) mm exact below ``reach``, which must exceed the
     clearance by half the longest edge): a face can pass nearer than its corners."""
     region = sd < clearance_mm
-    edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    edges = directed_edges(faces)
     edges = edges[(sd[edges] < reach).all(axis=1) & ~region[edges].all(axis=1)]
     if len(edges):
         ends = vertices[edges]
