@@ -332,8 +332,8 @@ def project_pair(
     fa, fb = setup.part_a.faces, setup.part_b.faces
     target = clearance_mm + tolerance_mm
     shares = (share_a, 1.0 - share_a)
-    sides = ((setup.adj_a, setup.free_a), (setup.adj_b, setup.free_b))
-    relax = [UmbrellaOperator(adj, free) for adj, free in sides]
+    adjacency = (setup.adj_a, setup.adj_b)
+    relax = [UmbrellaOperator(adj, free) for adj, free in zip(adjacency, (setup.free_a, setup.free_b), strict=True)]
     no_edges = np.zeros((0, 2), dtype=np.int64)
     region = (np.flatnonzero(setup.region_a), no_edges, np.flatnonzero(setup.region_b), no_edges)
     full, bounds = free_samples(setup)
@@ -343,8 +343,8 @@ def project_pair(
     done, detail_rounds, rings = 0, rounds, RELAX_RINGS
     counts: list[int] = []
     while done < detail_rounds + rounds and (near[0].any() or near[1].any()):
-        for operator, (adj, _), vertices, start, share, too_near in zip(
-            relax, sides, (va, vb), starts, shares, near, strict=True
+        for operator, adj, vertices, start, share, too_near in zip(
+            relax, adjacency, (va, vb), starts, shares, near, strict=True
         ):
             if share > 0 and done < detail_rounds:
                 relax_displacement(operator, vertices, start, relax_iterations)
