@@ -35,6 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from bonegraph.errors import InputDataError
+from bonegraph.geometry.topology import face_cross
 from bonegraph.geometry.validation import checked_mesh
 
 
@@ -111,18 +112,6 @@ def solid_arrays(solid) -> tuple[np.ndarray, np.ndarray]:
         np.ascontiguousarray(np.asarray(mesh.vert_properties)[:, :3], dtype=np.float64),
         np.ascontiguousarray(np.asarray(mesh.tri_verts), dtype=np.int32),
     )
-
-
-def face_cross(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """(m, 3) mm²: ``(v1 − v0) × (v2 − v0)`` of each face (twice its area along its normal),
-    written out per component (``np.cross`` on (m, 3) rows costs several times more)."""
-    v0, v1, v2 = (vertices[faces[:, k]] for k in range(3))
-    e1, e2 = v1 - v0, v2 - v0
-    cross = np.empty_like(e1)
-    cross[:, 0] = e1[:, 1] * e2[:, 2] - e1[:, 2] * e2[:, 1]
-    cross[:, 1] = e1[:, 2] * e2[:, 0] - e1[:, 0] * e2[:, 2]
-    cross[:, 2] = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
-    return cross
 
 
 def offset_vertices(vertices: np.ndarray, faces: np.ndarray, distance: float) -> np.ndarray:

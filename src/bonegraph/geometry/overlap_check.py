@@ -22,6 +22,7 @@ import numpy as np
 
 from bonegraph.geometry.broadphase import vertex_bounds
 from bonegraph.geometry.signed_distance import FEATURE_EDGE, FEATURE_INSIDE, FaceGrid, SurfaceQuery
+from bonegraph.geometry.topology import face_cross
 
 
 def in_box(points: np.ndarray, vertices: np.ndarray, reach: float) -> np.ndarray:
@@ -154,8 +155,7 @@ class PatchQuery:
         return self
 
     def _face_normals(self, face_ids: np.ndarray) -> np.ndarray:
-        tri = self.vertices[self.faces[face_ids]]
-        return _unit(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]))
+        return _unit(face_cross(self.vertices, self.faces[face_ids]))
 
     def _pseudonormals(self, face_ids: np.ndarray, features: np.ndarray, face_normals: np.ndarray) -> np.ndarray:
         normal = face_normals.copy()

@@ -218,10 +218,22 @@ def signed_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
     return float(signed_volumes(vertices, faces).sum())
 
 
+def face_cross(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(m, 3) mm²: ``(v1 − v0) × (v2 − v0)`` of each face (twice its area along its normal),
+    written out per component (``np.cross`` on (m, 3) rows costs several times more)."""
+    v0, v1, v2 = (vertices[faces[:, k]] for k in range(3))
+    e1, e2 = v1 - v0, v2 - v0
+    cross = np.empty_like(e1)
+    cross[:, 0] = e1[:, 1] * e2[:, 2] - e1[:, 2] * e2[:, 1]
+    cross[:, 1] = e1[:, 2] * e2[:, 0] - e1[:, 0] * e2[:, 2]
+    cross[:, 2] = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+    return cross
+
+
 def face_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """(m,) float64 mm² area of each face."""
-    tri = np.asarray(vertices, dtype=np.float64)[np.asarray(faces, dtype=np.int64)]
-    return 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    cross = face_cross(np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64).reshape(-1, 3))
+    return 0.5 * np.linalg.norm(cross, axis=1)
 
 
 def surface_area(vertices: np.ndarray, faces: np.ndarray) -> float:
