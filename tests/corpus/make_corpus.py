@@ -97,6 +97,15 @@ def run_case(case: Case, out: Path, cache: Path) -> subprocess.CompletedProcess:
 
 
 # --- writers -------------------------------------------------------------------------------
+# one graph input ``data`` read by test.read_text: the graph-input and batch cases run it
+READER_GRAPH = {
+    "bonegraph": 1,
+    "inputs": {"data": {"type": "path"}},
+    "nodes": {"r": {"type": "test.read_text", "inputs": {"path": "$inputs.data"}}},
+    "outputs": {"size": "r.out"},
+}
+
+
 def _write_json(path: Path, document: object) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(document, indent=1))
@@ -1052,15 +1061,7 @@ def _graph_cases(folder: Path) -> list[Case]:
             "graph/force_unknown", "graph", ("run", str(good), "--force", "zz"), 2, "--force zz: no such node"
         ),
     ]
-    reader = _write_json(
-        root / "reader.json",
-        {
-            "bonegraph": 1,
-            "inputs": {"data": {"type": "path"}},
-            "nodes": {"r": {"type": "test.read_text", "inputs": {"path": "$inputs.data"}}},
-            "outputs": {"size": "r.out"},
-        },
-    )
+    reader = _write_json(root / "reader.json", READER_GRAPH)
     cases += [
         Case("graph/input_required", "graph", ("run", str(reader)), 2, "graph input 'data' is required"),
         Case(
@@ -1096,15 +1097,7 @@ def _batch_cases(folder: Path) -> list[Case]:
     root = folder / "batch"
     root.mkdir(parents=True, exist_ok=True)
     (root / "d.txt").write_text("data")
-    graph = _write_json(
-        root / "reader.json",
-        {
-            "bonegraph": 1,
-            "inputs": {"data": {"type": "path"}},
-            "nodes": {"r": {"type": "test.read_text", "inputs": {"path": "$inputs.data"}}},
-            "outputs": {"size": "r.out"},
-        },
-    )
+    graph = _write_json(root / "reader.json", READER_GRAPH)
     sheets: dict[str, tuple[bytes, str]] = {
         "empty.csv": (b"", "needs a header with a 'case' column"),
         "no_case_column.csv": (b"name,data\na,d.txt\n", "needs a header with a 'case' column"),
