@@ -4,9 +4,10 @@
   of each overlap region + one ring (region boundary fixed);
 - ``overlap.remove.project``: penetrating vertices projected to the clearance along the other
   fragment's normal, relaxed and re-projected; nothing outside region + one ring moves;
-- ``overlap.remove.boolean``: exact Boolean differences (manifold3d) with the other fragment
-  grown by the clearance, slivers dropped; a pair whose cut fails the proof falls back to the
-  projection of its inputs (column ``fallback`` = "project").
+- ``overlap.remove.boolean``: the later fragment cut by the exact Boolean difference (manifold3d)
+  with the earlier one grown by the clearance, the earlier one having first given up its share
+  of the overlap by projection (it keeps its faces); slivers dropped; a pair whose cut fails the
+  proof falls back to the projection of its inputs (column ``fallback`` = "project").
 
 Pairs are processed in reduction ``order`` (earlier fragments are references; ``split`` is the
 share of each pair's overlap the later fragment gives up). After every pass all pairs whose
@@ -307,7 +308,7 @@ def remove_project(*, fragments: Fragments, overlap: OverlapMap | None, params: 
 
 @node(
     "overlap.remove.boolean",
-    version=2,
+    version=3,
     interface="overlap.remove",
     inputs=INPUTS,
     outputs=OUTPUTS,
@@ -315,7 +316,7 @@ def remove_project(*, fragments: Fragments, overlap: OverlapMap | None, params: 
     libraries=("open3d-cpu", "manifold3d"),
 )
 def remove_boolean(*, fragments: Fragments, overlap: OverlapMap | None, params: BooleanParams) -> dict:
-    """Exact Boolean differences with the other fragment grown by the clearance; slivers dropped."""
+    """The later fragment minus the earlier one (after its projected share) grown by the clearance."""
     from bonegraph.geometry.boolean_ops import boolean_pair
 
     def method(va, fa, vb, fb, share_a, names):

@@ -6,7 +6,9 @@ Cases (closed manifold3d solids, mm), each returning ``(va, fa, vb, fb)``:
   upper one pushed ``push`` mm down into the lower one (a 0.5 mm lens over the whole fracture);
 - ``helical_pair``: the same cylinder cut by a helicoid (pitch 30 mm, one turn, with the
   vertical wall of a spiral fracture), the upper part twisted about the axis so the helical
-  faces overlap by ``twist_mm`` along the axis: the twisted case the reference method fails on.
+  faces overlap by ``twist_mm`` along the axis: the twisted case the reference method fails on;
+- ``knife_edge_pair``: a thin wedge (half angle ``half_angle_deg``, edges 0.5 mm) whose knife
+  edge reaches ``push`` mm into a 6 mm cube: surface offsets fall short at such edges.
 """
 
 from __future__ import annotations
@@ -34,9 +36,7 @@ def _cut_cylinder(height_fn, edge: float):
     import manifold3d
 
     cylinder = manifold3d.Manifold.cylinder(40.0, 8.0, -1.0, 96, True).refine_to_length(edge)
-    cutter = (
-        manifold3d.Manifold.cube([24.0, 24.0, 30.0], True).translate([0.0, 0.0, -15.0]).refine_to_length(edge)
-    )
+    cutter = manifold3d.Manifold.cube([24.0, 24.0, 30.0], True).translate([0.0, 0.0, -15.0]).refine_to_length(edge)
 
     def warp(points: np.ndarray) -> np.ndarray:
         out = np.array(points)
@@ -70,3 +70,14 @@ def helical_pair(twist_mm: float = 0.5, pitch: float = 30.0, edge: float = 0.7):
     va, fa = arrays(lower)
     vb, fb = arrays(upper.rotate([0.0, 0.0, np.degrees(2.0 * np.pi * twist_mm / pitch)]))
     return va, fa, vb, fb
+
+
+def knife_edge_pair(half_angle_deg: float = 5.0, push: float = 1.0):
+    """(va, fa, vb, fb): the wedge (A) with its edge ``push`` mm inside the cube (B)."""
+    import manifold3d
+
+    spread = 6.0 * np.tan(np.radians(half_angle_deg))
+    outline = manifold3d.CrossSection([[[0.0, 0.0], [-6.0, spread], [-6.0, -spread]]])
+    wedge = manifold3d.Manifold.extrude(outline, 4.0).translate([push, 0.0, -2.0])
+    cube = manifold3d.Manifold.cube([6.0, 6.0, 6.0]).translate([0.0, -3.0, -3.0])
+    return (*arrays(wedge.refine_to_length(0.5)), *arrays(cube.refine_to_length(0.5)))

@@ -11,17 +11,15 @@ from bonegraph.geometry.boolean_ops import (
     boolean_pair,
     degenerate_faces,
     drop_slivers,
-    fails_for_sure,
     manifold_solid,
-    offset_tool,
-    offset_vertices,
-    own_order,
     solid_arrays,
+    suspects_gap,
     welded,
 )
 from bonegraph.geometry.overlap_check import pair_check, passes_check
+from bonegraph.geometry.signed_distance import SurfaceQuery
 from bonegraph.geometry.topology import is_watertight, nonmanifold_vertices
-from overlap_cases import cut_cylinder_pair, helical_pair, sphere_pair
+from overlap_cases import cut_cylinder_pair, helical_pair, knife_edge_pair, sphere_pair
 
 C = 0.2
 
@@ -51,47 +49,21 @@ def test_manifold_check_refuses_an_open_mesh():
         manifold_solid(soup_v, soup_f[:-1], "open_cube")
 
 
-def test_offset_moves_every_face_plane_by_at_least_the_distance():
-    va, fa, _, _ = sphere_pair(segments=64)
-    grown = offset_vertices(va, fa, 0.3)
-    radius = np.linalg.norm(grown, axis=1)
-    assert radius.min() >= 8.3 - 1e-9 and radius.max() <= 8.3 * 1.01
-    tri = va[fa]
-    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
-    for k in range(3):  # each moved corner is at least 0.3 mm beyond its face's old plane
-        height = np.einsum("ij,ij->i", grown[fa[:, k]] - tri[:, 0], normal)
-        assert height.min() >= 0.3 - 1e-9
-
-
-def test_the_offset_tool_warps_the_built_solid_into_the_offset_surface():
-    va, fa, _, _ = sphere_pair(segments=64)
-    shuffle = np.random.default_rng(0).permutation(len(va))  # rows not in the solid's own order
-    va, fa = va[shuffle], np.argsort(shuffle)[fa]
-    solid = manifold_solid(va, fa, "A")
-    order = own_order(solid, va)
-    own_vertices = solid_arrays(solid)[0]
-    assert not np.array_equal(own_vertices, va)
-    assert order is not None and np.array_equal(own_vertices, va[order])
-    moved = va * 1.01
-    tool = offset_tool(solid, va, fa, moved, 0.3, "A")
-    built = manifold_solid(offset_vertices(moved, fa, 0.3), fa, "A")
-    assert tool.num_tri() == len(fa) and tool.status() == built.status()
-    assert tool.volume() == pytest.approx(built.volume(), rel=1e-12)
-    assert (tool ^ built).volume() == pytest.approx(built.volume(), rel=1e-9)
-    assert own_order(solid, va[:-1]) is None and own_order(solid, va + 1e-9) is None
-
-
-def test_a_vertex_nearer_than_the_proof_accepts_condemns_the_cut():
+def test_the_suspects_gap_is_their_exact_signed_distance_edge_midpoints_included():
     va, fa = cube_soup()
     va, fa = welded(va, fa)
-    near = np.ones(len(va), dtype=bool)
     none = np.zeros(len(va), dtype=bool)
-    for gap, condemned in ((0.15, True), (0.195, False)):
-        vb = va + [1.0 + gap, 0.0, 0.0]
-        assert fails_for_sure(va, fa, vb, fa, near, none, C) is condemned
-        assert fails_for_sure(va, fa, vb, fa, none, near, C) is condemned
-        assert not fails_for_sure(va, fa, vb, fa, none, none, C)
+    corner = np.zeros(len(va), dtype=bool)
+    corner[np.argmax(va[:, 0] + va[:, 1] + va[:, 2])] = True  # (1, 1, 1)
+    for shift, expected in ((1.15, 0.15), (0.9, -0.1)):  # B beside A, then 0.1 mm into it
+        vb = 2.0 * va + [shift, -0.5, -0.5]  # a 2 mm cube whose x face is nearest to the corner
+        assert suspects_gap(va, fa, vb, fa, corner, none) == pytest.approx(expected, abs=1e-5)
+        assert suspects_gap(vb, fa, va, fa, none, corner) == pytest.approx(expected, abs=1e-5)
+    # a 0.2 mm cube beside the middle of A's edge from (1, 1, 1) to (1, 1, 0): the corner is
+    # 0.41 mm from it, the edge's midpoint sqrt(2) * 0.05 mm
+    vb = 0.2 * va + [1.05, 1.05, 0.4]
+    assert suspects_gap(va, fa, vb, fa, corner, none) == pytest.approx(np.sqrt(2) * 0.05, abs=1e-5)
+    assert suspects_gap(va, fa, vb, fa, none, none) == np.inf
 
 
 def test_slivers_below_the_volume_threshold_are_dropped():
@@ -132,29 +104,38 @@ def test_rough_cut_by_the_boolean_and_its_touch_up_alone():
     assert passes_check(pair_check(result.va, result.fa, result.vb, result.fb, C), C)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="known: the vertex-normal clearance offset is short at the knife-edge rims of the helical "
-    "cut (surfaces crossing at small angles) and the touch-up does not settle them",
-)
 def test_helical_cut_by_the_boolean_alone():
+    """The twisted case: B cut by the projected A's offset passes the proof without the fall-back."""
     va, fa, vb, fb = helical_pair()
     result = boolean_pair(va, fa, vb, fb, C, 0.5, fall_back=False)
     assert passes_check(pair_check(result.va, result.fa, result.vb, result.fb, C), C)
 
 
-def test_a_cut_that_fails_the_proof_falls_back_to_projecting_the_inputs():
-    va, fa, vb, fb = helical_pair()
+def test_the_kept_fragment_keeps_its_faces_and_the_cut_one_fits_it_at_the_clearance():
+    va, fa, vb, fb = cut_cylinder_pair()
     result = boolean_pair(va, fa, vb, fb, C, 0.5)
-    assert result.fallback == "project"
-    assert np.array_equal(result.fa, fa) and np.array_equal(result.fb, fb)
+    assert result.fallback == "" and np.array_equal(result.fa, fa) and len(result.fb) != len(fb)
+    # B's cut follows A's moved fracture surface: A's former-overlap vertices end at the clearance
+    inside = SurfaceQuery(vb, fb).signed_distance(va) < 0
+    gap = SurfaceQuery(result.vb, result.fb).signed_distance(result.va[inside])
+    assert gap.min() >= C - 0.01 and np.median(gap) <= C + 0.02
+
+
+def test_a_knife_edge_the_offset_falls_short_at_is_settled_by_the_touch_up():
+    va, fa, vb, fb = knife_edge_pair()
+    short = boolean_pair(va, fa, vb, fb, C, 0.5, touch_up_rounds=0)
+    assert pair_check(short.va, short.fa, short.vb, short.fb, C)["min_surface_gap_mm"] < C - 0.02
+    result = boolean_pair(va, fa, vb, fb, C, 0.5)
+    assert result.fallback == ""
     assert passes_check(pair_check(result.va, result.fa, result.vb, result.fb, C), C)
 
 
-def test_a_clean_cut_keeps_the_boolean_result():
-    va, fa, vb, fb = sphere_pair()
-    result = boolean_pair(va, fa, vb, fb, C, 0.5)
-    assert result.fallback == "" and len(result.fa) != len(fa)
+def test_a_cut_that_fails_the_proof_falls_back_to_projecting_the_inputs():
+    va, fa, vb, fb = knife_edge_pair()
+    result = boolean_pair(va, fa, vb, fb, C, 0.5, touch_up_rounds=1)  # one push round does not settle it
+    assert result.fallback == "project"
+    assert np.array_equal(result.fa, fa) and np.array_equal(result.fb, fb)
+    assert passes_check(pair_check(result.va, result.fa, result.vb, result.fb, C), C)
 
 
 def test_an_engulfed_fragment_is_an_input_error():

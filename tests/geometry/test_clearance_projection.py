@@ -10,7 +10,6 @@ from bonegraph.geometry.clearance_projection import (
     SampleBounds,
     free_edges,
     project_pair,
-    pulled_back,
     relax_displacement,
     stalled,
 )
@@ -91,16 +90,6 @@ def test_helical_cut_meets_the_guarantee():
     assert np.abs(result.va - va)[~result.free_a].max() < 1e-6
     assert np.abs(result.vb - vb)[~result.free_b].max() < 1e-6
     assert former_gap(va, fa, vb, fb, result.va, result.vb) <= C + 0.2
-
-
-def test_pulled_back_puts_the_region_on_the_offset_of_the_other():
-    va, fa, vb, fb = sphere_pair()
-    moved = pulled_back(va, fa, vb, fb, C, 1.0)
-    sd_before = SurfaceQuery(vb, fb).signed_distance(va)
-    region = sd_before < C
-    sd_after = SurfaceQuery(vb, fb).signed_distance(moved[region])
-    assert np.allclose(sd_after, C, atol=1e-4)
-    assert np.array_equal(moved[~region], va[~region])
 
 
 def test_pushes_take_the_largest_deficit_along_the_mean_direction():

@@ -1,31 +1,38 @@
 """geometry/boolean_ops.py — overlap removal by exact Boolean difference (manifold3d, float64).
 
-For a pair (A, B) with clearance ``c`` and ``share_a`` = the part of the overlap A gives up:
+For a pair (A, B) with clearance ``c`` and ``share_a`` = the part of the overlap A gives up,
+one fragment keeps its faces and the other is cut:
 
-1. ``B' = B − offset(A_partial, c)`` where ``A_partial`` is A with each vertex nearer than ``c``
-   to B pulled back by ``share_a · (c − sd)`` along B's outward normal (the dividing surface
-   of the overlap; skipped when A takes all of it);
-2. ``A' = A − offset(B', c)`` (skipped when B takes all of it): A is cut by the *final* B'
-   grown by the clearance, so the clearance holds by construction wherever the offset is right.
+- ``0 < share_a < 1``: A gives up its share by the clearance projection (``project_pair``, the
+  faces kept, its vertices moved out of the overlap) and that surface ``A'`` divides the
+  overlap; ``B' = B − offset(A', c)``;
+- ``share_a = 0``: ``B' = B − offset(A, c)``; ``share_a = 1``: ``A' = A − offset(B, c)``.
 
-The offset moves each vertex along its area-weighted normal by ``c / min(n_v · n_f)`` over its
-faces (capped at 2c): every incident face plane then moves by at least ``c`` at each corner,
-hence the whole moved triangle lies at least ``c`` beyond its old plane. A true Minkowski
-sum with a sphere or a level-set offset would be exact at sharp convex edges too, but costs
-seconds at 250k faces and resamples the whole bone; bone meshes near a fracture are smooth on
-the 0.2 mm scale (edges ~1 mm, curvature radii ≫ c), and ``overlap_check`` measures the real
+The cut fragment then lies at least ``c`` from the kept one wherever the offset tool contains
+the kept surface grown by ``c``, and its cut surface follows the kept one at exactly ``c``
+(a snug fit). The tool is always an input-like surface: the offset of a Boolean seam (sharp
+creases between the fracture surface and the cut) was the weak spot of cutting both.
+
+The offset moves each vertex along a direction ``d`` by ``c / min_f(d · n_f)`` over its faces
+(capped at 2c): every incident face plane then moves by at least ``c`` at each corner, hence
+the whole moved triangle lies at least ``c`` beyond its old plane. ``d`` is the area-weighted
+normal, or where that leaves a face nearly edge-on (rough fracture surfaces, folded input
+faces) the direction that maximises the smallest ``d · n_f`` (``offset_directions``). A true
+Minkowski sum or a level-set offset would also be exact at sharp convex edges, but costs
+seconds at 250k faces and resamples the whole bone; ``overlap_check`` measures the real
 clearance of the outputs anyway.
 
 Before every Boolean the arrays are welded (coincident vertices merged) and checked to form a
 closed 2-manifold (manifold3d refuses anything else). After it, components smaller than
 ``min_volume_mm3`` (Boolean slivers) are dropped and near-degenerate seam triangles are
 collapsed (manifold3d ``simplify`` at ``seam_tolerance_mm``, off by default). Where the offset
-still falls short, ``touched_up`` pushes the few too-near vertices of the last-cut fragment
-out to the clearance (no topology change); if its pushes do not settle and the proof fails,
-the pair falls back to the clearance projection of the inputs (``BooleanPair.fallback``). A
-vertex the last push round left nearer than the proof accepts condemns the cut at once (the
-full proof is skipped). Each offset tool has the topology of a manifold already built (A, or
-the cut B'), so it is that manifold warped to the offset positions rather than rebuilt.
+still falls short, ``touched_up`` pushes the few too-near vertices of the cut fragment out to
+the clearance (no topology change); if its pushes do not settle and the proof fails, the pair
+falls back to the clearance projection of the inputs (``BooleanPair.fallback``). The samples
+the last push round still found too near are measured again against the whole other surface
+first (``suspects_gap``): one nearer than the proof accepts condemns the cut at once, all of
+them clear settle it (the patch queries' sign can flip at degenerate seam faces); only
+in between does the full proof run.
 """
 
 from __future__ import annotations
@@ -35,6 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from bonegraph.errors import InputDataError
+from bonegraph.geometry.surface_offset import offset_vertices
 from bonegraph.geometry.topology import face_cross
 from bonegraph.geometry.validation import checked_mesh
 
@@ -114,58 +122,6 @@ def solid_arrays(solid) -> tuple[np.ndarray, np.ndarray]:
     )
 
 
-def offset_vertices(vertices: np.ndarray, faces: np.ndarray, distance: float) -> np.ndarray:
-    """(n, 3) mm vertices moved outward by ``distance`` mm so each face plane moves ≥ distance.
-
-    Each vertex goes along its area-weighted normal ``n_v`` by ``distance / min_f(n_v · n_f)``
-    over its faces, the factor capped at 2 (see the module doc for why this offset suffices).
-    """
-    cross = face_cross(vertices, faces)
-    n = len(vertices)
-    corners = np.asarray(faces).ravel()  # face j's three corners are rows 3j, 3j + 1, 3j + 2
-    normal = np.stack([np.bincount(corners, np.repeat(cross[:, j], 3), minlength=n) for j in range(3)], axis=1)
-    normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-300)
-    face_normal = cross / np.maximum(np.linalg.norm(cross, axis=1, keepdims=True), 1e-300)
-    cosine = np.full(n, 1.0)
-    for k in range(3):
-        np.minimum.at(cosine, faces[:, k], np.einsum("ij,ij->i", normal[faces[:, k]], face_normal))
-    factor = 1.0 / np.clip(cosine, 0.5, 1.0)
-    return vertices + normal * (distance * factor)[:, None]
-
-
-def own_order(solid, vertices: np.ndarray) -> np.ndarray | None:
-    """(k,) int64: for each vertex of ``solid`` in its own order (the order of ``to_mesh64``
-    and ``warp_batch``) the row of ``vertices`` (n, 3) mm at exactly its position; None when
-    the solid's vertices are not exactly those rows (its construction welded or dropped some)."""
-    own = solid_arrays(solid)[0]
-    if len(own) != len(vertices):
-        return None
-    if np.array_equal(own, vertices):
-        return np.arange(len(own))
-    # rows sorted by their hash line up when the sets are equal (a hash tie between different
-    # rows only fails the exact comparison: the caller then builds instead of warping)
-    mine, theirs = np.argsort(position_keys(own)), np.argsort(position_keys(vertices + 0.0))
-    if not np.array_equal(own[mine], vertices[theirs]):
-        return None
-    order = np.empty(len(own), dtype=np.int64)
-    order[mine] = theirs
-    return order
-
-
-def offset_tool(solid, vertices: np.ndarray, faces: np.ndarray, moved: np.ndarray, distance: float, name: str):
-    """The surface (``moved`` (n, 3) mm, ``faces``) offset outward by ``distance`` mm, as a
-    ``manifold3d.Manifold``, where ``solid`` is the manifold built from (``vertices``, ``faces``).
-
-    Same topology, new positions: the solid is warped (``Manifold.warp_batch``: no new
-    halfedge structure, ~0.13 s instead of ~0.3 s at 250k faces) when its vertices are exactly
-    the rows of ``vertices``; otherwise the offset arrays are welded, checked and built."""
-    order = own_order(solid, vertices)
-    if order is None:
-        return manifold_solid(offset_vertices(moved, faces, distance), faces, f"{name} (offset tool)")
-    grown = offset_vertices(moved[order], solid_arrays(solid)[1], distance)
-    return solid.warp_batch(lambda _: grown)
-
-
 def drop_slivers(vertices: np.ndarray, faces: np.ndarray, min_volume_mm3: float) -> tuple[np.ndarray, np.ndarray, int]:
     """``(vertices (k, 3) mm, faces (m', 3) int32, dropped)``: the connected components of the
     closed surface (``vertices`` (n, 3) mm, ``faces`` (m, 3)) enclosing at least
@@ -227,28 +183,32 @@ def cleaned(solid, min_volume_mm3: float, seam_tolerance_mm: float) -> tuple[np.
     return vertices, faces, slivers
 
 
+TOUCH_UP_TOLERANCE_MM = 0.005  # the touch-up pushes to clearance + this, and accepts clearance − this
+
+
 def touched_up(
     va: np.ndarray,
     fa: np.ndarray,
     vb: np.ndarray,
     fb: np.ndarray,
     clearance_mm: float,
-    share_a: float,
+    move_a: bool,
     rounds: int,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """``(va, vb, near_a (na,) bool, near_b (nb,) bool)``: vertices of the cut fragments after
-    pushing the spots still nearer than ``clearance_mm``, and the vertices the last round still
-    found too near (before its pushes; all False when the pushes settled).
+    """``(va, vb, near_a (na,) bool, near_b (nb,) bool)``: vertices of the pair after pushing
+    the spots still nearer than ``clearance_mm``, and the vertices the last round still found
+    too near (before its pushes; all False when the pushes settled).
 
-    Where the vertex-normal offset falls short (knife-edge rims of a cut) the last-cut fragment
-    (A unless it gave up nothing) moves its too-near vertices and edge midpoints out to the
-    clearance along the other's normal, the other kept as is, for up to ``rounds`` rounds
-    (the clearance-projection pushes, without relaxation: the deficits are small).
+    Where the offset falls short the cut fragment (A when ``move_a``, else B) moves its too-near
+    vertices and edge midpoints out to the clearance along the other's normal, the other kept
+    as is, for up to ``rounds`` rounds (the clearance-projection pushes, without relaxation:
+    the deficits are small).
     """
     from bonegraph.geometry.clearance_projection import clearance_round, free_samples
     from bonegraph.geometry.laplacian_flatten import pair_setup
 
-    tolerance = 0.005
+    tolerance = TOUCH_UP_TOLERANCE_MM
+    near_mm = clearance_mm - tolerance  # float32 noise on an exact cut is not a deficit
     setup = pair_setup(va, fa, vb, fb, clearance_mm + tolerance)
     part_a, part_b = setup.part_a, setup.part_b
     settled = np.zeros(len(va), dtype=bool), np.zeros(len(vb), dtype=bool)
@@ -256,10 +216,10 @@ def touched_up(
         return np.array(va, dtype=np.float64), np.array(vb, dtype=np.float64), *settled
     pa, pb = part_a.vertices.copy(), part_b.vertices.copy()  # the pushes move the parts only
     samples, bounds = free_samples(setup)
-    shares = (1.0, 0.0) if share_a > 0 else (0.0, 1.0)
+    shares = (1.0, 0.0) if move_a else (0.0, 1.0)
     for _ in range(rounds):
         near_a, near_b = clearance_round(
-            pa, part_a.faces, pb, part_b.faces, setup, samples, shares, clearance_mm, clearance_mm + tolerance, bounds
+            pa, part_a.faces, pb, part_b.faces, setup, samples, shares, near_mm, clearance_mm + tolerance, bounds
         )
         if not (near_a.any() or near_b.any()):
             return part_a.scatter(pa, va), part_b.scatter(pb, vb), *settled
@@ -267,37 +227,32 @@ def touched_up(
     return part_a.scatter(pa, va), part_b.scatter(pb, vb), *near
 
 
-def fails_for_sure(
+def suspects_gap(
     va: np.ndarray,
     fa: np.ndarray,
     vb: np.ndarray,
     fb: np.ndarray,
     near_a: np.ndarray,
     near_b: np.ndarray,
-    clearance_mm: float,
-) -> bool:
-    """True when a ``near_a`` (na,) bool vertex of A lies so near B's surface (or a ``near_b``
-    vertex of B so near A's) that ``passes_check`` must fail: the distance of a surface point
-    to any part of the other surface bounds the surface gap from above, so the full proof can
-    be skipped. The part is the other's faces touching the box of the near vertices grown by
-    the clearance (a small query instead of the whole fragment's).
+) -> float:
+    """mm: the smallest signed distance to the other fragment's whole surface (Open3D, the sign
+    by its inside test) over the ``near_a`` (na,) bool vertices of A, the ``near_b`` ones of B
+    and the midpoints of their edges; ``inf`` when there are none.
 
-    The distances come from float32 queries (~1e-5 mm at bone coordinates), so each bound is
-    raised by 1e-4 mm: a pair this cannot condemn goes to the full proof."""
-    from bonegraph.geometry.overlap_check import in_box, passes_check
+    These are the samples the touch-up's last round still found too near; its patch queries
+    take the sign from pseudonormals, which a Boolean seam's degenerate faces can flip."""
     from bonegraph.geometry.signed_distance import SurfaceQuery
+    from bonegraph.geometry.topology import directed_edges
 
     gap = np.inf
-    for vertices, near, other_v, other_f in ((va, near_a, vb, fb), (vb, near_b, va, fa)):
-        points = vertices[near]
-        if len(points) == 0:
+    for vertices, faces, near, other_v, other_f in ((va, fa, near_a, vb, fb), (vb, fb, near_b, va, fa)):
+        if not near.any():
             continue
-        nearby = in_box(other_v, points, clearance_mm)
-        part = np.asarray(other_f)[nearby[other_f].any(axis=1)]
-        if len(part):
-            gap = min(gap, float(SurfaceQuery(other_v, part).distance(points).min()) + 1e-4)
-    bound = {"overlap_volume_mm3": 0.0, "inside_vertices_a": 0, "inside_vertices_b": 0, "min_surface_gap_mm": gap}
-    return not passes_check(bound, clearance_mm)
+        edges = directed_edges(np.asarray(faces))
+        edges = edges[near[edges[:, 0]]]
+        points = np.vstack([vertices[near], 0.5 * (vertices[edges[:, 0]] + vertices[edges[:, 1]])])
+        gap = min(gap, float(SurfaceQuery(other_v, other_f).signed_distance(points).min()))
+    return gap
 
 
 def boolean_pair(
@@ -313,51 +268,58 @@ def boolean_pair(
     touch_up_rounds: int = 8,
     fall_back: bool = True,
 ) -> BooleanPair:
-    """Remove the overlap of A (``va`` (na, 3) mm, ``fa``) and B by Boolean differences, A
-    giving up ``share_a`` of it and B the rest, leaving ``clearance_mm`` between them.
+    """Remove the overlap of A (``va`` (na, 3) mm, ``fa``) and B, A giving up ``share_a`` of it
+    and B the rest, leaving ``clearance_mm`` between them: B is cut by the Boolean difference
+    with A (after A's share of the projection) grown by the clearance, or A by B's when A gives
+    up everything (see the module doc).
 
     When the touch-up does not settle and the proof (``overlap_check.pair_check``) fails,
     ``fall_back`` runs the clearance projection on the input pair instead (faces kept,
     ``BooleanPair.fallback == "project"``)."""
-    from bonegraph.geometry.clearance_projection import pulled_back
+    from bonegraph.geometry.clearance_projection import project_pair
 
-    solid_a, solid_b = manifold_solid(va, fa, names[0]), manifold_solid(vb, fb, names[1])
-    slivers = 0
+    projected = None
+    cut_a = share_a >= 1.0
+    if cut_a:
+        kept, kept_faces, cut, cut_faces = vb, fb, va, fa
+    elif share_a > 0.0:
+        projected = project_pair(va, fa, vb, fb, clearance_mm, share_a)
+        kept, kept_faces, cut, cut_faces = projected.va, fa, vb, fb
+    else:
+        kept, kept_faces, cut, cut_faces = va, fa, vb, fb
+    kept_name, cut_name = names[::-1] if cut_a else names
     # the offset of a simplified surface may sit short by the simplification tolerance
-    offset = clearance_mm + seam_tolerance_mm
-    va_new, fa_new, vb_new, fb_new = va, fa, vb, fb
-    if share_a < 1.0:
-        partial = pulled_back(va, fa, vb, fb, clearance_mm, share_a)
-        solid_b = solid_b - offset_tool(solid_a, va, fa, partial, offset, names[0])
-        vb_new, fb_new, dropped = cleaned(solid_b, min_volume_mm3, seam_tolerance_mm)
-        slivers += dropped
-    if share_a > 0.0:
-        # B' is warped when it is the cut itself (no sliver dropped, no simplify), else built
-        cut = solid_a - offset_tool(solid_b, vb_new, fb_new, vb_new, offset, names[1])
-        va_new, fa_new, dropped = cleaned(cut, min_volume_mm3, seam_tolerance_mm)
-        slivers += dropped
-    if len(fa_new) == 0 or len(fb_new) == 0:
-        empty = names[0] if len(fa_new) == 0 else names[1]
+    grown = offset_vertices(np.asarray(kept, dtype=np.float64), kept_faces, clearance_mm + seam_tolerance_mm)
+    tool = manifold_solid(grown, kept_faces, f"{kept_name} (offset tool)")
+    cut, cut_faces, slivers = cleaned(
+        manifold_solid(cut, cut_faces, cut_name) - tool, min_volume_mm3, seam_tolerance_mm
+    )
+    if len(cut_faces) == 0:
         raise InputDataError(
-            f"{empty}: the Boolean removal left nothing of this fragment (it lies inside the other); "
+            f"{cut_name}: the Boolean removal left nothing of this fragment (it lies inside the other); "
             "check the reduction or give the overlap to the other fragment (split)"
         )
+    va_new, fa_new, vb_new, fb_new = (cut, cut_faces, kept, kept_faces) if cut_a else (kept, kept_faces, cut, cut_faces)
     near_a = np.zeros(len(va_new), dtype=bool)
     near_b = np.zeros(len(vb_new), dtype=bool)
     if touch_up_rounds:
         va_new, vb_new, near_a, near_b = touched_up(
-            va_new, fa_new, vb_new, fb_new, clearance_mm, share_a, touch_up_rounds
+            va_new, fa_new, vb_new, fb_new, clearance_mm, cut_a, touch_up_rounds
         )
     if fall_back and (near_a.any() or near_b.any()):
-        from bonegraph.geometry.overlap_check import pair_check, passes_check
+        from bonegraph.geometry.overlap_check import PROOF_SLACK_MM, pair_check, passes_check
 
-        if fails_for_sure(va_new, fa_new, vb_new, fb_new, near_a, near_b, clearance_mm) or not passes_check(
-            pair_check(va_new, fa_new, vb_new, fb_new, clearance_mm), clearance_mm
+        # the suspects' exact distances bound the surface gap from above (a point of one surface
+        # is at least that far from the other): too near condemns the cut; all clear of the
+        # touch-up's threshold settles it (its bounds cover every other sample); else the proof
+        gap = suspects_gap(va_new, fa_new, vb_new, fb_new, near_a, near_b)
+        if gap + 1e-4 < clearance_mm - PROOF_SLACK_MM or (  # 1e-4: the float32 queries' error
+            gap < clearance_mm - TOUCH_UP_TOLERANCE_MM
+            and not passes_check(pair_check(va_new, fa_new, vb_new, fb_new, clearance_mm), clearance_mm)
         ):
-            # knife-edge rims the offset and the pushes miss; projecting the cut meshes was tried
-            # and does not settle on their seams either, so the input pair is projected instead
-            from bonegraph.geometry.clearance_projection import project_pair
-
-            projected = project_pair(va, fa, vb, fb, clearance_mm, share_a)
+            # the offset fell short where the touch-up could not reach (folded kept faces, knife
+            # edges): the projection of the inputs keeps both topologies and settles those
+            if projected is None:
+                projected = project_pair(va, fa, vb, fb, clearance_mm, share_a)
             return BooleanPair(projected.va, np.asarray(fa), projected.vb, np.asarray(fb), 0, "project")
     return BooleanPair(va_new, fa_new, vb_new, fb_new, slivers)

@@ -23,26 +23,8 @@ from scipy.ndimage import maximum_filter
 
 from bonegraph.geometry.broadphase import vertex_bounds
 from bonegraph.geometry.laplacian_flatten import PairRemoval, UmbrellaOperator, grow, pair_setup
-from bonegraph.geometry.overlap_check import clearance_field, outward_direction
 from bonegraph.geometry.pair_parts import MovingSurface
-from bonegraph.geometry.signed_distance import SurfaceQuery
 from bonegraph.geometry.topology import directed_edges, unique_edges
-
-
-def pulled_back(
-    va: np.ndarray, fa: np.ndarray, vb: np.ndarray, fb: np.ndarray, clearance_mm: float, share_a: float
-) -> np.ndarray:
-    """(na, 3) mm: A's vertices nearer than ``clearance_mm`` to B moved by
-    ``share_a · (clearance − sd)`` along B's outward normal, one shot, no relaxation."""
-    query = SurfaceQuery(vb, fb)
-    sd = clearance_field(va, query, vb, fb, clearance_mm)
-    ids = np.flatnonzero(sd < clearance_mm)
-    out = np.array(va, dtype=np.float64)
-    if len(ids):
-        closest, _, normals = query.closest_points(out[ids])
-        direction = outward_direction(out[ids] - closest, sd[ids], normals)
-        out[ids] += (share_a * (clearance_mm - sd[ids]))[:, None] * direction
-    return out
 
 
 def free_edges(faces: np.ndarray, free: np.ndarray) -> np.ndarray:

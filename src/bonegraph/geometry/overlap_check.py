@@ -237,14 +237,17 @@ def pair_check(va: np.ndarray, fa: np.ndarray, vb: np.ndarray, fb: np.ndarray, c
     }
 
 
+PROOF_SLACK_MM = 0.01  # the surface gap may fall this far short of the clearance
+
+
 def passes_check(check: dict[str, float], clearance_mm: float) -> bool:
     """The done-when test of one ``pair_check``: no volume (< 0.001 mm³), no vertex inside,
-    surface gap within 0.01 mm of ``clearance_mm``."""
+    surface gap within ``PROOF_SLACK_MM`` of ``clearance_mm``."""
     return bool(
         check["overlap_volume_mm3"] < 1e-3
         and check["inside_vertices_a"] == 0
         and check["inside_vertices_b"] == 0
-        and check["min_surface_gap_mm"] >= clearance_mm - 0.01
+        and check["min_surface_gap_mm"] >= clearance_mm - PROOF_SLACK_MM
     )
 
 
