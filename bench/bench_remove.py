@@ -9,7 +9,7 @@ shared), each variant in its own spawned process so its peak memory is its own (
 the process, which includes the ~0.3 GB of imported libraries, and the tracemalloc peak of the
 numpy/Python allocations of one more, untimed call: tracing slows allocation-heavy code):
 - ours: ``project_pair``, ``boolean_pair`` (with its fall-back to the projection when the cut
-  fails the proof, and alone), ``laplacian_flatten_pair`` (clearance 0.2 mm, overlap shared
+  fails the proof, and without it), ``laplacian_flatten_pair`` (clearance 0.2 mm, overlap shared
   50/50);
 - peer: manifold3d ``B − A`` called directly on the same arrays (Manifold construction
   included, as our Boolean includes it).
