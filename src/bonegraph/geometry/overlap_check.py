@@ -264,10 +264,14 @@ def deviation(
     input's fracture zone. With unchanged faces the deviation is the vertex displacement
     ``|v_out − v_in|``, otherwise the unsigned distance of each input vertex to the output
     surface. Returns ``(deviation (n,) mm, {deviation_max_mm, deviation_rms_mm,
-    deviation_outside_zone_max_mm, deviation_outside_zone_rms_mm})``.
+    deviation_outside_zone_max_mm, deviation_outside_zone_rms_mm, folded_faces})``, the last
+    the faces turned by more than 90° from their input orientation (a fold the print would
+    carry as a self-intersection; None when the faces changed).
     """
+    folded = None
     if f_in.shape == f_out.shape and np.array_equal(f_in, f_out):
         dev = np.linalg.norm(v_out - v_in, axis=1)
+        folded = int(np.count_nonzero(np.einsum("ij,ij->i", face_cross(v_in, f_in), face_cross(v_out, f_in)) < 0))
     else:
         dev = np.abs(SurfaceQuery(v_out, f_out).signed_distance(v_in))
     outside = dev[~zone]
@@ -276,4 +280,5 @@ def deviation(
         "deviation_rms_mm": float(np.sqrt(np.mean(dev**2))),
         "deviation_outside_zone_max_mm": float(outside.max()) if len(outside) else 0.0,
         "deviation_outside_zone_rms_mm": float(np.sqrt(np.mean(outside**2))) if len(outside) else 0.0,
+        "folded_faces": folded,
     }
