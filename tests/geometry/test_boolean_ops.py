@@ -122,17 +122,21 @@ def test_the_kept_fragment_keeps_its_faces_and_the_cut_one_fits_it_at_the_cleara
 
 
 def test_a_knife_edge_the_offset_falls_short_at_is_settled_by_the_touch_up():
+    """The 5° wedge is kept as it is (split 1); its edge needs an offset factor of ~11.5, above the cap."""
     va, fa, vb, fb = knife_edge_pair()
-    short = boolean_pair(va, fa, vb, fb, C, 0.5, touch_up_rounds=0)
-    assert pair_check(short.va, short.fa, short.vb, short.fb, C)["min_surface_gap_mm"] < C - 0.02
-    result = boolean_pair(va, fa, vb, fb, C, 0.5)
-    assert result.fallback == ""
+    short = boolean_pair(va, fa, vb, fb, C, 0.0, touch_up_rounds=0)
+    assert pair_check(short.va, short.fa, short.vb, short.fb, C)["min_surface_gap_mm"] < C - 0.01
+    result = boolean_pair(va, fa, vb, fb, C, 0.0)
+    assert result.fallback == "" and np.array_equal(result.va, va)
     assert passes_check(pair_check(result.va, result.fa, result.vb, result.fb, C), C)
 
 
 def test_a_cut_that_fails_the_proof_falls_back_to_projecting_the_inputs():
-    va, fa, vb, fb = knife_edge_pair()
-    result = boolean_pair(va, fa, vb, fb, C, 0.5, touch_up_rounds=1)  # one push round does not settle it
+    """A folded face of the kept sphere (a vertex moved past its neighbour) defeats its offset."""
+    va, fa, vb, fb = sphere_pair(segments=48)
+    tip = np.argmax(va[:, 0])  # in the overlap; its four neighbours sit 1.04 mm off the axis
+    va[tip] = [va[np.unique(fa[(fa == tip).any(axis=1)]), 0].min(), 2.5, 0.0]
+    result = boolean_pair(va, fa, vb, fb, C, 0.0, touch_up_rounds=1)  # one push round does not settle it
     assert result.fallback == "project"
     assert np.array_equal(result.fa, fa) and np.array_equal(result.fb, fb)
     assert passes_check(pair_check(result.va, result.fa, result.vb, result.fb, C), C)

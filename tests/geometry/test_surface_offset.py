@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from bonegraph.geometry.boolean_ops import solid_arrays
-from bonegraph.geometry.surface_offset import MIN_COSINE, offset_directions, offset_vertices
+from bonegraph.geometry.surface_offset import REFINE_BELOW, offset_directions, offset_vertices
 from overlap_cases import sphere_pair
 
 
@@ -28,7 +28,7 @@ def test_offset_moves_every_face_plane_by_at_least_the_distance():
 
 def test_thin_wall_corners_move_along_the_max_min_direction():
     """At a corner of a 0.1 mm slab the area-weighted normal is almost the big face's, edge-on to
-    the narrow side faces (cosine ~0.07: a 2 × cap would lift them 0.04 mm); the refined
+    the narrow side faces (cosine ~0.07: the old 2 × cap lifted them 0.04 mm); the refined
     direction sees all three at ~1/sqrt(3)."""
     import manifold3d
 
@@ -45,5 +45,5 @@ def test_thin_wall_corners_move_along_the_max_min_direction():
         np.minimum.at(naive, faces[:, k], np.einsum("ij,ij->i", area_weighted[faces[:, k]], face_normal))
     assert naive.min() < 0.2
     _, cosine = offset_directions(vertices, faces)
-    assert cosine.min() >= MIN_COSINE and cosine.min() == pytest.approx(1 / np.sqrt(3), abs=0.05)
+    assert cosine.min() >= REFINE_BELOW and cosine.min() == pytest.approx(1 / np.sqrt(3), abs=0.05)
     assert lowest_face_lift(vertices, faces, offset_vertices(vertices, faces, 0.3)) >= 0.3 - 1e-9

@@ -14,7 +14,7 @@ the kept surface grown by ``c``, and its cut surface follows the kept one at exa
 creases between the fracture surface and the cut) was the weak spot of cutting both.
 
 The offset moves each vertex along a direction ``d`` by ``c / min_f(d · n_f)`` over its faces
-(capped at 2c): every incident face plane then moves by at least ``c`` at each corner, hence
+(capped at 10c): every incident face plane then moves by at least ``c`` at each corner, hence
 the whole moved triangle lies at least ``c`` beyond its old plane. ``d`` is the area-weighted
 normal, or where that leaves a face nearly edge-on (rough fracture surfaces, folded input
 faces) the direction that maximises the smallest ``d · n_f`` (``offset_directions``). A true
@@ -28,11 +28,11 @@ closed 2-manifold (manifold3d refuses anything else). After it, components small
 collapsed (manifold3d ``simplify`` at ``seam_tolerance_mm``, off by default). Where the offset
 still falls short, ``touched_up`` pushes the few too-near vertices of the cut fragment out to
 the clearance (no topology change); if its pushes do not settle and the proof fails, the pair
-falls back to the clearance projection of the inputs (``BooleanPair.fallback``). The samples
-the last push round still found too near are measured again against the whole other surface
-first (``suspects_gap``): one nearer than the proof accepts condemns the cut at once, all of
-them clear settle it (the patch queries' sign can flip at degenerate seam faces); only
-in between does the full proof run.
+falls back to the clearance projection of the inputs (``BooleanPair.fallback``) when that
+converges. The samples the last push round still found too near are measured again against
+the whole other surface first (``cut_passes``): one nearer than the proof accepts condemns the
+cut at once, all of them clear settle it (the patch queries' sign can flip at the feather edges
+of a seam); only in between does the full proof run.
 """
 
 from __future__ import annotations
@@ -183,9 +183,6 @@ def cleaned(solid, min_volume_mm3: float, seam_tolerance_mm: float) -> tuple[np.
     return vertices, faces, slivers
 
 
-TOUCH_UP_TOLERANCE_MM = 0.005  # the touch-up pushes to clearance + this, and accepts clearance − this
-
-
 def touched_up(
     va: np.ndarray,
     fa: np.ndarray,
@@ -207,8 +204,7 @@ def touched_up(
     from bonegraph.geometry.clearance_projection import clearance_round, free_samples
     from bonegraph.geometry.laplacian_flatten import pair_setup
 
-    tolerance = TOUCH_UP_TOLERANCE_MM
-    near_mm = clearance_mm - tolerance  # float32 noise on an exact cut is not a deficit
+    tolerance = 0.005
     setup = pair_setup(va, fa, vb, fb, clearance_mm + tolerance)
     part_a, part_b = setup.part_a, setup.part_b
     settled = np.zeros(len(va), dtype=bool), np.zeros(len(vb), dtype=bool)
@@ -219,7 +215,7 @@ def touched_up(
     shares = (1.0, 0.0) if move_a else (0.0, 1.0)
     for _ in range(rounds):
         near_a, near_b = clearance_round(
-            pa, part_a.faces, pb, part_b.faces, setup, samples, shares, near_mm, clearance_mm + tolerance, bounds
+            pa, part_a.faces, pb, part_b.faces, setup, samples, shares, clearance_mm, clearance_mm + tolerance, bounds
         )
         if not (near_a.any() or near_b.any()):
             return part_a.scatter(pa, va), part_b.scatter(pb, vb), *settled
@@ -253,6 +249,31 @@ def suspects_gap(
         points = np.vstack([vertices[near], 0.5 * (vertices[edges[:, 0]] + vertices[edges[:, 1]])])
         gap = min(gap, float(SurfaceQuery(other_v, other_f).signed_distance(points).min()))
     return gap
+
+
+def cut_passes(
+    va: np.ndarray,
+    fa: np.ndarray,
+    vb: np.ndarray,
+    fb: np.ndarray,
+    near_a: np.ndarray,
+    near_b: np.ndarray,
+    clearance_mm: float,
+) -> bool:
+    """Whether the pair passes the proof, given the ``near_a`` / ``near_b`` vertices the
+    touch-up's last round still found too near (every other sample is at least
+    ``clearance_mm`` away). The suspects' exact distances bound the surface gap from above (a
+    point of one surface is at least that far from the other): all clear settles the pair as
+    the touch-up would have, one nearer than the proof accepts condemns it, else the full proof
+    decides."""
+    from bonegraph.geometry.overlap_check import PROOF_SLACK_MM, pair_check, passes_check
+
+    gap = suspects_gap(va, fa, vb, fb, near_a, near_b)
+    if gap >= clearance_mm:
+        return True
+    if gap + 1e-4 < clearance_mm - PROOF_SLACK_MM:  # 1e-4: the float32 queries' error
+        return False
+    return passes_check(pair_check(va, fa, vb, fb, clearance_mm), clearance_mm)
 
 
 def boolean_pair(
@@ -306,20 +327,16 @@ def boolean_pair(
         va_new, vb_new, near_a, near_b = touched_up(
             va_new, fa_new, vb_new, fb_new, clearance_mm, cut_a, touch_up_rounds
         )
-    if fall_back and (near_a.any() or near_b.any()):
-        from bonegraph.geometry.overlap_check import PROOF_SLACK_MM, pair_check, passes_check
-
-        # the suspects' exact distances bound the surface gap from above (a point of one surface
-        # is at least that far from the other): too near condemns the cut; all clear of the
-        # touch-up's threshold settles it (its bounds cover every other sample); else the proof
-        gap = suspects_gap(va_new, fa_new, vb_new, fb_new, near_a, near_b)
-        if gap + 1e-4 < clearance_mm - PROOF_SLACK_MM or (  # 1e-4: the float32 queries' error
-            gap < clearance_mm - TOUCH_UP_TOLERANCE_MM
-            and not passes_check(pair_check(va_new, fa_new, vb_new, fb_new, clearance_mm), clearance_mm)
-        ):
-            # the offset fell short where the touch-up could not reach (folded kept faces, knife
-            # edges): the projection of the inputs keeps both topologies and settles those
-            if projected is None:
-                projected = project_pair(va, fa, vb, fb, clearance_mm, share_a)
+    if (
+        fall_back
+        and (near_a.any() or near_b.any())
+        and not cut_passes(va_new, fa_new, vb_new, fb_new, near_a, near_b, clearance_mm)
+    ):
+        # the offset fell short where the touch-up could not reach (folded kept faces, knife
+        # edges): the projection of the inputs keeps both topologies and often settles those;
+        # when it does not either, the cut stays (the caller's proof reports the pair)
+        if projected is None:
+            projected = project_pair(va, fa, vb, fb, clearance_mm, share_a)
+        if projected.converged:
             return BooleanPair(projected.va, np.asarray(fa), projected.vb, np.asarray(fb), 0, "project")
     return BooleanPair(va_new, fa_new, vb_new, fb_new, slivers)

@@ -5,8 +5,10 @@ Each vertex moves along a unit direction ``d`` by ``distance / min_f(d · n_f)``
 ``distance`` at each corner, so the whole moved triangle lies at least that far beyond its old
 plane, and the grown surface contains the surface's Minkowski sum with a ball wherever no cap
 binds. ``d`` is the area-weighted normal, except where that leaves an incident face nearly
-edge-on (cosine below ``MIN_COSINE``: the corners of thin walls, rough or folded fracture
+edge-on (cosine below ``REFINE_BELOW``: the corners of thin walls, rough or folded fracture
 faces): there ``d`` is refined towards the direction that maximises the smallest ``d · n_f``.
+On the femur bench fragments that leaves no vertex below the cap (2 of 128k below 0.25); a
+capped vertex (a needle-sharp spike) is where the offset may fall short, and the proof measures.
 """
 
 from __future__ import annotations
@@ -15,7 +17,8 @@ import numpy as np
 
 from bonegraph.geometry.topology import face_cross
 
-MIN_COSINE = 0.5  # the smallest d · n_f the factor honours (moves of at most 2 × distance)
+MIN_COSINE = 0.1  # the smallest d · n_f the factor honours (moves of at most 10 × distance)
+REFINE_BELOW = 0.5  # directions whose factor would exceed 2 are refined (shorter spikes)
 REFINE_STEPS = 30  # subgradient steps of the max-min direction
 
 
@@ -59,7 +62,7 @@ def offset_directions(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarr
     dots = np.einsum("ij,ij->i", direction[corners], face_normal[corner_face])
     cosine = np.full(n, 1.0)
     np.minimum.at(cosine, corners, dots)
-    poor = cosine < MIN_COSINE
+    poor = cosine < REFINE_BELOW
     if poor.any():
         rows = np.flatnonzero(poor[corners])
         rows = rows[np.argsort(corners[rows], kind="stable")]
