@@ -122,8 +122,8 @@ def test_the_kept_fragment_keeps_its_faces_and_the_cut_one_fits_it_at_the_cleara
 
 
 def test_a_knife_edge_the_offset_falls_short_at_is_settled_by_the_touch_up():
-    """The 5° wedge is kept as it is (split 1); its edge needs an offset factor of ~11.5, above the cap."""
-    va, fa, vb, fb = knife_edge_pair()
+    """A 2° wedge kept as it is (split 1): its edge needs an offset factor of ~29, above the cap."""
+    va, fa, vb, fb = knife_edge_pair(2.0)
     short = boolean_pair(va, fa, vb, fb, C, 0.0, touch_up_rounds=0)
     assert pair_check(short.va, short.fa, short.vb, short.fb, C)["min_surface_gap_mm"] < C - 0.01
     result = boolean_pair(va, fa, vb, fb, C, 0.0)

@@ -47,3 +47,20 @@ def test_thin_wall_corners_move_along_the_max_min_direction():
     _, cosine = offset_directions(vertices, faces)
     assert cosine.min() >= REFINE_BELOW and cosine.min() == pytest.approx(1 / np.sqrt(3), abs=0.05)
     assert lowest_face_lift(vertices, faces, offset_vertices(vertices, faces, 0.3)) >= 0.3 - 1e-9
+
+
+def test_relaxed_offsets_fold_less_and_still_move_every_face_plane():
+    """On the rough fracture face of the cut cylinder the plain offset folds over itself (33
+    self-intersecting faces here); evened out near the other part it folds about half as much,
+    every face plane still moved by the distance and nothing changed away from the other part."""
+    from bonegraph.geometry.overlap_check import near_surface
+    from bonegraph.geometry.self_intersections import self_intersecting_faces
+    from overlap_cases import cut_cylinder_pair
+
+    va, fa, vb, fb = cut_cylinder_pair()
+    near = near_surface(va, vb, fb, 0.9)
+    plain = offset_vertices(va, fa, 0.2)
+    relaxed = offset_vertices(va, fa, 0.2, relax=near)
+    assert lowest_face_lift(va, fa, relaxed) >= 0.2 - 1e-9
+    assert np.array_equal(relaxed[~near], plain[~near]) and not np.array_equal(relaxed, plain)
+    assert len(self_intersecting_faces(relaxed, fa)) <= 0.6 * len(self_intersecting_faces(plain, fa))

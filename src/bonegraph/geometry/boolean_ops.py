@@ -42,9 +42,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from bonegraph.errors import InputDataError
+from bonegraph.geometry.overlap_check import near_surface
 from bonegraph.geometry.surface_offset import offset_vertices
 from bonegraph.geometry.topology import face_cross
 from bonegraph.geometry.validation import checked_mesh
+
+TOOL_REACH_MM = 0.5  # the tool's offsets are evened out within this + twice the offset of the cut one
 
 
 def welded(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -310,7 +313,10 @@ def boolean_pair(
         kept, kept_faces, cut, cut_faces = va, fa, vb, fb
     kept_name, cut_name = names[::-1] if cut_a else names
     # the offset of a simplified surface may sit short by the simplification tolerance
-    grown = offset_vertices(np.asarray(kept, dtype=np.float64), kept_faces, clearance_mm + seam_tolerance_mm)
+    kept = np.asarray(kept, dtype=np.float64)
+    offset = clearance_mm + seam_tolerance_mm
+    near = near_surface(kept, np.asarray(cut, dtype=np.float64), cut_faces, TOOL_REACH_MM + 2.0 * offset)
+    grown = offset_vertices(kept, kept_faces, offset, relax=near)
     tool = manifold_solid(grown, kept_faces, f"{kept_name} (offset tool)")
     cut, cut_faces, slivers = cleaned(
         manifold_solid(cut, cut_faces, cut_name) - tool, min_volume_mm3, seam_tolerance_mm
