@@ -126,8 +126,8 @@ def test_detect_feeds_remove_and_its_fracture_zone_is_used():
 @pytest.mark.parametrize("variant", VARIANTS)
 @pytest.mark.parametrize("case", ["136682", "469456"])
 def test_real_multi_fragment_cases_end_clean_against_every_neighbour(shared_data, variant, case):
-    """A host with two or three fragments, fragments touching each other too (136682's
-    host–fragment1 cut fails the Boolean proof and is projected instead: ``fallback``)."""
+    """A host with two or three fragments, fragments touching each other too; every Boolean
+    cut passes the proof itself (no projection fall-back)."""
     out = run(variant, fracture_case(shared_data, case))
     rows = out["report"].rows
     assert len(rows) >= 3
@@ -137,7 +137,7 @@ def test_real_multi_fragment_cases_end_clean_against_every_neighbour(shared_data
         if row["pair"].startswith("host|"):
             assert row["deviation_rms_mm_a"] <= 0.15
     if variant.endswith("boolean"):
-        assert {row["fallback"] for row in rows} <= {"", "project"}
+        assert {row["fallback"] for row in rows} == {""}
 
 
 def test_a_pair_left_unclean_is_reported_loudly_never_as_passed():
