@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -139,6 +142,20 @@ def test_a_cut_that_fails_the_proof_falls_back_to_projecting_the_inputs():
     result = boolean_pair(va, fa, vb, fb, C, 0.0, touch_up_rounds=1)  # one push round does not settle it
     assert result.fallback == "project"
     assert np.array_equal(result.fa, fa) and np.array_equal(result.fb, fb)
+    assert passes_check(pair_check(result.va, result.fa, result.vb, result.fb, C), C)
+
+
+@pytest.mark.shared_data
+@pytest.mark.parametrize("share", [0.0, 0.5, 1.0])
+def test_the_rough_cut_real_femur_passes_at_every_split_without_the_fall_back(shared_data, share):
+    """The LHDL femur cut by a rough surface (the removal benchmark's pair at ~50k faces per
+    fragment): folded fracture faces, a tool that folds where its offsets cross."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
+    from bench_detect import fractured_femur_pair
+
+    va, fa, vb, fb = fractured_femur_pair(60000)
+    result = boolean_pair(va, fa, vb, fb, C, share)
+    assert result.fallback == ""
     assert passes_check(pair_check(result.va, result.fa, result.vb, result.fb, C), C)
 
 
