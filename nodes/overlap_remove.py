@@ -3,7 +3,8 @@
 - ``overlap.remove.laplacian``: the reference method, iterative umbrella-Laplacian flattening
   of each overlap region + one ring (region boundary fixed);
 - ``overlap.remove.project``: penetrating vertices projected to the clearance along the other
-  fragment's normal, relaxed and re-projected; nothing outside region + one ring moves;
+  fragment's normal, relaxed and re-projected, then those that ended well beyond the clearance
+  pulled back part of the way (a snug fit); nothing outside region + one ring moves;
 - ``overlap.remove.boolean``: the later fragment cut by the exact Boolean difference (manifold3d)
   with the earlier one grown by the clearance, the earlier one having first given up its share
   of the overlap by projection (it keeps its faces); slivers dropped; a pair whose cut fails the
@@ -278,7 +279,7 @@ def remove_laplacian(*, fragments: Fragments, overlap: OverlapMap | None, params
 
 @node(
     "overlap.remove.project",
-    version=2,
+    version=3,
     interface="overlap.remove",
     inputs=INPUTS,
     outputs=OUTPUTS,

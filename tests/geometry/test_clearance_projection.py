@@ -81,8 +81,8 @@ def test_rough_cut_cylinder_meets_the_guarantee_with_small_deviation():
 
 def test_helical_cut_meets_the_guarantee():
     """Passes clearance and the untouched-outside rule; the position-relaxation fallback it
-    needs here flattens part of the helical faces (RMS ~0.95 mm measured), so deviation is not
-    asserted; the former overlap ends about 0.37 mm apart."""
+    needs here flattens part of the helical faces (RMS ~0.93 mm measured), so deviation is not
+    asserted; the former overlap ends about 0.29 mm apart."""
     va, fa, vb, fb = helical_pair()
     result = project_pair(va, fa, vb, fb, C, share_a=0.5)
     assert result.converged
@@ -90,6 +90,19 @@ def test_helical_cut_meets_the_guarantee():
     assert np.abs(result.va - va)[~result.free_a].max() < 1e-6
     assert np.abs(result.vb - vb)[~result.free_b].max() < 1e-6
     assert former_gap(va, fa, vb, fb, result.va, result.vb) <= C + 0.2
+
+
+def test_the_snug_stage_brings_the_former_overlap_closer_without_losing_the_clearance():
+    va, fa, vb, fb = cut_cylinder_pair()
+    loose = project_pair(va, fa, vb, fb, C, share_a=0.5, snug=False)
+    snug = project_pair(va, fa, vb, fb, C, share_a=0.5)
+    assert loose.converged and snug.converged
+    assert_no_overlap(snug.va, fa, snug.vb, fb)
+    assert np.abs(snug.va - va)[~snug.free_a].max() < 1e-6
+    assert np.abs(snug.vb - vb)[~snug.free_b].max() < 1e-6
+    gaps = [former_gap(va, fa, vb, fb, r.va, r.vb) for r in (loose, snug)]
+    assert gaps[1] < gaps[0] - 0.01
+    assert rms(va, snug.va) <= rms(va, loose.va) and rms(vb, snug.vb) <= rms(vb, loose.vb)
 
 
 def test_pushes_take_the_largest_deficit_along_the_mean_direction():

@@ -307,7 +307,8 @@ def boolean_pair(
     if cut_a:
         kept, kept_faces, cut, cut_faces = vb, fb, va, fa
     elif share_a > 0.0:
-        projected = project_pair(va, fa, vb, fb, clearance_mm, share_a)
+        # not snugged: B's cut follows A' anyway, and the pulls leave A' rougher for its offset
+        projected = project_pair(va, fa, vb, fb, clearance_mm, share_a, snug=False)
         kept, kept_faces, cut, cut_faces = projected.va, fa, vb, fb
     else:
         kept, kept_faces, cut, cut_faces = va, fa, vb, fb
