@@ -24,10 +24,18 @@ class PinParams(Params):
         le=10,
     )
     fracture_reach_mm: float = param(
-        2.0, "Surface this close to the counterpart is fracture surface, not cortex, for the wall check",
-        unit="mm", gt=0, le=20,
+        2.0,
+        "Surface this close to the counterpart is fracture surface, not cortex, for the wall check",
+        unit="mm",
+        gt=0,
+        le=20,
     )
-    count: int = param(0, "Pins per interface; 0 = one per area_per_pin_mm2 of contact", ge=0, le=20)
+    count: int = param(
+        0,
+        "Pins per interface; 0 = one per area_per_pin_mm2 of contact, fewer where the bone cannot hold them",
+        ge=0,
+        le=20,
+    )
     area_per_pin_mm2: float = param(150.0, "Contact area per pin when count is 0", unit="mm2", gt=0)
     max_count: int = param(3, "Most pins per interface when count is 0", ge=1, le=20)
     min_contact_area_mm2: float = param(20.0, "Interfaces with less contact get no pin", unit="mm2", ge=0)
@@ -37,7 +45,7 @@ class PinParams(Params):
 
 @node(
     "connect.pins",
-    version=1,
+    version=2,
     inputs={"fragments": Fragments},
     outputs={"fragments": Fragments, "pins": Fragments, "table": Table},
     params=PinParams,

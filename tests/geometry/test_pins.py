@@ -9,7 +9,7 @@ import pytest
 import trimesh
 
 from bonegraph.errors import InputDataError
-from bonegraph.geometry.boolean_ops import manifold_solid
+from bonegraph.geometry.boolean_ops import manifold_solid, solid_arrays
 from bonegraph.geometry.pins import (
     PinSettings,
     frame_along,
@@ -94,6 +94,37 @@ def test_pin_that_would_break_through_is_refused():
         place_pins(fragments, PinSettings(count=1))
 
 
+def test_a_pin_refused_at_the_zone_centre_moves_where_the_wall_holds():
+    """A pocket under the middle of the lower block leaves 3 mm of bone there (the 5.05 mm hole
+    would break through); the pin moves off the pocket, away from the sides too."""
+    lower = manifold_solid(*box([0, 0, 0], [20, 20, 10]), "lower") - manifold_solid(
+        *box([7, 7, -1], [13, 13, 7]), "pocket"
+    )
+    fragments = {"lower": solid_arrays(lower.refine_to_length(1.25)), "upper": box([0, 0, 10.1], [20, 20, 20])}
+    (row,) = place_pins(fragments, PinSettings(count=1)).rows
+    assert row["min_wall_mm"] >= 1.0
+    x, y = row["x_mm"], row["y_mm"]
+    hole_r = 1.6
+    off_pocket = max(7 - (x + hole_r), (x - hole_r) - 13, 7 - (y + hole_r), (y - hole_r) - 13)
+    assert off_pocket >= 1.0 - 1e-6  # the hole's side keeps a wall from the pocket
+    assert min(x, y, 20 - x, 20 - y) - hole_r >= 1.0 - 1e-6  # and from the block's sides
+
+
+def test_an_automatic_count_drops_the_pins_the_bone_cannot_hold():
+    """The lower block is 10 mm thick on one half and 3 mm on the other: of the three pins its
+    800 mm² of contact asks for, those over the thin half cannot keep a wall, so fewer, larger
+    clusters are planned until every pin fits (here one, in the thick half)."""
+    lower = manifold_solid(*box([0, 0, 0], [20, 20, 10]), "thick") + manifold_solid(
+        *box([20, 0, 7], [40, 20, 10]), "thin"
+    )
+    fragments = {"lower": solid_arrays(lower.refine_to_length(1.25)), "upper": box([0, 0, 10.1], [40, 20, 20])}
+    rows = place_pins(fragments, PinSettings()).rows
+    assert 1 <= len(rows) < 3
+    assert all(row["min_wall_mm"] >= 1.0 and row["x_mm"] < 20 for row in rows)
+    with pytest.raises(InputDataError, match="breaks through the cortex"):  # a count asked for is kept
+        place_pins(fragments, PinSettings(count=3))
+
+
 def test_thin_wall_is_refused_with_the_measured_wall():
     fragments = two_blocks(bottom=4.0)  # hole bottom at 4.95 mm: 0.95 mm of wall
     with pytest.raises(InputDataError, match=r"leaves 0\.9\d mm of wall"):
@@ -153,7 +184,16 @@ def test_real_avulsion_fragment_pin_fits(shared_data):
 def test_real_thin_fragment_refuses_a_long_pin(shared_data):
     fragments = real_case(shared_data, "104375")
     with pytest.raises(InputDataError, match=r"pin_host-fragment_1 at .* breaks through the cortex by"):
-        place_pins(fragments, PinSettings(diameter_mm=2.0, length_mm=6.0, min_wall_mm=0.8))
+        place_pins(fragments, PinSettings(diameter_mm=3.0, length_mm=10.0, min_wall_mm=0.8))
+
+
+@pytest.mark.shared_data
+def test_real_thin_fragment_takes_a_short_pin_where_it_is_thick_enough(shared_data):
+    """A 6 mm x 2 mm pin breaks through the 13 mm avulsion fragment at its contact zone's
+    centre; another site of the zone leaves the wall."""
+    fragments = real_case(shared_data, "104375")
+    (row,) = place_pins(fragments, PinSettings(diameter_mm=2.0, length_mm=6.0, min_wall_mm=0.8)).rows
+    assert row["min_wall_mm"] >= 0.8
 
 
 @pytest.mark.slow
@@ -169,8 +209,8 @@ def test_phantom_pins_assemble(tmp_path):
     for row in rows:
         pin = manifold_solid(pins[row["pin"]].vertices, pins[row["pin"]].faces, row["pin"])
         for name in (row["fragment_a"], row["fragment_b"]):
-            assert volume(
-                pin ^ manifold_solid(holed[name].vertices, holed[name].faces, name)
-            ) == pytest.approx(0.0, abs=1e-3)
+            assert volume(pin ^ manifold_solid(holed[name].vertices, holed[name].faces, name)) == pytest.approx(
+                0.0, abs=1e-3
+            )
             inside = volume(pin ^ manifold_solid(before[name].vertices, before[name].faces, name))
             assert inside > 0.4 * volume(pin)  # about half the pin sits in each fragment

@@ -4,9 +4,11 @@ For a pair of assembled fragments A, B the *contact zone* is the part of A withi
 ``contact_mm`` of B (signed distance, overlap included). Pins are placed at the
 area-weighted centroid(s) of that zone (k-means clusters when the area asks for several),
 the axis along the zone's mean outward normal of A (so from A into B), half the pin in each
-fragment. Before anything is cut, the hole surface (diameter + diametral tolerance) is
-sampled and its signed distance to both fragments checked: every sample must lie in bone
-(or in the fracture gap) at least ``min_wall_mm`` from the outer cortex (the surface of the
+fragment; a pin refused there moves to the cluster's sites farthest from the cortex, and an
+automatic count that still does not fit is lowered by one pin at a time.
+Before anything is cut, the hole surface (diameter + diametral tolerance) is sampled and its
+signed distance to both fragments checked: every sample must lie in bone (or in the fracture
+gap) at least ``min_wall_mm`` from the outer cortex (the surface of the
 fragment farther than ``fracture_reach_mm`` from the counterpart: the fracture surface itself,
 gaps included, is no wall); otherwise the pin is refused with a clear message.
 Holes are cut by exact Boolean difference (manifold3d); the pins are closed cylinders.
@@ -31,9 +33,9 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     tri = vertices[faces]
     face_n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])  # length = 2 * area
     ids = faces.ravel()
-    normals = np.column_stack([
-        np.bincount(ids, weights=np.repeat(face_n[:, k], 3), minlength=len(vertices)) for k in range(3)
-    ])
+    normals = np.column_stack(
+        [np.bincount(ids, weights=np.repeat(face_n[:, k], 3), minlength=len(vertices)) for k in range(3)]
+    )
     length = np.linalg.norm(normals, axis=1, keepdims=True)
     return np.divide(normals, length, out=np.zeros_like(normals), where=length > 0)
 
@@ -62,7 +64,9 @@ class PinPlacement:
 def contact_clusters(
     vertices: np.ndarray, faces: np.ndarray, distance: np.ndarray, contact_mm: float, count: int, seed: int
 ) -> list[tuple[np.ndarray, np.ndarray, float]]:
-    """(centre (3,), axis (3,), area mm²) per cluster of A's contact zone (``distance`` (n,) to B)."""
+    """(sites (k, 3), axis (3,), area mm²) per cluster of A's contact zone (``distance`` (n,) to
+    B): the candidate pin centres of the cluster, each zone point moved halfway across its local
+    gap/overlap along the axis, the one nearest the area-weighted centroid first."""
     from scipy.cluster.vq import kmeans2
 
     zone = np.flatnonzero(distance <= contact_mm)
@@ -82,11 +86,9 @@ def contact_clusters(
         if np.linalg.norm(axis) < 1e-6 * w.sum():
             continue  # a zone folded onto itself has no direction to drill along
         axis /= np.linalg.norm(axis)
-        nearest = int(np.argmin(np.linalg.norm(points[mine] - centroid, axis=1)))
-        on_a = points[mine][nearest]
-        # centre halfway across the local gap/overlap, on the zone point nearest the centroid
-        centre = on_a + 0.5 * distance[zone][mine][nearest] * axis
-        clusters.append((centre, axis, float(w.sum())))
+        sites = points[mine] + 0.5 * distance[zone][mine][:, None] * axis
+        order = np.argsort(np.linalg.norm(points[mine] - centroid, axis=1), kind="stable")
+        clusters.append((sites[order], axis, float(w.sum())))
     return clusters
 
 
@@ -143,6 +145,36 @@ def cortex_wall(points: np.ndarray, surfaces: InterfaceSurfaces, gap_mm: float) 
     return wall
 
 
+def best_site(
+    sites: np.ndarray, axis: np.ndarray, surfaces: InterfaceSurfaces, radius: float, half_depth: float, s
+) -> tuple[np.ndarray, float]:
+    """``(centre (3,), wall mm)``: the first of a cluster's ``sites`` (k, 3) whose hole (``radius``,
+    ``half_depth`` mm along ``axis``) leaves ``s.min_wall_mm`` of cortex: the central site, else
+    up to ``RELOCATION_SITES`` others, those farthest from the cortex first; else the best tried."""
+
+    def wall_at(centre: np.ndarray) -> float:
+        samples = hole_surface_samples(centre, axis, radius, half_depth)
+        return float(cortex_wall(samples, surfaces, 2 * s.contact_mm).min())
+
+    best = sites[0], wall_at(sites[0])
+    if best[1] >= s.min_wall_mm or len(sites) == 1:
+        return best
+    depth = np.full(len(sites), np.inf)  # each site's distance to the nearer cortex of the two
+    for cortex in (surfaces.cortex_a, surfaces.cortex_b):
+        if cortex is not None:
+            depth = np.minimum(depth, np.abs(cortex.signed_distance(sites)))
+    for centre in sites[1:][np.argsort(-depth[1:], kind="stable")[:RELOCATION_SITES]]:
+        wall = wall_at(centre)
+        if wall >= s.min_wall_mm:
+            return centre, wall
+        if wall > best[1]:
+            best = centre, wall
+    return best
+
+
+RELOCATION_SITES = 8  # other sites of a contact cluster tried when its central one is refused
+
+
 def cylinder(centre: np.ndarray, axis: np.ndarray, diameter: float, length: float, segments: int):
     """manifold3d.Manifold closed cylinder centred on ``centre`` along unit ``axis``."""
     import manifold3d
@@ -186,7 +218,10 @@ def interface_name(a: str, b: str) -> str:
 def plan_interface(
     name_a: str, va: np.ndarray, fa: np.ndarray, name_b: str, vb: np.ndarray, fb: np.ndarray, s: PinSettings
 ) -> list[tuple[PinPlacement, float]]:
-    """Checked placements (with their measured wall mm) for the interface A|B; [] if no contact."""
+    """Checked placements (with their measured wall mm) for the interface A|B; [] if no contact.
+
+    With an automatic count (``s.count`` 0) an interface whose pins do not all fit is planned
+    again with one pin fewer (fewer, larger contact clusters) before it is refused."""
     qa, qb = SurfaceQuery(va, fa), SurfaceQuery(vb, fb)
     reach = max(s.contact_mm, s.fracture_reach_mm)
     d_ab = near_signed_distance(qb, vb, fb, va, reach)
@@ -196,27 +231,27 @@ def plan_interface(
         return []
     count = s.count or int(np.clip(round(area / s.area_per_pin_mm2), 1, s.max_count))
     d_ba = near_signed_distance(qa, va, fa, vb, reach)
-    surfaces = InterfaceSurfaces(
-        qa, qb, cortex_query(va, fa, d_ab, reach), cortex_query(vb, fb, d_ba, reach)
-    )
+    surfaces = InterfaceSurfaces(qa, qb, cortex_query(va, fa, d_ab, reach), cortex_query(vb, fb, d_ba, reach))
     hole_radius = (s.diameter_mm + s.tolerance_mm) / 2
     half_depth = s.length_mm / 2 + s.tolerance_mm / 2
-    placed = []
-    clusters = contact_clusters(va, fa, d_ab, s.contact_mm, count, s.seed)
-    for n, (centre, axis, cluster_area) in enumerate(clusters, start=1):
-        name = f"pin_{interface_name(name_a, name_b)}_{n}"
-        samples = hole_surface_samples(centre, axis, hole_radius, half_depth)
-        wall = float(cortex_wall(samples, surfaces, 2 * s.contact_mm).min())
-        if wall < s.min_wall_mm:
+    while True:
+        placed = []
+        for n, (sites, axis, cluster_area) in enumerate(contact_clusters(va, fa, d_ab, s.contact_mm, count, s.seed), 1):
+            name = f"pin_{interface_name(name_a, name_b)}_{n}"
+            centre, wall = best_site(sites, axis, surfaces, hole_radius, half_depth, s)
+            if wall < s.min_wall_mm:
+                break
+            placed.append((PinPlacement(name, name_a, name_b, centre, axis, cluster_area), wall))
+        else:
+            return placed
+        if s.count or count == 1:
             where = ", ".join(f"{c:.1f}" for c in centre)
-            what = (f"breaks through the cortex by {-wall:.2f} mm" if wall < 0
-                    else f"leaves {wall:.2f} mm of wall")
+            what = f"breaks through the cortex by {-wall:.2f} mm" if wall < 0 else f"leaves {wall:.2f} mm of wall"
             raise InputDataError(
-                f"{name} at ({where}) mm between {name_a!r} and {name_b!r}: its hole {what} "
-                f"(min_wall_mm {s.min_wall_mm}); lower length_mm / diameter_mm or min_wall_mm"
+                f"{name} at ({where}) mm between {name_a!r} and {name_b!r}: its hole {what} at the best "
+                f"site of its contact zone (min_wall_mm {s.min_wall_mm}); lower length_mm / diameter_mm or min_wall_mm"
             )
-        placed.append((PinPlacement(name, name_a, name_b, centre, axis, cluster_area), wall))
-    return placed
+        count -= 1
 
 
 def place_pins(fragments: dict[str, tuple[np.ndarray, np.ndarray]], settings: PinSettings) -> PinResult:
@@ -241,14 +276,24 @@ def place_pins(fragments: dict[str, tuple[np.ndarray, np.ndarray]], settings: Pi
         pins[pin.name] = solid_arrays(
             cylinder(pin.centre, pin.axis, settings.diameter_mm, settings.length_mm, settings.segments)
         )
-        rows.append({
-            "pin": pin.name, "fragment_a": pin.fragment_a, "fragment_b": pin.fragment_b,
-            "x_mm": pin.centre[0], "y_mm": pin.centre[1], "z_mm": pin.centre[2],
-            "axis_x": pin.axis[0], "axis_y": pin.axis[1], "axis_z": pin.axis[2],
-            "diameter_mm": settings.diameter_mm, "hole_diameter_mm": hole_d,
-            "length_mm": settings.length_mm, "contact_area_mm2": pin.contact_area_mm2,
-            "min_wall_mm": wall,
-        })
+        rows.append(
+            {
+                "pin": pin.name,
+                "fragment_a": pin.fragment_a,
+                "fragment_b": pin.fragment_b,
+                "x_mm": pin.centre[0],
+                "y_mm": pin.centre[1],
+                "z_mm": pin.centre[2],
+                "axis_x": pin.axis[0],
+                "axis_y": pin.axis[1],
+                "axis_z": pin.axis[2],
+                "diameter_mm": settings.diameter_mm,
+                "hole_diameter_mm": hole_d,
+                "length_mm": settings.length_mm,
+                "contact_area_mm2": pin.contact_area_mm2,
+                "min_wall_mm": wall,
+            }
+        )
     out = {}
     for name in names:
         if holes[name]:
