@@ -17,7 +17,9 @@ The offset moves each vertex along a direction ``d`` by ``c / min_f(d · n_f)`` 
 (capped at 10c): every incident face plane then moves by at least ``c`` at each corner, hence
 the whole moved triangle lies at least ``c`` beyond its old plane. ``d`` is the area-weighted
 normal, or where that leaves a face nearly edge-on (rough fracture surfaces, folded input
-faces) the direction that maximises the smallest ``d · n_f`` (``offset_directions``). A true
+faces) the direction that maximises the smallest ``d · n_f`` (``offset_directions``); near the
+cut fragment the offsets are evened out and lifted back to that condition (a rough surface's
+plain offset folds over itself, and the cut keeps material inside the folds). A true
 Minkowski sum or a level-set offset would also be exact at sharp convex edges, but costs
 seconds at 250k faces and resamples the whole bone; ``overlap_check`` measures the real
 clearance of the outputs anyway.
@@ -47,7 +49,7 @@ from bonegraph.geometry.surface_offset import offset_vertices
 from bonegraph.geometry.topology import face_cross
 from bonegraph.geometry.validation import checked_mesh
 
-TOOL_REACH_MM = 0.5  # the tool's offsets are evened out within this + twice the offset of the cut one
+TOOL_REACH_MM = 0.5  # mm: the tool's offsets are evened out within this + twice the offset of the cut one
 
 
 def welded(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -279,6 +281,27 @@ def cut_passes(
     return passes_check(pair_check(va, fa, vb, fb, clearance_mm), clearance_mm)
 
 
+def cut_by_offset(
+    kept: np.ndarray,
+    kept_faces: np.ndarray,
+    cut: np.ndarray,
+    cut_faces: np.ndarray,
+    clearance_mm: float,
+    min_volume_mm3: float,
+    seam_tolerance_mm: float,
+    names: tuple[str, str],
+) -> tuple[np.ndarray, np.ndarray, int]:
+    """``(vertices (k, 3) mm, faces (m, 3) int32, slivers)`` of the ``cut`` fragment minus the
+    ``kept`` one grown by the clearance (its offsets evened out within ``TOOL_REACH_MM`` + twice
+    the offset of the cut one), slivers dropped (``names``: kept, cut)."""
+    kept = np.asarray(kept, dtype=np.float64)
+    offset = clearance_mm + seam_tolerance_mm  # a simplified seam may sit short by its tolerance
+    meets_cut = near_surface(kept, np.asarray(cut, dtype=np.float64), cut_faces, TOOL_REACH_MM + 2.0 * offset)
+    grown = offset_vertices(kept, kept_faces, offset, relax=meets_cut)
+    tool = manifold_solid(grown, kept_faces, f"{names[0]} (offset tool)")
+    return cleaned(manifold_solid(cut, cut_faces, names[1]) - tool, min_volume_mm3, seam_tolerance_mm)
+
+
 def boolean_pair(
     va: np.ndarray,
     fa: np.ndarray,
@@ -313,14 +336,8 @@ def boolean_pair(
     else:
         kept, kept_faces, cut, cut_faces = va, fa, vb, fb
     kept_name, cut_name = names[::-1] if cut_a else names
-    # the offset of a simplified surface may sit short by the simplification tolerance
-    kept = np.asarray(kept, dtype=np.float64)
-    offset = clearance_mm + seam_tolerance_mm
-    near = near_surface(kept, np.asarray(cut, dtype=np.float64), cut_faces, TOOL_REACH_MM + 2.0 * offset)
-    grown = offset_vertices(kept, kept_faces, offset, relax=near)
-    tool = manifold_solid(grown, kept_faces, f"{kept_name} (offset tool)")
-    cut, cut_faces, slivers = cleaned(
-        manifold_solid(cut, cut_faces, cut_name) - tool, min_volume_mm3, seam_tolerance_mm
+    cut, cut_faces, slivers = cut_by_offset(
+        kept, kept_faces, cut, cut_faces, clearance_mm, min_volume_mm3, seam_tolerance_mm, (kept_name, cut_name)
     )
     if len(cut_faces) == 0:
         raise InputDataError(
