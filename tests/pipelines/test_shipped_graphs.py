@@ -74,6 +74,18 @@ def assert_printable_and_apart(out: Path, pairs: int) -> dict:
     return metrics
 
 
+@pytest.mark.slow
+def test_the_demo_runs_print_ready(tmp_path):
+    """What ``make demo`` runs: the built-in phantom through every step, exported without one
+    print problem (its export stops on any), every interface clean."""
+    out = tmp_path / "out"
+    manifest = run_graph(GRAPHS / "demo.json", out, tmp_path / "cache", {})
+    assert manifest["status"] == "ok"
+    metrics = assert_printable_and_apart(out, pairs=2)
+    assert metrics["print_problems"] == []
+    assert metrics["pins"]
+
+
 @pytest.mark.parametrize("path", SHIPPED, ids=[p.relative_to(GRAPHS).as_posix() for p in SHIPPED])
 def test_every_shipped_graph_validates(path):
     discover()

@@ -297,8 +297,8 @@ def snugged(
     target_mm: float,
     bounds: SampleBounds,
 ) -> int:
-    """Pull the region vertices that ended farther than ``target_mm + SNUG_SLACK_MM`` from the
-    other fragment back towards it by ``SNUG_SHARE`` × their side's share of the excess (A
+    """Pull the vertices that were inside the other fragment and ended farther than
+    ``target_mm + SNUG_SLACK_MM`` from it back towards it by ``SNUG_SHARE`` × their side's share of the excess (A
     first, then B against the pulled A), then settle the pulls with up to ``SNUG_ROUNDS``
     push rounds (no relaxation: the deficits are small), in place on a clear pair. Pulls that
     do not settle are undone. Returns the rounds run.
@@ -307,9 +307,9 @@ def snugged(
     the clearance (the femur bench pair's former-overlap vertices moved ~1.7 × their share of
     depth + clearance); this takes a good part of that back, never below the clearance."""
     before = va.copy(), vb.copy()
-    sides = ((va, setup.region_a, setup.surface_b, vb), (vb, setup.region_b, setup.surface_a, va))
-    for (vertices, region, other, other_now), share in zip(sides, shares, strict=True):
-        ids = np.flatnonzero(region)
+    sides = ((va, setup.sd_a, setup.surface_b, vb), (vb, setup.sd_b, setup.surface_a, va))
+    for (vertices, input_sd, other, other_now), share in zip(sides, shares, strict=True):
+        ids = np.flatnonzero(input_sd < 0.0)  # the former overlap only: the rest kept its place
         if share == 0 or len(ids) == 0:
             continue
         sd, outward, _ = other.signed_distance(vertices[ids], other_now)
