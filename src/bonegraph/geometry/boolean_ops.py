@@ -241,7 +241,8 @@ def suspects_gap(
     and the midpoints of their edges; ``inf`` when there are none.
 
     These are the samples the touch-up's last round still found too near; its patch queries
-    take the sign from pseudonormals, which a Boolean seam's degenerate faces can flip."""
+    take the sign from pseudonormals, which flip at a seam's feather edges (faces meeting at a
+    few degrees: two femur samples read 0.22 mm inside while 0.22 mm outside)."""
     from bonegraph.geometry.signed_distance import SurfaceQuery
     from bonegraph.geometry.topology import directed_edges
 
