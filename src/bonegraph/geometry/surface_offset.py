@@ -72,13 +72,9 @@ def offset_directions(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarr
     np.minimum.at(cosine, corners, dots)
     poor = cosine < REFINE_BELOW
     if poor.any():
-        rows = np.flatnonzero(poor[corners])
-        rows = rows[np.argsort(corners[rows], kind="stable")]
-        owner = corners[rows]
-        starts = np.flatnonzero(np.r_[True, owner[1:] != owner[:-1]])
-        group = np.repeat(np.arange(len(starts)), np.diff(np.r_[starts, len(rows)]))
+        owner, normals, group, starts = _incidences(faces, vertices, poor)
         ids = owner[starts]
-        direction[ids], cosine[ids] = _maximin_directions(direction[ids], face_normal[corner_face[rows]], group, starts)
+        direction[ids], cosine[ids] = _maximin_directions(direction[ids], normals, group, starts)
     return direction, cosine
 
 
