@@ -14,8 +14,8 @@ is kept, only the push is evened out so neighbours pushed along diverging normal
 over each other), and the vertices nearer than ``c`` to the other fragment's *current*
 surface are projected again, round after round, until none is left or the round cap is hit.
 Vertices outside the region (``sd < c``) + one ring are never written: they move by exactly 0.
-Once clear, region vertices the relaxation left well beyond the clearance are pulled part of
-the way back and the pulls settled by a few pushes (``snugged``: on the femur bench pair the
+Once clear, former-overlap vertices the relaxation left well beyond the clearance are pulled
+part of the way back and the pulls settled by a few pushes (``snugged``: on the femur bench pair the
 former-overlap mean gap drops from 0.42 to 0.32 mm).
 """
 
@@ -298,10 +298,10 @@ def snugged(
     bounds: SampleBounds,
 ) -> int:
     """Pull the vertices that were inside the other fragment and ended farther than
-    ``target_mm + SNUG_SLACK_MM`` from it back towards it by ``SNUG_SHARE`` × their side's share of the excess (A
-    first, then B against the pulled A), then settle the pulls with up to ``SNUG_ROUNDS``
-    push rounds (no relaxation: the deficits are small), in place on a clear pair. Pulls that
-    do not settle are undone. Returns the rounds run.
+    ``target_mm + SNUG_SLACK_MM`` from it back towards it by ``SNUG_SHARE`` × their side's
+    share of the excess (A first, then B against the pulled A), then settle the pulls with up
+    to ``SNUG_ROUNDS`` push rounds (no relaxation: the deficits are small), in place on a
+    clear pair. Pulls that do not settle are undone. Returns the rounds run.
 
     The displacement relaxation evens the pushes out, so most of the region ends farther than
     the clearance (the femur bench pair's former-overlap vertices moved ~1.7 × their share of
@@ -309,7 +309,7 @@ def snugged(
     before = va.copy(), vb.copy()
     sides = ((va, setup.sd_a, setup.surface_b, vb), (vb, setup.sd_b, setup.surface_a, va))
     for (vertices, input_sd, other, other_now), share in zip(sides, shares, strict=True):
-        ids = np.flatnonzero(input_sd < 0.0)  # the former overlap only: the rest kept its place
+        ids = np.flatnonzero(input_sd < 0.0)  # the former overlap only, not the near rim
         if share == 0 or len(ids) == 0:
             continue
         sd, outward, _ = other.signed_distance(vertices[ids], other_now)

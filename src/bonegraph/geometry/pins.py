@@ -146,7 +146,7 @@ def cortex_wall(points: np.ndarray, surfaces: InterfaceSurfaces, gap_mm: float) 
 
 
 def best_site(
-    sites: np.ndarray, axis: np.ndarray, surfaces: InterfaceSurfaces, radius: float, half_depth: float, s
+    sites: np.ndarray, axis: np.ndarray, surfaces: InterfaceSurfaces, radius: float, half_depth: float, s: PinSettings
 ) -> tuple[np.ndarray, float]:
     """``(centre (3,), wall mm)``: the first of a cluster's ``sites`` (k, 3) whose hole (``radius``,
     ``half_depth`` mm along ``axis``) leaves ``s.min_wall_mm`` of cortex: the central site, else
