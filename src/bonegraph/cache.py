@@ -5,6 +5,7 @@ Layout under the cache root::
     objects/ab/<artefact hash>/{meta.json, arrays.npz}   payloads, named by content
     keys/cd/<node key>.json                               node key -> output hashes
     locks/<node key>.lock                                 per-key flock (holder pid inside)
+    locks/sweep.lock                                      commits share it, gc holds it alone
     tmp/                                                  staging for atomic commits
     memo/files.json                                       input-file digest memo
     history/<graph id>.json                               last key components, for explain
@@ -13,6 +14,9 @@ Commits write into ``tmp/`` on the same filesystem, fsync, then ``os.rename`` in
 place, objects first and the key record last: an interrupted commit leaves only
 ``tmp/`` debris that nothing trusts. Locks are ``fcntl.flock`` on a file, which the
 kernel releases when the holder dies (even by ``kill -9``): no manual unlock.
+A commit's objects are unreferenced until its key record lands, so ``gc`` sweeps
+objects only while no commit is in flight (``locks/sweep.lock``: shared by commits,
+exclusive for the sweep).
 Payloads are verified on read; a corrupt entry is evicted and reported.
 """
 
@@ -202,6 +206,12 @@ class Cache:
         self, key: str, node_type: str, outputs: dict[str, Artifact], seconds: float
     ) -> dict[str, str]:
         """Store every output, then the key record (atomically); return port -> hash."""
+        with self._sweep_lock(fcntl.LOCK_SH):
+            return self._commit(key, node_type, outputs, seconds)
+
+    def _commit(
+        self, key: str, node_type: str, outputs: dict[str, Artifact], seconds: float
+    ) -> dict[str, str]:
         hashes = {port: self.put(artifact) for port, artifact in outputs.items()}
         record = {"node_type": node_type, "outputs": hashes, "created": time.time(), "seconds": seconds}
         final = self.key_file(key)
@@ -229,17 +239,26 @@ class Cache:
     @contextlib.contextmanager
     def lock(self, key: str) -> Iterator[None]:
         """Hold the per-key lock; blocks while another live process computes ``key``."""
-        path = self.root / "locks" / f"{key}.lock"
+        with self._flock(f"{key}.lock", fcntl.LOCK_EX) as fd:
+            os.ftruncate(fd, 0)
+            os.write(fd, f"{os.getpid()}\n".encode())
+            yield
+
+    def _sweep_lock(self, mode: int) -> contextlib.AbstractContextManager[int]:
+        """Shared (``LOCK_SH``) while committing, exclusive (``LOCK_EX``) while gc sweeps."""
+        return self._flock("sweep.lock", mode)
+
+    @contextlib.contextmanager
+    def _flock(self, name: str, mode: int) -> Iterator[int]:
+        path = self.root / "locks" / name
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
             fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
         except OSError as exc:
             raise self._io_error(exc, "create a lock") from None
         try:
-            fcntl.flock(fd, fcntl.LOCK_EX)
-            os.ftruncate(fd, 0)
-            os.write(fd, f"{os.getpid()}\n".encode())
-            yield
+            fcntl.flock(fd, mode)
+            yield fd
         finally:
             with contextlib.suppress(OSError):
                 fcntl.flock(fd, fcntl.LOCK_UN)
@@ -268,10 +287,11 @@ class Cache:
                 self.get(artifact_hash)
             except CorruptEntry as exc:
                 problems.append(f"corrupt object {artifact_hash[:12]} evicted ({exc})")
-        for file in sorted((self.root / "keys").glob("*/*.json")):
-            if self.lookup(file.stem) is None:
-                file.unlink(missing_ok=True)
-                problems.append(f"key {file.stem[:12]} pointed at missing or corrupt data: removed")
+        with self._sweep_lock(fcntl.LOCK_EX):  # a commit may be rewriting a broken record meanwhile
+            for file in sorted((self.root / "keys").glob("*/*.json")):
+                if self.lookup(file.stem) is None:
+                    file.unlink(missing_ok=True)
+                    problems.append(f"key {file.stem[:12]} pointed at missing or corrupt data: removed")
         return problems
 
     def gc(self) -> dict[str, int]:
@@ -283,11 +303,12 @@ class Cache:
                 continue
             shutil.rmtree(path, ignore_errors=True) if path.is_dir() else path.unlink(missing_ok=True)
             removed["tmp"] += 1
-        referenced = {h for record in self.records() for h in record.outputs.values()}
-        for artifact_hash in self.object_hashes():
-            if artifact_hash not in referenced:
-                self.evict_object(artifact_hash)
-                removed["objects"] += 1
+        with self._sweep_lock(fcntl.LOCK_EX):
+            referenced = {h for record in self.records() for h in record.outputs.values()}
+            for artifact_hash in self.object_hashes():
+                if artifact_hash not in referenced:
+                    self.evict_object(artifact_hash)
+                    removed["objects"] += 1
         return removed
 
     def clear(self) -> None:

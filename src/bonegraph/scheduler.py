@@ -328,7 +328,7 @@ class Scheduler:
                 self.cache.forget(states[node_id].key)
                 states[node_id] = NodeState()
                 self._execute([node_id], forced, inputs, states, progress)
-                if states[node_id].status != "miss":
+                if states[node_id].status not in ("hit", "miss"):
                     return []
                 artifacts[name] = self.cache.get(states[node_id].outputs[port])
         return write_outputs(out_dir, artifacts)

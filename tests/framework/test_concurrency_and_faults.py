@@ -4,10 +4,12 @@ import json
 import os
 import signal
 import subprocess
+import threading
 import time
 
 import pytest
 
+from bonegraph.artifacts.data import Record
 from bonegraph.cache import Cache
 from conftest import BONEGRAPH, chain_graph, cli, write_graph
 
@@ -93,6 +95,31 @@ def test_interrupted_commit_debris_is_ignored_and_collected(tmp_path):
     rerun = cli(*serial)
     assert rerun.returncode == 0, rerun.stderr
     assert cache.gc()["tmp"] >= 1 and not debris.exists()
+
+
+def test_gc_waits_for_a_commit_in_flight(tmp_path, monkeypatch):
+    """Between a commit's objects and its key record the objects are unreferenced: a gc run
+    then (cron, another shell) must wait instead of evicting them under the record."""
+    cache = Cache(tmp_path / "cache")
+    cache.ensure_writable()
+    sweeps, sweepers = [], []
+    stored = Cache.put
+
+    def put_then_sweep(self, artifact):
+        artifact_hash = stored(self, artifact)
+        sweeper = threading.Thread(target=lambda: sweeps.append(Cache(self.root).gc()))
+        sweeper.start()
+        sweeper.join(timeout=0.5)
+        sweepers.append(sweeper)
+        return artifact_hash
+
+    monkeypatch.setattr(Cache, "put", put_then_sweep)
+    key = "ab" * 32
+    hashes = cache.commit(key, "test.const", {"out": Record({"value": 1.0})}, 0.0)
+    assert [s.is_alive() for s in sweepers] == [True], "gc waits while the commit is in flight"
+    sweepers[0].join(timeout=10)
+    assert sweeps == [{"tmp": 0, "objects": 0}]
+    assert cache.lookup(key) is not None and cache.has_object(hashes["out"])
 
 
 @pytest.mark.parametrize(

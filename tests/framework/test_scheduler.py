@@ -111,6 +111,28 @@ def test_corrupt_graph_output_is_recomputed_before_writing(tmp_path):
     assert first.cache.verify() == []
 
 
+def test_corrupt_graph_output_recomputed_by_another_run_is_written(tmp_path, monkeypatch):
+    """The output's recomputation finds another run's fresh result under the lock: a hit, and
+    the outputs are still written (they were silently skipped once, with exit code 0)."""
+    from bonegraph.artifacts.data import Record
+    from bonegraph.cache import Cache
+
+    path = write_graph(tmp_path, chain_graph())
+    first = run(path, tmp_path, executor="serial")
+    folder = first.cache.object_dir(first.states["round"].outputs["out"])
+    (folder / "arrays.npz").write_bytes(b"garbage")
+    forget = Cache.forget
+
+    def forget_while_another_run_recommits(self, key):
+        forget(self, key)
+        self.commit(key, "test.round", {"out": Record({"value": 3.0})}, 0.0)
+
+    monkeypatch.setattr(Cache, "forget", forget_while_another_run_recommits)
+    again = bonegraph.run(path, out=tmp_path / "again", cache_dir=tmp_path / "cache", executor="serial")
+    assert statuses(again.manifest)["round"] == "hit" and again.manifest["status"] == "ok"
+    assert json.loads((tmp_path / "again/result.json").read_text()) == {"value": 3.0}
+
+
 def test_explain_names_the_changed_parameter(tmp_path):
     from bonegraph.cache import Cache
     from bonegraph.graph import load_graph
