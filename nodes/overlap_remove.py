@@ -14,7 +14,9 @@ Pairs are processed in reduction ``order`` (earlier fragments are references; ``
 share of each pair's overlap the later fragment gives up). After every pass all pairs whose
 boxes meet are checked, and pairs still too near are processed again (``passes``), so fixing
 A–B cannot leave a new A–C overlap unseen. The ``report`` has one row per checked pair with the
-proof (``overlap_check.pair_check``) and the cost (deviation, faces, watertightness, seconds);
+proof (``overlap_check.pair_check``) and the cost (deviation: each input vertex's distance to the
+output surface, the same measure for every variant; the displacement where the faces were kept;
+faces, watertightness, seconds);
 a pair that still fails after the last pass has ``passed`` False and a ``warning`` saying what
 is left (never a silent success).
 The optional ``overlap`` input (from ``overlap.detect``) supplies the fracture zone (its face
@@ -257,7 +259,7 @@ def _same_faces(result, fa: np.ndarray, fb: np.ndarray) -> tuple:
 
 @node(
     "overlap.remove.laplacian",
-    version=2,
+    version=3,
     interface="overlap.remove",
     inputs=INPUTS,
     outputs=OUTPUTS,
@@ -279,7 +281,7 @@ def remove_laplacian(*, fragments: Fragments, overlap: OverlapMap | None, params
 
 @node(
     "overlap.remove.project",
-    version=3,
+    version=4,
     interface="overlap.remove",
     inputs=INPUTS,
     outputs=OUTPUTS,
@@ -309,7 +311,7 @@ def remove_project(*, fragments: Fragments, overlap: OverlapMap | None, params: 
 
 @node(
     "overlap.remove.boolean",
-    version=3,
+    version=4,
     interface="overlap.remove",
     inputs=INPUTS,
     outputs=OUTPUTS,

@@ -14,7 +14,7 @@ from bonegraph.geometry.clearance_projection import (
     stalled,
 )
 from bonegraph.geometry.laplacian_flatten import UmbrellaOperator, pair_setup, vertex_adjacency
-from bonegraph.geometry.overlap_check import longest_edge, pair_check
+from bonegraph.geometry.overlap_check import deviation, longest_edge, pair_check
 from bonegraph.geometry.signed_distance import SurfaceQuery
 from overlap_cases import cut_cylinder_pair, helical_pair, sphere_pair
 
@@ -80,9 +80,10 @@ def test_rough_cut_cylinder_meets_the_guarantee_with_small_deviation():
 
 
 def test_helical_cut_meets_the_guarantee():
-    """Passes clearance and the untouched-outside rule; the position-relaxation fallback it
-    needs here flattens part of the helical faces (RMS ~0.93 mm measured), so deviation is not
-    asserted; the former overlap ends about 0.29 mm apart."""
+    """Passes clearance and the untouched-outside rule; the former overlap ends ~0.29 mm apart.
+    The position relaxation it needs slides the step wall's 26-30 mm sliver edges' vertices
+    along the wall (displacement RMS 0.93 mm) and bends the wall (surface deviation RMS 0.32,
+    max 4.8 mm, measured): above the 0.15 mm goal, bounded here so it cannot grow unseen."""
     va, fa, vb, fb = helical_pair()
     result = project_pair(va, fa, vb, fb, C, share_a=0.5)
     assert result.converged
@@ -90,6 +91,9 @@ def test_helical_cut_meets_the_guarantee():
     assert np.abs(result.va - va)[~result.free_a].max() < 1e-6
     assert np.abs(result.vb - vb)[~result.free_b].max() < 1e-6
     assert former_gap(va, fa, vb, fb, result.va, result.vb) <= C + 0.2
+    for start, faces, end in ((va, fa, result.va), (vb, fb, result.vb)):
+        stats = deviation(start, faces, end, faces, np.zeros(len(start), dtype=bool))[1]
+        assert stats["deviation_rms_mm"] <= 0.35 < stats["displacement_rms_mm"]
 
 
 def test_the_snug_stage_brings_the_former_overlap_closer_without_losing_the_clearance():

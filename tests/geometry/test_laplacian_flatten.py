@@ -86,7 +86,8 @@ def test_rough_cut_reaches_clearance_but_leaves_a_wide_gap():
 
 
 def test_helical_cut_clears_only_by_flattening_the_helix():
-    """The twisted case: clearance is reached, at an RMS deviation of ~1.4 mm (measured)."""
+    """The twisted case: clearance is reached, at a displacement RMS of ~1.4 mm (surface
+    deviation RMS 0.63 mm, measured)."""
     va, fa, vb, fb = helical_pair()
     result = laplacian_flatten_pair(va, fa, vb, fb, C)
     check = pair_check(result.va, fa, result.vb, fb, C)

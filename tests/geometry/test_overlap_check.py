@@ -102,18 +102,32 @@ def test_patch_query_within_a_radius_is_exact_or_says_farther():
     assert np.all(np.isinf(sd[beyond])) and np.all(face[beyond] == -1)
 
 
-def test_deviation_is_displacement_for_same_faces_and_surface_distance_otherwise():
+def test_deviation_is_the_distance_to_the_output_surface_bounded_by_the_displacement():
     va, fa, _, _ = sphere_pair(segments=48)
     zone = va[:, 0] > 6.0
     moved = va.copy()
     moved[zone] *= 1.01
     dev, stats = deviation(va, fa, moved, fa, zone)
-    assert np.allclose(dev, np.linalg.norm(moved - va, axis=1))
+    displacement = np.linalg.norm(moved - va, axis=1)
+    assert np.all(dev <= displacement) and np.all(dev[~zone] == 0.0)
+    inner = va[:, 0] > 7.0  # away from the zone's rim the surface moved out along its normal
+    assert np.allclose(dev[inner], displacement[inner], atol=2e-3)
     assert stats["deviation_outside_zone_max_mm"] == 0.0
+    assert stats["displacement_max_mm"] == pytest.approx(displacement.max())
     grown = va * 1.05  # a different mesh (faces reversed order) of a sphere 5% larger
     dev, stats = deviation(va, fa, grown, fa[::-1].copy(), zone)
     assert stats["deviation_rms_mm"] == pytest.approx(0.4, abs=0.01)
-    assert stats["folded_faces"] is None  # new faces: no orientation to compare
+    assert stats["folded_faces"] is None and stats["displacement_rms_mm"] is None  # new faces
+
+
+def test_vertices_sliding_along_the_surface_are_displaced_but_do_not_deviate():
+    va, fa, _, _ = sphere_pair(segments=48)
+    turn = np.radians(4.0)  # about the sphere's own axis (z, through its centre at the origin)
+    rotation = np.array([[np.cos(turn), -np.sin(turn), 0.0], [np.sin(turn), np.cos(turn), 0.0], [0.0, 0.0, 1.0]])
+    _, stats = deviation(va, fa, va @ rotation.T, fa, np.zeros(len(va), dtype=bool))
+    assert stats["displacement_max_mm"] == pytest.approx(8.0 * turn, rel=1e-3)  # 0.56 mm at the equator
+    assert stats["deviation_max_mm"] < 0.05  # the chords of a 48-segment sphere of radius 8
+    assert stats["folded_faces"] == 0
 
 
 def test_faces_turned_over_by_a_move_are_counted_as_folded():

@@ -7,9 +7,10 @@ The proof for a pair (A, B), all lengths mm:
   fragment's box (Open3D ``SurfaceQuery`` on the full closed surface), with the max depth;
 - min clearance achieved: the smallest vertex-to-surface distance both ways and the exact
   surface-to-surface gap (manifold3d ``min_gap``, which also sees edge-edge approaches);
-- deviation from the input: per-vertex displacement when the topology was kept, else the
-  distance of every input vertex to the output surface; max and RMS overall and outside the
-  fracture zone (input vertices within ``zone_mm`` of another fragment).
+- deviation from the input: the distance of every input vertex to the output surface (what
+  a 3D comparison of the two models shows, the same for every variant), max and RMS overall
+  and outside the fracture zone (input vertices within ``zone_mm`` of another fragment); with
+  the topology kept also the per-vertex displacement, which counts sliding along the surface.
 
 ``clearance_field`` and ``PatchQuery`` are the penetration tests the removal methods run
 between their iterations.
@@ -257,28 +258,44 @@ def deviation(
     v_out: np.ndarray,
     f_out: np.ndarray,
     zone: np.ndarray,
-) -> tuple[np.ndarray, dict[str, float]]:
+) -> tuple[np.ndarray, dict[str, float | int | None]]:
     """How far the output surface left the input one, per input vertex, and its statistics.
 
     ``v_in`` (n, 3) mm, ``f_in`` (m, 3); ``v_out``/``f_out`` the output; ``zone`` (n,) bool the
-    input's fracture zone. With unchanged faces the deviation is the vertex displacement
-    ``|v_out − v_in|``, otherwise the unsigned distance of each input vertex to the output
-    surface. Returns ``(deviation (n,) mm, {deviation_max_mm, deviation_rms_mm,
-    deviation_outside_zone_max_mm, deviation_outside_zone_rms_mm, folded_faces})``, the last
-    the faces turned by more than 90° from their input orientation (a fold the print would
-    carry as a self-intersection; None when the faces changed).
+    input's fracture zone. The deviation is the unsigned distance of each input vertex to the
+    output surface: a vertex that slid along the surface (the projection's relaxation does)
+    moved without changing the shape. Returns ``(deviation (n,) mm, {deviation_max_mm,
+    deviation_rms_mm, deviation_outside_zone_max_mm, deviation_outside_zone_rms_mm,
+    displacement_max_mm, displacement_rms_mm, folded_faces})``. With unchanged faces the
+    displacement ``|v_out − v_in|`` bounds the deviation (an unmoved vertex deviates by exactly
+    0) and the folded faces are those turned by more than 90° from their input orientation (a
+    fold the print would carry as a self-intersection); with new faces those three are None.
     """
-    folded = None
     if f_in.shape == f_out.shape and np.array_equal(f_in, f_out):
-        dev = np.linalg.norm(v_out - v_in, axis=1)
-        folded = int(np.count_nonzero(np.einsum("ij,ij->i", face_cross(v_in, f_in), face_cross(v_out, f_in)) < 0))
+        moved = np.linalg.norm(v_out - v_in, axis=1)
+        dev = moved.copy()
+        ids = np.flatnonzero(moved > 0.0)
+        if len(ids):
+            closest, _, _ = SurfaceQuery(v_out, f_out).closest_points(v_in[ids])
+            dev[ids] = np.minimum(moved[ids], np.linalg.norm(v_in[ids] - closest, axis=1))
+        turned = np.einsum("ij,ij->i", face_cross(v_in, f_in), face_cross(v_out, f_in)) < 0
+        kept = {
+            "displacement_max_mm": float(moved.max()),
+            "displacement_rms_mm": _rms(moved),
+            "folded_faces": int(np.count_nonzero(turned)),
+        }
     else:
         dev = np.abs(SurfaceQuery(v_out, f_out).signed_distance(v_in))
+        kept = {"displacement_max_mm": None, "displacement_rms_mm": None, "folded_faces": None}
     outside = dev[~zone]
     return dev, {
         "deviation_max_mm": float(dev.max()),
-        "deviation_rms_mm": float(np.sqrt(np.mean(dev**2))),
+        "deviation_rms_mm": _rms(dev),
         "deviation_outside_zone_max_mm": float(outside.max()) if len(outside) else 0.0,
-        "deviation_outside_zone_rms_mm": float(np.sqrt(np.mean(outside**2))) if len(outside) else 0.0,
-        "folded_faces": folded,
+        "deviation_outside_zone_rms_mm": _rms(outside) if len(outside) else 0.0,
+        **kept,
     }
+
+
+def _rms(values: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(values**2)))
