@@ -13,7 +13,10 @@ numpy/Python allocations of one more, untimed call: tracing slows allocation-hea
   50/50);
 - peer: manifold3d ``B − A`` called directly on the same arrays (Manifold construction
   included, as our Boolean includes it).
-After timing, each result is checked once (``overlap_check.pair_check``, not timed).
+After timing, each result is checked once (``overlap_check.pair_check``, not timed; "FAIL"
+where one call does not pass the proof: the node then processes the pair again) and its cost
+measured: RMS deviation of each fragment (input vertices to the output surface, mm) and
+the mean gap the former overlap ended at (mm; the peer's plain B − A leaves no clearance).
 Writes bench/results/remove.json.
 
 Run: ``.venv/bin/python bench/bench_remove.py [--faces 250000] [--repeat 3]``
@@ -72,13 +75,35 @@ def _run(variant: str):
                 manifold3d.Mesh64(vert_properties=np.ascontiguousarray(v), tri_verts=f.astype(np.uint64))
             )
 
-        out = solid(vb, fb) - solid(va, fa)
-        out.num_tri()  # force evaluation
-        return None, {}
+        out = (solid(vb, fb) - solid(va, fa)).to_mesh64()  # to arrays: forces the evaluation
+        return (va, fa, np.asarray(out.vert_properties)[:, :3], np.asarray(out.tri_verts, dtype=np.int64)), {}
     raise ValueError(variant)
 
 
 _ARRAYS = None
+
+
+def _cost(before, after) -> dict:
+    """RMS deviation (mm) of each fragment and the mean gap (mm) the former overlap ended at:
+    the vertices of each input inside the other input, against the other's output surface."""
+    import numpy as np
+
+    from bonegraph.geometry.overlap_check import deviation
+    from bonegraph.geometry.signed_distance import SurfaceQuery
+
+    (va, fa, vb, fb), (wa, ga, wb, gb) = before, after
+    rms = [
+        deviation(v, f, w, g, np.zeros(len(v), dtype=bool))[1]["deviation_rms_mm"]
+        for v, f, w, g in ((va, fa, wa, ga), (vb, fb, wb, gb))
+    ]
+    inside_a = SurfaceQuery(vb, fb).signed_distance(va) < 0
+    inside_b = SurfaceQuery(va, fa).signed_distance(vb) < 0
+    gaps = []
+    if len(ga) == len(fa) and np.array_equal(ga, fa):  # a cut fragment's vertices are new ones
+        gaps.append(SurfaceQuery(wb, gb).signed_distance(wa[inside_a]))
+    if len(gb) == len(fb) and np.array_equal(gb, fb):
+        gaps.append(SurfaceQuery(wa, ga).signed_distance(wb[inside_b]))
+    return {"deviation_rms_mm": rms, "former_gap_mean_mm": float(np.concatenate(gaps).mean()) if gaps else None}
 
 
 def _child(variant: str, faces: int, repeat: int, queue) -> None:
@@ -103,9 +128,10 @@ def _child(variant: str, faces: int, repeat: int, queue) -> None:
     tracemalloc.stop()
     check = {}
     if result is not None:
-        from bonegraph.geometry.overlap_check import pair_check
+        from bonegraph.geometry.overlap_check import pair_check, passes_check
 
         check = pair_check(*result, CLEARANCE)
+        check = {**check, "proof": passes_check(check, CLEARANCE), **_cost(_ARRAYS, result)}
     queue.put(
         {
             "variant": variant,
@@ -150,10 +176,13 @@ def main() -> None:
         ratio = f"{row['median_s'] / peer:6.2f}x" if peer else "-"
         cpu_ratio = f"{row['median_cpu_s'] / peer_cpu:6.2f}x" if peer_cpu else "-"
         check = row["check"]
+        former = check.get("former_gap_mean_mm")
         summary = (
-            f"vol {check['overlap_volume_mm3']:.2e} "
+            f"{'pass' if check['proof'] else 'FAIL'} vol {check['overlap_volume_mm3']:.2e} "
             f"inside {check['inside_vertices_a']}/{check['inside_vertices_b']} "
-            f"gap {check['min_surface_gap_mm']:.3f}"
+            f"gap {check['min_surface_gap_mm']:.3f} "
+            f"rms {check['deviation_rms_mm'][0]:.3f}/{check['deviation_rms_mm'][1]:.3f} "
+            f"former gap {'-' if former is None else f'{former:.2f}'}"
             if check
             else ""
         ) + (f" fallback {row['fallback']}" if row.get("fallback") else "")
