@@ -117,7 +117,7 @@ def test_deviation_is_the_distance_to_the_output_surface_bounded_by_the_displace
     grown = va * 1.05  # a different mesh (faces reversed order) of a sphere 5% larger
     dev, stats = deviation(va, fa, grown, fa[::-1].copy(), zone)
     assert stats["deviation_rms_mm"] == pytest.approx(0.4, abs=0.01)
-    assert stats["folded_faces"] is None and stats["displacement_rms_mm"] is None  # new faces
+    assert stats["displacement_rms_mm"] is None  # new faces: no vertex correspondence
 
 
 def test_vertices_sliding_along_the_surface_are_displaced_but_do_not_deviate():
@@ -127,20 +127,6 @@ def test_vertices_sliding_along_the_surface_are_displaced_but_do_not_deviate():
     _, stats = deviation(va, fa, va @ rotation.T, fa, np.zeros(len(va), dtype=bool))
     assert stats["displacement_max_mm"] == pytest.approx(8.0 * turn, rel=1e-3)  # 0.56 mm at the equator
     assert stats["deviation_max_mm"] < 0.05  # the chords of a 48-segment sphere of radius 8
-    assert stats["folded_faces"] == 0
-
-
-def test_faces_turned_over_by_a_move_are_counted_as_folded():
-    va, fa, _, _ = sphere_pair(segments=48)
-    zone = np.zeros(len(va), dtype=bool)
-    assert deviation(va, fa, va * 1.01, fa, zone)[1]["folded_faces"] == 0
-    pole = np.argmax(va[:, 0])  # (8, 0, 0), its four neighbours at x = 7.93, 1.04 mm off the axis
-    ring_x = va[np.unique(fa[(fa == pole).any(axis=1)]), 0].min()
-    dented = va.copy()
-    dented[pole] = [ring_x, 0.0, 0.0]  # a dent, not a fold: the fan still faces outward
-    assert deviation(va, fa, dented, fa, zone)[1]["folded_faces"] == 0
-    dented[pole] = [ring_x, 1.5, 0.0]  # past the +y neighbour: its two fan faces turn over
-    assert deviation(va, fa, dented, fa, zone)[1]["folded_faces"] == 2
 
 
 @pytest.mark.parametrize("case", [sphere_pair, cut_cylinder_pair, helical_pair])

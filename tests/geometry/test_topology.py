@@ -117,3 +117,25 @@ def test_moebius_band_is_not_orientable():
 def test_volume_accurate_far_from_origin():
     v, f = cube()
     assert T.signed_volume(v + 1e6, f) == pytest.approx(24.0, rel=1e-9)
+
+
+def test_a_vertex_pushed_past_its_neighbour_folds_two_faces_a_dent_none():
+    sphere = trimesh.creation.uv_sphere(radius=8.0, count=[48, 48])
+    vertices, faces = np.array(sphere.vertices), np.array(sphere.faces)
+    assert not T.folded_faces(vertices, faces).any()
+    assert not T.folded_faces(vertices * 1.01, faces).any()
+    tip = int(np.argmax(vertices[:, 0]))  # on the equator at (8, 0, 0)
+    ring = np.unique(faces[(faces == tip).any(axis=1)])
+    dented = vertices.copy()
+    dented[tip, 0] = vertices[ring[ring != tip], 0].min() - 0.05  # a dent: the fan still faces outward
+    assert not T.folded_faces(dented, faces).any()
+    beyond = ring[np.argmax(vertices[ring, 1])]  # the neighbour farthest along +y
+    dented[tip] = vertices[beyond] + [0.0, 0.8, 0.0]  # past it: the faces between turn over
+    folded = np.flatnonzero(T.folded_faces(dented, faces))
+    assert len(folded) >= 1 and np.all((faces[folded] == tip).any(axis=1))
+
+
+def test_a_degenerate_face_never_counts_as_folded():
+    vertices = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [2.0, 0.0, 0.0], [1.0, 1.0, 0.0]])
+    faces = np.array([[0, 1, 2], [0, 2, 3]])  # a zero-area face beside a flat one
+    assert not T.folded_faces(vertices, faces).any()

@@ -51,11 +51,11 @@ def test_every_pair_of_a_chain_passes_the_check(variant):
         assert row["min_surface_gap_mm"] >= 0.19
         assert row["watertight_before_a"] and row["watertight_after_a"] and row["watertight_after_b"]
         assert row["deviation_rms_mm_a"] <= 0.15 and row["deviation_rms_mm_b"] <= 0.15
-        if variant.endswith("boolean"):  # the later fragment is cut (new faces: no fold count)
-            assert row["folded_faces_b"] is None and row["folded_faces_a"] in (0, None)
+        assert row["folded_faces_before_a"] == row["folded_faces_before_b"] == 0
+        assert row["folded_faces_after_a"] == row["folded_faces_after_b"] == 0
+        if variant.endswith("boolean"):  # the later fragment is cut (new faces: no displacement)
             assert row["displacement_rms_mm_b"] is None
         else:
-            assert row["folded_faces_a"] == row["folded_faces_b"] == 0
             for side in "ab":  # the surface distance never exceeds how far the vertices moved
                 assert 0 < row[f"deviation_rms_mm_{side}"] <= row[f"displacement_rms_mm_{side}"]
         assert row["former_overlap_gap_mean_mm"] <= 0.2 + 0.2 + (

@@ -258,7 +258,7 @@ def deviation(
     v_out: np.ndarray,
     f_out: np.ndarray,
     zone: np.ndarray,
-) -> tuple[np.ndarray, dict[str, float | int | None]]:
+) -> tuple[np.ndarray, dict[str, float | None]]:
     """How far the output surface left the input one, per input vertex, and its statistics.
 
     ``v_in`` (n, 3) mm, ``f_in`` (m, 3); ``v_out``/``f_out`` the output; ``zone`` (n,) bool the
@@ -266,11 +266,11 @@ def deviation(
     output surface: a vertex that slid along the surface (the projection's relaxation does)
     moved without changing the shape. Returns ``(deviation (n,) mm, {deviation_max_mm,
     deviation_rms_mm, deviation_outside_zone_max_mm, deviation_outside_zone_rms_mm,
-    displacement_max_mm, displacement_rms_mm, folded_faces})``. With unchanged faces the
-    displacement ``|v_out − v_in|`` bounds the deviation (an unmoved vertex deviates by exactly
-    0) and the folded faces are those turned by more than 90° from their input orientation (a
-    fold the print would carry as a self-intersection); with new faces those three are None.
+    displacement_max_mm, displacement_rms_mm})``; with unchanged faces the displacement
+    ``|v_out − v_in|`` bounds the deviation (an unmoved vertex deviates by exactly 0), with new
+    faces the displacement entries are None.
     """
+    displacement = {"displacement_max_mm": None, "displacement_rms_mm": None}
     if f_in.shape == f_out.shape and np.array_equal(f_in, f_out):
         moved = np.linalg.norm(v_out - v_in, axis=1)
         dev = moved.copy()
@@ -278,22 +278,16 @@ def deviation(
         if len(ids):
             closest, _, _ = SurfaceQuery(v_out, f_out).closest_points(v_in[ids])
             dev[ids] = np.minimum(moved[ids], np.linalg.norm(v_in[ids] - closest, axis=1))
-        turned = np.einsum("ij,ij->i", face_cross(v_in, f_in), face_cross(v_out, f_in)) < 0
-        kept = {
-            "displacement_max_mm": float(moved.max()),
-            "displacement_rms_mm": _rms(moved),
-            "folded_faces": int(np.count_nonzero(turned)),
-        }
+        displacement = {"displacement_max_mm": float(moved.max()), "displacement_rms_mm": _rms(moved)}
     else:
         dev = np.abs(SurfaceQuery(v_out, f_out).signed_distance(v_in))
-        kept = {"displacement_max_mm": None, "displacement_rms_mm": None, "folded_faces": None}
     outside = dev[~zone]
     return dev, {
         "deviation_max_mm": float(dev.max()),
         "deviation_rms_mm": _rms(dev),
         "deviation_outside_zone_max_mm": float(outside.max()) if len(outside) else 0.0,
         "deviation_outside_zone_rms_mm": _rms(outside) if len(outside) else 0.0,
-        **kept,
+        **displacement,
     }
 
 

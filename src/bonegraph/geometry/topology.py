@@ -236,6 +236,22 @@ def face_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return 0.5 * np.linalg.norm(cross, axis=1)
 
 
+def folded_faces(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(m,) bool faces turned against the surface around them: the face's normal opposes the
+    area-weighted normal of the faces sharing a corner with it (a local fold, which a print
+    carries as a self-overlap). A degenerate face never counts; the faces along a knife edge
+    can (both sides weigh in)."""
+    cross = face_cross(vertices, faces)
+    corner_sums = np.column_stack(
+        [
+            sum(np.bincount(faces[:, k], weights=cross[:, axis], minlength=len(vertices)) for k in range(3))
+            for axis in range(3)
+        ]
+    )
+    around = corner_sums[faces[:, 0]] + corner_sums[faces[:, 1]] + corner_sums[faces[:, 2]] - 3.0 * cross
+    return np.einsum("ij,ij->i", cross, around) < 0.0
+
+
 def surface_area(vertices: np.ndarray, faces: np.ndarray) -> float:
     """Total surface area in mm²."""
     return float(face_areas(vertices, faces).sum())
