@@ -16,7 +16,7 @@ boxes meet are checked, and pairs still too near are processed again (``passes``
 A–B cannot leave a new A–C overlap unseen. The ``report`` has one row per checked pair with the
 proof (``overlap_check.pair_check``) and the cost (deviation: each input vertex's distance to the
 output surface, the same measure for every variant; the displacement where the faces were kept;
-faces, watertightness and folded faces before and after, seconds);
+faces, watertightness and folded faces (count, area) before and after, seconds);
 a pair that still fails after the last pass has ``passed`` False and a ``warning`` saying what
 is left (never a silent success).
 The optional ``overlap`` input (from ``overlap.detect``) supplies the fracture zone (its face
@@ -137,7 +137,7 @@ def _remove(
     """Run ``method(va, fa, vb, fb, share_a, names)`` over the pairs in order, check, repeat."""
     from bonegraph.geometry.overlap_check import deviation, pair_check, passes_check
     from bonegraph.geometry.signed_distance import SurfaceQuery
-    from bonegraph.geometry.topology import folded_faces, is_watertight, nonmanifold_vertices
+    from bonegraph.geometry.topology import is_watertight, nonmanifold_vertices
 
     names = _ordered(fragments, params.order)
     original = {n: (fragments[n].vertices, fragments[n].faces) for n in names}
@@ -183,8 +183,8 @@ def _remove(
             "faces_after": len(f1),
             "watertight_before": closed_before,
             "watertight_after": closed_before if same_faces else closed(f1),
-            "folded_faces_before": int(np.count_nonzero(folded_faces(v0, f0))),
-            "folded_faces_after": int(np.count_nonzero(folded_faces(v1, f1))),
+            **_folds(v0, f0, "before"),
+            **_folds(v1, f1, "after"),
         }
         mesh = fragments[n]
         if keeps_faces:
@@ -213,6 +213,18 @@ def _remove(
         rows.append(row)
     out = Fragments(tuple(fragments.names), tuple(meshes[n] for n in fragments.names))
     return {"fragments": out, "report": Table(tuple(rows), f"overlap removal, clearance {c} mm")}
+
+
+def _folds(vertices: np.ndarray, faces: np.ndarray, when: str) -> dict:
+    """Folded faces of a fragment (``topology.folded_faces``): how many, and their area (mm²:
+    the seam's needle faces count many at a small area)."""
+    from bonegraph.geometry.topology import face_areas, folded_faces
+
+    folded = folded_faces(vertices, faces)
+    return {
+        f"folded_faces_{when}": int(np.count_nonzero(folded)),
+        f"folded_area_mm2_{when}": float(face_areas(vertices, faces)[folded].sum()),
+    }
 
 
 def _failure(check: dict, clearance_mm: float, passes: int) -> str:

@@ -53,6 +53,7 @@ def test_every_pair_of_a_chain_passes_the_check(variant):
         assert row["deviation_rms_mm_a"] <= 0.15 and row["deviation_rms_mm_b"] <= 0.15
         assert row["folded_faces_before_a"] == row["folded_faces_before_b"] == 0
         assert row["folded_faces_after_a"] == row["folded_faces_after_b"] == 0
+        assert row["folded_area_mm2_after_a"] == row["folded_area_mm2_after_b"] == 0.0
         if variant.endswith("boolean"):  # the later fragment is cut (new faces: no displacement)
             assert row["displacement_rms_mm_b"] is None
         else:
