@@ -287,11 +287,13 @@ class Cache:
                 self.get(artifact_hash)
             except CorruptEntry as exc:
                 problems.append(f"corrupt object {artifact_hash[:12]} evicted ({exc})")
-        with self._sweep_lock(fcntl.LOCK_EX):  # a commit may be rewriting a broken record meanwhile
-            for file in sorted((self.root / "keys").glob("*/*.json")):
-                if self.lookup(file.stem) is None:
-                    file.unlink(missing_ok=True)
-                    problems.append(f"key {file.stem[:12]} pointed at missing or corrupt data: removed")
+        broken = [file for file in sorted((self.root / "keys").glob("*/*.json")) if self.lookup(file.stem) is None]
+        if broken:  # a clean store is verified without writing (it may be read-only)
+            with self._sweep_lock(fcntl.LOCK_EX):  # a commit may be rewriting a broken record meanwhile
+                for file in broken:
+                    if self.lookup(file.stem) is None:
+                        file.unlink(missing_ok=True)
+                        problems.append(f"key {file.stem[:12]} pointed at missing or corrupt data: removed")
         return problems
 
     def gc(self) -> dict[str, int]:

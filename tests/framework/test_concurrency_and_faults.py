@@ -122,6 +122,17 @@ def test_gc_waits_for_a_commit_in_flight(tmp_path, monkeypatch):
     assert cache.lookup(key) is not None and cache.has_object(hashes["out"])
 
 
+def test_verify_writes_nothing_to_a_clean_store(tmp_path):
+    """A clean store (a read-only mount, say) is verified without taking the sweep lock."""
+    cache = Cache(tmp_path / "cache")
+    cache.ensure_writable()
+    cache.commit("cd" * 32, "test.const", {"out": Record({"value": 2.0})}, 0.0)
+    (cache.root / "locks" / "sweep.lock").unlink()
+    before = sorted(p.relative_to(cache.root) for p in cache.root.rglob("*"))
+    assert cache.verify() == []
+    assert sorted(p.relative_to(cache.root) for p in cache.root.rglob("*")) == before
+
+
 @pytest.mark.parametrize(
     "document, message, code",
     [
