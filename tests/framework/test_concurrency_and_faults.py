@@ -102,7 +102,7 @@ def test_gc_waits_for_a_commit_in_flight(tmp_path, monkeypatch):
     then (cron, another shell) must wait instead of evicting them under the record."""
     cache = Cache(tmp_path / "cache")
     cache.ensure_writable()
-    sweeps, sweepers = [], []
+    sweeps, sweepers, waiting = [], [], []
     stored = Cache.put
 
     def put_then_sweep(self, artifact):
@@ -110,13 +110,14 @@ def test_gc_waits_for_a_commit_in_flight(tmp_path, monkeypatch):
         sweeper = threading.Thread(target=lambda: sweeps.append(Cache(self.root).gc()))
         sweeper.start()
         sweeper.join(timeout=0.5)
+        waiting.append(sweeper.is_alive())  # still inside the commit: the sweep must be waiting
         sweepers.append(sweeper)
         return artifact_hash
 
     monkeypatch.setattr(Cache, "put", put_then_sweep)
     key = "ab" * 32
     hashes = cache.commit(key, "test.const", {"out": Record({"value": 1.0})}, 0.0)
-    assert [s.is_alive() for s in sweepers] == [True], "gc waits while the commit is in flight"
+    assert waiting == [True], "gc waits while the commit is in flight"
     sweepers[0].join(timeout=10)
     assert sweeps == [{"tmp": 0, "objects": 0}]
     assert cache.lookup(key) is not None and cache.has_object(hashes["out"])
