@@ -25,6 +25,7 @@ import numpy as np
 from scipy.ndimage import maximum_filter
 
 from bonegraph.geometry.broadphase import vertex_bounds
+from bonegraph.geometry.face_gaps import face_gaps
 from bonegraph.geometry.laplacian_flatten import PairRemoval, UmbrellaOperator, grow, pair_setup
 from bonegraph.geometry.pair_parts import MovingSurface
 from bonegraph.geometry.topology import directed_edges, unique_edges
@@ -271,6 +272,63 @@ def clearance_round(
     return near_a, near_b
 
 
+def face_gap_round(
+    va: np.ndarray,
+    fa: np.ndarray,
+    vb: np.ndarray,
+    fb: np.ndarray,
+    setup,
+    shares: tuple[float, float],
+    clearance_mm: float,
+    target_mm: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """One exact round on both fragments (in place): every face pair nearer than
+    ``clearance_mm`` (``face_gaps``: the edge–edge and corner–face approaches the samples miss)
+    asks the corners carrying its closest points to go apart along the line between them, by
+    the deficit to ``target_mm`` times each side's share; returns the (n,) bool masks of the
+    vertices of A and B carrying such a pair (before this round's pushes). Touching or crossing
+    faces (gap 0, no direction) are counted and left to the sample rounds."""
+    gaps = face_gaps(va, fa, vb, fb, clearance_mm)
+    push_a, push_b = Pushes(len(va)), Pushes(len(vb))
+    rows_a, ids_a, rows_b, ids_b = gaps.vertices(fa, fb)
+    deficit = target_mm - gaps.gap
+    push_a.add(ids_a, deficit[rows_a], gaps.direction[rows_a])
+    push_b.add(ids_b, deficit[rows_b], -gaps.direction[rows_b])
+    return push_a.apply(va, setup.free_a, shares[0]), push_b.apply(vb, setup.free_b, shares[1])
+
+
+def settled_exactly(
+    va: np.ndarray,
+    fa: np.ndarray,
+    vb: np.ndarray,
+    fb: np.ndarray,
+    setup,
+    samples: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    shares: tuple[float, float],
+    clearance_mm: float,
+    target_mm: float,
+    bounds: SampleBounds,
+) -> tuple[tuple[np.ndarray, np.ndarray], int]:
+    """Settle a pair the samples found clear against the exact face gaps (in place): up to
+    ``EXACT_ROUNDS`` face-gap rounds, each followed by up to two sample rounds for what its
+    pushes moved. Returns the (n,) bool masks of vertices still too near by either test (the
+    last tests move nothing) and the rounds run."""
+    for done in range(1, EXACT_ROUNDS + 1):
+        near = face_gap_round(va, fa, vb, fb, setup, shares, clearance_mm, target_mm)
+        if not (near[0].any() or near[1].any()):
+            return near, done
+        for _ in range(2):
+            near = clearance_round(va, fa, vb, fb, setup, samples, shares, clearance_mm, target_mm, bounds)
+            if not (near[0].any() or near[1].any()):
+                break
+    still = face_gap_round(va, fa, vb, fb, setup, (0.0, 0.0), clearance_mm, target_mm)
+    sampled = clearance_round(va, fa, vb, fb, setup, samples, (0.0, 0.0), clearance_mm, target_mm, bounds)
+    return (still[0] | sampled[0], still[1] | sampled[1]), EXACT_ROUNDS
+
+
+EXACT_ROUNDS = 6  # face-gap rounds that settle the approaches between samples
+
+
 def relax_displacement(operator: UmbrellaOperator, vertices: np.ndarray, start: np.ndarray, iterations: int) -> None:
     """Umbrella steps on the displacement field ``vertices − start`` (n, 3) mm of the free
     vertices (the others keep a zero displacement), in place: folds from neighbours pushed
@@ -390,6 +448,9 @@ def project_pair(
             rings *= 2
     if near[0].any() or near[1].any():  # the last pushes moved vertices: test again, move nothing
         near = clearance_round(va, fa, vb, fb, setup, full, (0.0, 0.0), clearance_mm, target, bounds)
-    if snug and not (near[0].any() or near[1].any()):
-        done += snugged(va, fa, vb, fb, setup, full, shares, clearance_mm, target, bounds)
+    if not (near[0].any() or near[1].any()):
+        if snug:
+            done += snugged(va, fa, vb, fb, setup, full, shares, clearance_mm, target, bounds)
+        near, rounds = settled_exactly(va, fa, vb, fb, setup, full, shares, clearance_mm, target, bounds)
+        done += rounds
     return setup.removal(va, vb, near[0], near[1], done)

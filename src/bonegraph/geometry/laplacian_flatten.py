@@ -22,6 +22,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
+from bonegraph.geometry.face_gaps import face_gaps
 from bonegraph.geometry.overlap_check import longest_edge
 from bonegraph.geometry.pair_parts import MovingSurface, Part, PartDistance, signed_distances, window
 from bonegraph.geometry.topology import directed_edges
@@ -39,10 +40,15 @@ def vertex_adjacency(faces: np.ndarray, n_vertices: int) -> sp.csr_matrix:
 
 
 def grow(mask: np.ndarray, adjacency: sp.csr_matrix, rings: int) -> np.ndarray:
-    """(n,) bool ``mask`` dilated by ``rings`` edge rings over ``adjacency`` (n, n)."""
+    """(n,) bool ``mask`` dilated by ``rings`` edge rings over ``adjacency`` (n, n), or until it
+    covers its connected components (a large ``rings`` then costs their diameter, not ``rings``)."""
     out = np.asarray(mask, dtype=bool).copy()
-    for _ in range(rings):  # a few rings, each a sparse product over all vertices
+    count = np.count_nonzero(out)
+    for _ in range(rings):  # each ring is a sparse product over all vertices
         out |= (adjacency @ out.astype(np.float64)) > 0
+        count, before = np.count_nonzero(out), count
+        if count == before:
+            break
     return out
 
 
@@ -215,7 +221,8 @@ def pair_setup(
 ) -> PairSetup:
     """Regions, free sets and queries of fragments A (``va`` (na, 3) mm, ``fa``) and B, on their
     parts in the window (``pair_parts``); the regions include the ends of too-near edge
-    midpoints (``too_near``) unless ``midpoints`` is False (the reference method's vertex-only
+    midpoints (``too_near``) and the corners of too-near face pairs (``face_gaps``: edges
+    passing each other) unless ``midpoints`` is False (the reference method's vertex-only
     regions).
 
     The window's margin covers a region vertex's distance to the other (clearance), the query
@@ -249,6 +256,9 @@ def _setup_in_window(va, fa, vb, fb, clearance_mm, midpoints, margin, edge, dept
     if midpoints:
         region_a = too_near(part_a.vertices, part_a.faces, sd_a, to_b, clearance_mm, reach_a)
         region_b = too_near(part_b.vertices, part_b.faces, sd_b, to_a, clearance_mm, reach_b)
+        gaps = face_gaps(part_a.vertices, part_a.faces, part_b.vertices, part_b.faces, clearance_mm)
+        _, corners_a, _, corners_b = gaps.vertices(part_a.faces, part_b.faces)
+        region_a[corners_a], region_b[corners_b] = True, True
     else:
         region_a, region_b = sd_a < clearance_mm, sd_b < clearance_mm
     adj_a, adj_b = vertex_adjacency(part_a.faces, len(sd_a)), vertex_adjacency(part_b.faces, len(sd_b))
