@@ -15,7 +15,8 @@ share of each pair's overlap the later fragment gives up). After every pass all 
 boxes meet are checked, and pairs still too near are processed again (``passes``), so fixing
 A–B cannot leave a new A–C overlap unseen. The ``report`` has one row per checked pair with the
 proof (``overlap_check.pair_check``) and the cost (deviation: each input vertex's distance to the
-output surface, the same measure for every variant; the displacement where the faces were kept;
+output surface, the same measure for every variant, beside the RMS the split asks for,
+``deviation_rms_needed_mm``; the displacement where the faces were kept;
 faces, watertightness and folded faces (count, area) before and after, seconds);
 a pair that still fails after the last pass has ``passed`` False and a ``warning`` saying what
 is left (never a silent success).
@@ -166,10 +167,12 @@ def _remove(
             break
 
     zone = _fracture_zones(fragments, overlap, pairs, params.zone_mm)
+    needed = _needed_moves(original, pairs, c, params.split)
     meshes, stats = {}, {}
     for n in names:
         (v0, f0), (v1, f1) = original[n], current[n]
         _, dev = deviation(v0, f0, v1, f1, zone[n])
+        dev["deviation_rms_needed_mm"] = float(np.sqrt(np.mean(needed[n] ** 2)))
         if keeps_faces:
             moved = np.linalg.norm(v1 - v0, axis=1)
         else:
@@ -225,6 +228,24 @@ def _folds(vertices: np.ndarray, faces: np.ndarray, when: str) -> dict:
         f"folded_faces_{when}": int(np.count_nonzero(folded)),
         f"folded_area_mm2_{when}": float(face_areas(vertices, faces)[folded].sum()),
     }
+
+
+def _needed_moves(original: dict, pairs: list, clearance_mm: float, split: float) -> dict:
+    """(n,) mm per fragment: its share of each input vertex's deficit to the clearance
+    (``share × (clearance − signed distance)`` where positive, the largest over its pairs; the
+    later fragment's share is ``split``). The RMS of that is what the split asks of the fragment
+    before any smoothing: with a small fragment sharing a deep overlap it already exceeds what
+    the deviation goal allows, and only a larger share for the host lowers it."""
+    from bonegraph.geometry.overlap_check import clearance_field
+    from bonegraph.geometry.signed_distance import SurfaceQuery
+
+    needed = {n: np.zeros(len(v)) for n, (v, _) in original.items()}
+    for a, b in pairs:
+        for x, y, share in ((a, b, 1.0 - split), (b, a, split)):
+            vy, fy = original[y]
+            sd = clearance_field(original[x][0], SurfaceQuery(vy, fy), vy, fy, clearance_mm)
+            needed[x] = np.maximum(needed[x], share * np.clip(clearance_mm - sd, 0.0, None))
+    return needed
 
 
 def _failure(check: dict, clearance_mm: float, passes: int) -> str:

@@ -78,6 +78,23 @@ def test_split_one_keeps_the_earlier_fragment_in_order():
     assert [r["pair"] for r in out["report"].rows] == ["b|a", "b|c"]
 
 
+def test_the_report_says_what_the_split_asks_of_each_fragment():
+    """``deviation_rms_needed_mm``: the RMS of each vertex's share of its deficit to the clearance."""
+    from bonegraph.geometry.signed_distance import SurfaceQuery
+
+    va, fa, vb, fb = sphere_pair()
+    pair = Fragments.from_dict({"a": Mesh(va, fa), "b": Mesh(vb, fb)})
+    deficit_b = np.clip(0.2 - SurfaceQuery(va, fa).signed_distance(vb), 0.0, None)
+    deficit_a = np.clip(0.2 - SurfaceQuery(vb, fb).signed_distance(va), 0.0, None)
+    for split, share_a in ((1.0, 0.0), (0.5, 0.5), (0.25, 0.75)):
+        row = run("overlap.remove.project", pair, split=split)["report"].rows[0]
+        expected_a = np.sqrt(np.mean((share_a * deficit_a) ** 2))
+        expected_b = np.sqrt(np.mean(((1.0 - share_a) * deficit_b) ** 2))
+        assert row["deviation_rms_needed_mm_a"] == pytest.approx(expected_a, rel=1e-4, abs=1e-9)
+        assert row["deviation_rms_needed_mm_b"] == pytest.approx(expected_b, rel=1e-4)
+        assert row["deviation_rms_mm_b"] >= 0.9 * row["deviation_rms_needed_mm_b"]
+
+
 def test_unknown_names_in_order_are_a_parameter_error():
     with pytest.raises(ParamError, match="order"):
         run("overlap.remove.project", three_spheres(), order=("tibia",))
