@@ -134,6 +134,7 @@ def _remove(
     params: RemoveParams,
     method: PairMethod,
     keeps_faces: bool,
+    instead: str,
 ) -> dict:
     """Run ``method(va, fa, vb, fb, share_a, names)`` over the pairs in order, check, repeat."""
     from bonegraph.geometry.overlap_check import deviation, pair_check, passes_check
@@ -206,7 +207,7 @@ def _remove(
             "pair": f"{a}|{b}",
             **checks[(a, b)],
             "passed": passed,
-            "warning": "" if passed else _failure(checks[(a, b)], c, params.passes),
+            "warning": "" if passed else _failure(checks[(a, b)], c, params.passes, instead),
             "former_overlap_gap_mean_mm": _former_gap(original, current, meshes, a, b, keeps_faces),
             "seconds": seconds[(a, b)],
             **info[(a, b)],
@@ -248,13 +249,14 @@ def _needed_moves(original: dict, pairs: list, clearance_mm: float, split: float
     return needed
 
 
-def _failure(check: dict, clearance_mm: float, passes: int) -> str:
-    """One line saying what is left of a pair that failed the check and what to do."""
+def _failure(check: dict, clearance_mm: float, passes: int, instead: str) -> str:
+    """One line saying what is left of a pair that failed the check and what to do (``instead``:
+    the variants to try)."""
     return (
         f"NOT CLEAN after {passes} passes: {check['inside_vertices_a']}/{check['inside_vertices_b']} "
         f"vertices inside, {check['overlap_volume_mm3']:.3g} mm3 overlap, "
         f"gap {check['min_surface_gap_mm']:.3f} mm (clearance {clearance_mm} mm); do not print as is: "
-        "raise passes, try overlap.remove.project, or fix the reduction"
+        f"raise passes, try {instead}, or fix the reduction"
     )
 
 
@@ -311,7 +313,7 @@ def remove_laplacian(*, fragments: Fragments, overlap: OverlapMap | None, params
         )
         return _same_faces(result, fa, fb)
 
-    return _remove(fragments, overlap, params, method, keeps_faces=True)
+    return _remove(fragments, overlap, params, method, True, "overlap.remove.project or overlap.remove.boolean")
 
 
 @node(
@@ -341,7 +343,7 @@ def remove_project(*, fragments: Fragments, overlap: OverlapMap | None, params: 
         )
         return _same_faces(result, fa, fb)
 
-    return _remove(fragments, overlap, params, method, keeps_faces=True)
+    return _remove(fragments, overlap, params, method, True, "overlap.remove.boolean")
 
 
 @node(
@@ -372,4 +374,4 @@ def remove_boolean(*, fragments: Fragments, overlap: OverlapMap | None, params: 
         details = {"slivers_dropped": result.slivers_dropped, "fallback": result.fallback}
         return result.va, result.fa, result.vb, result.fb, details
 
-    return _remove(fragments, overlap, params, method, keeps_faces=False)
+    return _remove(fragments, overlap, params, method, False, "overlap.remove.project")

@@ -168,3 +168,4 @@ def test_a_pair_left_unclean_is_reported_loudly_never_as_passed():
     (row,) = out["report"].rows
     assert not row["passed"] and not row["converged"]
     assert row["warning"].startswith("NOT CLEAN after 1 passes") and "do not print" in row["warning"]
+    assert "try overlap.remove.project or overlap.remove.boolean" in row["warning"]  # not itself
