@@ -129,6 +129,19 @@ def test_real_host_and_fragment_end_without_overlap(shared_data, variant, case):
     assert row["deviation_rms_mm_a"] <= 0.15
 
 
+@pytest.mark.shared_data
+@pytest.mark.parametrize("split", [0.0, 1.0])
+@pytest.mark.parametrize("case", ["104375", "462844"])
+def test_real_overlap_given_wholly_to_one_side_by_the_projection(shared_data, case, split):
+    """One fragment keeps its shape: the other must wrap its coarse edges (split 0 left the
+    host 0.04-0.11 mm short, split 1 an edge pair at 0.178 mm, before the exact face gaps)."""
+    out = run("overlap.remove.project", fracture_case(shared_data, case), split=split)
+    (row,) = out["report"].rows
+    assert row["passed"], row
+    kept = "a" if split == 1.0 else "b"
+    assert row[f"deviation_max_mm_{kept}"] == 0.0
+
+
 def test_detect_feeds_remove_and_its_fracture_zone_is_used():
     fragments = three_spheres()
     detect = get_node("overlap.detect")

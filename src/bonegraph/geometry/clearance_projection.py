@@ -414,7 +414,11 @@ def project_pair(
     cannot), trading some surface detail for the
     guarantee: only the free vertices within ``RELAX_RINGS`` edge rings of the too-near ones,
     the reach doubling whenever the count stalls, so the rest of the region keeps its detail.
-    A clear pair is then made to fit more snugly (``snugged``) unless ``snug`` is False.
+    When one fragment keeps its shape (``share_a`` 0 or 1) every round also pushes along the
+    exact face gaps (``face_gap_round``): the moving fragment must wrap the held one's edges and
+    corners, which its samples see only as near misses that stall (the tibial fragments' hosts
+    stopped 0.04-0.11 mm short). A clear pair is then made to fit more snugly (``snugged``)
+    unless ``snug`` is False, and settled against the exact face gaps (``settled_exactly``).
     """
     setup = pair_setup(va, fa, vb, fb, clearance_mm + tolerance_mm)
     va, vb = setup.part_a.vertices.copy(), setup.part_b.vertices.copy()
@@ -426,6 +430,7 @@ def project_pair(
     no_edges = np.zeros((0, 2), dtype=np.int64)
     region = (np.flatnonzero(setup.region_a), no_edges, np.flatnonzero(setup.region_b), no_edges)
     full, bounds = free_samples(setup)
+    held = min(shares) == 0.0  # one fragment keeps its shape: the other must wrap its edges exactly
     starts = (va.copy(), vb.copy())
     # first projection: the region vertices of both against the input surfaces at once
     near = clearance_round(va, fa, vb, fb, setup, region, shares, target, target)
@@ -440,6 +445,9 @@ def project_pair(
             elif share > 0 and too_near.any():
                 operator.step(vertices, relax_iterations, 0.5, only=grow(too_near, adj, rings))
         near = clearance_round(va, fa, vb, fb, setup, full, shares, clearance_mm, target, bounds)
+        if held:
+            exact = face_gap_round(va, fa, vb, fb, setup, shares, clearance_mm, target)
+            near = (near[0] | exact[0], near[1] | exact[1])
         done += 1
         counts.append(int(np.count_nonzero(near[0]) + np.count_nonzero(near[1])))
         if done < detail_rounds and stalled(counts, drop=DETAIL_DROP):
