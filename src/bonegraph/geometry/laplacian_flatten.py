@@ -256,9 +256,13 @@ def _setup_in_window(va, fa, vb, fb, clearance_mm, midpoints, margin, edge, dept
     if midpoints:
         region_a = too_near(part_a.vertices, part_a.faces, sd_a, to_b, clearance_mm, reach_a)
         region_b = too_near(part_b.vertices, part_b.faces, sd_b, to_a, clearance_mm, reach_b)
-        gaps = face_gaps(part_a.vertices, part_a.faces, part_b.vertices, part_b.faces, clearance_mm)
-        _, corners_a, _, corners_b = gaps.vertices(part_a.faces, part_b.faces)
-        region_a[corners_a], region_b[corners_b] = True, True
+        # face pairs whose corners the samples all flagged add nothing: test the others only
+        unflagged_a = part_a.faces[~region_a[part_a.faces].all(axis=1)]
+        unflagged_b = part_b.faces[~region_b[part_b.faces].all(axis=1)]
+        for faces_a, faces_b in ((unflagged_a, part_b.faces), (part_a.faces, unflagged_b)):
+            gaps = face_gaps(part_a.vertices, faces_a, part_b.vertices, faces_b, clearance_mm)
+            _, corners_a, _, corners_b = gaps.vertices(faces_a, faces_b)
+            region_a[corners_a], region_b[corners_b] = True, True
     else:
         region_a, region_b = sd_a < clearance_mm, sd_b < clearance_mm
     adj_a, adj_b = vertex_adjacency(part_a.faces, len(sd_a)), vertex_adjacency(part_b.faces, len(sd_b))
