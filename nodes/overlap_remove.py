@@ -104,12 +104,25 @@ def _boxes_meet(va: np.ndarray, vb: np.ndarray, reach: float) -> bool:
 PairMethod = Callable[..., tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]]
 
 
-def _fracture_zones(fragments: Fragments, overlap: OverlapMap | None, pairs, zone_mm: float) -> dict:
-    """(n,) bool fracture-zone vertices per fragment: the detector's labelled faces when ``overlap``
-    matches the meshes, else the vertices within ``zone_mm`` of a fragment they are paired with."""
+def _input_distances(original: dict, pairs: list, reach_mm: float) -> dict:
+    """(n,) mm signed distance of each input fragment's vertices to each input fragment it is
+    paired with, keyed ``(x, y)``, exact wherever below ``reach_mm`` (``clearance_field``; one
+    query per fragment): the zone, the needed moves and the former overlap all read it."""
     from bonegraph.geometry.overlap_check import clearance_field
     from bonegraph.geometry.signed_distance import SurfaceQuery
 
+    queries = {n: SurfaceQuery(*original[n]) for pair in pairs for n in pair}
+    return {
+        (x, y): clearance_field(original[x][0], queries[y], *original[y], reach_mm)
+        for a, b in pairs
+        for x, y in ((a, b), (b, a))
+    }
+
+
+def _fracture_zones(fragments: Fragments, overlap: OverlapMap | None, distances: dict, zone_mm: float) -> dict:
+    """(n,) bool fracture-zone vertices per fragment: the detector's labelled faces when ``overlap``
+    matches the meshes, else the vertices within ``zone_mm`` of a fragment they are paired with
+    (``distances`` from ``_input_distances``, exact up to at least ``zone_mm``)."""
     zone = {n: np.zeros(fragments[n].n_vertices, dtype=bool) for n in fragments}
     matches = overlap is not None and all(
         n in overlap.fragments
@@ -121,10 +134,8 @@ def _fracture_zones(fragments: Fragments, overlap: OverlapMap | None, pairs, zon
         for n in fragments:
             zone[n][fragments[n].faces[overlap.zone(n) > 0].ravel()] = True
         return zone
-    for a, b in pairs:
-        for x, y in ((a, b), (b, a)):
-            vx, vy, fy = fragments[x].vertices, fragments[y].vertices, fragments[y].faces
-            zone[x] |= clearance_field(vx, SurfaceQuery(vy, fy), vy, fy, zone_mm) <= zone_mm
+    for (x, _), sd in distances.items():
+        zone[x] |= sd <= zone_mm
     return zone
 
 
@@ -167,8 +178,9 @@ def _remove(
         if not todo:
             break
 
-    zone = _fracture_zones(fragments, overlap, pairs, params.zone_mm)
-    needed = _needed_moves(original, pairs, c, params.split)
+    distances = _input_distances(original, pairs, max(c, params.zone_mm))
+    zone = _fracture_zones(fragments, overlap, distances, params.zone_mm)
+    needed = _needed_moves(original, pairs, distances, c, params.split)
     meshes, stats = {}, {}
     for n in names:
         (v0, f0), (v1, f1) = original[n], current[n]
@@ -208,7 +220,7 @@ def _remove(
             **checks[(a, b)],
             "passed": passed,
             "warning": "" if passed else _failure(checks[(a, b)], c, params.passes, instead),
-            "former_overlap_gap_mean_mm": _former_gap(original, current, meshes, a, b, keeps_faces),
+            "former_overlap_gap_mean_mm": _former_gap(current, meshes, distances, a, b, keeps_faces),
             "seconds": seconds[(a, b)],
             **info[(a, b)],
         }
@@ -231,21 +243,18 @@ def _folds(vertices: np.ndarray, faces: np.ndarray, when: str) -> dict:
     }
 
 
-def _needed_moves(original: dict, pairs: list, clearance_mm: float, split: float) -> dict:
+def _needed_moves(original: dict, pairs: list, distances: dict, clearance_mm: float, split: float) -> dict:
     """(n,) mm per fragment: its share of each input vertex's deficit to the clearance
     (``share × (clearance − signed distance)`` where positive, the largest over its pairs; the
-    later fragment's share is ``split``). The RMS of that is what the split asks of the fragment
-    before any smoothing: with a small fragment sharing a deep overlap it already exceeds what
-    the deviation goal allows, and only a larger share for the host lowers it."""
-    from bonegraph.geometry.overlap_check import clearance_field
-    from bonegraph.geometry.signed_distance import SurfaceQuery
-
+    later fragment's share is ``split``; ``distances`` from ``_input_distances``). The RMS of
+    that is what the split asks of the fragment before any smoothing: with a small fragment
+    sharing a deep overlap it already exceeds what the deviation goal allows, and only a larger
+    share for the host lowers it."""
     needed = {n: np.zeros(len(v)) for n, (v, _) in original.items()}
     for a, b in pairs:
         for x, y, share in ((a, b, 1.0 - split), (b, a, split)):
-            vy, fy = original[y]
-            sd = clearance_field(original[x][0], SurfaceQuery(vy, fy), vy, fy, clearance_mm)
-            needed[x] = np.maximum(needed[x], share * np.clip(clearance_mm - sd, 0.0, None))
+            deficit = np.clip(clearance_mm - distances[(x, y)], 0.0, None)
+            needed[x] = np.maximum(needed[x], share * deficit)
     return needed
 
 
@@ -260,20 +269,17 @@ def _failure(check: dict, clearance_mm: float, passes: int, instead: str) -> str
     )
 
 
-def _former_gap(original, current, meshes, a: str, b: str, keeps_faces: bool) -> float:
+def _former_gap(current, meshes, distances: dict, a: str, b: str, keeps_faces: bool) -> float:
     """Mean gap (mm) to the other output fragment over the vertices of both that were inside the
-    other input (same faces), or that moved and now face it within 2 mm (Boolean seams)."""
-    from bonegraph.geometry.overlap_check import clearance_field
+    other input (same faces; ``distances`` from ``_input_distances``), or that moved and now face
+    it within 2 mm (Boolean seams)."""
     from bonegraph.geometry.signed_distance import SurfaceQuery
 
     gaps = []
     for x, y in ((a, b), (b, a)):
         vx, vy = current[x][0], current[y]
         if keeps_faces:
-            vy0, fy0 = original[y]
-            inside = clearance_field(original[x][0], SurfaceQuery(vy0, fy0), vy0, fy0, 0.0) < 0
-            points = vx[inside]
-            sd = SurfaceQuery(*vy).signed_distance(points)
+            sd = SurfaceQuery(*vy).signed_distance(vx[distances[(x, y)] < 0])
         else:
             points = vx[meshes[x].vertex_scalars["displacement_mm"] > 1e-6]
             sd = SurfaceQuery(*vy).signed_distance(points)
