@@ -61,7 +61,8 @@ def _run(variant: str):
         from bonegraph.geometry.boolean_ops import boolean_pair
 
         r = boolean_pair(va, fa, vb, fb, CLEARANCE, 0.5, fall_back=variant == "boolean")
-        return (r.va, r.fa, r.vb, r.fb), {"slivers_dropped": r.slivers_dropped, "fallback": r.fallback}
+        details = {"slivers_dropped": r.slivers_dropped, "seam_degenerate_faces": r.seam_degenerate_faces}
+        return (r.va, r.fa, r.vb, r.fb), {**details, "fallback": r.fallback}
     if variant == "laplacian":
         from bonegraph.geometry.laplacian_flatten import laplacian_flatten_pair
 
@@ -186,6 +187,8 @@ def main() -> None:
             if check
             else ""
         ) + (f" fallback {row['fallback']}" if row.get("fallback") else "")
+        if "seam_degenerate_faces" in row:
+            summary += f" seam faces < 1 deg {row['seam_degenerate_faces']}"
         print(
             f"{row['variant']:16s} {row['median_s']:8.3f} {ratio:>7s} "
             f"{row['median_cpu_s']:7.3f} {cpu_ratio:>7s} "

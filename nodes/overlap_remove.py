@@ -7,8 +7,10 @@
   pulled back part of the way (a snug fit); nothing outside region + one ring moves;
 - ``overlap.remove.boolean``: the later fragment cut by the exact Boolean difference (manifold3d)
   with the earlier one grown by the clearance, the earlier one having first given up its share
-  of the overlap by projection (it keeps its faces); slivers dropped; a pair whose cut fails the
-  proof falls back to the projection of its inputs (column ``fallback`` = "project").
+  of the overlap by projection (it keeps its faces); sliver pieces dropped and the seam's sliver
+  faces collapsed or flipped away (columns ``seam_repairs``, ``seam_degenerate_faces``: an angle
+  below 1°); a pair whose cut fails the proof falls back to the projection of its inputs
+  (column ``fallback`` = "project").
 
 Pairs are processed in reduction ``order`` (earlier fragments are references; ``split`` is the
 share of each pair's overlap the later fragment gives up). After every pass all pairs whose
@@ -76,12 +78,12 @@ class ProjectParams(RemoveParams):
 
 class BooleanParams(RemoveParams):
     min_volume_mm3: float = param(0.01, "Drop Boolean pieces (slivers) enclosing less", unit="mm3", ge=0.0)
-    seam_tolerance_mm: float = param(
-        0.0,
-        "Collapse near-degenerate faces within this tolerance (manifold3d simplify; 0: off)",
-        unit="mm",
+    seam_min_angle_deg: float = param(
+        2.0,
+        "Repair cut-seam faces with a smaller angle (needles: edge collapse, caps: edge flip; 0: off)",
+        unit="deg",
         ge=0.0,
-        le=0.05,
+        le=10.0,
     )
 
 
@@ -354,7 +356,7 @@ def remove_project(*, fragments: Fragments, overlap: OverlapMap | None, params: 
 
 @node(
     "overlap.remove.boolean",
-    version=4,
+    version=5,
     interface="overlap.remove",
     inputs=INPUTS,
     outputs=OUTPUTS,
@@ -374,10 +376,15 @@ def remove_boolean(*, fragments: Fragments, overlap: OverlapMap | None, params: 
             params.clearance_mm,
             share_a,
             params.min_volume_mm3,
-            params.seam_tolerance_mm,
+            params.seam_min_angle_deg,
             names,
         )
-        details = {"slivers_dropped": result.slivers_dropped, "fallback": result.fallback}
+        details = {
+            "slivers_dropped": result.slivers_dropped,
+            "seam_repairs": result.seam_repairs,
+            "seam_degenerate_faces": result.seam_degenerate_faces,
+            "fallback": result.fallback,
+        }
         return result.va, result.fa, result.vb, result.fb, details
 
     return _remove(fragments, overlap, params, method, False, "overlap.remove.project")

@@ -181,3 +181,20 @@ def test_already_welded_arrays_pass_through_and_signed_zeros_still_merge():
     mixed_f = np.vstack([faces, [[len(vertices), len(vertices) + 1, len(vertices) + 2]]])
     merged_v, _ = welded(mixed_v, mixed_f)
     assert len(merged_v) == len(vertices)
+
+
+@pytest.mark.shared_data
+def test_the_real_femur_cut_seam_is_left_without_slivers(shared_data):
+    """The cut leaves hundreds of needles and caps along its seam; they are collapsed or flipped
+    away and the pair still passes the proof."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
+    from bench_detect import fractured_femur_pair
+
+    va, fa, vb, fb = fractured_femur_pair(60000)
+    raw = boolean_pair(va, fa, vb, fb, C, 0.5, seam_min_angle_deg=0.0)
+    result = boolean_pair(va, fa, vb, fb, C, 0.5)
+    assert raw.seam_repairs == 0 and raw.seam_degenerate_faces >= 50
+    assert result.seam_repairs > raw.seam_degenerate_faces
+    assert result.seam_degenerate_faces <= 0.1 * raw.seam_degenerate_faces
+    assert is_watertight(result.fb) and len(nonmanifold_vertices(result.fb)) == 0
+    assert passes_check(pair_check(result.va, result.fa, result.vb, result.fb, C), C)

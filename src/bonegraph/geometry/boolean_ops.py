@@ -26,8 +26,9 @@ clearance of the outputs anyway.
 
 Before every Boolean the arrays are welded (coincident vertices merged) and checked to form a
 closed 2-manifold (manifold3d refuses anything else). After it, components smaller than
-``min_volume_mm3`` (Boolean slivers) are dropped and near-degenerate seam triangles are
-collapsed (manifold3d ``simplify`` at ``seam_tolerance_mm``, off by default). Where the offset
+``min_volume_mm3`` (Boolean slivers) are dropped and the seam's sliver triangles (an angle
+below ``seam_min_angle_deg``: needles and caps of the cut) are collapsed or flipped away
+(``seam_repair``; the cut fragment's own vertices stay where they are). Where the offset
 still falls short, ``touched_up`` pushes the few too-near vertices of the cut fragment out to
 the clearance (no topology change); if its pushes do not settle and the proof fails, the pair
 falls back to the clearance projection of the inputs (``BooleanPair.fallback``) when that
@@ -153,6 +154,11 @@ def drop_slivers(vertices: np.ndarray, faces: np.ndarray, min_volume_mm3: float)
 
 def degenerate_faces(vertices: np.ndarray, faces: np.ndarray, min_angle_deg: float = 1.0) -> int:
     """Number of faces with a corner angle below ``min_angle_deg`` (needles and caps)."""
+    return int(np.count_nonzero(smallest_angles(vertices, faces) < np.radians(min_angle_deg)))
+
+
+def smallest_angles(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(m,) rad: each face's smallest corner angle (0 for a zero-length edge)."""
     tri = vertices[faces]
     edges = [tri[:, (k + 1) % 3] - tri[:, k] for k in range(3)]
     lengths = [np.linalg.norm(e, axis=1) for e in edges]
@@ -162,30 +168,54 @@ def degenerate_faces(vertices: np.ndarray, faces: np.ndarray, min_angle_deg: flo
         with np.errstate(invalid="ignore", divide="ignore"):
             cos = np.einsum("ij,ij->i", u, w) / (lengths[k] * lengths[(k + 2) % 3])
         smallest = np.minimum(smallest, np.arccos(np.clip(np.nan_to_num(cos, nan=1.0), -1.0, 1.0)))
-    return int(np.count_nonzero(smallest < np.radians(min_angle_deg)))
+    return smallest
 
 
 @dataclass(frozen=True)
 class BooleanPair:
-    """Result of the Boolean removal on one pair: new arrays of A and B, slivers dropped, and
-    ``fallback`` = "project" when the cut and its touch-up failed the proof and the arrays are
-    the clearance projection of the input pair instead ("" otherwise)."""
+    """Result of the Boolean removal on one pair: new arrays of A and B, sliver pieces dropped,
+    seam sliver faces repaired (collapses + flips), seam faces left with an angle below 1°, and
+    ``fallback`` = "project" when
+    the cut and its touch-up failed the proof and the arrays are the clearance projection of
+    the input pair instead ("" otherwise)."""
 
     va: np.ndarray
     fa: np.ndarray
     vb: np.ndarray
     fb: np.ndarray
     slivers_dropped: int
+    seam_repairs: int = 0
+    seam_degenerate_faces: int = 0
     fallback: str = ""
 
 
-def cleaned(solid, min_volume_mm3: float, seam_tolerance_mm: float) -> tuple[np.ndarray, np.ndarray, int]:
-    """``(vertices (k, 3) mm, faces (m, 3) int32, slivers)`` of ``solid`` after dropping small
-    components and collapsing degenerate faces."""
+@dataclass(frozen=True)
+class CutFragment:
+    """The cut fragment's arrays (``vertices`` (k, 3) mm, ``faces`` (m, 3) int32), sliver pieces
+    dropped, seam sliver faces repaired, and seam faces left degenerate (an angle below 1°)."""
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    slivers_dropped: int
+    seam_repairs: int
+    seam_degenerate_faces: int
+
+
+def cleaned(solid, uncut: np.ndarray, min_volume_mm3: float, seam_min_angle_deg: float) -> CutFragment:
+    """``solid`` (the cut of a fragment whose vertices were ``uncut`` (n, 3) mm) with its small
+    components dropped and the slivers of its seam (faces with a vertex not among ``uncut``)
+    repaired (``seam_repair``; 0 degrees: off)."""
+    from bonegraph.geometry.seam_repair import repaired_seam
+
     vertices, faces, slivers = drop_slivers(*solid_arrays(solid), min_volume_mm3)
-    if seam_tolerance_mm > 0:
-        vertices, faces = solid_arrays(manifold_solid(vertices, faces).simplify(seam_tolerance_mm))
-    return vertices, faces, slivers
+    uncut_keys = position_keys(np.asarray(uncut, dtype=np.float64) + 0.0)
+    own = np.isin(position_keys(vertices), uncut_keys)
+    seam = ~own[faces].all(axis=1)
+    repairs = 0
+    if seam_min_angle_deg > 0 and seam.any():
+        vertices, faces, repairs = repaired_seam(vertices, faces, seam, own, seam_min_angle_deg)
+        seam = ~np.isin(position_keys(vertices), uncut_keys)[faces].all(axis=1)
+    return CutFragment(vertices, faces, slivers, repairs, degenerate_faces(vertices, faces[seam]))
 
 
 def touched_up(
@@ -289,18 +319,17 @@ def cut_by_offset(
     cut_faces: np.ndarray,
     clearance_mm: float,
     min_volume_mm3: float,
-    seam_tolerance_mm: float,
+    seam_min_angle_deg: float,
     names: tuple[str, str],
-) -> tuple[np.ndarray, np.ndarray, int]:
-    """``(vertices (k, 3) mm, faces (m, 3) int32, slivers)`` of the ``cut`` fragment minus the
-    ``kept`` one grown by the clearance (its offsets evened out within ``TOOL_REACH_MM`` + twice
-    the offset of the cut one), slivers dropped (``names``: kept, cut)."""
+) -> CutFragment:
+    """The ``cut`` fragment minus the ``kept`` one grown by the clearance (its offsets evened
+    out within ``TOOL_REACH_MM`` + twice the offset of the cut one), cleaned (``names``: kept,
+    cut)."""
     kept = np.asarray(kept, dtype=np.float64)
-    offset = clearance_mm + seam_tolerance_mm  # a simplified seam may sit short by its tolerance
-    meets_cut = near_surface(kept, np.asarray(cut, dtype=np.float64), cut_faces, TOOL_REACH_MM + 2.0 * offset)
-    grown = offset_vertices(kept, kept_faces, offset, relax=meets_cut)
+    meets_cut = near_surface(kept, np.asarray(cut, dtype=np.float64), cut_faces, TOOL_REACH_MM + 2.0 * clearance_mm)
+    grown = offset_vertices(kept, kept_faces, clearance_mm, relax=meets_cut)
     tool = manifold_solid(grown, kept_faces, f"{names[0]} (offset tool)")
-    return cleaned(manifold_solid(cut, cut_faces, names[1]) - tool, min_volume_mm3, seam_tolerance_mm)
+    return cleaned(manifold_solid(cut, cut_faces, names[1]) - tool, cut, min_volume_mm3, seam_min_angle_deg)
 
 
 def boolean_pair(
@@ -311,7 +340,7 @@ def boolean_pair(
     clearance_mm: float = 0.2,
     share_a: float = 0.5,
     min_volume_mm3: float = 0.01,
-    seam_tolerance_mm: float = 0.0,
+    seam_min_angle_deg: float = 2.0,
     names: tuple[str, str] = ("A", "B"),
     touch_up_rounds: int = 8,
     fall_back: bool = True,
@@ -337,9 +366,10 @@ def boolean_pair(
     else:
         kept, kept_faces, cut, cut_faces = va, fa, vb, fb
     kept_name, cut_name = names[::-1] if cut_a else names
-    cut, cut_faces, slivers = cut_by_offset(
-        kept, kept_faces, cut, cut_faces, clearance_mm, min_volume_mm3, seam_tolerance_mm, (kept_name, cut_name)
+    piece = cut_by_offset(
+        kept, kept_faces, cut, cut_faces, clearance_mm, min_volume_mm3, seam_min_angle_deg, (kept_name, cut_name)
     )
+    cut, cut_faces = piece.vertices, piece.faces
     if len(cut_faces) == 0:
         raise InputDataError(
             f"{cut_name}: the Boolean removal left nothing of this fragment (it lies inside the other); "
@@ -363,5 +393,7 @@ def boolean_pair(
         if projected is None:
             projected = project_pair(va, fa, vb, fb, clearance_mm, share_a)
         if projected.converged:
-            return BooleanPair(projected.va, np.asarray(fa), projected.vb, np.asarray(fb), 0, "project")
-    return BooleanPair(va_new, fa_new, vb_new, fb_new, slivers)
+            return BooleanPair(projected.va, np.asarray(fa), projected.vb, np.asarray(fb), 0, fallback="project")
+    return BooleanPair(
+        va_new, fa_new, vb_new, fb_new, piece.slivers_dropped, piece.seam_repairs, piece.seam_degenerate_faces
+    )
