@@ -6,16 +6,17 @@ angle near 180°). The femur cut leaves ~490 faces with an angle below 1°, whos
 noise (they read as folds and trouble slicers). Each sliver among the faces given is removed
 by the remesher's local operations:
 
-- a needle (largest angle ≤ 120°) collapses its shortest edge, if shorter than
-  ``max_collapse_mm``: the merged vertex takes the position of an endpoint that is to be kept
-  (``keep``: the input's own vertices, so the uncut surface does not move) or the midpoint;
-- a cap flips its longest edge (the one facing the near-180° angle).
+- a needle collapses its shortest edge, if shorter than ``max_collapse_mm``: the merged vertex
+  takes the position of an endpoint that is to be kept (``keep``: the input's own vertices, so
+  the uncut surface does not move) or the midpoint;
+- a cap (largest angle above 120°) flips its longest edge, the one facing that angle (or, that
+  failing, collapses its shortest like a needle).
 
 An operation is applied only if the surface stays a closed 2-manifold (the link condition;
-a flipped edge must not exist already), no face around it turns by more than 60° from itself
-and no face becomes a sliver (a smallest angle below ``min_angle_deg``); a face that was a
-sliver already need only agree with the normal of the faces around the edge. A sliver that passes none of these stays (counted by the caller's
-``degenerate_faces``).
+a flipped edge must not exist already), no face around it turns by more than 60° and none
+becomes a sliver (a smallest angle below ``min_angle_deg``); a face that was a sliver already
+need only agree with the normal of the faces around the change. A sliver that no operation
+may remove stays (the caller counts them with ``degenerate_faces``).
 
 Serial numba kernel; vertex→face lists in a pool of linked nodes that tolerates stale entries
 (a face listed under a vertex it no longer has is skipped), so collapses merge lists and flips
@@ -69,9 +70,10 @@ def _angles(p0, p1, p2):
 
 
 @nb.njit(cache=True, nogil=True)
-def _faces_of(v, head, node_face, node_next, faces, alive, out):
+def _faces_of(v, lists, faces, alive, out):
     """Fill ``out`` with the distinct live faces having corner ``v``; their count, or -1 when
     more than ``len(out)``."""
+    head, node_face, node_next, _ = lists
     count = 0
     node = head[v]
     while node >= 0:
@@ -94,8 +96,9 @@ def _faces_of(v, head, node_face, node_next, faces, alive, out):
 
 
 @nb.njit(cache=True, nogil=True)
-def _push(v, f, head, node_face, node_next, used):
+def _push(v, f, lists):
     """List face ``f`` under vertex ``v``; False when the pool is full."""
+    head, node_face, node_next, used = lists
     if used[0] == len(node_face):
         return False
     node = used[0]
@@ -121,14 +124,14 @@ def _third(faces, f, u, v):
 
 
 @nb.njit(cache=True, nogil=True)
-def _try_collapse(u, v, vertices, faces, alive, keep, touched, head, node_face, node_next, used, min_angle, buf_u, buf_v):
+def _try_collapse(u, v, vertices, faces, alive, keep, touched, lists, min_angle, buf_u, buf_v):
     """Collapse edge u–v onto u (see the module doc); True if applied."""
     if keep[v] and not keep[u]:
         u, v = v, u
     if keep[u] and keep[v]:
         return False
-    nu = _faces_of(u, head, node_face, node_next, faces, alive, buf_u)
-    nv = _faces_of(v, head, node_face, node_next, faces, alive, buf_v)
+    nu = _faces_of(u, lists, faces, alive, buf_u)
+    nv = _faces_of(v, lists, faces, alive, buf_v)
     if nu < 0 or nv < 0:
         return False
     # the two faces of the edge, and the link condition: u and v share exactly their two third vertices
@@ -184,7 +187,7 @@ def _try_collapse(u, v, vertices, faces, alive, keep, touched, head, node_face, 
         for k in range(3):
             if faces[f, k] == v:
                 faces[f, k] = u
-        _push(u, f, head, node_face, node_next, used)  # room is checked before each operation
+        _push(u, f, lists)  # room is checked before each operation
     return True
 
 
@@ -205,14 +208,14 @@ def _acceptable(old, new, reference, min_angle):
 
 
 @nb.njit(cache=True, nogil=True)
-def _try_flip(f, o, vertices, faces, alive, touched, head, node_face, node_next, used, min_angle, buf):
+def _try_flip(f, o, vertices, faces, alive, touched, lists, min_angle, buf):
     """Flip the edge of face ``f`` facing its corner ``o``; True if applied."""
     k = 0
     while faces[f, k] != o:
         k += 1
     p = faces[f, (k + 1) % 3]
     q = faces[f, (k + 2) % 3]
-    count = _faces_of(q, head, node_face, node_next, faces, alive, buf)
+    count = _faces_of(q, lists, faces, alive, buf)
     if count < 0:
         return False
     g = -1
@@ -225,7 +228,7 @@ def _try_flip(f, o, vertices, faces, alive, touched, head, node_face, node_next,
     if g < 0:
         return False
     w = _third(faces, g, p, q)
-    count = _faces_of(o, head, node_face, node_next, faces, alive, buf)
+    count = _faces_of(o, lists, faces, alive, buf)
     if count < 0 or w == o:
         return False
     for i in range(count):
@@ -245,8 +248,8 @@ def _try_flip(f, o, vertices, faces, alive, touched, head, node_face, node_next,
     touched[o] = touched[p] = touched[q] = touched[w] = True
     faces[f, 0], faces[f, 1], faces[f, 2] = o, p, w
     faces[g, 0], faces[g, 1], faces[g, 2] = o, w, q
-    _push(w, f, head, node_face, node_next, used)
-    _push(o, g, head, node_face, node_next, used)
+    _push(w, f, lists)
+    _push(o, g, lists)
     return True
 
 
@@ -263,9 +266,10 @@ def _repair(vertices, faces, candidate, keep, min_angle, max_collapse, passes):
     node_face = np.empty(pool, dtype=np.int64)
     node_next = np.empty(pool, dtype=np.int64)
     used = np.zeros(1, dtype=np.int64)
+    lists = (head, node_face, node_next, used)  # vertex -> first node; node -> face, next node; nodes used
     for f in range(m):
         for k in range(3):
-            _push(faces[f, k], f, head, node_face, node_next, used)
+            _push(faces[f, k], f, lists)
     buf_u = np.empty(NEIGHBOUR_CAP, dtype=np.int64)
     buf_v = np.empty(NEIGHBOUR_CAP, dtype=np.int64)
     collapses = 0
@@ -291,19 +295,17 @@ def _repair(vertices, faces, candidate, keep, min_angle, max_collapse, passes):
             is_cap = angles[corner] > CAP_ANGLE
             done = False
             if is_cap:
-                done = _try_flip(f, faces[f, corner], vertices, faces, alive, touched, head, node_face, node_next, used,
-                                 min_angle, buf_u)
+                done = _try_flip(f, faces[f, corner], vertices, faces, alive, touched, lists, min_angle, buf_u)
                 if done:
                     flips += 1
             if not done and short:
-                done = _try_collapse(u, v, vertices, faces, alive, keep, touched, head, node_face, node_next, used,
-                                     min_angle, buf_u, buf_v)
+                done = _try_collapse(u, v, vertices, faces, alive, keep, touched, lists, min_angle, buf_u, buf_v)
                 if done:
                     collapses += 1
             if done:
                 changed += 1
                 for w in (a, b, c):  # the faces around the change may now be (or stop being) slivers
-                    count = _faces_of(w, head, node_face, node_next, faces, alive, buf_v)
+                    count = _faces_of(w, lists, faces, alive, buf_v)
                     for i in range(max(count, 0)):
                         candidate[buf_v[i]] = True
         if changed == 0:
