@@ -59,13 +59,13 @@ def test_needles_collapse_and_caps_flip_away_keeping_the_shape():
     vertices, faces, keep = with_slivers()
     assert degenerate_faces(vertices, faces) >= 3
     candidate = ~keep[faces].all(axis=1)
-    out_v, out_f, operations = repaired_seam(vertices, faces, candidate, keep)
+    out_v, out_f, out_keep, operations = repaired_seam(vertices, faces, candidate, keep)
     assert operations >= 2
     assert degenerate_faces(out_v, out_f, 2.0) == 0
     assert is_watertight(out_f) and len(nonmanifold_vertices(out_f)) == 0
     assert signed_volume(out_v, out_f) == pytest.approx(signed_volume(vertices, faces), rel=1e-6)
     # the sphere's own vertices are all there, unmoved; nothing left the input surface
-    assert np.isin(position_keys(vertices[keep]), position_keys(out_v)).all()
+    assert np.array_equal(np.sort(position_keys(out_v[out_keep])), np.sort(position_keys(vertices[keep])))
     assert np.abs(SurfaceQuery(vertices, faces).signed_distance(out_v)).max() < 1e-3
     manifold_solid(out_v, out_f)  # manifold3d takes it
 
@@ -74,7 +74,7 @@ def test_needles_between_kept_vertices_stay_while_caps_still_flip():
     """Every vertex kept: the needles' short edges cannot collapse; the cap's flip moves none."""
     vertices, faces, keep = with_slivers()
     keep[:] = True
-    out_v, out_f, operations = repaired_seam(vertices, faces, np.ones(len(faces), dtype=bool), keep)
+    out_v, out_f, _, operations = repaired_seam(vertices, faces, np.ones(len(faces), dtype=bool), keep)
     assert operations >= 1 and np.array_equal(out_v, vertices) and len(out_f) == len(faces)
     assert degenerate_faces(out_v, out_f) == 2  # the two needles
     assert is_watertight(out_f) and len(nonmanifold_vertices(out_f)) == 0
@@ -82,5 +82,5 @@ def test_needles_between_kept_vertices_stay_while_caps_still_flip():
 
 def test_faces_not_listed_are_left_alone():
     vertices, faces, keep = with_slivers()
-    out_v, out_f, operations = repaired_seam(vertices, faces, np.zeros(len(faces), dtype=bool), keep)
+    out_v, out_f, _, operations = repaired_seam(vertices, faces, np.zeros(len(faces), dtype=bool), keep)
     assert operations == 0 and np.array_equal(out_v, vertices) and np.array_equal(out_f, faces)

@@ -208,13 +208,12 @@ def cleaned(solid, uncut: np.ndarray, min_volume_mm3: float, seam_min_angle_deg:
     from bonegraph.geometry.seam_repair import repaired_seam
 
     vertices, faces, slivers = drop_slivers(*solid_arrays(solid), min_volume_mm3)
-    uncut_keys = position_keys(np.asarray(uncut, dtype=np.float64) + 0.0)
-    own = np.isin(position_keys(vertices), uncut_keys)
+    own = np.isin(position_keys(vertices), position_keys(np.asarray(uncut, dtype=np.float64) + 0.0))
     seam = ~own[faces].all(axis=1)
     repairs = 0
     if seam_min_angle_deg > 0 and seam.any():
-        vertices, faces, repairs = repaired_seam(vertices, faces, seam, own, seam_min_angle_deg)
-        seam = ~np.isin(position_keys(vertices), uncut_keys)[faces].all(axis=1)
+        vertices, faces, own, repairs = repaired_seam(vertices, faces, seam, own, seam_min_angle_deg)
+        seam = ~own[faces].all(axis=1)
     return CutFragment(vertices, faces, slivers, repairs, degenerate_faces(vertices, faces[seam]))
 
 

@@ -25,6 +25,8 @@ add to them without removals.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numba as nb
 import numpy as np
 
@@ -124,11 +126,11 @@ def _third(faces, f, u, v):
 
 
 @nb.njit(cache=True, nogil=True)
-def _try_collapse(u, v, vertices, faces, alive, keep, touched, lists, min_angle, buf_u, buf_v):
+def _try_collapse(u, v, vertices, faces, alive, keep, complete, touched, lists, min_angle, buf_u, buf_v):
     """Collapse edge u–v onto u (see the module doc); True if applied."""
     if keep[v] and not keep[u]:
         u, v = v, u
-    if keep[u] and keep[v]:
+    if (keep[u] and keep[v]) or not (complete[u] and complete[v]):
         return False
     nu = _faces_of(u, lists, faces, alive, buf_u)
     nv = _faces_of(v, lists, faces, alive, buf_v)
@@ -179,6 +181,7 @@ def _try_collapse(u, v, vertices, faces, alive, keep, touched, lists, min_angle,
                 return False
     vertices[u] = target
     touched[u] = True
+    complete[v] = False  # v is gone: no face has it any more
     for i in range(nv):
         f = buf_v[i]
         if _has_vertex(faces, f, u):
@@ -208,13 +211,15 @@ def _acceptable(old, new, reference, min_angle):
 
 
 @nb.njit(cache=True, nogil=True)
-def _try_flip(f, o, vertices, faces, alive, touched, lists, min_angle, buf):
+def _try_flip(f, o, vertices, faces, alive, complete, touched, lists, min_angle, buf):
     """Flip the edge of face ``f`` facing its corner ``o``; True if applied."""
     k = 0
     while faces[f, k] != o:
         k += 1
     p = faces[f, (k + 1) % 3]
     q = faces[f, (k + 2) % 3]
+    if not (complete[o] and complete[q]):
+        return False
     count = _faces_of(q, lists, faces, alive, buf)
     if count < 0:
         return False
@@ -254,22 +259,28 @@ def _try_flip(f, o, vertices, faces, alive, touched, lists, min_angle, buf):
 
 
 @nb.njit(cache=True, nogil=True)
-def _repair(vertices, faces, candidate, keep, min_angle, max_collapse, passes):
-    """Kernel of ``repaired_seam``; ``vertices`` / ``faces`` / ``candidate`` modified in place.
-    Returns (live faces mask, vertices moved or re-linked mask, collapses, flips)."""
+def _repair(vertices, faces, candidate, keep, complete, min_angle, max_collapse, passes):
+    """Kernel of ``repaired_seam``: ``vertices`` / ``faces`` / ``candidate`` / ``complete``
+    modified in place. Only the faces of ``complete`` (n,) bool vertices are listed, and only
+    those vertices are operated on. Returns (live faces, vertices moved or re-linked,
+    collapses, flips); a collapsed-away vertex ends with ``complete`` False."""
     n = len(vertices)
     m = len(faces)
     alive = np.ones(m, dtype=np.bool_)
     touched = np.zeros(n, dtype=np.bool_)
+    listed = np.zeros(m, dtype=np.bool_)
+    for f in range(m):
+        listed[f] = complete[faces[f, 0]] or complete[faces[f, 1]] or complete[faces[f, 2]]
+    pool = 6 * np.count_nonzero(listed) + 4 * NEIGHBOUR_CAP  # the lists, and as much again for the operations
     head = np.full(n, -1, dtype=np.int64)
-    pool = 4 * m + 1024
     node_face = np.empty(pool, dtype=np.int64)
     node_next = np.empty(pool, dtype=np.int64)
     used = np.zeros(1, dtype=np.int64)
     lists = (head, node_face, node_next, used)  # vertex -> first node; node -> face, next node; nodes used
     for f in range(m):
-        for k in range(3):
-            _push(faces[f, k], f, lists)
+        if listed[f]:
+            for k in range(3):
+                _push(faces[f, k], f, lists)
     buf_u = np.empty(NEIGHBOUR_CAP, dtype=np.int64)
     buf_v = np.empty(NEIGHBOUR_CAP, dtype=np.int64)
     collapses = 0
@@ -279,7 +290,7 @@ def _repair(vertices, faces, candidate, keep, min_angle, max_collapse, passes):
         for f in range(m):
             if not (candidate[f] and alive[f]):
                 continue
-            if used[0] + 4 * NEIGHBOUR_CAP >= pool:
+            if used[0] + 2 * NEIGHBOUR_CAP >= pool:  # one operation adds at most NEIGHBOUR_CAP nodes
                 return alive, touched, collapses, flips
             a, b, c = faces[f, 0], faces[f, 1], faces[f, 2]
             angles = _angles(vertices[a], vertices[b], vertices[c])
@@ -287,21 +298,18 @@ def _repair(vertices, faces, candidate, keep, min_angle, max_collapse, passes):
                 candidate[f] = False
                 continue
             corner = np.argmax(angles)
-            # the shortest edge faces the smallest angle
-            small = np.argmin(angles)
+            small = np.argmin(angles)  # the shortest edge faces the smallest angle
             u, v = faces[f, (small + 1) % 3], faces[f, (small + 2) % 3]
             d = vertices[u] - vertices[v]
-            short = np.sqrt(d @ d) <= max_collapse
-            is_cap = angles[corner] > CAP_ANGLE
             done = False
-            if is_cap:
-                done = _try_flip(f, faces[f, corner], vertices, faces, alive, touched, lists, min_angle, buf_u)
-                if done:
-                    flips += 1
-            if not done and short:
-                done = _try_collapse(u, v, vertices, faces, alive, keep, touched, lists, min_angle, buf_u, buf_v)
-                if done:
-                    collapses += 1
+            if angles[corner] > CAP_ANGLE:
+                done = _try_flip(f, faces[f, corner], vertices, faces, alive, complete, touched, lists, min_angle, buf_u)
+                flips += done
+            if not done and np.sqrt(d @ d) <= max_collapse:
+                done = _try_collapse(
+                    u, v, vertices, faces, alive, keep, complete, touched, lists, min_angle, buf_u, buf_v
+                )
+                collapses += done
             if done:
                 changed += 1
                 for w in (a, b, c):  # the faces around the change may now be (or stop being) slivers
@@ -313,6 +321,16 @@ def _repair(vertices, faces, candidate, keep, min_angle, max_collapse, passes):
     return alive, touched, collapses, flips
 
 
+class SeamRepair(NamedTuple):
+    """``vertices`` (k, 3) float64 mm, ``faces`` (m', 3) int32, ``keep`` (k,) bool (the kept
+    vertices, renumbered) and ``operations`` (collapses + flips) of ``repaired_seam``."""
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    keep: np.ndarray
+    operations: int
+
+
 def repaired_seam(
     vertices: np.ndarray,
     faces: np.ndarray,
@@ -321,30 +339,41 @@ def repaired_seam(
     min_angle_deg: float = 2.0,
     max_collapse_mm: float = 0.05,
     passes: int = 6,
-) -> tuple[np.ndarray, np.ndarray, int]:
-    """``(vertices (k, 3) mm, faces (m', 3) int32, operations)``: the closed 2-manifold
-    (``vertices`` (n, 3) float64 mm, ``faces`` (m, 3)) with its slivers among ``candidate``
-    (m,) bool faces (a smallest angle below ``min_angle_deg``) collapsed or flipped away,
-    ``keep`` (n,) bool vertices never moved, unreferenced vertices dropped. The input comes
-    back unchanged (operations 0) if the result were not a closed 2-manifold."""
-    work_v = np.array(vertices, dtype=np.float64)
-    work_f = np.array(faces, dtype=np.int64)
+) -> SeamRepair:
+    """The closed 2-manifold (``vertices`` (n, 3) float64 mm, ``faces`` (m, 3), every vertex
+    used) with its slivers among ``candidate`` (m,) bool faces (a smallest angle below
+    ``min_angle_deg``) collapsed or flipped away, ``keep`` (n,) bool vertices never moved and
+    collapsed-away vertices dropped. The operations reach the candidates' vertices and their
+    neighbours. The input comes back unchanged (operations 0) if the result were not a closed
+    2-manifold."""
+    vertices = np.asarray(vertices, dtype=np.float64)
+    faces = np.asarray(faces)
+    keep = np.asarray(keep, dtype=np.bool_)
+    unchanged = SeamRepair(vertices, faces.astype(np.int32), keep, 0)
+    work_v, work_f = vertices.copy(), faces.astype(np.int64)
+    near = np.zeros(len(vertices), dtype=np.bool_)
+    near[work_f[candidate]] = True
+    complete = np.zeros(len(vertices), dtype=np.bool_)
+    complete[work_f[near[work_f].any(axis=1)]] = True  # the candidates' vertices and their neighbours
+    operated_on = complete.copy()
     alive, touched, collapses, flips = _repair(
         work_v,
         work_f,
         np.array(candidate, dtype=np.bool_),
-        np.asarray(keep, dtype=np.bool_),
+        keep,
+        complete,
         np.radians(min_angle_deg),
         float(max_collapse_mm),
         int(passes),
     )
     if collapses + flips == 0:
-        return np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int32), 0
+        return unchanged
     work_f = work_f[alive]
     if not stays_manifold(work_f, touched):
-        return np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int32), 0
-    used, compact = np.unique(work_f, return_inverse=True)
-    return work_v[used], compact.reshape(-1, 3).astype(np.int32), int(collapses + flips)
+        return unchanged
+    remains = ~(operated_on & ~complete)  # a collapsed-away vertex leaves ``complete``
+    renumber = np.cumsum(remains) - 1
+    return SeamRepair(work_v[remains], renumber[work_f].astype(np.int32), keep[remains], int(collapses + flips))
 
 
 def stays_manifold(faces: np.ndarray, touched: np.ndarray) -> bool:
