@@ -303,7 +303,8 @@ def _repair(vertices, faces, candidate, keep, complete, min_angle, max_collapse,
             d = vertices[u] - vertices[v]
             done = False
             if angles[corner] > CAP_ANGLE:
-                done = _try_flip(f, faces[f, corner], vertices, faces, alive, complete, touched, lists, min_angle, buf_u)
+                o = faces[f, corner]
+                done = _try_flip(f, o, vertices, faces, alive, complete, touched, lists, min_angle, buf_u)
                 flips += done
             if not done and np.sqrt(d @ d) <= max_collapse:
                 done = _try_collapse(
