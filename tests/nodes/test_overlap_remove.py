@@ -142,6 +142,40 @@ def test_real_overlap_given_wholly_to_one_side_by_the_projection(shared_data, ca
     assert row[f"deviation_max_mm_{kept}"] == 0.0
 
 
+@pytest.mark.shared_data
+@pytest.mark.parametrize(("faces", "split"), [(60000, 0.0), (60000, 1.0), (250000, 1.0)])
+def test_the_rough_femur_overlap_given_wholly_to_one_side_by_the_projection(shared_data, faces, split):
+    """The LHDL femur cut by a rough surface (up to ~1.1 mm deep; 250k: the benchmark pair): the
+    moving side must wrap the held one's deepest spots, where each round's relaxation pulled
+    back part of the pushes before it. Split 1 ended 0.07 mm (60k) and 0.17 mm (250k) apart
+    before the crossing pushes and the rounds of pushes alone; at 250k it still does without
+    the latter."""
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
+    from bench_detect import fractured_femur_pair
+
+    va, fa, vb, fb = fractured_femur_pair(faces)
+    out = run("overlap.remove.project", Fragments.from_dict({"a": Mesh(va, fa), "b": Mesh(vb, fb)}), split=split)
+    (row,) = out["report"].rows
+    assert row["passed"], row
+    kept = "a" if split == 1.0 else "b"
+    assert row[f"deviation_max_mm_{kept}"] == 0.0
+
+
+def test_the_helical_overlap_given_wholly_to_the_earlier_fragment_by_the_projection():
+    """The twisted case with the later fragment held (split 0): faces of it pierce faces of the
+    earlier one whose corners all lie outside it (a gap of 0 the samples never see), which the
+    crossing pushes move back behind their planes. Split 1 still fails (named in the README)."""
+    from overlap_cases import helical_pair
+
+    va, fa, vb, fb = helical_pair()
+    out = run("overlap.remove.project", Fragments.from_dict({"a": Mesh(va, fa), "b": Mesh(vb, fb)}), split=0.0)
+    (row,) = out["report"].rows
+    assert row["passed"], row
+    assert row["deviation_max_mm_b"] == 0.0
+
+
 def test_detect_feeds_remove_and_its_fracture_zone_is_used():
     fragments = three_spheres()
     detect = get_node("overlap.detect")

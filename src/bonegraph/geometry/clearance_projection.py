@@ -286,15 +286,49 @@ def face_gap_round(
     ``clearance_mm`` (``face_gaps``: the edge–edge and corner–face approaches the samples miss)
     asks the corners carrying its closest points to go apart along the line between them, by
     the deficit to ``target_mm`` times each side's share; returns the (n,) bool masks of the
-    vertices of A and B carrying such a pair (before this round's pushes). Touching or crossing
-    faces (gap 0, no direction) are counted and left to the sample rounds."""
+    vertices of A and B carrying such a pair (before this round's pushes). Crossing faces
+    (gap 0, no direction) ask all three corners of each face to go back behind its own plane,
+    past the other face's corners there by ``target_mm`` (``crossing_pushes``): where a held
+    fragment's spike pierces a face whose corners all lie outside it, no sample is too near
+    the moving side and the held side's deep samples may not move. Only faces with no corner
+    inside the other fragment are pushed so: the others are the overlap itself, which their
+    corners' own pushes resolve."""
     gaps = face_gaps(va, fa, vb, fb, clearance_mm)
     push_a, push_b = Pushes(len(va)), Pushes(len(vb))
     rows_a, ids_a, rows_b, ids_b = gaps.vertices(fa, fb)
     deficit = target_mm - gaps.gap
     push_a.add(ids_a, deficit[rows_a], gaps.direction[rows_a])
     push_b.add(ids_b, deficit[rows_b], -gaps.direction[rows_b])
+    crossing = gaps.faces[gaps.gap == 0.0]
+    sides = ((va, fa, vb, fb, setup.surface_b, push_a), (vb, fb, va, fa, setup.surface_a, push_b))
+    for side, (own, own_f, other, other_f, surface, pushes) in enumerate(sides):
+        pairs = crossing if side == 0 else crossing[:, ::-1]
+        corners = own_f[pairs[:, 0]]
+        depth = surface.signed_distance(own[corners.ravel()], other)[0].reshape(-1, 3)
+        pierced = pairs[(depth >= 0.0).all(axis=1)]
+        crossing_pushes(own, own_f[pierced[:, 0]], other, other_f[pierced[:, 1]], pushes, target_mm)
     return push_a.apply(va, setup.free_a, shares[0]), push_b.apply(vb, setup.free_b, shares[1])
+
+
+def crossing_pushes(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    other: np.ndarray,
+    other_faces: np.ndarray,
+    pushes: Pushes,
+    target_mm: float,
+) -> None:
+    """Ask the corners of each face (``faces`` (k, 3) of ``vertices``, crossing ``other_faces``
+    row for row) to go along its inward normal by the depth of the other face's corners behind
+    its plane + ``target_mm``."""
+    if len(faces) == 0:
+        return
+    corners = vertices[faces]
+    normal = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-300)
+    behind = -np.einsum("kij,kj->ki", other[other_faces] - corners[:, :1], normal).min(axis=1)
+    depth = np.maximum(behind, 0.0) + target_mm
+    pushes.add(faces.ravel(), np.repeat(depth, 3), np.repeat(-normal, 3, axis=0))
 
 
 def settled_exactly(
@@ -327,6 +361,7 @@ def settled_exactly(
 
 
 EXACT_ROUNDS = 6  # face-gap rounds that settle the approaches between samples
+PUSH_ROUNDS = 4  # rounds of pushes alone after the relaxed ones, when those left the pair too near
 
 
 def relax_displacement(operator: UmbrellaOperator, vertices: np.ndarray, start: np.ndarray, iterations: int) -> None:
@@ -417,7 +452,10 @@ def project_pair(
     When one fragment keeps its shape (``share_a`` 0 or 1) every round also pushes along the
     exact face gaps (``face_gap_round``): the moving fragment must wrap the held one's edges and
     corners, which its samples see only as near misses that stall (the tibial fragments' hosts
-    stopped 0.04-0.11 mm short). A clear pair is then made to fit more snugly (``snugged``)
+    stopped 0.04-0.11 mm short). If the relaxed rounds end too near, up to ``PUSH_ROUNDS``
+    rounds push alone: each relaxation had pulled back part of the pushes before it (the femur
+    benchmark pair with the whole overlap on one side ended 0.17 mm apart, with 12 of its
+    vertices too near after the last push). A clear pair is then made to fit more snugly (``snugged``)
     unless ``snug`` is False, and settled against the exact face gaps (``settled_exactly``).
     """
     setup = pair_setup(va, fa, vb, fb, clearance_mm + tolerance_mm)
@@ -454,6 +492,14 @@ def project_pair(
             detail_rounds = done
         elif done > detail_rounds + 2 and stalled(counts):
             rings *= 2
+    for _ in range(PUSH_ROUNDS):  # each relaxation pulled back part of the pushes before it: push alone
+        if not (near[0].any() or near[1].any()):
+            break
+        near = clearance_round(va, fa, vb, fb, setup, full, shares, clearance_mm, target, bounds)
+        if held:
+            exact = face_gap_round(va, fa, vb, fb, setup, shares, clearance_mm, target)
+            near = (near[0] | exact[0], near[1] | exact[1])
+        done += 1
     if near[0].any() or near[1].any():  # the last pushes moved vertices: test again, move nothing
         near = clearance_round(va, fa, vb, fb, setup, full, (0.0, 0.0), clearance_mm, target, bounds)
     if not (near[0].any() or near[1].any()):
