@@ -163,17 +163,20 @@ def test_the_rough_femur_overlap_given_wholly_to_one_side_by_the_projection(shar
     assert row[f"deviation_max_mm_{kept}"] == 0.0
 
 
-def test_the_helical_overlap_given_wholly_to_the_earlier_fragment_by_the_projection():
-    """The twisted case with the later fragment held (split 0): faces of it pierce faces of the
-    earlier one whose corners all lie outside it (a gap of 0 the samples never see), which the
-    crossing pushes move back behind their planes. Split 1 still fails (named in the README)."""
+@pytest.mark.parametrize("split", [0.0, 1.0])
+def test_the_helical_overlap_given_wholly_to_one_side_by_the_projection(split):
+    """The twisted case with one fragment held: faces of the moving one are pierced by faces of
+    the held one with every corner outside it (a gap of 0 no sample sees), which the crossing
+    pushes move back behind their planes, at most by the pair's deepest overlap (its 26 mm
+    sliver faces reach far behind: uncapped, they turned split 1 inside out). Both failed."""
     from overlap_cases import helical_pair
 
     va, fa, vb, fb = helical_pair()
-    out = run("overlap.remove.project", Fragments.from_dict({"a": Mesh(va, fa), "b": Mesh(vb, fb)}), split=0.0)
+    out = run("overlap.remove.project", Fragments.from_dict({"a": Mesh(va, fa), "b": Mesh(vb, fb)}), split=split)
     (row,) = out["report"].rows
     assert row["passed"], row
-    assert row["deviation_max_mm_b"] == 0.0
+    kept = "a" if split == 1.0 else "b"
+    assert row[f"deviation_max_mm_{kept}"] == 0.0
 
 
 def test_detect_feeds_remove_and_its_fracture_zone_is_used():

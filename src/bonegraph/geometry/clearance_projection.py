@@ -300,13 +300,14 @@ def face_gap_round(
     push_a.add(ids_a, deficit[rows_a], gaps.direction[rows_a])
     push_b.add(ids_b, deficit[rows_b], -gaps.direction[rows_b])
     crossing = gaps.faces[gaps.gap == 0.0]
+    deepest = max(0.0, -float(min(setup.sd_a.min(initial=0.0), setup.sd_b.min(initial=0.0))))
     sides = ((va, fa, vb, fb, setup.surface_b, push_a), (vb, fb, va, fa, setup.surface_a, push_b))
     for side, (own, own_f, other, other_f, surface, pushes) in enumerate(sides):
         pairs = crossing if side == 0 else crossing[:, ::-1]
         corners = own_f[pairs[:, 0]]
         depth = surface.signed_distance(own[corners.ravel()], other)[0].reshape(-1, 3)
         pierced = pairs[(depth >= 0.0).all(axis=1)]
-        crossing_pushes(own, own_f[pierced[:, 0]], other, other_f[pierced[:, 1]], pushes, target_mm)
+        crossing_pushes(own, own_f[pierced[:, 0]], other, other_f[pierced[:, 1]], pushes, target_mm, deepest)
     return push_a.apply(va, setup.free_a, shares[0]), push_b.apply(vb, setup.free_b, shares[1])
 
 
@@ -317,17 +318,19 @@ def crossing_pushes(
     other_faces: np.ndarray,
     pushes: Pushes,
     target_mm: float,
+    deepest_mm: float,
 ) -> None:
     """Ask the corners of each face (``faces`` (k, 3) of ``vertices``, crossing ``other_faces``
     row for row) to go along its inward normal by the depth of the other face's corners behind
-    its plane + ``target_mm``."""
+    its plane (at most ``deepest_mm``, the pair's deepest overlap: long faces reach far behind)
+    + ``target_mm``."""
     if len(faces) == 0:
         return
     corners = vertices[faces]
     normal = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
     normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-300)
     behind = -np.einsum("kij,kj->ki", other[other_faces] - corners[:, :1], normal).min(axis=1)
-    depth = np.maximum(behind, 0.0) + target_mm
+    depth = np.clip(behind, 0.0, deepest_mm) + target_mm
     pushes.add(faces.ravel(), np.repeat(depth, 3), np.repeat(-normal, 3, axis=0))
 
 
