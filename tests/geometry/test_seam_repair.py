@@ -84,3 +84,29 @@ def test_faces_not_listed_are_left_alone():
     vertices, faces, keep = with_slivers()
     out_v, out_f, _, operations = repaired_seam(vertices, faces, np.zeros(len(faces), dtype=bool), keep)
     assert operations == 0 and np.array_equal(out_v, vertices) and np.array_equal(out_f, faces)
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_random_boolean_seams_stay_closed_manifold_solids_with_their_own_vertices(seed):
+    """Spheres, cubes and cylinders cut at random poses: whatever the repair does, the cut stays
+    a closed 2-manifold manifold3d takes, every vertex of the uncut solid that survived the cut is
+    still there, the volume moves by under 0.05 %, and the seam has fewer slivers."""
+    import manifold3d
+
+    rng = np.random.default_rng(seed)
+    kind = seed % 3
+    solid = manifold3d.Manifold.cube([8, 8, 8], True) if kind == 1 else manifold3d.Manifold.sphere(5.0, 24 + seed)
+    tool = manifold3d.Manifold.cylinder(10, 3, 3, 12 + seed, True) if kind == 2 else manifold3d.Manifold.sphere(4.0, 40)
+    tool = tool.rotate(list(rng.uniform(0, 360, 3))).translate(list(rng.uniform(-4, 4, 3)))
+    uncut, _ = solid_arrays(solid)
+    vertices, faces = solid_arrays(solid - tool)
+    own = np.isin(position_keys(vertices), position_keys(uncut))
+    seam = ~own[faces].all(axis=1)
+    out_v, out_f, out_keep, _ = repaired_seam(vertices, faces, seam, own)
+    assert is_watertight(out_f) and len(nonmanifold_vertices(out_f)) == 0
+    manifold_solid(out_v, out_f)
+    assert np.array_equal(np.sort(position_keys(out_v[out_keep])), np.sort(position_keys(vertices[own])))
+    volume = signed_volume(vertices, faces)
+    assert abs(signed_volume(out_v, out_f) - volume) <= 5e-4 * volume
+    out_seam = ~out_keep[out_f].all(axis=1)
+    assert degenerate_faces(out_v, out_f[out_seam]) <= degenerate_faces(vertices, faces[seam])

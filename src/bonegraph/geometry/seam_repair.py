@@ -9,8 +9,10 @@ by the remesher's local operations:
 - a needle collapses its shortest edge, if shorter than ``max_collapse_mm``: the merged vertex
   takes the position of an endpoint that is to be kept (``keep``: the input's own vertices, so
   the uncut surface does not move) or the midpoint;
-- a cap (largest angle above 120°) flips its longest edge, the one facing that angle (or, that
-  failing, collapses its shortest like a needle).
+- a cap (largest angle above 120°) whose obtuse corner lies within ``max_collapse_mm`` of the
+  opposite edge flips that edge (or, that failing, collapses its shortest like a needle).
+
+Either way the surface moves by at most ``max_collapse_mm``.
 
 An operation is applied only if the surface stays a closed 2-manifold (the link condition;
 a flipped edge must not exist already), no face around it turns by more than 60° and none
@@ -211,14 +213,19 @@ def _acceptable(old, new, reference, min_angle):
 
 
 @nb.njit(cache=True, nogil=True)
-def _try_flip(f, o, vertices, faces, alive, complete, touched, lists, min_angle, buf):
-    """Flip the edge of face ``f`` facing its corner ``o``; True if applied."""
+def _try_flip(f, o, vertices, faces, alive, complete, touched, lists, min_angle, max_height, buf):
+    """Flip the edge of face ``f`` facing its corner ``o`` (at most ``max_height`` mm from it:
+    the surface moves by no more); True if applied."""
     k = 0
     while faces[f, k] != o:
         k += 1
     p = faces[f, (k + 1) % 3]
     q = faces[f, (k + 2) % 3]
     if not (complete[o] and complete[q]):
+        return False
+    edge = vertices[q] - vertices[p]
+    height = _normal(vertices[p], vertices[q], vertices[o])
+    if height @ height > max_height * max_height * (edge @ edge):  # |edge × (o − p)| / |edge|
         return False
     count = _faces_of(q, lists, faces, alive, buf)
     if count < 0:
@@ -304,7 +311,7 @@ def _repair(vertices, faces, candidate, keep, complete, min_angle, max_collapse,
             done = False
             if angles[corner] > CAP_ANGLE:
                 o = faces[f, corner]
-                done = _try_flip(f, o, vertices, faces, alive, complete, touched, lists, min_angle, buf_u)
+                done = _try_flip(f, o, vertices, faces, alive, complete, touched, lists, min_angle, max_collapse, buf_u)
                 flips += done
             if not done and np.sqrt(d @ d) <= max_collapse:
                 done = _try_collapse(
