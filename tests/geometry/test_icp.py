@@ -76,3 +76,30 @@ def test_broken_meshes_are_refused_before_any_compiled_code():
         fracture_zones((vertices, np.array([[0, 1, 7]])), np.eye(4), (vertices, np.array([[0, 1, 2]])), 1.0)
     with pytest.raises(InputDataError, match="fixed mesh must have"):
         fracture_zones((vertices, np.array([[0, 1, 2]])), np.eye(4), (vertices, np.zeros((0, 3))), 1.0)
+
+
+@pytest.mark.shared_data
+def test_a_rerun_gives_the_same_pose_bit_for_bit(broken_femur):
+    """Open3D's parallel sums differ from run to run (7 distinct poses in 8 runs, up to 6e-13,
+    measured before the snap); the snapped pose repeats, so the cache keys downstream do too."""
+    coarse = coarse_fit(broken_femur)
+    poses = set()
+    for _ in range(6):
+        result, _, _ = refine_pose(broken_femur.moving, coarse.matrix, broken_femur.fixed, zone_mm=3.0)
+        poses.add(result.matrix.tobytes())
+    assert len(poses) == 1
+
+
+def test_snapping_moves_a_pose_by_at_most_its_step_and_keeps_it_rigid():
+    from scipy.spatial.transform import Rotation
+
+    from bonegraph.geometry.rigid_transform import snapped
+
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        pose = from_rotation_translation(Rotation.random(random_state=rng).as_matrix(), rng.uniform(-300, 300, 3))
+        out = snapped(pose)
+        assert np.allclose(out[:3, :3] @ out[:3, :3].T, np.eye(3), atol=1e-12)
+        points = rng.uniform(-200, 200, (50, 3))
+        assert np.abs(apply_transform(out, points) - apply_transform(pose, points)).max() < 1e-3
+        assert np.array_equal(snapped(out), out)

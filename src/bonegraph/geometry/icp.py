@@ -25,6 +25,7 @@ from bonegraph.geometry.rigid_transform import (
     from_rotation_translation,
     invert,
     rotation_angle_deg,
+    snapped,
 )
 from bonegraph.geometry.signed_distance import SurfaceQuery
 
@@ -167,7 +168,9 @@ def icp(
     """Open3D ICP of ``source`` samples onto ``target`` samples starting from ``init`` (4, 4).
 
     ``kernel`` applies to point-to-plane (Open3D's point-to-point estimator has none: there
-    ``max_distance_mm`` alone trims outliers). Returns the pose mapping source onto target.
+    ``max_distance_mm`` alone trims outliers). Returns the pose mapping source onto target,
+    ``snapped`` to 1e-6 rad / mm so that a rerun gives the same pose (Open3D's parallel sums
+    do not).
     """
     from bonegraph.backends import open3d
 
@@ -191,7 +194,7 @@ def icp(
         compose(target_shift, init, invert(source_shift)), estimation, criteria,
     )
     return IcpResult(
-        compose(invert(target_shift), np.asarray(result.transformation, dtype=np.float64), source_shift),
+        snapped(compose(invert(target_shift), np.asarray(result.transformation, dtype=np.float64), source_shift)),
         float(result.fitness),
         float(result.inlier_rmse),
         len(result.correspondence_set),

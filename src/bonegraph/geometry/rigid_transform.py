@@ -63,6 +63,19 @@ def from_rotation_translation(rotation: np.ndarray, translation: np.ndarray) -> 
     return out
 
 
+def snapped(matrix: np.ndarray, step: float = 1e-6) -> np.ndarray:
+    """The rigid (4, 4) ``matrix`` with its rotation vector (rad) and translation (mm) rounded to
+    multiples of ``step``. Multi-threaded reductions (Open3D's ICP) return poses that differ by
+    ~1e-13 from run to run; snapped, the same input gives the same pose (unless a value falls
+    within that noise of a multiple of ``step``: ~1e-6 per value) and the cache keys downstream
+    repeat. 1e-6 rad moves a point 200 mm away by 2e-4 mm."""
+    from scipy.spatial.transform import Rotation
+
+    rotvec = np.round(Rotation.from_matrix(matrix[:3, :3]).as_rotvec() / step) * step
+    translation = np.round(matrix[:3, 3] / step) * step
+    return from_rotation_translation(Rotation.from_rotvec(rotvec).as_matrix(), translation)
+
+
 def rotation_angle_deg(matrix: np.ndarray) -> float:
     """Angle (degrees) of the rotation part of a rigid transform."""
     cos = (np.trace(np.asarray(matrix, dtype=np.float64)[:3, :3]) - 1.0) / 2.0
