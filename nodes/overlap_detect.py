@@ -73,14 +73,13 @@ def _pair_record(a: str, b: str, result) -> OverlapPair:
         "regions": int(result.n_regions),
         "overlap_volume_mm3": float(result.overlap_volume_mm3),
         "max_depth_mm": float(depths.max()) if len(depths) else 0.0,
-        "timing": {k: float(v) for k, v in result.timing.items()},
     }
     return OverlapPair(a, b, stats, arrays)
 
 
 @node(
     "overlap.detect",
-    version=1,
+    version=2,
     inputs={"fragments": Fragments},
     outputs={"overlap": OverlapMap, "summary": Table, "fragments": Fragments},
     params=DetectParams,
@@ -120,9 +119,10 @@ def overlap_detect(*, fragments: Fragments, params: DetectParams) -> dict:
         tuple(len(f) for _, f in arrays),
         records,
     )
+    # the seconds go to the summary only: in the map they would change its content hash on every run
     rows = [
-        {"a": r.a, "b": r.b, **{k: v for k, v in r.stats.items() if k != "timing"}, **r.stats["timing"]}
-        for r in records
+        {"a": r.a, "b": r.b, **r.stats, **{k: float(v) for k, v in result.timing.items()}}
+        for r, result in zip(records, results, strict=True)
     ]
     coloured = fragments.map(
         lambda name, mesh: mesh.replace(
@@ -149,21 +149,23 @@ class ExportOverlapParams(Params):
 
 @node(
     "io.export_overlap",
-    version=1,
-    inputs={"overlap": OverlapMap, "fragments": Fragments},
+    version=2,
+    inputs={"overlap": OverlapMap, "fragments": Fragments, "summary": Table | None},
     outputs={"files": Files},
     params=ExportOverlapParams,
 )
-def export_overlap(*, overlap: OverlapMap, fragments: Fragments, params: ExportOverlapParams) -> dict:
-    """metrics.json (per fragment and pair: counts, volume, depth, timing) + <fragment>_overlap.ply."""
+def export_overlap(
+    *, overlap: OverlapMap, fragments: Fragments, summary: Table | None, params: ExportOverlapParams
+) -> dict:
+    """metrics.json (per fragment and pair: counts, volume, depth; the detection's seconds per
+    stage when its ``summary`` is given) + <fragment>_overlap.ply."""
     from bonegraph.geometry.mesh_io import ply_bytes
 
-    timing = {"search_s": 0.0, "penetration_s": 0.0, "regions_s": 0.0, "zone_s": 0.0}
-    pairs = {}
-    for item in overlap.pairs:
-        pairs[f"{item.a}|{item.b}"] = {k: v for k, v in item.stats.items() if k != "timing"}
-        for key in timing:
-            timing[key] += item.stats["timing"].get(key, 0.0)
+    pairs = {f"{item.a}|{item.b}": dict(item.stats) for item in overlap.pairs}
+    timing = {
+        key: float(sum(row.get(key, 0.0) for row in (summary.rows if summary else ())))
+        for key in ("search_s", "penetration_s", "regions_s", "zone_s")
+    }
     per_fragment = {}
     files = {}
     for name, mesh in fragments.items():
@@ -176,6 +178,6 @@ def export_overlap(*, overlap: OverlapMap, fragments: Fragments, params: ExportO
         files[f"{name}_overlap.ply"] = ply_bytes(
             mesh.vertices, mesh.faces, {"depth_mm": depth}, depth_colors(depth, params.full_red_mm)
         )
-    metrics = {"fragments": per_fragment, "pairs": pairs, "timing": timing}
+    metrics = {"fragments": per_fragment, "pairs": pairs, **({"timing": timing} if summary else {})}
     files["metrics.json"] = (json.dumps(metrics, indent=2, sort_keys=True) + "\n").encode()
     return {"files": Files(files)}

@@ -61,6 +61,14 @@ def test_detect_pairs_whose_boxes_meet():
     assert not overlap.zone("far").any()
 
 
+def test_equal_inputs_give_equal_overlap_maps():
+    """The map holds no timings (they changed its content hash on every run, so everything
+    downstream of a rerun detection recomputed); the summary keeps them."""
+    first, again = detect(fragments()), detect(fragments())
+    assert first["overlap"].content_hash() == again["overlap"].content_hash()
+    assert {"search_s", "penetration_s", "regions_s", "zone_s"} <= set(first["summary"].rows[0])
+
+
 def test_overlap_map_round_trips(tmp_path):
     overlap = detect(fragments())["overlap"]
     write_artifact(overlap, tmp_path)
@@ -74,9 +82,9 @@ def test_export_writes_metrics_and_coloured_ply():
     frags = fragments()
     out = detect(frags)
     spec = get_node("io.export_overlap")
-    files = spec.function(overlap=out["overlap"], fragments=out["fragments"], params=spec.params()).get(
-        "files"
-    )
+    files = spec.function(
+        overlap=out["overlap"], fragments=out["fragments"], summary=out["summary"], params=spec.params()
+    ).get("files")
     metrics = json.loads(files.files["metrics.json"])
     pair = metrics["pairs"]["a|b"]
     for key in (

@@ -5,8 +5,8 @@ Structure (everything in mm, face / vertex ids index the fragment's own ``Mesh``
 - ``fragments`` (tuple of names), ``n_vertices`` and ``n_faces`` (per fragment, to check that an
   overlap map belongs to the meshes at hand);
 - ``pairs``: one ``OverlapPair`` per fragment pair whose boxes meet, with names ``a`` < ``b`` in
-  fragment order, ``stats`` (JSON: counts, ``overlap_volume_mm3``, ``max_depth_mm``,
-  ``timing``) and ``arrays``:
+  fragment order, ``stats`` (JSON: counts, ``overlap_volume_mm3``, ``max_depth_mm``; no
+  timings, so equal inputs give equal maps and content hashes) and ``arrays``:
 
   ===========================  ==========  =====================================================
   key                          shape       meaning
