@@ -28,7 +28,7 @@ from bonegraph.geometry.broadphase import vertex_bounds
 from bonegraph.geometry.face_gaps import face_gaps
 from bonegraph.geometry.laplacian_flatten import PairRemoval, UmbrellaOperator, grow, pair_setup
 from bonegraph.geometry.pair_parts import MovingSurface
-from bonegraph.geometry.topology import directed_edges, unique_edges
+from bonegraph.geometry.topology import directed_edges, face_cross, unique_edges
 
 
 def free_edges(faces: np.ndarray, free: np.ndarray) -> np.ndarray:
@@ -305,8 +305,8 @@ def face_gap_round(
     for side, (own, own_f, other, other_f, surface, pushes) in enumerate(sides):
         pairs = crossing if side == 0 else crossing[:, ::-1]
         corners = own_f[pairs[:, 0]]
-        depth = surface.signed_distance(own[corners.ravel()], other)[0].reshape(-1, 3)
-        pierced = pairs[(depth >= 0.0).all(axis=1)]
+        sd = surface.signed_distance(own[corners.ravel()], other)[0].reshape(-1, 3)
+        pierced = pairs[(sd >= 0.0).all(axis=1)]
         crossing_pushes(own, own_f[pierced[:, 0]], other, other_f[pierced[:, 1]], pushes, target_mm, deepest)
     return push_a.apply(va, setup.free_a, shares[0]), push_b.apply(vb, setup.free_b, shares[1])
 
@@ -326,10 +326,9 @@ def crossing_pushes(
     + ``target_mm``."""
     if len(faces) == 0:
         return
-    corners = vertices[faces]
-    normal = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    normal = face_cross(vertices, faces)
     normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-300)
-    behind = -np.einsum("kij,kj->ki", other[other_faces] - corners[:, :1], normal).min(axis=1)
+    behind = -np.einsum("kij,kj->ki", other[other_faces] - vertices[faces[:, :1]], normal).min(axis=1)
     depth = np.clip(behind, 0.0, deepest_mm) + target_mm
     pushes.add(faces.ravel(), np.repeat(depth, 3), np.repeat(-normal, 3, axis=0))
 
