@@ -161,11 +161,10 @@ def export_overlap(
     stage when its ``summary`` is given) + <fragment>_overlap.ply."""
     from bonegraph.geometry.mesh_io import ply_bytes
 
-    pairs = {f"{item.a}|{item.b}": dict(item.stats) for item in overlap.pairs}
-    timing = {
-        key: float(sum(row.get(key, 0.0) for row in (summary.rows if summary else ())))
-        for key in ("search_s", "penetration_s", "regions_s", "zone_s")
-    }
+    metrics = {"pairs": {f"{item.a}|{item.b}": dict(item.stats) for item in overlap.pairs}}
+    if summary is not None:
+        stages = ("search_s", "penetration_s", "regions_s", "zone_s")
+        metrics["timing"] = {key: float(sum(row.get(key, 0.0) for row in summary.rows)) for key in stages}
     per_fragment = {}
     files = {}
     for name, mesh in fragments.items():
@@ -178,6 +177,6 @@ def export_overlap(
         files[f"{name}_overlap.ply"] = ply_bytes(
             mesh.vertices, mesh.faces, {"depth_mm": depth}, depth_colors(depth, params.full_red_mm)
         )
-    metrics = {"fragments": per_fragment, "pairs": pairs, **({"timing": timing} if summary else {})}
+    metrics["fragments"] = per_fragment
     files["metrics.json"] = (json.dumps(metrics, indent=2, sort_keys=True) + "\n").encode()
     return {"files": Files(files)}

@@ -175,9 +175,8 @@ def smallest_angles(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
 class BooleanPair:
     """Result of the Boolean removal on one pair: new arrays of A and B, sliver pieces dropped,
     seam sliver faces repaired (collapses + flips), seam faces left with an angle below 1°, and
-    ``fallback`` = "project" when
-    the cut and its touch-up failed the proof and the arrays are the clearance projection of
-    the input pair instead ("" otherwise)."""
+    ``fallback`` = "project" when the cut and its touch-up failed the proof and the arrays are
+    the clearance projection of the input pair instead ("" otherwise)."""
 
     va: np.ndarray
     fa: np.ndarray
