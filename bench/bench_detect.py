@@ -124,31 +124,47 @@ def _area_median_point(vertices, faces, normal):
 def fractured_femur_pair(
     faces_per_fragment: int, push_mm: float = 0.5, seed: int = 0, angle_deg: float = 35.0
 ):
-    """Two closed parts of the refined femur, interpenetrating by ``push_mm`` across a rough cut.
+    """Two closed parts of the femur refined to ``faces_per_fragment`` each (``fractured_bone_pair``)."""
+    return fractured_bone_pair(FEMUR, faces_per_fragment, push_mm, seed, angle_deg)
+
+
+def fractured_bone_pair(
+    bone: Path, faces_per_fragment: int | None = None, push_mm: float = 0.5, seed: int = 0, angle_deg: float = 35.0
+):
+    """Two closed parts of the bone surface in ``bone`` (STL), interpenetrating by ``push_mm``
+    across a rough cut; ``faces_per_fragment`` None keeps the bone's own triangles (the cut's
+    roughness then follows its median edge).
 
     Returns (va, fa, vb, fb) float64 mm / int32, cached as .npz under bench/results.
     """
-    tag = f"{faces_per_fragment}_{push_mm}_{seed}" + ("" if angle_deg == 35.0 else f"_{angle_deg:g}deg")
-    cache = RESULTS / "detect_inputs" / f"femur_{tag}.npz"
+    size = "native" if faces_per_fragment is None else str(faces_per_fragment)
+    tag = f"{size}_{push_mm}_{seed}" + ("" if angle_deg == 35.0 else f"_{angle_deg:g}deg")
+    stem = "femur" if bone == FEMUR else bone.stem
+    cache = RESULTS / "detect_inputs" / f"{stem}_{tag}.npz"
     if cache.is_file():
         with np.load(cache) as z:
             return z["va"], z["fa"], z["vb"], z["fb"]
+    from bonegraph.geometry.hole_filling import median_edge_length
     from bonegraph.geometry.mesh_io import read_stl
     from bonegraph.geometry.topology import surface_area
 
-    vertices, faces = read_stl(FEMUR)
-    edge = float(np.sqrt(surface_area(vertices, faces) / (2 * faces_per_fragment) * 4 / np.sqrt(3)))
-    for _ in range(4):  # refine_to_length overshoots: correct the length until within 5 %
-        bone = _manifold(vertices, faces).refine_to_length(edge)
-        ratio = bone.num_tri() / (2 * faces_per_fragment)
-        if abs(ratio - 1) < 0.05:
-            break
-        edge *= np.sqrt(ratio)
+    vertices, faces = read_stl(bone)
+    if faces_per_fragment is None:
+        bone_solid = _manifold(vertices, faces)
+        edge = median_edge_length(vertices, faces)
+    else:
+        edge = float(np.sqrt(surface_area(vertices, faces) / (2 * faces_per_fragment) * 4 / np.sqrt(3)))
+        for _ in range(4):  # refine_to_length overshoots: correct the length until within 5 %
+            bone_solid = _manifold(vertices, faces).refine_to_length(edge)
+            ratio = bone_solid.num_tri() / (2 * faces_per_fragment)
+            if abs(ratio - 1) < 0.05:
+                break
+            edge *= np.sqrt(ratio)
     normal = np.array([np.sin(np.radians(angle_deg)), 0.0, np.cos(np.radians(angle_deg))])
     centre = _area_median_point(vertices, faces, normal)
     cutter = _cutter(centre, normal, edge, seed)
-    va, fa = _arrays(bone ^ cutter)
-    vb, fb = _arrays(bone - cutter)
+    va, fa = _arrays(bone_solid ^ cutter)
+    vb, fb = _arrays(bone_solid - cutter)
     # reduction error: tilted 2 deg about an in-cut axis, pushed in along the normal and slid
     # 0.5 mm along the cut, so the rough fracture surfaces cross each other, not only at the rim
     frame = _frame(normal)

@@ -1,0 +1,254 @@
+"""real_matrix.py — every shipped print graph on every real case in ../shared/data.
+
+Cases (inputs written under ``--work``, never into the project):
+- ``fi_<id>``: the six Fracture-Insights tibial PCL avulsion STLs, host + fragments as shells;
+- ``lhdl_<bone>``: the LHDL femur, tibia + fibula, pelvis, patella and talus, each cut by a
+  rough oblique surface and mis-reduced (tilted 2°, pushed 0.6 mm in, slid 0.5 mm:
+  ``bench_detect.fractured_bone_pair`` at the bone's own resolution);
+- ``fsn_<case>_<bone>``: the FracSegNet pelvic label maps with two or more fragment labels;
+- ``dicom_<series>``: both DICOM series, through ``graphs/ct_to_fragments.json`` (intact bone:
+  no fracture to fix, the meshes are what the CT holds).
+
+Graphs: ``stl_fix`` (mesh cases) and ``labels_to_print`` (label maps), each with its default
+projection removal and with the Boolean and the Laplacian swapped in by a variant file that
+``extends`` it; the ``tibial_pcl_avulsion`` variant on the avulsion cases. Every run is the
+CLI, the way a user runs it, with one cache per case.
+
+Measured from the exported files and the removal node's input (read from the run's cache):
+finished or the error line, seconds, residual overlap of each fragment pair (mm³, manifold3d
+intersection of the exported STLs), the least vertex-to-surface clearance (mm), the thinnest
+wall before / after (mm, 1st percentile of the ray thickness, ``print_check.wall_thickness``),
+the deviation of the input vertices from the output surface away from pin holes (RMS, max mm),
+the far-field movement (input vertices > 3 mm from every other fragment and from every pin),
+the largest volume loss (%), pins placed / skipped. Writes bench/results/real_matrix.json and
+prints a Markdown table.
+
+Run: ``.venv/bin/python bench/real_matrix.py [--only fi_ lhdl_femur] [--work out/real_matrix]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = ROOT.parent / "shared" / "data"
+RESULTS = ROOT / "bench" / "results"
+GRAPHS = ROOT / "graphs"
+LHDL_BONES = ("femur_r", "tibia_r", "pelvis_no_sacrum", "patella_r", "talus_r")
+FRACSEGNET = (("002", "LI"), ("004", "LI"), ("004", "RI"), ("004", "SA"))
+REMOVALS = ("project", "boolean", "laplacian")
+FAR_MM = 3.0          # far field: farther than this from every other fragment and every pin
+PIN_MARGIN_MM = 1.5   # deviation "away from pin holes": input vertices this far from every pin
+RUN_TIMEOUT_S = 1800
+
+
+@dataclass(frozen=True)
+class Case:
+    name: str
+    graphs: tuple[str, ...]                      # graph file names under the work dir's graphs/
+    inputs: dict[str, Path]
+    sets: tuple[str, ...] = field(default=())
+
+
+def _write_variants(work: Path) -> None:
+    """One graph file per (print graph, removal variant), each ``extends`` the shipped graph."""
+    folder = work / "graphs"
+    folder.mkdir(parents=True, exist_ok=True)
+    for base in ("stl_fix", "labels_to_print"):
+        for removal in REMOVALS:
+            document = {
+                "bonegraph": 1,
+                "extends": str(GRAPHS / f"{base}.json"),
+                "name": f"{base}+{removal}",
+                "nodes": {"remove": {"type": f"overlap.remove.{removal}"}},
+            }
+            (folder / f"{base}+{removal}.json").write_text(json.dumps(document, indent=1) + "\n")
+    avulsion = {"bonegraph": 1, "extends": str(GRAPHS / "variants" / "tibial_pcl_avulsion.json"),
+                "name": "tibial_pcl_avulsion"}
+    (folder / "tibial_pcl_avulsion.json").write_text(json.dumps(avulsion, indent=1) + "\n")
+    ct = {"bonegraph": 1, "extends": str(GRAPHS / "ct_to_fragments.json"), "name": "ct_to_fragments"}
+    (folder / "ct_to_fragments.json").write_text(json.dumps(ct, indent=1) + "\n")
+
+
+def _lhdl_case(work: Path, bone: str) -> Path:
+    """Folder with the bone's two cut, mis-reduced parts as binary STL."""
+    sys.path.insert(0, str(ROOT / "bench"))
+    from bench_detect import fractured_bone_pair
+
+    from bonegraph.artifacts.stl import write_binary_stl
+
+    folder = work / "inputs" / f"lhdl_{bone}"
+    if not folder.is_dir():
+        va, fa, vb, fb = fractured_bone_pair(DATA / "staple_lhdl_ct_bones" / f"{bone}.stl", None, push_mm=0.6)
+        folder.mkdir(parents=True)
+        (folder / "proximal.stl").write_bytes(write_binary_stl(va, fa))
+        (folder / "distal.stl").write_bytes(write_binary_stl(vb, fb))
+    return folder
+
+
+def real_cases(work: Path) -> list[Case]:
+    """Every real case in ../shared/data with the graphs that apply to it."""
+    stl_fix = tuple(f"stl_fix+{r}.json" for r in REMOVALS)
+    labels = tuple(f"labels_to_print+{r}.json" for r in REMOVALS)
+    cases = [
+        Case(f"fi_{path.stem}", (*stl_fix, "tibial_pcl_avulsion.json"), {"fragments": path},
+             ("load.split_shells=true",))
+        for path in sorted((DATA / "fracture_insights_tibial_pcl" / "stl").glob("*.stl"))
+    ]
+    cases += [Case(f"lhdl_{bone}", stl_fix, {"fragments": _lhdl_case(work, bone)}) for bone in LHDL_BONES]
+    for number, bone in FRACSEGNET:
+        folder = DATA / "fracsegnet_pelvic_fracture_ct" / number
+        cases.append(Case(f"fsn_{number}_{bone}", labels, {
+            "ct": folder / f"{number}_{bone}.nii.gz", "labels": folder / f"{number}_{bone}_mask.nii.gz"}))
+    for series in ("vhf_pelvis_ct_dicom", "totalsegmentator_ct_dicom_j2k"):
+        cases.append(Case(f"dicom_{series.split('_')[0]}", ("ct_to_fragments.json",),
+                          {"ct": DATA / series / "dicom"}))
+    return cases
+
+
+def _error_line(stderr: str) -> str:
+    lines = [line for line in stderr.splitlines() if line.startswith("bonegraph: error")]
+    return (lines[-1] if lines else (stderr.strip().splitlines() or ["no output"])[-1])[:400]
+
+
+def run_case(case: Case, graph: str, work: Path) -> dict:
+    """One CLI run; returns the matrix row (measurements when it finished)."""
+    out = work / "out" / case.name / graph.removesuffix(".json")
+    args = [sys.executable, "-m", "bonegraph.cli", "run", str(work / "graphs" / graph), "--out", str(out),
+            "--cache-dir", str(work / "cache" / case.name), "--quiet"]
+    args += [f"--input={name}={path}" for name, path in case.inputs.items()]
+    args += [f"--set={s}" for s in case.sets]
+    start = time.perf_counter()
+    try:
+        done = subprocess.run(args, capture_output=True, text=True, timeout=RUN_TIMEOUT_S, cwd=ROOT)
+        code, error = done.returncode, _error_line(done.stderr) if done.returncode else ""
+    except subprocess.TimeoutExpired:
+        code, error = -1, f"timed out after {RUN_TIMEOUT_S} s"
+    row = {"case": case.name, "graph": graph.removesuffix(".json"), "finished": code == 0,
+           "seconds": round(time.perf_counter() - start, 1), "error": error}
+    if code == 0 and (out / "metrics.json").is_file():
+        row.update(measure(out, work / "cache" / case.name))
+    elif code == 0:
+        row["parts"] = len(list((out / "fragments").glob("*.stl")))
+    return row
+
+
+def _removal_input(out: Path, cache_root: Path):
+    """The fragments the run's ``remove`` node took (from its manifest and cache)."""
+    from bonegraph.cache import Cache
+
+    manifest = json.loads((out / "manifest.json").read_text())
+    source, port = manifest["graph"]["resolved"]["nodes"]["remove"]["inputs"]["fragments"].split(".")
+    (node,) = [n for n in manifest["nodes"] if n["id"] == source]
+    return Cache(cache_root).get(node["outputs"][port])
+
+
+def measure(out: Path, cache_root: Path) -> dict:
+    """Residual overlap, clearance, walls, deviation, far field, volume, pins (see module doc)."""
+    import manifold3d
+
+    from bonegraph.geometry.mesh_io import read_stl
+    from bonegraph.geometry.signed_distance import SurfaceQuery
+    from bonegraph.geometry.topology import signed_volume
+    from bonegraph.report.print_check import WALL_PERCENTILE, wall_thickness
+
+    metrics = json.loads((out / "metrics.json").read_text())
+    before = _removal_input(out, cache_root)
+    after = {name: read_stl(out / "fragments" / f"{name}.stl") for name in metrics["fragments"]}
+    pin_files = sorted(set((out / "fragments").glob("*.stl")) - {out / "fragments" / f"{n}.stl" for n in after})
+    pins = [read_stl(p) for p in pin_files]
+    solid = {n: manifold3d.Manifold(manifold3d.Mesh(v.astype(np.float32), f.astype(np.uint32)))
+             for n, (v, f) in after.items()}
+    names = list(after)
+    overlap, clearance = 0.0, np.inf
+    queries = {n: SurfaceQuery(*after[n]) for n in names}
+    for i, a in enumerate(names):
+        for b in names[i + 1:]:
+            if not np.all(after[a][0].min(0) - 2 <= after[b][0].max(0)) or not np.all(
+                    after[b][0].min(0) - 2 <= after[a][0].max(0)):
+                continue
+            overlap += (solid[a] ^ solid[b]).volume()
+            clearance = min(clearance, queries[b].signed_distance(after[a][0]).min(),
+                            queries[a].signed_distance(after[b][0]).min())
+    walls_before, walls_after, deviation, far, volume_loss = [], [], [], [], 0.0
+    pin_queries = [SurfaceQuery(*p) for p in pins]
+    for n in names:
+        v0, f0 = before[n].vertices, before[n].faces
+        walls_before.append(np.percentile(wall_thickness(v0, f0), WALL_PERCENTILE))
+        walls_after.append(np.percentile(wall_thickness(*after[n]), WALL_PERCENTILE))
+        moved = queries[n].distance(v0)
+        away_from_pins = np.ones(len(v0), dtype=bool)
+        for q in pin_queries:
+            away_from_pins &= q.distance(v0) > PIN_MARGIN_MM
+        near_other = np.zeros(len(v0), dtype=bool)
+        for m in names:
+            if m != n:
+                near_other |= SurfaceQuery(before[m].vertices, before[m].faces).distance(v0) <= FAR_MM
+        deviation.append(moved[away_from_pins])
+        far.append(moved[away_from_pins & ~near_other])
+        v0_volume = signed_volume(v0, f0)
+        volume_loss = max(volume_loss, 100.0 * (v0_volume - signed_volume(*after[n])) / v0_volume)
+    deviation, far = np.concatenate(deviation), np.concatenate(far)
+    skipped = metrics.get("pins_skipped", metrics.get("pins", {}).get("skipped", []))
+    return {
+        "parts": len(names),
+        "residual_overlap_mm3": round(float(overlap), 4),
+        "min_clearance_mm": round(float(clearance), 3) if np.isfinite(clearance) else None,
+        "min_wall_before_mm": round(float(min(walls_before)), 2),
+        "min_wall_after_mm": round(float(min(walls_after)), 2),
+        "deviation_rms_mm": round(float(np.sqrt(np.mean(deviation**2))), 3),
+        "deviation_max_mm": round(float(deviation.max()), 3),
+        "far_field_max_mm": round(float(far.max()), 4) if len(far) else 0.0,
+        "volume_loss_max_pct": round(volume_loss, 2),
+        "pins_placed": len(pins),
+        "pins_skipped": len(skipped) if isinstance(skipped, list) else 0,
+        "print_problems": len(metrics.get("print_problems", [])),
+    }
+
+
+COLUMNS = ("case", "graph", "finished", "seconds", "residual_overlap_mm3", "min_clearance_mm",
+           "min_wall_before_mm", "min_wall_after_mm", "deviation_rms_mm", "deviation_max_mm",
+           "far_field_max_mm", "volume_loss_max_pct", "pins_placed", "pins_skipped", "error")
+
+
+def markdown(rows: list[dict]) -> str:
+    lines = ["| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
+    for row in rows:
+        lines.append("| " + " | ".join(str(row.get(c, "")) for c in COLUMNS) + " |")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--work", type=Path, default=ROOT / "out" / "real_matrix")
+    parser.add_argument("--only", nargs="*", default=(), help="case name prefixes (default: all)")
+    parser.add_argument("--graphs", nargs="*", default=(), help="graph name prefixes (default: all)")
+    args = parser.parse_args()
+    if not DATA.is_dir():
+        sys.exit(f"real_matrix: no real data at {DATA}")
+    _write_variants(args.work)
+    rows = []
+    for case in real_cases(args.work):
+        if args.only and not case.name.startswith(tuple(args.only)):
+            continue
+        for graph in case.graphs:
+            if args.graphs and not graph.startswith(tuple(args.graphs)):
+                continue
+            row = run_case(case, graph, args.work)
+            print(json.dumps(row), flush=True)
+            rows.append(row)
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    (RESULTS / "real_matrix.json").write_text(json.dumps(rows, indent=2) + "\n")
+    print(markdown(rows))
+
+
+if __name__ == "__main__":
+    main()
