@@ -40,7 +40,50 @@ RESULTS = ROOT / "bench" / "results"
 CLEARANCE = 0.2
 
 
-def _pair(faces: int):
+def sunk_fragment_pair(case: str = "104375", share: float = 1 / 3):
+    """A real avulsion (Fracture-Insights ``case``: host tibia + one fragment) with the fragment
+    pushed into the host until ``share`` of its volume lies inside (deeper than it is thick):
+    the deep-overlap case. Returns (va, fa, vb, fb) host then fragment, float64 mm / int32,
+    cached as .npz under bench/results."""
+    import numpy as np
+
+    cache = RESULTS / "detect_inputs" / f"sunk_{case}_{share:.3f}.npz"
+    if cache.is_file():
+        with np.load(cache) as z:
+            return z["va"], z["fa"], z["vb"], z["fb"]
+    import manifold3d
+
+    from bonegraph.geometry.cleaning import submesh
+    from bonegraph.geometry.mesh_io import read_stl
+    from bonegraph.geometry.signed_distance import SurfaceQuery
+    from bonegraph.geometry.topology import connected_components
+
+    vertices, faces = read_stl(ROOT.parent / "shared" / "data" / "fracture_insights_tibial_pcl" / "stl" / f"{case}.stl")
+    _, labels = connected_components(faces, len(vertices))
+    (va, fa, _), (vb, fb, _) = (submesh(vertices, faces, labels == k) for k in (0, 1))
+
+    def solid(v, f):
+        return manifold3d.Manifold(manifold3d.Mesh64(vert_properties=np.ascontiguousarray(v),
+                                                     tri_verts=f.astype(np.uint64)))
+
+    host, volume = solid(va, fa), solid(vb, fb).volume()
+    inside = SurfaceQuery(va, fa).signed_distance(vb) < 0
+    direction = vb[inside].mean(axis=0) - vb.mean(axis=0)
+    direction /= np.linalg.norm(direction)
+    low, high = 0.0, 30.0  # mm along ``direction``: bisect the push to the wanted share
+    for _ in range(40):
+        push = 0.5 * (low + high)
+        inside_share = (host ^ solid(vb + push * direction, fb)).volume() / volume
+        low, high = (push, high) if inside_share < share else (low, push)
+    vb = vb + 0.5 * (low + high) * direction
+    cache.parent.mkdir(parents=True, exist_ok=True)
+    np.savez(cache, va=va, fa=fa, vb=vb, fb=fb)
+    return va, fa, vb, fb
+
+
+def _pair(case: str, faces: int):
+    if case == "deep":
+        return sunk_fragment_pair()
     sys.path.insert(0, str(ROOT / "bench"))
     from bench_detect import fractured_femur_pair
 
@@ -107,14 +150,14 @@ def _cost(before, after) -> dict:
     return {"deviation_rms_mm": rms, "former_gap_mean_mm": float(np.concatenate(gaps).mean()) if gaps else None}
 
 
-def _child(variant: str, faces: int, repeat: int, queue) -> None:
+def _child(variant: str, case: str, faces: int, repeat: int, queue) -> None:
     global _ARRAYS
     from bonegraph.backends import open3d
 
     open3d()
     import manifold3d  # noqa: F401  (imports outside the timing)
 
-    _ARRAYS = _pair(faces)
+    _ARRAYS = _pair(case, faces)
     _run(variant)  # warm-up: numba kernels load (or compile) and Open3D starts, outside the timing
     times, cpu = [], []
     result, info = None, {}
@@ -153,16 +196,18 @@ def _child(variant: str, faces: int, repeat: int, queue) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--faces", type=int, default=250000)
+    parser.add_argument("--case", choices=("femur", "deep"), default="femur",
+                        help="femur: the detection pair; deep: a real fragment sunk a third into its host")
     parser.add_argument("--repeat", type=int, default=3)
     variants = ["manifold3d B-A", "project", "boolean", "boolean alone", "laplacian"]
     parser.add_argument("--variants", nargs="*", default=variants)
     args = parser.parse_args()
-    _pair(args.faces)  # build and cache the input once, outside the timed processes
+    _pair(args.case, args.faces)  # build and cache the input once, outside the timed processes
     context = multiprocessing.get_context("spawn")
     rows = []
     for variant in args.variants:
         queue = context.Queue()
-        process = context.Process(target=_child, args=(variant, args.faces, args.repeat, queue))
+        process = context.Process(target=_child, args=(variant, args.case, args.faces, args.repeat, queue))
         process.start()
         rows.append(queue.get())
         process.join()
@@ -196,7 +241,8 @@ def main() -> None:
             f"{row['tracemalloc_peak_mb']:6.0f}  {summary}"
         )
     RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "remove.json").write_text(json.dumps(rows, indent=2) + "\n")
+    name = "remove.json" if args.case == "femur" else f"remove_{args.case}.json"
+    (RESULTS / name).write_text(json.dumps(rows, indent=2) + "\n")
 
 
 if __name__ == "__main__":

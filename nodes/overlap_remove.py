@@ -37,7 +37,7 @@ import numpy as np
 
 from bonegraph.artifacts import Fragments, Table
 from bonegraph.artifacts.overlap import OverlapMap
-from bonegraph.errors import ParamError
+from bonegraph.errors import BonegraphError, ParamError
 from bonegraph.params import Params, param
 from bonegraph.registry import node
 
@@ -59,6 +59,18 @@ class RemoveParams(Params):
     passes: int = param(3, "Passes over the pairs until every pair passes the check", ge=1, le=10)
     zone_mm: float = param(
         1.0, "Fracture zone: input vertices within this distance of another fragment", unit="mm", gt=0.0
+    )
+    speck_mm3: float = param(
+        20.0,
+        "Fragments enclosing less than this with most of them inside another are specks: dropped, with a warning",
+        unit="mm3",
+        ge=0.0,
+    )
+    min_volume_share: float = param(
+        0.5, "Least share of its input volume each output fragment keeps; less stops the run", ge=0.0, le=1.0
+    )
+    time_limit_s: float = param(
+        60.0, "Seconds the removal may take before it stops with the pair it was on", unit="s", gt=0.0
     )
 
 
@@ -141,6 +153,51 @@ def _fracture_zones(fragments: Fragments, overlap: OverlapMap | None, distances:
     return zone
 
 
+def _specks(fragments: Fragments, names: list[str], params: RemoveParams) -> list[dict]:
+    """The fragments below ``speck_mm3`` whose vertices lie mostly inside (or within the
+    clearance of) another fragment: the removal would consume them. One row each, with its
+    volume (mm³), the share of its vertices inside and the warning."""
+    from bonegraph.geometry.signed_distance import SurfaceQuery
+    from bonegraph.geometry.topology import signed_volume
+
+    specks = []
+    for n in names:
+        v, f = fragments[n].vertices, fragments[n].faces
+        volume = signed_volume(v, f)
+        if volume >= params.speck_mm3:
+            continue
+        inside = np.zeros(len(v), dtype=bool)
+        for m in names:
+            if m != n and _boxes_meet(v, fragments[m].vertices, params.clearance_mm):
+                other = SurfaceQuery(fragments[m].vertices, fragments[m].faces)
+                inside |= other.signed_distance(v) < params.clearance_mm
+        share = float(inside.mean()) if len(v) else 1.0
+        if share > 0.5:
+            specks.append({
+                "dropped": n,
+                "volume_mm3": volume,
+                "inside_share": share,
+                "warning": f"{n}: a {volume:.1f} mm3 speck ({share:.0%} of it inside another fragment) dropped: "
+                f"below speck_mm3 {params.speck_mm3}",
+            })
+    return specks
+
+
+def _check_volumes(original: dict, current: dict, params: RemoveParams, variant: str) -> None:
+    """Stop when an output fragment is inside out or kept less than ``min_volume_share`` of its
+    input volume (mm³), naming it and what to try."""
+    from bonegraph.geometry.topology import signed_volume
+
+    for n, (v0, f0) in original.items():
+        before, after = signed_volume(v0, f0), signed_volume(*current[n])
+        if after <= 0.0 or after < params.min_volume_share * before:
+            raise BonegraphError(
+                f"{variant}: {n} kept {after:.1f} of its {before:.1f} mm3 (min_volume_share "
+                f"{params.min_volume_share}); give the overlap to the other fragment (split, order), try another "
+                "overlap.remove variant, or check the reduction"
+            )
+
+
 def _remove(
     fragments: Fragments,
     overlap: OverlapMap | None,
@@ -148,13 +205,17 @@ def _remove(
     method: PairMethod,
     keeps_faces: bool,
     instead: str,
+    variant: str,
 ) -> dict:
     """Run ``method(va, fa, vb, fb, share_a, names)`` over the pairs in order, check, repeat."""
     from bonegraph.geometry.overlap_check import deviation, pair_check, passes_check
     from bonegraph.geometry.signed_distance import SurfaceQuery
     from bonegraph.geometry.topology import is_watertight, nonmanifold_vertices
 
+    started = time.perf_counter()
     names = _ordered(fragments, params.order)
+    specks = _specks(fragments, names, params)
+    names = [n for n in names if n not in {row["dropped"] for row in specks}]
     original = {n: (fragments[n].vertices, fragments[n].faces) for n in names}
     current = dict(original)
     c = params.clearance_mm
@@ -168,17 +229,24 @@ def _remove(
     info: dict = {p: {} for p in pairs}
     checks: dict = {}
     todo = list(pairs)
-    for _ in range(params.passes):
+    for number in range(params.passes):
         for a, b in todo:
             start = time.perf_counter()
             va, fa, vb, fb, details = method(*current[a], *current[b], 1.0 - params.split, (a, b))
             seconds[(a, b)] += time.perf_counter() - start
+            if time.perf_counter() - started > params.time_limit_s:
+                raise BonegraphError(
+                    f"{variant}: pair {a}|{b} took the removal past time_limit_s {params.time_limit_s:g} s "
+                    f"(pass {number + 1} of {params.passes}); try {instead}, fewer passes, a decimated input, or "
+                    "a larger time_limit_s"
+                )
             current[a], current[b] = (va, fa), (vb, fb)
             info[(a, b)] = details
         checks = {(a, b): pair_check(*current[a], *current[b], c) for a, b in pairs}
         todo = [p for p in pairs if not passes_check(checks[p], c)]
         if not todo:
             break
+    _check_volumes(original, current, params, variant)
 
     distances = _input_distances(original, pairs, max(c, params.zone_mm))
     zone = _fracture_zones(fragments, overlap, distances, params.zone_mm)
@@ -229,8 +297,9 @@ def _remove(
         for side, n in (("a", a), ("b", b)):
             row.update({f"{k}_{side}": v for k, v in stats[n].items() if k != "moved"})
         rows.append(row)
-    out = Fragments(tuple(fragments.names), tuple(meshes[n] for n in fragments.names))
-    return {"fragments": out, "report": Table(tuple(rows), f"overlap removal, clearance {c} mm")}
+    kept = [n for n in fragments.names if n in meshes]
+    out = Fragments(tuple(kept), tuple(meshes[n] for n in kept))
+    return {"fragments": out, "report": Table(tuple(rows + specks), f"overlap removal, clearance {c} mm")}
 
 
 def _folds(vertices: np.ndarray, faces: np.ndarray, when: str) -> dict:
@@ -304,7 +373,7 @@ def _same_faces(result, fa: np.ndarray, fb: np.ndarray) -> tuple:
 
 @node(
     "overlap.remove.laplacian",
-    version=3,
+    version=4,
     interface="overlap.remove",
     inputs=INPUTS,
     outputs=OUTPUTS,
@@ -321,12 +390,13 @@ def remove_laplacian(*, fragments: Fragments, overlap: OverlapMap | None, params
         )
         return _same_faces(result, fa, fb)
 
-    return _remove(fragments, overlap, params, method, True, "overlap.remove.project or overlap.remove.boolean")
+    instead = "overlap.remove.project or overlap.remove.boolean"
+    return _remove(fragments, overlap, params, method, True, instead, "overlap.remove.laplacian")
 
 
 @node(
     "overlap.remove.project",
-    version=4,
+    version=5,
     interface="overlap.remove",
     inputs=INPUTS,
     outputs=OUTPUTS,
@@ -351,12 +421,12 @@ def remove_project(*, fragments: Fragments, overlap: OverlapMap | None, params: 
         )
         return _same_faces(result, fa, fb)
 
-    return _remove(fragments, overlap, params, method, True, "overlap.remove.boolean")
+    return _remove(fragments, overlap, params, method, True, "overlap.remove.boolean", "overlap.remove.project")
 
 
 @node(
     "overlap.remove.boolean",
-    version=5,
+    version=6,
     interface="overlap.remove",
     inputs=INPUTS,
     outputs=OUTPUTS,
@@ -387,4 +457,4 @@ def remove_boolean(*, fragments: Fragments, overlap: OverlapMap | None, params: 
         }
         return result.va, result.fa, result.vb, result.fb, details
 
-    return _remove(fragments, overlap, params, method, False, "overlap.remove.project")
+    return _remove(fragments, overlap, params, method, False, "overlap.remove.project", "overlap.remove.boolean")

@@ -219,3 +219,54 @@ def test_a_pair_left_unclean_is_reported_loudly_never_as_passed():
     assert not row["passed"] and not row["converged"]
     assert row["warning"].startswith("NOT CLEAN after 1 passes") and "do not print" in row["warning"]
     assert "try overlap.remove.project or overlap.remove.boolean" in row["warning"]  # not itself
+
+
+def cube(size_mm: float, centre: np.ndarray) -> Mesh:
+    """A closed axis-aligned cube (12 faces, outward winding) of edge ``size_mm`` at ``centre``."""
+    corners = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], dtype=float) - 0.5
+    faces = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
+                      [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]], dtype=np.int32)
+    return Mesh(corners * size_mm + centre, faces)
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_a_speck_inside_another_fragment_is_dropped_with_a_warning_and_the_rest_go_on(variant):
+    """An 8 mm³ cube sunk wholly in ``a`` (the Boolean used to stop: "left nothing of this
+    fragment"); a 8 mm³ cube standing free is no speck to drop."""
+    from bonegraph.geometry.topology import signed_volume
+
+    spheres = three_spheres()
+    centre = spheres["a"].vertices.mean(axis=0)
+    assert signed_volume(cube(2.0, centre).vertices, cube(2.0, centre).faces) == pytest.approx(8.0)
+    fragments = Fragments.from_dict({**dict(spheres.items()), "speck": cube(2.0, centre),
+                                     "free": cube(2.0, centre + [0.0, 40.0, 0.0])})
+    out = run(variant, fragments)
+    assert out["fragments"].names == ("a", "b", "c", "free")
+    dropped = [row for row in out["report"].rows if "dropped" in row]
+    assert [row["dropped"] for row in dropped] == ["speck"]
+    assert dropped[0]["volume_mm3"] == pytest.approx(8.0) and dropped[0]["inside_share"] == 1.0
+    assert "speck" in dropped[0]["warning"] and "speck_mm3 20" in dropped[0]["warning"]
+    assert all(row["passed"] for row in out["report"].rows if "pair" in row)
+
+
+def test_a_speck_is_kept_when_speck_mm3_is_zero_and_the_boolean_then_names_it():
+    spheres = three_spheres()
+    fragments = Fragments.from_dict({**dict(spheres.items()), "speck": cube(2.0, spheres["a"].vertices.mean(axis=0))})
+    with pytest.raises(Exception, match="speck: the Boolean removal left nothing"):
+        run("overlap.remove.boolean", fragments, speck_mm3=0.0)
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_a_fragment_left_with_less_than_its_volume_share_stops_the_run_naming_it(variant):
+    from bonegraph.errors import BonegraphError
+
+    message = r"remove\.\w+: a kept [0-9.]+ of its [0-9.]+ mm3 \(min_volume_share 1.0\)"
+    with pytest.raises(BonegraphError, match=message):
+        run(variant, three_spheres(), min_volume_share=1.0)
+
+
+def test_a_removal_past_its_time_limit_stops_naming_the_pair():
+    from bonegraph.errors import BonegraphError
+
+    with pytest.raises(BonegraphError, match=r"pair a\|b took the removal past time_limit_s 1e-06 s"):
+        run("overlap.remove.project", three_spheres(), time_limit_s=1e-6)
