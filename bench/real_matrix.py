@@ -5,6 +5,8 @@ Cases (inputs written under ``--work``, never into the project):
 - ``lhdl_<bone>``: the LHDL femur, tibia + fibula, pelvis, patella and talus, each cut by a
   rough oblique surface and mis-reduced (tilted 2°, pushed 0.6 mm in, slid 0.5 mm:
   ``bench_detect.fractured_bone_pair`` at the bone's own resolution);
+- ``sunk_<id>``: avulsions 104375 and 136682 with the (largest) fragment pushed a third of its
+  volume into the host (``bench_remove.sunk_fragment_pair``: deeper than the fragment is thick);
 - ``fsn_<case>_<bone>``: the FracSegNet pelvic label maps with two or more fragment labels;
 - ``dicom_<series>``: both DICOM series, through ``graphs/ct_to_fragments.json`` (intact bone:
   no fracture to fix, the meshes are what the CT holds).
@@ -94,6 +96,22 @@ def _lhdl_case(work: Path, bone: str) -> Path:
     return folder
 
 
+def _sunk_case(work: Path, case: str) -> Path:
+    """Folder with the host and its fragment sunk a third into it, as binary STL."""
+    sys.path.insert(0, str(ROOT / "bench"))
+    from bench_remove import sunk_fragment_pair
+
+    from bonegraph.artifacts.stl import write_binary_stl
+
+    folder = work / "inputs" / f"sunk_{case}"
+    if not folder.is_dir():
+        va, fa, vb, fb = sunk_fragment_pair(case)
+        folder.mkdir(parents=True)
+        (folder / "host.stl").write_bytes(write_binary_stl(va, fa))
+        (folder / "fragment.stl").write_bytes(write_binary_stl(vb, fb))
+    return folder
+
+
 def real_cases(work: Path) -> list[Case]:
     """Every real case in ../shared/data with the graphs that apply to it."""
     stl_fix = tuple(f"stl_fix+{r}.json" for r in REMOVALS)
@@ -103,6 +121,7 @@ def real_cases(work: Path) -> list[Case]:
              ("load.split_shells=true",))
         for path in sorted((DATA / "fracture_insights_tibial_pcl" / "stl").glob("*.stl"))
     ]
+    cases += [Case(f"sunk_{case}", stl_fix, {"fragments": _sunk_case(work, case)}) for case in ("104375", "136682")]
     cases += [Case(f"lhdl_{bone}", stl_fix, {"fragments": _lhdl_case(work, bone)}) for bone in LHDL_BONES]
     for number, bone in FRACSEGNET:
         folder = DATA / "fracsegnet_pelvic_fracture_ct" / number
