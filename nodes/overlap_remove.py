@@ -207,12 +207,14 @@ def _remove(
     instead: str,
     variant: str,
 ) -> dict:
-    """Run ``method(va, fa, vb, fb, share_a, names)`` over the pairs in order, check, repeat."""
+    """Run ``method(va, fa, vb, fb, share_a, names, deadline)`` over the pairs in order, check,
+    repeat; the whole removal within ``time_limit_s``."""
     from bonegraph.geometry.overlap_check import deviation, pair_check, passes_check
     from bonegraph.geometry.signed_distance import SurfaceQuery
+    from bonegraph.geometry.time_limit import Deadline, TimeLimitExceeded
     from bonegraph.geometry.topology import is_watertight, nonmanifold_vertices
 
-    started = time.perf_counter()
+    deadline = Deadline.after(params.time_limit_s)
     names = _ordered(fragments, params.order)
     specks = _specks(fragments, names, params)
     names = [n for n in names if n not in {row["dropped"] for row in specks}]
@@ -232,14 +234,15 @@ def _remove(
     for number in range(params.passes):
         for a, b in todo:
             start = time.perf_counter()
-            va, fa, vb, fb, details = method(*current[a], *current[b], 1.0 - params.split, (a, b))
-            seconds[(a, b)] += time.perf_counter() - start
-            if time.perf_counter() - started > params.time_limit_s:
+            try:
+                deadline.check("the removal")
+                va, fa, vb, fb, details = method(*current[a], *current[b], 1.0 - params.split, (a, b), deadline)
+            except TimeLimitExceeded as exc:
                 raise BonegraphError(
-                    f"{variant}: pair {a}|{b} took the removal past time_limit_s {params.time_limit_s:g} s "
-                    f"(pass {number + 1} of {params.passes}); try {instead}, fewer passes, a decimated input, or "
-                    "a larger time_limit_s"
-                )
+                    f"{variant}: pair {a}|{b}, pass {number + 1} of {params.passes}: {exc} (time_limit_s); try "
+                    f"{instead}, fewer passes, a decimated input, or a larger time_limit_s"
+                ) from None
+            seconds[(a, b)] += time.perf_counter() - start
             current[a], current[b] = (va, fa), (vb, fb)
             info[(a, b)] = details
         checks = {(a, b): pair_check(*current[a], *current[b], c) for a, b in pairs}
@@ -384,9 +387,9 @@ def remove_laplacian(*, fragments: Fragments, overlap: OverlapMap | None, params
     """Reference method: iterative umbrella-Laplacian flattening of each overlap region + one ring."""
     from bonegraph.geometry.laplacian_flatten import laplacian_flatten_pair
 
-    def method(va, fa, vb, fb, share_a, names):
+    def method(va, fa, vb, fb, share_a, names, deadline):
         result = laplacian_flatten_pair(
-            va, fa, vb, fb, params.clearance_mm, share_a, params.iterations, params.batch, params.weight
+            va, fa, vb, fb, params.clearance_mm, share_a, params.iterations, params.batch, params.weight, deadline
         )
         return _same_faces(result, fa, fb)
 
@@ -407,7 +410,7 @@ def remove_project(*, fragments: Fragments, overlap: OverlapMap | None, params: 
     """Clearance projection: penetrating vertices pushed to the clearance, relaxed, re-projected."""
     from bonegraph.geometry.clearance_projection import project_pair
 
-    def method(va, fa, vb, fb, share_a, names):
+    def method(va, fa, vb, fb, share_a, names, deadline):
         result = project_pair(
             va,
             fa,
@@ -418,6 +421,7 @@ def remove_project(*, fragments: Fragments, overlap: OverlapMap | None, params: 
             params.rounds,
             params.relax_iterations,
             params.tolerance_mm,
+            deadline=deadline,
         )
         return _same_faces(result, fa, fb)
 
@@ -437,7 +441,7 @@ def remove_boolean(*, fragments: Fragments, overlap: OverlapMap | None, params: 
     """The later fragment minus the earlier one (after its projected share) grown by the clearance."""
     from bonegraph.geometry.boolean_ops import boolean_pair
 
-    def method(va, fa, vb, fb, share_a, names):
+    def method(va, fa, vb, fb, share_a, names, deadline):
         result = boolean_pair(
             va,
             fa,
@@ -448,6 +452,7 @@ def remove_boolean(*, fragments: Fragments, overlap: OverlapMap | None, params: 
             params.min_volume_mm3,
             params.seam_min_angle_deg,
             names,
+            deadline=deadline,
         )
         details = {
             "slivers_dropped": result.slivers_dropped,

@@ -268,5 +268,6 @@ def test_a_fragment_left_with_less_than_its_volume_share_stops_the_run_naming_it
 def test_a_removal_past_its_time_limit_stops_naming_the_pair():
     from bonegraph.errors import BonegraphError
 
-    with pytest.raises(BonegraphError, match=r"pair a\|b took the removal past time_limit_s 1e-06 s"):
+    message = r"pair a\|b, pass 1 of 3: the (removal|clearance projection) passed the 1e-06 s time limit"
+    with pytest.raises(BonegraphError, match=message):
         run("overlap.remove.project", three_spheres(), time_limit_s=1e-6)

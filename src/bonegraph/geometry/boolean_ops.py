@@ -47,6 +47,7 @@ import numpy as np
 from bonegraph.errors import InputDataError
 from bonegraph.geometry.overlap_check import near_surface
 from bonegraph.geometry.surface_offset import offset_vertices
+from bonegraph.geometry.time_limit import NO_DEADLINE, Deadline
 from bonegraph.geometry.topology import face_cross
 from bonegraph.geometry.validation import checked_mesh
 
@@ -224,6 +225,7 @@ def touched_up(
     clearance_mm: float,
     move_a: bool,
     rounds: int,
+    deadline: Deadline = NO_DEADLINE,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """``(va, vb, near_a (na,) bool, near_b (nb,) bool)``: vertices of the pair after pushing
     the spots still nearer than ``clearance_mm``, and the vertices the last round still found
@@ -232,7 +234,7 @@ def touched_up(
     Where the offset falls short the cut fragment (A when ``move_a``, else B) moves its too-near
     vertices and edge midpoints out to the clearance along the other's normal, the other kept
     as is, for up to ``rounds`` rounds (the clearance-projection pushes, without relaxation:
-    the deficits are small).
+    the deficits are small), each checking ``deadline``.
     """
     from bonegraph.geometry.clearance_projection import clearance_round, free_samples
     from bonegraph.geometry.laplacian_flatten import pair_setup
@@ -247,6 +249,7 @@ def touched_up(
     samples, bounds = free_samples(setup)
     shares = (1.0, 0.0) if move_a else (0.0, 1.0)
     for _ in range(rounds):
+        deadline.check("the Boolean's touch-up")
         near_a, near_b = clearance_round(
             pa, part_a.faces, pb, part_b.faces, setup, samples, shares, clearance_mm, clearance_mm + tolerance, bounds
         )
@@ -342,6 +345,7 @@ def boolean_pair(
     names: tuple[str, str] = ("A", "B"),
     touch_up_rounds: int = 8,
     fall_back: bool = True,
+    deadline: Deadline = NO_DEADLINE,
 ) -> BooleanPair:
     """Remove the overlap of A (``va`` (na, 3) mm, ``fa``) and B, A giving up ``share_a`` of it
     and B the rest, leaving ``clearance_mm`` between them: B is cut by the Boolean difference
@@ -350,7 +354,7 @@ def boolean_pair(
 
     When the touch-up does not settle and the proof (``overlap_check.pair_check``) fails,
     ``fall_back`` runs the clearance projection on the input pair instead (faces kept,
-    ``BooleanPair.fallback == "project"``)."""
+    ``BooleanPair.fallback == "project"``). The projections and the touch-up check ``deadline``."""
     from bonegraph.geometry.clearance_projection import project_pair
 
     projected = None
@@ -359,7 +363,7 @@ def boolean_pair(
         kept, kept_faces, cut, cut_faces = vb, fb, va, fa
     elif share_a > 0.0:
         # not snugged: B's cut follows A' anyway, and the pulls leave A' rougher for its offset
-        projected = project_pair(va, fa, vb, fb, clearance_mm, share_a, snug=False)
+        projected = project_pair(va, fa, vb, fb, clearance_mm, share_a, snug=False, deadline=deadline)
         kept, kept_faces, cut, cut_faces = projected.va, fa, vb, fb
     else:
         kept, kept_faces, cut, cut_faces = va, fa, vb, fb
@@ -378,7 +382,7 @@ def boolean_pair(
     near_b = np.zeros(len(vb_new), dtype=bool)
     if touch_up_rounds:
         va_new, vb_new, near_a, near_b = touched_up(
-            va_new, fa_new, vb_new, fb_new, clearance_mm, cut_a, touch_up_rounds
+            va_new, fa_new, vb_new, fb_new, clearance_mm, cut_a, touch_up_rounds, deadline
         )
     if (
         fall_back
@@ -389,7 +393,7 @@ def boolean_pair(
         # edges): the projection of the inputs keeps both topologies and often settles those;
         # when it does not either, the cut stays (the caller's proof reports the pair)
         if projected is None:
-            projected = project_pair(va, fa, vb, fb, clearance_mm, share_a)
+            projected = project_pair(va, fa, vb, fb, clearance_mm, share_a, deadline=deadline)
         if projected.converged:
             return BooleanPair(projected.va, np.asarray(fa), projected.vb, np.asarray(fb), 0, fallback="project")
     return BooleanPair(

@@ -28,6 +28,7 @@ from bonegraph.geometry.broadphase import vertex_bounds
 from bonegraph.geometry.face_gaps import face_gaps
 from bonegraph.geometry.laplacian_flatten import PairRemoval, UmbrellaOperator, grow, pair_setup
 from bonegraph.geometry.pair_parts import MovingSurface
+from bonegraph.geometry.time_limit import NO_DEADLINE, Deadline
 from bonegraph.geometry.topology import directed_edges, face_cross, unique_edges
 
 
@@ -439,6 +440,7 @@ def project_pair(
     relax_iterations: int = 3,
     tolerance_mm: float = 0.005,
     snug: bool = True,
+    deadline: Deadline = NO_DEADLINE,
 ) -> PairRemoval:
     """Clearance projection of fragments A (``va`` (na, 3) mm, ``fa`` (ma, 3)) and B.
 
@@ -459,6 +461,7 @@ def project_pair(
     benchmark pair with the whole overlap on one side ended 0.17 mm apart, with 12 of its
     vertices too near after the last push). A clear pair is then made to fit more snugly (``snugged``)
     unless ``snug`` is False, and settled against the exact face gaps (``settled_exactly``).
+    Every round checks ``deadline`` (``TimeLimitExceeded``).
     """
     setup = pair_setup(va, fa, vb, fb, clearance_mm + tolerance_mm)
     va, vb = setup.part_a.vertices.copy(), setup.part_b.vertices.copy()
@@ -477,6 +480,7 @@ def project_pair(
     done, detail_rounds, rings = 0, rounds, RELAX_RINGS
     counts: list[int] = []
     while done < detail_rounds + rounds and (near[0].any() or near[1].any()):
+        deadline.check("the clearance projection")
         for operator, adj, vertices, start, share, too_near in zip(
             relax, adjacency, (va, vb), starts, shares, near, strict=True
         ):
@@ -497,6 +501,7 @@ def project_pair(
     for _ in range(PUSH_ROUNDS):  # each relaxation pulled back part of the pushes before it: push alone
         if not (near[0].any() or near[1].any()):
             break
+        deadline.check("the clearance projection")
         near = clearance_round(va, fa, vb, fb, setup, full, shares, clearance_mm, target, bounds)
         if held:
             exact = face_gap_round(va, fa, vb, fb, setup, shares, clearance_mm, target)

@@ -25,6 +25,7 @@ from scipy.sparse.csgraph import connected_components
 from bonegraph.geometry.face_gaps import face_gaps
 from bonegraph.geometry.overlap_check import longest_edge
 from bonegraph.geometry.pair_parts import MovingSurface, Part, PartDistance, signed_distances, window
+from bonegraph.geometry.time_limit import NO_DEADLINE, Deadline
 from bonegraph.geometry.topology import directed_edges
 
 
@@ -295,11 +296,13 @@ def laplacian_flatten_pair(
     iterations: int = 5000,
     batch: int = 25,
     weight: float = 1.0,
+    deadline: Deadline = NO_DEADLINE,
 ) -> PairRemoval:
     """Flatten the overlap of fragments A (``va`` (na, 3) mm, ``fa`` (ma, 3)) and B: umbrella
     steps on region + one ring of each, re-tested every ``batch`` iterations, until every free
     vertex is ≥ ``clearance_mm`` outside the other or ``iterations`` is hit. The method has no
-    proportional split: ``share_a`` 0 keeps A fixed, 1 keeps B fixed, anything between frees both."""
+    proportional split: ``share_a`` 0 keeps A fixed, 1 keeps B fixed, anything between frees both.
+    Every batch checks ``deadline``."""
     setup = pair_setup(va, fa, vb, fb, clearance_mm, midpoints=False)
     va, vb = setup.part_a.vertices.copy(), setup.part_b.vertices.copy()
     free_a = setup.free_a & (share_a > 0.0)
@@ -308,6 +311,7 @@ def laplacian_flatten_pair(
     done = 0
     remaining_a, remaining_b = setup.region_a.copy(), setup.region_b.copy()
     while (remaining_a.any() or remaining_b.any()) and done < iterations:
+        deadline.check("the Laplacian flattening")
         steps = min(batch, iterations - done)
         smooth_a.step(va, steps, weight)
         smooth_b.step(vb, steps, weight)
