@@ -55,14 +55,19 @@ class CleanParams(Params):
     merge_tolerance_mm: float = param(
         0.0, "Merge vertices closer than this (0: exact duplicates only)", unit="mm", ge=0
     )
-    min_faces: int = param(20, "Drop components with fewer faces", ge=0)
-    min_volume_mm3: float = param(1.0, "Drop components enclosing less volume", unit="mm3", ge=0)
+    min_faces: int = param(
+        20, "Drop open components (loose triangles, fins) with fewer faces; closed ones are judged by volume", ge=0
+    )
+    min_volume_mm3: float = param(
+        1.0, "Drop components enclosing less volume; a closed one with this much is kept at any face count",
+        unit="mm3", ge=0,
+    )
     remove_internal_shells: bool = param(True, "Drop components enclosed by another (cancellous remnants)")
 
 
 @node(
     "mesh.clean",
-    version=1,
+    version=2,
     inputs={"fragments": Fragments},
     outputs={"fragments": Fragments, "report": Table},
     params=CleanParams,
@@ -71,7 +76,9 @@ class CleanParams(Params):
 def clean(*, fragments: Fragments, params: CleanParams) -> dict:
     """Repair duplicates and non-manifold parts, orient outward, drop specks and internal shells.
 
-    A fragment made only of specks is dropped from the output (``dropped`` in the report).
+    A fragment made only of specks is dropped from the output (``dropped`` in the report); one
+    whose faces are all degenerate (zero area) stops the run naming it (fragments are named
+    after their input files).
     """
     from bonegraph.geometry.cleaning import clean_mesh
 

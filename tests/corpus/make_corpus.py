@@ -417,6 +417,19 @@ def _mesh_cases(folder: Path) -> list[Case]:
             ("io.load_fragments", "mesh.clean"),
         )
     )
+    flat = data / "all_faces_degenerate.stl"  # four triangles on one line: no area anywhere
+    line = np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0]], dtype=np.float32)
+    flat.write_bytes(_binary_stl(np.stack([line + [3 * k, 0, 0] for k in range(4)])))
+    cases.append(
+        Case(
+            "mesh/all_faces_degenerate.stl",
+            "mesh",
+            ("run", str(cleaned), "--input", f"mesh={flat}"),
+            2,
+            "all_faces_degenerate: all 4 faces are degenerate (zero area",
+            ("io.load_fragments", "mesh.clean"),
+        )
+    )
 
     export = _graph(
         folder,

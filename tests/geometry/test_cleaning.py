@@ -96,6 +96,38 @@ def test_zero_area_face_removed():
     assert report["zero_area_faces"] == 1 and len(out_f) == len(f)
 
 
+def cube(edge_mm, corner=(0.0, 0.0, 0.0)):
+    box = trimesh.creation.box(extents=(edge_mm,) * 3)
+    return np.asarray(box.vertices) + edge_mm / 2 + corner, np.asarray(box.faces)
+
+
+def test_small_closed_solid_is_kept_by_volume_and_open_junk_by_face_count():
+    """A closed 10 mm cube is 12 faces and 1000 mm³: kept at min_faces 20. Its open twin (the
+    same cube less one side, 10 faces) has no volume to judge and goes by min_faces; a closed
+    0.5 mm cube (0.125 mm³) goes by min_volume_mm3."""
+    solid = cube(10.0)
+    open_box = cube(10.0, (30.0, 0, 0))
+    open_box = open_box[0], open_box[1][2:]
+    speck = cube(0.5, (60.0, 0, 0))
+    vertices, faces = join(solid, open_box, speck)
+    out_v, out_f, report = clean_mesh(vertices, faces, min_faces=20, min_volume_mm3=1.0)
+    assert report["small_components_removed"] == 2 and report["components_out"] == 1
+    assert len(out_f) == 12
+    assert assert_closed_outward(out_v, out_f)["volume_mm3"] == pytest.approx(1000.0)
+    _, out_f, report = clean_mesh(vertices, faces, min_faces=10, min_volume_mm3=1.0)
+    assert report["components_out"] == 2 and len(out_f) == 22  # the open box now has enough faces
+
+
+def test_all_degenerate_faces_fail_naming_the_input():
+    vertices = np.array([[0.0, 0, 0], [1.0, 0, 0], [2.0, 0, 0], [3.0, 0, 0]])
+    faces = np.array([[0, 1, 2], [1, 2, 3], [0, 2, 3], [0, 1, 3]])
+    with pytest.raises(InputDataError, match=r"^flat_scan: all 4 faces are degenerate \(zero area\).*export it"):
+        clean_mesh(vertices, faces, name="flat_scan")
+    tiny = cube(1e-4)  # 0.1 µm: every face collapses when vertices within 1 µm are merged
+    with pytest.raises(InputDataError, match=r"all 12 faces are degenerate \(zero area once vertices closer"):
+        clean_mesh(*tiny, merge_tolerance_mm=0.001, name="tiny")
+
+
 def test_submesh_keeps_vertex_order():
     v, f = sphere(level=1)
     keep = np.zeros(len(f), dtype=bool)

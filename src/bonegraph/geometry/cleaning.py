@@ -5,6 +5,11 @@ non-manifold edges (fins are removed) and vertices (pinches are split) with PyMe
 one fresh ``MeshSet``; then, in numpy, orient every shell coherently and outward, drop
 small components and components enclosed by another one (internal shells). Every step
 reports what it changed.
+
+A component is judged by what it is: a *closed* one (every edge shared by two of its faces)
+encloses a volume, and is kept from ``min_volume_mm3`` up whatever its face count (a 10 mm
+cube is 12 faces); an *open* one has no well-defined volume (its signed volume depends on
+where the origin is), so loose triangles and fins are caught by ``min_faces`` as well.
 """
 
 from __future__ import annotations
@@ -12,9 +17,10 @@ from __future__ import annotations
 import numpy as np
 
 from bonegraph.backends import pymeshlab
+from bonegraph.errors import InputDataError
 from bonegraph.geometry.convert import current_arrays, meshset
 from bonegraph.geometry.internal_shells import enclosed_components
-from bonegraph.geometry.topology import connected_components, orient_faces, signed_volumes
+from bonegraph.geometry.topology import connected_components, edge_topology, orient_faces, signed_volumes
 from bonegraph.geometry.validation import checked_mesh
 
 
@@ -70,6 +76,13 @@ def repair_with_pymeshlab(
     return vertices, faces, counts
 
 
+def closed_components(faces: np.ndarray, labels: np.ndarray, count: int) -> np.ndarray:
+    """(count,) bool: every edge of component c (``labels`` (m,) of ``faces`` (m, 3)) has two faces."""
+    topo = edge_topology(faces)
+    open_faces = (topo.face_count[topo.face_edge] != 2).any(axis=1)
+    return np.bincount(labels, weights=open_faces, minlength=count) == 0
+
+
 def clean_mesh(
     vertices: np.ndarray,
     faces: np.ndarray,
@@ -82,21 +95,28 @@ def clean_mesh(
 ) -> tuple[np.ndarray, np.ndarray, dict]:
     """Clean (V, F): repaired, outward shells, without specks and internal shells.
 
-    ``vertices`` (n, 3) float64 mm, ``faces`` (m, 3) int. Components with fewer than
-    ``min_faces`` faces or less than ``min_volume_mm3`` enclosed volume are dropped (a mesh
-    made only of such specks comes back with 0 faces). Returns ``(vertices, faces int32,
-    report)``.
+    ``vertices`` (n, 3) float64 mm, ``faces`` (m, 3) int. Components enclosing less than
+    ``min_volume_mm3`` are dropped, and so are open components with fewer than ``min_faces``
+    faces (a mesh made only of such specks comes back with 0 faces). Returns ``(vertices,
+    faces int32, report)``. Raises ``InputDataError`` naming ``name`` when every face is
+    degenerate (zero area, or collapsed by the vertex merge).
     """
     vertices, faces = checked_mesh(vertices, faces, name)
     report: dict = {"faces_in": len(faces), "vertices_in": len(vertices)}
     vertices, faces, counts = repair_with_pymeshlab(vertices, faces, merge_tolerance_mm, name)
+    if not len(faces):
+        merged = f" once vertices closer than {merge_tolerance_mm} mm are merged" if merge_tolerance_mm > 0 else ""
+        raise InputDataError(
+            f"{name}: all {report['faces_in']} faces are degenerate (zero area{merged}), so the input holds no "
+            "surface; export it again from the segmentation (in mm) or leave the file out"
+        )
     report.update(counts)
     faces, flipped = orient_faces(vertices, faces)
     report["flipped_faces"] = flipped
     count, labels = connected_components(faces, len(vertices))
     size = np.bincount(labels, minlength=count)
     volume = np.abs(np.bincount(labels, weights=signed_volumes(vertices, faces), minlength=count))
-    small = (size < min_faces) | (volume < min_volume_mm3)
+    small = (volume < min_volume_mm3) | ((size < min_faces) & ~closed_components(faces, labels, count))
     internal = np.zeros(count, dtype=bool)
     if remove_internal_shells and count > 1:
         internal = enclosed_components(vertices, faces, labels) & ~small
