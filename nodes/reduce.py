@@ -142,7 +142,7 @@ ICP_PORTS = {"inputs": {"fragments": Fragments, "transforms": Transforms},
              "outputs": {"transforms": Transforms, "report": Table}}
 
 
-@node("reduce.icp.point_to_plane", version=1, interface="reduce.icp", params=PointToPlaneParams,
+@node("reduce.icp.point_to_plane", version=2, interface="reduce.icp", params=PointToPlaneParams,
       libraries=("open3d-cpu",), **ICP_PORTS)
 def icp_point_to_plane(*, fragments: Fragments, transforms: Transforms, params: PointToPlaneParams) -> dict:
     """Refine poses by point-to-plane ICP (Open3D, robust kernel) on each fragment's fracture zone."""
@@ -150,7 +150,7 @@ def icp_point_to_plane(*, fragments: Fragments, transforms: Transforms, params: 
                            kernel=params.kernel, kernel_scale_mm=params.kernel_scale_mm)
 
 
-@node("reduce.icp.point_to_point", version=1, interface="reduce.icp", params=IcpParams,
+@node("reduce.icp.point_to_point", version=2, interface="reduce.icp", params=IcpParams,
       libraries=("open3d-cpu",), **ICP_PORTS)
 def icp_point_to_point(*, fragments: Fragments, transforms: Transforms, params: IcpParams) -> dict:
     """Refine poses by point-to-point ICP (Open3D) on each fragment's fracture zone."""
@@ -158,7 +158,10 @@ def icp_point_to_point(*, fragments: Fragments, transforms: Transforms, params: 
 
 
 def refine_in_order(fragments: Fragments, transforms: Transforms, params: IcpParams, **options) -> dict:
-    """ICP of each fragment (after the first) onto the union of those placed before it."""
+    """ICP of each fragment (after the first) onto the union of those placed before it.
+
+    A fragment with no fracture zone within ``zone_mm`` of the others keeps its paired-point
+    pose: its row says ``fitted`` False with a ``warning``, and the others go on."""
     from bonegraph.geometry.icp import pose_change, refine_pose
     from bonegraph.geometry.rigid_transform import apply_transform
 
@@ -177,22 +180,31 @@ def refine_in_order(fragments: Fragments, transforms: Transforms, params: IcpPar
             offsets = np.cumsum([0] + [len(v) for v, _ in placed.values()])
             union = (np.concatenate([v for v, _ in placed.values()]),
                      np.concatenate([f + o for (_, f), o in zip(placed.values(), offsets, strict=False)]))
-            where = f"fragment {name!r} onto {'+'.join(placed)}"
             result, source, target = refine_pose(
                 (mesh.vertices, mesh.faces), coarse, union, zone_mm=params.zone_mm,
-                facing_deg=params.facing_deg, rounds=params.rounds, where=where,
+                facing_deg=params.facing_deg, rounds=params.rounds,
                 max_distance_mm=params.max_distance_mm, iterations=params.iterations,
                 tolerance=params.tolerance, **options,
             )
             refined[name] = result.matrix
             change_rms, change_max, angle = pose_change(coarse, result.matrix, mesh.vertices)
-            rows.append({"fragment": name, "onto": "+".join(placed), "zone_faces": len(source.faces),
+            onto = "+".join(placed)
+            rows.append({"fragment": name, "onto": onto, "fitted": result.fitted, "zone_faces": len(source.faces),
                          "counterpart_zone_faces": len(target.faces), "fitness": result.fitness,
                          "inlier_rmse_mm": result.inlier_rmse_mm, "correspondences": result.correspondences,
                          "change_rms_mm": change_rms, "change_max_mm": change_max,
-                         "change_rotation_deg": angle})
+                         "change_rotation_deg": angle,
+                         "warning": "" if result.fitted else unfitted_warning(name, onto, source, target, params)})
         placed[name] = (apply_transform(refined[name], mesh.vertices), mesh.faces)
     return {"transforms": Transforms.from_dict(refined), "report": Table(tuple(rows), "ICP refinement")}
+
+
+def unfitted_warning(name: str, onto: str, source, target, params: IcpParams) -> str:
+    """Why ICP left fragment ``name`` at its paired-point pose, and what to try."""
+    return (f"fragment {name!r}: at its paired-point pose no fracture zone lies within zone_mm {params.zone_mm} mm "
+            f"of {onto} ({len(source.faces)} faces on it, {len(target.faces)} on {onto}; ICP needs 3 on each), so "
+            "that pose is kept; raise zone_mm above the gap between the fracture surfaces, or pick the landmarks "
+            "again")
 
 
 @node("reduce.apply", version=1, inputs={"fragments": Fragments, "transforms": Transforms},

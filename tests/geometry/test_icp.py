@@ -59,15 +59,20 @@ def test_zone_holds_the_fracture_surface_not_the_cortex(broken_femur):
     np.testing.assert_allclose(np.linalg.norm(source.normals, axis=1), 1.0)
 
 
-def test_fragments_far_apart_have_no_zone_and_say_so():
+def test_fragments_far_apart_keep_the_coarse_pose_and_say_so():
     import manifold3d
 
     mesh = manifold3d.Manifold.sphere(10.0, 64).to_mesh64()
     vertices = np.asarray(mesh.vert_properties, dtype=np.float64)[:, :3]
     faces = np.asarray(mesh.tri_verts, dtype=np.int32)
     far = from_rotation_translation(np.eye(3), [50.0, 0.0, 0.0])
-    with pytest.raises(InputDataError, match="fragment 'b' onto 'a'.*within 2.0 mm"):
-        refine_pose((vertices, faces), far, (vertices, faces), zone_mm=2.0, where="fragment 'b' onto 'a'")
+    result, source, target = refine_pose((vertices, faces), far, (vertices, faces), zone_mm=2.0)
+    assert not result.fitted and result.correspondences == 0
+    assert np.array_equal(result.matrix, far)  # the coarse pose, bit for bit
+    assert len(source.points) == 0 and len(target.points) == 0
+    near = from_rotation_translation(np.eye(3), [19.5, 0.0, 0.0])  # the spheres overlap by 0.5 mm
+    result, source, _ = refine_pose((vertices, faces), near, (vertices, faces), zone_mm=2.0)
+    assert result.fitted and len(source.points) >= 3
 
 
 def test_broken_meshes_are_refused_before_any_compiled_code():

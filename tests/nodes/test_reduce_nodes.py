@@ -121,6 +121,28 @@ def test_phantom_noisy_landmarks_then_icp_below_0_3_mm_on_the_fracture(phantom, 
         assert row["fitness"] > 0.5 and row["change_rms_mm"] > 0 and row["zone_faces"] > 100
 
 
+def test_a_fragment_placed_far_away_keeps_its_paired_point_pose_and_the_others_go_on(phantom):
+    """fragment_2's paired-point pose is moved 80 mm off: no face of it lies within zone_mm of
+    fragment_1, so ICP keeps that pose, warns naming it, and still refines fragment_3."""
+    rendered, fragments = phantom
+    coarse = reduce.paired_points(fragments=fragments, landmarks=Landmarks.from_dict(noisy(rendered.landmarks, 1.0, 5)),
+                                  params=reduce.PairedPointsParams())["transforms"]
+    shifted = {name: coarse[name] for name in coarse.names}
+    shifted["fragment_2"] = shifted["fragment_2"].copy()
+    shifted["fragment_2"][:3, 3] += [80.0, 0.0, 0.0]
+    refined = reduce.icp_point_to_plane(fragments=fragments, transforms=Transforms.from_dict(shifted),
+                                        params=reduce.PointToPlaneParams())
+    rows = {row["fragment"]: row for row in refined["report"].rows}
+    assert np.array_equal(refined["transforms"]["fragment_2"], shifted["fragment_2"])
+    far = rows["fragment_2"]
+    assert not far["fitted"] and far["correspondences"] == 0 and far["change_max_mm"] == 0.0
+    assert far["warning"].startswith("fragment 'fragment_2': at its paired-point pose no fracture zone lies within")
+    assert "raise zone_mm" in far["warning"] and "landmarks" in far["warning"]
+    other = rows["fragment_3"]
+    assert other["fitted"] and other["warning"] == "" and other["change_rms_mm"] > 0
+    assert fracture_tre_mm(rendered, fragments, "fragment_3", refined["transforms"]["fragment_3"]) < 0.3
+
+
 def test_explicit_order_reduces_onto_an_already_reduced_fragment(phantom_chain):
     rendered, fragments = phantom_chain
     landmarks = Landmarks.from_dict(rendered.landmarks)

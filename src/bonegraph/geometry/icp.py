@@ -7,7 +7,8 @@ each other, while the cortex beside the fracture line runs across and is left ou
 only on zone samples (face centroids with face normals), so the rest of the bone never
 enters the fit; a robust kernel (Tukey or Huber, point-to-plane) and the correspondence
 cut-off ``max_distance_mm`` limit what is left of wrong matches. All inputs are mm, LPS,
-float64.
+float64. Where no zone is left to fit (the coarse pose holds the fragments too far apart for
+``zone_mm``), the coarse pose is kept and the result says so (``fitted`` False).
 """
 
 from __future__ import annotations
@@ -35,12 +36,14 @@ Kernel = Literal["tukey", "huber", "none"]
 
 @dataclass(frozen=True)
 class IcpResult:
-    """Refined pose ``matrix`` (4, 4) and what ICP reported (Open3D fitness and inlier RMSE mm)."""
+    """Refined pose ``matrix`` (4, 4) and what ICP reported (Open3D fitness and inlier RMSE mm);
+    ``fitted`` False when no zone was found and ``matrix`` is the coarse pose, unchanged."""
 
     matrix: np.ndarray
     fitness: float
     inlier_rmse_mm: float
     correspondences: int
+    fitted: bool = True
 
 
 @dataclass(frozen=True)
@@ -222,25 +225,30 @@ def refine_pose(
     zone_mm: float,
     facing_deg: float = 60.0,
     rounds: int = 3,
-    where: str = "fragment",
     **icp_options,
 ) -> tuple[IcpResult, ZoneSamples, ZoneSamples]:
     """Fracture-zone ICP of ``moving`` onto ``fixed`` from ``coarse``; see ``icp`` for options.
 
     The zones are re-extracted at the current pose before each of ``rounds`` ICP runs (a
     coarse pose a few mm off picks a zone that is partly wrong). Returns the last result and
-    zones. Raises ``InputDataError`` naming ``where`` when a zone holds fewer than 3 samples.
+    the zones it was fitted on. A zone of fewer than ``MIN_ZONE_SAMPLES`` samples ends the
+    rounds: before the first, the result keeps ``coarse`` (``fitted`` False) with the zones found.
     """
     pose = np.asarray(coarse, dtype=np.float64)
+    result = None
     for _ in range(rounds):
-        source, target = fracture_zones(moving, pose, fixed, zone_mm, facing_deg)
-        if len(source.points) < 3 or len(target.points) < 3:
-            raise InputDataError(f"{where}: only {len(source.points)}/{len(target.points)} faces lie "
-                                 f"within {zone_mm} mm of the counterpart after the coarse pose; check the "
-                                 "landmarks or raise zone_mm")
+        zones = fracture_zones(moving, pose, fixed, zone_mm, facing_deg)
+        if min(len(zone.points) for zone in zones) < MIN_ZONE_SAMPLES:
+            break
+        source, target = zones
         result = icp(source, target, pose, **icp_options)
         pose = result.matrix
+    if result is None:
+        return IcpResult(pose, 0.0, float("nan"), 0, fitted=False), *zones
     return result, source, target
+
+
+MIN_ZONE_SAMPLES = 3  # fewer fracture-zone samples than this leave a pose undetermined
 
 
 def pose_change(before: np.ndarray, after: np.ndarray, points: np.ndarray) -> tuple[float, float, float]:
