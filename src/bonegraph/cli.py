@@ -84,11 +84,14 @@ def cmd_run(args) -> int:
 
 
 def _after_run(result, out: Path) -> None:
-    """After a successful run: add the run section to report.html, print the summary table."""
+    """After a successful run: print the nodes' warnings and the summary table, add the run
+    section to report.html."""
     if not result.ok:
         return
-    from bonegraph.summary import print_run_summary
+    from bonegraph.summary import print_run_summary, run_warnings
 
+    for line in run_warnings(result):
+        print(f"bonegraph: warning: {line}", file=sys.stderr)
     print_run_summary(out)
     report = out / "report.html"
     if report.is_file():

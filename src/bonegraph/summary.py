@@ -1,6 +1,9 @@
-"""summary.py — the short table printed after a run, from the run's ``metrics.json``.
+"""summary.py — what is printed after a run: the nodes' warnings and a short metrics table.
 
-Uses the stable metric keys: ``fragments.<name>.{faces, watertight, volume_mm3}``,
+A node warns by a non-empty ``warning`` value in a row of a ``Table`` it outputs (mesh.clean,
+connect.pins, reduce.icp, ...); ``run_warnings`` collects them from every node of the run,
+computed or cached alike. The table comes from the run's ``metrics.json`` and uses the stable
+metric keys: ``fragments.<name>.{faces, watertight, volume_mm3}``,
 ``pairs.<a>|<b>.{overlap_volume_before_mm3, overlap_volume_after_mm3, gap_mean_mm, gap_max_mm}``,
 ``deviation.<name>.{max_mm, rms_mm}``.
 """
@@ -47,6 +50,25 @@ def summary_lines(metrics: dict) -> list[str]:
                 f"{_number(row.get('overlap_volume_after_mm3'), 4):>10}{_number(row.get('gap_mean_mm')):>13}"
                 f"{_number(row.get('gap_max_mm')):>12}"
             )
+    return lines
+
+
+def run_warnings(result) -> list[str]:
+    """``node 'id' (type): warning`` for every warning in the tables the nodes of ``result``
+    (a scheduler ``RunResult``) produced, in graph order."""
+    from bonegraph.artifacts import Table
+    from bonegraph.registry import get_node
+
+    lines = []
+    for node_id, state in result.states.items():
+        node_type = result.graph.nodes[node_id].type
+        ports = get_node(node_type).outputs
+        for port, artifact_hash in state.outputs.items():
+            if Table not in ports[port].types:
+                continue
+            for row in result.cache.get(artifact_hash).rows:
+                if row.get("warning"):
+                    lines.append(f"node '{node_id}' ({node_type}): {row['warning']}")
     return lines
 
 

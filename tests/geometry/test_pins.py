@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -88,10 +89,31 @@ def test_pin_goes_through_both_blocks_and_assembles():
         assert holed.genus() == 0  # a blind hole, not a tunnel
 
 
-def test_pin_that_would_break_through_is_refused():
-    fragments = two_blocks(bottom=7.0)  # the lower block is 3 mm thick, the hole 5.05 mm deep
-    with pytest.raises(InputDataError, match=r"pin_lower-upper_1 .*breaks through the cortex"):
-        place_pins(fragments, PinSettings(count=1))
+def test_pin_that_would_break_through_is_skipped_with_its_best_site_or_stops_when_required():
+    """The lower plate is 3 mm thick and the hole 5.05 mm deep: no site of the contact zone holds
+    it, so the interface gets no pin, says why and where it tried, and the plates stay whole."""
+    fragments = two_blocks(bottom=7.0)
+    result = place_pins(fragments, PinSettings(count=1))
+    assert result.pins == {} and result.rows == []
+    assert all(result.fragments[name] is fragments[name] for name in fragments)
+    (skip,) = result.skipped
+    assert skip["pin"] == "pin_lower-upper_1" and (skip["fragment_a"], skip["fragment_b"]) == ("lower", "upper")
+    # the hole reaches 10.05 - 5.1 = 4.95 mm, 2.05 mm below the plate's underside at z 7
+    assert skip["min_wall_mm"] == pytest.approx(-2.05, abs=0.01)
+    assert skip["reason"].startswith("its hole breaks through the cortex by 2.05 mm")
+    assert skip["z_mm"] == pytest.approx(10.05, abs=1e-6)  # mid-gap, where the pin would have sat
+    # the 20 x 20 mm contact face, plus the vertex areas its rim takes from the sides
+    assert 400.0 <= skip["contact_area_mm2"] < 440.0
+    with pytest.raises(InputDataError, match=r"^pin_lower-upper_1 at \(.*\) mm between 'lower' and 'upper': its hole "
+                       r"breaks through the cortex by 2\.05 mm.*set required false"):
+        place_pins(fragments, PinSettings(count=1, required=True))
+
+
+def test_too_little_contact_is_listed_without_a_site():
+    result = place_pins(two_blocks(), PinSettings(min_contact_area_mm2=1000.0))
+    (skip,) = result.skipped
+    assert result.pins == {} and skip["pin"] == "" and skip["min_wall_mm"] is None and skip["x_mm"] is None
+    assert skip["reason"] == f"{skip['contact_area_mm2']:.1f} mm² of contact, less than min_contact_area_mm2 1000.0"
 
 
 def test_a_pin_refused_at_the_zone_centre_moves_where_the_wall_holds():
@@ -118,17 +140,24 @@ def test_an_automatic_count_drops_the_pins_the_bone_cannot_hold():
         *box([20, 0, 7], [40, 20, 10]), "thin"
     )
     fragments = {"lower": solid_arrays(lower.refine_to_length(1.25)), "upper": box([0, 0, 10.1], [40, 20, 20])}
-    rows = place_pins(fragments, PinSettings()).rows
-    assert 1 <= len(rows) < 3
-    assert all(row["min_wall_mm"] >= 1.0 and row["x_mm"] < 20 for row in rows)
-    with pytest.raises(InputDataError, match="breaks through the cortex"):  # a count asked for is kept
-        place_pins(fragments, PinSettings(count=3))
+    result = place_pins(fragments, PinSettings())
+    assert 1 <= len(result.rows) < 3 and result.skipped == []
+    assert all(row["min_wall_mm"] >= 1.0 and row["x_mm"] < 20 for row in result.rows)
+    # a count asked for is kept: the pins over the thick half are cut, those over the thin half skipped
+    result = place_pins(fragments, PinSettings(count=3))
+    assert result.rows and result.skipped and len(result.rows) + len(result.skipped) == 3
+    assert all(row["x_mm"] < 20 for row in result.rows) and all(row["x_mm"] > 20 for row in result.skipped)
+    assert all("breaks through the cortex" in row["reason"] for row in result.skipped)
+    assert set(result.pins) == {row["pin"] for row in result.rows}
 
 
 def test_thin_wall_is_refused_with_the_measured_wall():
     fragments = two_blocks(bottom=4.0)  # hole bottom at 4.95 mm: 0.95 mm of wall
+    (skip,) = place_pins(fragments, PinSettings(min_wall_mm=1.0, count=1)).skipped
+    assert skip["min_wall_mm"] == pytest.approx(0.95, abs=0.01)
+    assert skip["reason"].startswith("its hole leaves 0.95 mm of wall")
     with pytest.raises(InputDataError, match=r"leaves 0\.9\d mm of wall"):
-        place_pins(fragments, PinSettings(min_wall_mm=1.0, count=1))
+        place_pins(fragments, PinSettings(min_wall_mm=1.0, count=1, required=True))
     row = place_pins(fragments, PinSettings(min_wall_mm=0.5, count=1)).rows[0]
     assert row["min_wall_mm"] == pytest.approx(0.95, abs=0.01)
 
@@ -147,7 +176,7 @@ def test_contact_area_sets_the_pin_count():
 def test_separate_fragments_get_no_pin():
     fragments = {"a": box([0, 0, 0], [5, 5, 5]), "b": box([0, 0, 8], [5, 5, 12])}
     result = place_pins(fragments, PinSettings())
-    assert result.pins == {} and result.rows == []
+    assert result.pins == {} and result.rows == [] and result.skipped == []
     assert result.fragments["a"] is fragments["a"]
 
 
@@ -181,10 +210,15 @@ def test_real_avulsion_fragment_pin_fits(shared_data):
 
 
 @pytest.mark.shared_data
-def test_real_thin_fragment_refuses_a_long_pin(shared_data):
+def test_real_thin_fragment_skips_a_long_pin(shared_data):
     fragments = real_case(shared_data, "104375")
+    settings = PinSettings(diameter_mm=3.0, length_mm=10.0, min_wall_mm=0.8)
+    result = place_pins(fragments, settings)
+    (skip,) = result.skipped
+    assert result.pins == {} and skip["pin"] == "pin_host-fragment_1" and skip["min_wall_mm"] < 0
+    assert skip["reason"].startswith("its hole breaks through the cortex by")
     with pytest.raises(InputDataError, match=r"pin_host-fragment_1 at .* breaks through the cortex by"):
-        place_pins(fragments, PinSettings(diameter_mm=3.0, length_mm=10.0, min_wall_mm=0.8))
+        place_pins(fragments, replace(settings, required=True))
 
 
 @pytest.mark.shared_data

@@ -17,6 +17,7 @@ import pytest
 
 from bonegraph.graph import load_graph
 from bonegraph.registry import discover
+from bonegraph.report.metrics import placed_pins
 
 PROJECT = Path(__file__).resolve().parents[2]
 GRAPHS = PROJECT / "graphs"
@@ -83,7 +84,7 @@ def test_the_demo_runs_print_ready(tmp_path):
     assert manifest["status"] == "ok"
     metrics = assert_printable_and_apart(out, pairs=2)
     assert metrics["print_problems"] == []
-    assert metrics["pins"]
+    assert placed_pins(metrics)
 
 
 @pytest.mark.parametrize("path", SHIPPED, ids=[p.relative_to(GRAPHS).as_posix() for p in SHIPPED])
@@ -127,10 +128,12 @@ def test_labels_to_print_on_a_fracsegnet_sacrum(shared_data, tmp_path):
 @pytest.mark.shared_data
 def test_stl_fix_removes_the_real_interpenetration_of_a_tibial_avulsion(shared_data, tmp_path):
     out = tmp_path / "out"
-    # pins switched off and print problems listed: the avulsed fragment is ~1.5 mm thick
+    # print problems listed: the avulsed fragment is ~1.5 mm thick; pins at the graph's defaults
     run_graph(GRAPHS / "stl_fix.json", out, tmp_path / "cache", {"fragments": shared_data / TIBIA},
-              ("load.split_shells=true", "pins.min_contact_area_mm2=1e12", "export.on_problem=\"warn\""))
+              ("load.split_shells=true", "export.on_problem=\"warn\""))
     metrics = assert_printable_and_apart(out, pairs=1)
+    # the interface is pinned or, where its bone cannot hold a pin, listed with the reason
+    assert placed_pins(metrics) or all(entry["reason"] for entry in metrics["pins"]["skipped"])
     assert set(metrics["fragments"]) == {"462844_0", "462844_1"}
     # README: Boolean host/fragment intersection 57.8 mm3
     (entry,) = metrics["pairs"].values()
@@ -146,7 +149,7 @@ def test_tibial_avulsion_variant_keeps_the_fragment_and_cuts_the_host(shared_dat
     metrics = assert_printable_and_apart(out, pairs=1)
     assert metrics["deviation"]["462844_1"]["max_mm"] == 0.0          # the fragment is untouched
     assert metrics["deviation"]["462844_0"]["max_mm"] > 0.2           # the host gave way
-    assert not metrics.get("pins")
+    assert metrics["pins"] == {"skipped": []}                         # pins.enabled false: none tried
 
 
 @pytest.mark.slow
@@ -163,7 +166,7 @@ def test_changing_the_variant_removal_clearance_reruns_only_removal_and_after(tm
     assert {n for n, s in statuses(second).items() if s == "miss"} == rerun
     assert {n for n, s in statuses(second).items() if s == "hit"} == set(graph.nodes) - rerun
     metrics = [assert_printable_and_apart(tmp_path / out, pairs=1) for out in ("a", "b")]
-    assert len(metrics[0]["pins"]) == 1                                # the variant's one pin
+    assert len(placed_pins(metrics[0])) == 1                           # the variant's one pin
     gaps = [m["pairs"]["fragment_1|fragment_2"]["gap_mean_mm"] for m in metrics]
     assert gaps[1] > gaps[0] + 0.1                                     # wider clearance, wider gap
 

@@ -10,7 +10,9 @@ Before anything is cut, the hole surface (diameter + diametral tolerance) is sam
 signed distance to both fragments checked: every sample must lie in bone (or in the fracture
 gap) at least ``min_wall_mm`` from the outer cortex (the surface of the
 fragment farther than ``fracture_reach_mm`` from the counterpart: the fracture surface itself,
-gaps included, is no wall); otherwise the pin is refused with a clear message.
+gaps included, is no wall); otherwise the pin is refused. A refused pin, or an interface with
+less contact than ``min_contact_area_mm2``, is *skipped*: listed with the reason and the best
+site tried, while the other interfaces get their pins (``required`` stops instead).
 Holes are cut by exact Boolean difference (manifold3d); the pins are closed cylinders.
 
 Shapes: vertices (n, 3) float64 mm, faces (m, 3) int; axis unit (3,).
@@ -200,71 +202,106 @@ class PinSettings:
     min_contact_area_mm2: float = 20.0
     segments: int = 48
     seed: int = 0
+    required: bool = False
 
 
 @dataclass(frozen=True)
 class PinResult:
-    """Fragments with holes, the pins as closed meshes, and one row per pin."""
+    """Fragments with holes, the pins as closed meshes, one row per pin, one per pin skipped.
+
+    A skipped row has ``pin`` (the refused pin's name, "" for too little contact),
+    ``fragment_a`` / ``fragment_b``, ``reason``, the best site tried ``x_mm`` / ``y_mm`` /
+    ``z_mm`` with its ``min_wall_mm`` (None when no site was tried) and ``contact_area_mm2``."""
 
     fragments: dict[str, tuple[np.ndarray, np.ndarray]]
     pins: dict[str, tuple[np.ndarray, np.ndarray]]
     rows: list[dict]
+    skipped: list[dict]
 
 
 def interface_name(a: str, b: str) -> str:
     return f"{a}-{b}"
 
 
+def skipped_row(
+    pin: str, name_a: str, name_b: str, reason: str, area: float, site: np.ndarray | None = None,
+    wall: float | None = None,
+) -> dict:
+    """One ``PinResult.skipped`` row (see there)."""
+    x, y, z = (None, None, None) if site is None else site
+    return {"pin": pin, "fragment_a": name_a, "fragment_b": name_b, "reason": reason,
+            "x_mm": x, "y_mm": y, "z_mm": z, "min_wall_mm": wall, "contact_area_mm2": area}
+
+
+def refusal(wall: float, s: PinSettings) -> str:
+    """Why a hole whose least wall is ``wall`` mm is refused."""
+    what = f"breaks through the cortex by {-wall:.2f} mm" if wall < 0 else f"leaves {wall:.2f} mm of wall"
+    return f"its hole {what} at the best site of its contact zone (min_wall_mm {s.min_wall_mm})"
+
+
 def plan_interface(
     name_a: str, va: np.ndarray, fa: np.ndarray, name_b: str, vb: np.ndarray, fb: np.ndarray, s: PinSettings
-) -> list[tuple[PinPlacement, float]]:
-    """Checked placements (with their measured wall mm) for the interface A|B; [] if no contact.
+) -> tuple[list[tuple[PinPlacement, float]], list[dict]]:
+    """Checked placements (with their measured wall mm) for the interface A|B, and the pins skipped.
 
-    With an automatic count (``s.count`` 0) an interface whose pins do not all fit is planned
-    again with one pin fewer (fewer, larger contact clusters) before it is refused."""
+    No contact: nothing either way. Less contact than ``s.min_contact_area_mm2``: one skipped
+    row. With an automatic count (``s.count`` 0) an interface whose pins do not all fit is
+    planned again with one pin fewer (fewer, larger contact clusters); what still does not fit
+    (a single pin, or any of an explicit count) is skipped, or stops the run when ``s.required``."""
     qa, qb = SurfaceQuery(va, fa), SurfaceQuery(vb, fb)
     reach = max(s.contact_mm, s.fracture_reach_mm)
     d_ab = near_signed_distance(qb, vb, fb, va, reach)
     contact = d_ab <= s.contact_mm
     area = float(vertex_areas(va, fa)[contact].sum())
+    if area == 0:
+        return [], []
     if area < s.min_contact_area_mm2:
-        return []
+        reason = f"{area:.1f} mm² of contact, less than min_contact_area_mm2 {s.min_contact_area_mm2}"
+        return [], [skipped_row("", name_a, name_b, reason, area)]
     count = s.count or int(np.clip(round(area / s.area_per_pin_mm2), 1, s.max_count))
     d_ba = near_signed_distance(qa, va, fa, vb, reach)
     surfaces = InterfaceSurfaces(qa, qb, cortex_query(va, fa, d_ab, reach), cortex_query(vb, fb, d_ba, reach))
     hole_radius = (s.diameter_mm + s.tolerance_mm) / 2
     half_depth = s.length_mm / 2 + s.tolerance_mm / 2
     while True:
-        placed = []
+        placed, refused = [], []
         for n, (sites, axis, cluster_area) in enumerate(contact_clusters(va, fa, d_ab, s.contact_mm, count, s.seed), 1):
             name = f"pin_{interface_name(name_a, name_b)}_{n}"
             centre, wall = best_site(sites, axis, surfaces, hole_radius, half_depth, s)
-            if wall < s.min_wall_mm:
-                break
-            placed.append((PinPlacement(name, name_a, name_b, centre, axis, cluster_area), wall))
-        else:
-            return placed
+            if wall >= s.min_wall_mm:
+                placed.append((PinPlacement(name, name_a, name_b, centre, axis, cluster_area), wall))
+            else:
+                refused.append(skipped_row(name, name_a, name_b, refusal(wall, s), cluster_area, centre, wall))
+        if not refused:
+            return placed, []
         if s.count or count == 1:
-            where = ", ".join(f"{c:.1f}" for c in centre)
-            what = f"breaks through the cortex by {-wall:.2f} mm" if wall < 0 else f"leaves {wall:.2f} mm of wall"
-            raise InputDataError(
-                f"{name} at ({where}) mm between {name_a!r} and {name_b!r}: its hole {what} at the best "
-                f"site of its contact zone (min_wall_mm {s.min_wall_mm}); lower length_mm / diameter_mm or min_wall_mm"
-            )
+            break
         count -= 1
+    if s.required:
+        row = refused[0]
+        where = ", ".join(f"{row[k]:.1f}" for k in ("x_mm", "y_mm", "z_mm"))
+        raise InputDataError(
+            f"{row['pin']} at ({where}) mm between {name_a!r} and {name_b!r}: {row['reason']}; lower length_mm / "
+            "diameter_mm or min_wall_mm, or set required false to go on without this pin"
+        )
+    return placed, refused
 
 
 def place_pins(fragments: dict[str, tuple[np.ndarray, np.ndarray]], settings: PinSettings) -> PinResult:
-    """Pins across every interface of ``fragments`` {name: (V, F)}; holes cut in both sides."""
+    """Pins across every interface of ``fragments`` {name: (V, F)}; holes cut in both sides; the
+    pins that have no safe site are skipped (see ``plan_interface``)."""
     import manifold3d
 
     names = list(fragments)
     placed: list[tuple[PinPlacement, float]] = []
+    skipped: list[dict] = []
     for i, a in enumerate(names):  # loops over fragment pairs (a handful), never over triangles
         for b in names[i + 1 :]:
             (va, fa), (vb, fb) = fragments[a], fragments[b]
             if boxes_touch(va, vb, settings.contact_mm):
-                placed.extend(plan_interface(a, va, fa, b, vb, fb, settings))
+                fitting, refused = plan_interface(a, va, fa, b, vb, fb, settings)
+                placed += fitting
+                skipped += refused
     hole_d = settings.diameter_mm + settings.tolerance_mm
     hole_len = settings.length_mm + settings.tolerance_mm
     holes: dict[str, list] = {name: [] for name in names}
@@ -302,4 +339,4 @@ def place_pins(fragments: dict[str, tuple[np.ndarray, np.ndarray]], settings: Pi
             out[name] = solid_arrays(cut)
         else:
             out[name] = fragments[name]
-    return PinResult(out, pins, rows)
+    return PinResult(out, pins, rows, skipped)

@@ -17,6 +17,8 @@ import base64
 import html
 import re
 
+from bonegraph.report.metrics import placed_pins
+
 RUN_MARKER = "<!-- bonegraph:run-section -->"
 RUN_SECTION = re.compile(r"<section id=\"run\">.*?</section>", re.DOTALL)
 
@@ -92,12 +94,23 @@ PIN_COLUMNS = [
     ("min_wall_mm", "min wall mm"),
     ("contact_area_mm2", "contact area mm²"),
 ]
+SKIPPED_PIN_COLUMNS = [
+    ("pair", "pair"),
+    ("pin", "pin"),
+    ("reason", "why skipped"),
+    ("x_mm", "best site x mm"),
+    ("y_mm", "y mm"),
+    ("z_mm", "z mm"),
+    ("min_wall_mm", "wall there mm"),
+    ("contact_area_mm2", "contact area mm²"),
+]
 
 
 def build_report(
     metrics: dict, figures: list[tuple[str, bytes]], warnings: list[str], title: str = "bonegraph report"
 ) -> str:
     """The report as one HTML string (see module doc)."""
+    pins, skipped = placed_pins(metrics), metrics["pins"]["skipped"]
     fragment_rows = [
         {"name": name, **entry, **metrics["deviation"].get(name, {})}
         for name, entry in metrics["fragments"].items()
@@ -110,7 +123,7 @@ def build_report(
         f"<title>{html.escape(title)}</title><style>{STYLE}</style></head><body>",
         f"<h1>{html.escape(title)}</h1>",
         f"<p>{len(metrics['fragments'])} fragments, {len(metrics['pairs'])} fracture interfaces, "
-        f"{len(metrics['pins'])} pins.</p>",
+        f"{len(pins)} pins" + (f", {len(skipped)} skipped" if skipped else "") + ".</p>",
         '<section id="warnings"><h2>Warnings</h2>',
         "".join(f'<div class="warn">{html.escape(w)}</div>' for w in warnings) or '<p class="ok">None.</p>',
         "</section>",
@@ -123,10 +136,17 @@ def build_report(
         "where a zone lies inside its counterpart; coverage = share of the zone area within "
         "0.5 mm of the counterpart; overlap volumes are exact Boolean intersections.</p></section>",
     ]
-    if metrics["pins"]:
+    if pins or skipped:
         parts += [
             '<section id="pins"><h2>Pins</h2>',
-            table_html(list(metrics["pins"].values()), PIN_COLUMNS),
+            table_html(pins, PIN_COLUMNS) if pins else "<p>No pin placed.</p>",
+            (
+                "<h3>Skipped</h3><p>No safe site (the hole would break through or thin the cortex) or too "
+                "little contact: the parts are exported without these pins.</p>"
+                + table_html(skipped, SKIPPED_PIN_COLUMNS)
+            )
+            if skipped
+            else "",
             "</section>",
         ]
     parts += [

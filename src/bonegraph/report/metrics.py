@@ -11,7 +11,11 @@ Stable keys (documented; tools may rely on them, new keys may be added beside th
   ``protocol_gap_max_mm``. A value is ``null`` when that evaluation was not given.
 - ``deviation.<name>.max_mm``, ``.rms_mm``, plus ``mean_mm``, ``outside_zone_max_mm``,
   ``outside_zone_rms_mm``, ``hausdorff_mm``.
-- ``pins.<pin>``: the row of ``connect.pins`` (position, axis, diameters, wall).
+- ``pins.<pin>``: the row of ``connect.pins`` (position, axis, diameters, wall) of each pin placed.
+- ``pins.skipped``: list, one entry per pin that ``connect.pins`` skipped (no safe site, or
+  too little contact): ``pair`` (``a|b``), ``pin``, ``reason``, the best site tried ``x_mm`` /
+  ``y_mm`` / ``z_mm`` and its ``min_wall_mm`` (null when no site was tried), ``contact_area_mm2``.
+  Pin names start with ``pin_``, so ``skipped`` names no pin.
 
 Inputs are the ``Record`` documents of ``evaluate.gap_overlap`` ({"pairs": {"a|b": stats}})
 and ``evaluate.deviation`` ({"fragments": {name: {"overall": ..., "outside_zone": ...}}}).
@@ -110,12 +114,31 @@ def collect_metrics(
         "fragments": fragment_metrics(fragments, reference),
         "pairs": pair_metrics(gap, gap_before),
         "deviation": deviation_metrics(deviation),
-        "pins": {row["pin"]: dict(row) for row in (pins or [])},
+        "pins": pin_metrics(pins or []),
     }
 
 
+SKIPPED_PIN_KEYS = ("pin", "reason", "x_mm", "y_mm", "z_mm", "min_wall_mm", "contact_area_mm2")
+
+
+def pin_metrics(rows: list[dict]) -> dict:
+    """``pins.<pin>`` for the pins placed and ``pins.skipped`` from the rows of the connect.pins table."""
+    placed = {row["pin"]: dict(row) for row in rows if row.get("status") != "skipped"}
+    skipped = [
+        {"pair": f"{row['fragment_a']}|{row['fragment_b']}", **{k: row.get(k) for k in SKIPPED_PIN_KEYS}}
+        for row in rows
+        if row.get("status") == "skipped"
+    ]
+    return {**placed, "skipped": skipped}
+
+
+def placed_pins(metrics: dict) -> list[dict]:
+    """The ``pins.<pin>`` entries of a metrics document (every key but ``skipped``)."""
+    return [entry for name, entry in metrics["pins"].items() if name != "skipped"]
+
+
 def metric_warnings(metrics: dict, deviation_warn_mm: float = 0.5) -> list[str]:
-    """Plain-language warnings: open or non-manifold parts, residual overlap, large deviation."""
+    """Plain-language warnings: open or non-manifold parts, residual overlap, large deviation, pins skipped."""
     warnings = []
     for name, entry in metrics["fragments"].items():
         if not entry["watertight"]:
@@ -132,4 +155,6 @@ def metric_warnings(metrics: dict, deviation_warn_mm: float = 0.5) -> list[str]:
                 f"fragment {name!r} moved up to {entry['outside_zone_max_mm']:.2f} mm outside the input's "
                 f"fracture zone (more than {deviation_warn_mm} mm): bone away from the fracture changed shape"
             )
+    for entry in metrics["pins"]["skipped"]:
+        warnings.append(f"pair {entry['pair']}: {entry['pin'] or 'no pin'} skipped: {entry['reason']}")
     return warnings
