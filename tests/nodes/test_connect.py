@@ -125,11 +125,11 @@ def test_stl_fix_exports_without_the_pin_and_says_so(tmp_path):
 
 
 @pytest.mark.shared_data
-@pytest.mark.slow
 @pytest.mark.parametrize("case", TIBIAL_CASES)
 def test_real_tibial_avulsions_never_stop_the_pins(shared_data, case):
     """Each Fracture-Insights case as host + fragment shells through connect.pins at stl_fix's
-    settings: every interface is pinned or skipped with its reason, and every part comes out."""
+    settings: every interface is pinned or skipped with its reason, and every part comes out
+    (with required true 5 of the 6 stop, e.g. 469456: "its hole leaves 0.32 mm of wall")."""
     vertices, faces = read_stl(shared_data / "fracture_insights_tibial_pcl" / "stl" / f"{case}.stl")
     shells = split_shells(Mesh(vertices, faces))
     fragments = Fragments.from_dict({f"{case}_{i}": mesh for i, mesh in enumerate(shells)})
@@ -144,4 +144,8 @@ def test_real_tibial_avulsions_never_stop_the_pins(shared_data, case):
             assert row["reason"] and row["warning"]
         else:
             assert row["min_wall_mm"] >= shipped["min_wall_mm"]
-    assert set(out["pins"].names) == {row["pin"] for row in rows if row["status"] == "placed"}
+    placed = [row for row in rows if row["status"] == "placed"]
+    assert set(out["pins"].names) == {row["pin"] for row in placed}
+    holed = {row[side] for row in placed for side in ("fragment_a", "fragment_b")}
+    for name in set(fragments.names) - holed:
+        assert out["fragments"][name] is fragments[name]  # a part without a pin is left as it came
