@@ -151,7 +151,7 @@ def test_report_is_self_contained_with_tables_and_pictures(evaluated):
 
 
 def test_run_section_is_added_and_replaced():
-    metrics = {"fragments": {}, "pairs": {}, "deviation": {}, "pins": {}}
+    metrics = {"fragments": {}, "pairs": {}, "deviation": {}, "pins": {"skipped": []}}
     text = build_report(metrics, [], [])
     manifest = {
         "graph": {
