@@ -130,7 +130,7 @@ def main() -> None:
     pair = gap["metrics"].data["pairs"]["host|fragment"]
     print(
         f"gap mean {pair['gap_mean_mm']:.3f} mm, overlap volume {pair['overlap_volume_mm3']:.2f} mm3, "
-        f"pins: {[r['pin'] for r in pinned['table'].rows]}"
+        f"pins: {[r['pin'] for r in pinned['table'].rows if r['status'] == 'placed']}"
     )
     RESULTS.parent.mkdir(exist_ok=True)
     RESULTS.write_text(
