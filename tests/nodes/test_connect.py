@@ -108,14 +108,17 @@ def test_stl_fix_exports_without_the_pin_and_says_so(tmp_path):
     for name, mesh in thin_plate_pair().items():
         (folder / f"{name}.stl").write_bytes(write_binary_stl(mesh.vertices, mesh.faces))
     out = tmp_path / "out"
-    done = subprocess.run(
-        [sys.executable, "-m", "bonegraph.cli", "run", str(PROJECT / "graphs" / "stl_fix.json"), "--quiet",
-         "--input", f"fragments={folder}", "--out", str(out), "--cache-dir", str(tmp_path / "cache")],
-        capture_output=True, text=True, timeout=600, cwd=PROJECT,
-    )
-    assert done.returncode == 0, done.stderr
-    assert ("bonegraph: warning: node 'pins' (connect.pins): pin_plate-top_1 skipped between 'plate' and "
-            "'top': its hole breaks through the cortex by 0.95 mm") in done.stderr
+    warning = ("bonegraph: warning: node 'pins' (connect.pins): pin_plate-top_1 skipped between 'plate' and "
+               "'top': its hole breaks through the cortex by 0.95 mm")
+    for _ in ("computed", "cached"):  # the warning is the result's: a rerun from the cache says it again
+        done = subprocess.run(
+            [sys.executable, "-m", "bonegraph.cli", "run", str(PROJECT / "graphs" / "stl_fix.json"), "--quiet",
+             "--input", f"fragments={folder}", "--out", str(out), "--cache-dir", str(tmp_path / "cache")],
+            capture_output=True, text=True, timeout=600, cwd=PROJECT,
+        )
+        assert done.returncode == 0, done.stderr
+        assert [line for line in done.stderr.splitlines() if line.startswith(warning)], done.stderr
+    assert "0 computed" in done.stdout
     metrics = json.loads((out / "metrics.json").read_text())
     (entry,) = metrics["pins"]["skipped"]
     assert entry["pair"] == "plate|top" and entry["min_wall_mm"] < 0 and entry["x_mm"] is not None
