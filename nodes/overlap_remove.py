@@ -173,14 +173,17 @@ def _specks(fragments: Fragments, names: list[str], params: RemoveParams) -> lis
                 inside |= other.signed_distance(v) < params.clearance_mm
         share = float(inside.mean()) if len(v) else 1.0
         if share > 0.5:
-            specks.append({
-                "dropped": n,
-                "volume_mm3": volume,
-                "inside_share": share,
-                "warning": f"{n}: a {volume:.1f} mm3 speck ({share:.0%} of it inside another fragment) dropped: "
-                f"below speck_mm3 {params.speck_mm3}",
-            })
+            specks.append(_speck_row(n, volume, share, f"{share:.0%} of it inside another fragment", params))
     return specks
+
+
+def _speck_row(name: str, volume_mm3: float, inside_share: float, why: str, params: RemoveParams) -> dict:
+    return {
+        "dropped": name,
+        "volume_mm3": volume_mm3,
+        "inside_share": inside_share,
+        "warning": f"{name}: a {volume_mm3:.1f} mm3 speck ({why}) dropped: below speck_mm3 {params.speck_mm3}",
+    }
 
 
 def _check_volumes(original: dict, current: dict, params: RemoveParams, variant: str) -> None:
@@ -209,10 +212,11 @@ def _remove(
 ) -> dict:
     """Run ``method(va, fa, vb, fb, share_a, names, deadline)`` over the pairs in order, check,
     repeat; the whole removal within ``time_limit_s``."""
+    from bonegraph.geometry.boolean_ops import FragmentConsumed
     from bonegraph.geometry.overlap_check import deviation, pair_check, passes_check
     from bonegraph.geometry.signed_distance import SurfaceQuery
     from bonegraph.geometry.time_limit import Deadline, TimeLimitExceeded
-    from bonegraph.geometry.topology import is_watertight, nonmanifold_vertices
+    from bonegraph.geometry.topology import is_watertight, nonmanifold_vertices, signed_volume
 
     deadline = Deadline.after(params.time_limit_s)
     names = _ordered(fragments, params.order)
@@ -230,9 +234,12 @@ def _remove(
     seconds = dict.fromkeys(pairs, 0.0)
     info: dict = {p: {} for p in pairs}
     checks: dict = {}
+    consumed: dict = {}  # specks a Boolean cut left nothing of: name -> their row
     todo = list(pairs)
     for number in range(params.passes):
         for a, b in todo:
+            if {a, b} & consumed.keys():
+                continue
             start = time.perf_counter()
             try:
                 deadline.check("the removal")
@@ -242,13 +249,23 @@ def _remove(
                     f"{variant}: pair {a}|{b}, pass {number + 1} of {params.passes}: {exc} (time_limit_s); try "
                     f"{instead}, fewer passes, a decimated input, or a larger time_limit_s"
                 ) from None
+            except FragmentConsumed as exc:
+                volume = signed_volume(*original[exc.name])
+                if volume >= params.speck_mm3:
+                    raise
+                consumed[exc.name] = _speck_row(exc.name, volume, 1.0, "the removal consumed it", params)
+                continue
             seconds[(a, b)] += time.perf_counter() - start
             current[a], current[b] = (va, fa), (vb, fb)
             info[(a, b)] = details
+        names = [n for n in names if n not in consumed]
+        pairs = [p for p in pairs if not set(p) & consumed.keys()]
         checks = {(a, b): pair_check(*current[a], *current[b], c) for a, b in pairs}
         todo = [p for p in pairs if not passes_check(checks[p], c)]
         if not todo:
             break
+    specks += consumed.values()
+    original = {n: original[n] for n in names}
     _check_volumes(original, current, params, variant)
 
     distances = _input_distances(original, pairs, max(c, params.zone_mm))

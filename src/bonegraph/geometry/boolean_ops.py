@@ -35,7 +35,9 @@ falls back to the clearance projection of the inputs (``BooleanPair.fallback``) 
 converges. The samples the last push round still found too near are measured again against
 the whole other surface first (``cut_passes``): one nearer than the proof accepts condemns the
 cut at once, all of them clear settle it (the patch queries' sign can flip at the feather edges
-of a seam); only in between does the full proof run.
+of a seam); only in between does the full proof run. A cut that shatters the fragment (more
+than ``CUT_GROWTH_LIMIT`` times its faces: it met a surface it had been cut to in an earlier
+pass) falls back to the projection at once.
 """
 
 from __future__ import annotations
@@ -170,6 +172,17 @@ def smallest_angles(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
             cos = np.einsum("ij,ij->i", u, w) / (lengths[k] * lengths[(k + 2) % 3])
         smallest = np.minimum(smallest, np.arccos(np.clip(np.nan_to_num(cos, nan=1.0), -1.0, 1.0)))
     return smallest
+
+
+class FragmentConsumed(InputDataError):
+    """The Boolean cut left nothing of the fragment ``name`` (it lies inside the other)."""
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+        super().__init__(
+            f"{name}: the Boolean removal left nothing of this fragment (it lies inside the other); "
+            "check the reduction or give the overlap to the other fragment (split)"
+        )
 
 
 @dataclass(frozen=True)
@@ -313,6 +326,10 @@ def cut_passes(
     return passes_check(pair_check(va, fa, vb, fb, clearance_mm), clearance_mm)
 
 
+CUT_GROWTH_LIMIT = 4  # a cut fragment with more than this many times its faces (+ the slack) has shattered
+CUT_GROWTH_SLACK = 2000
+
+
 def cut_by_offset(
     kept: np.ndarray,
     kept_faces: np.ndarray,
@@ -371,12 +388,15 @@ def boolean_pair(
     piece = cut_by_offset(
         kept, kept_faces, cut, cut_faces, clearance_mm, min_volume_mm3, seam_min_angle_deg, (kept_name, cut_name)
     )
+    if len(piece.faces) > CUT_GROWTH_LIMIT * len(cut_faces) + CUT_GROWTH_SLACK and fall_back:
+        # the cut met a surface it had been cut to before (a second pass): near-coincident faces
+        # shatter into many (avulsion 466654: 3460 -> 136610 faces, then minutes of touch-up);
+        # the projection of the inputs keeps both topologies
+        projected = project_pair(va, fa, vb, fb, clearance_mm, share_a, deadline=deadline)
+        return BooleanPair(projected.va, np.asarray(fa), projected.vb, np.asarray(fb), 0, fallback="project")
     cut, cut_faces = piece.vertices, piece.faces
     if len(cut_faces) == 0:
-        raise InputDataError(
-            f"{cut_name}: the Boolean removal left nothing of this fragment (it lies inside the other); "
-            "check the reduction or give the overlap to the other fragment (split)"
-        )
+        raise FragmentConsumed(cut_name)
     va_new, fa_new, vb_new, fb_new = (cut, cut_faces, kept, kept_faces) if cut_a else (kept, kept_faces, cut, cut_faces)
     near_a = np.zeros(len(va_new), dtype=bool)
     near_b = np.zeros(len(vb_new), dtype=bool)
