@@ -22,7 +22,7 @@ class MarchingCubesParams(Params):
     step_size: int = param(1, "Marching cubes step in voxels (2 or more: coarser, faster meshes)", ge=1, le=8)
 
 
-@node("surface.marching_cubes", version=3, inputs={"labels": LabelMap, "volume": Volume | None},
+@node("surface.marching_cubes", version=4, inputs={"labels": LabelMap, "volume": Volume | None},
       outputs={"fragments": Fragments, "report": Table}, params=MarchingCubesParams,
       libraries=("scikit-image",))
 def marching_cubes(*, labels: LabelMap, volume: Volume | None, params: MarchingCubesParams) -> dict:

@@ -135,3 +135,33 @@ def test_half_max_trims_the_partial_volume_tip_of_an_acute_edge():
     assert mask_tip > 0.3
     assert vertices[:, 0].max() < 0.1              # 0.15 without trimming the one-voxel sliver
     assert edges_shared_twice(faces)
+
+
+def test_bone_cut_by_the_field_of_view_is_capped_half_a_voxel_beyond_the_scan(grid):
+    """A cortical cylinder along the slice axis, cut by both end slices and by the first row:
+    the half-max surface ends half a voxel beyond the outermost slice and row, as the voxels do."""
+    radius = 6.2
+    index = np.indices(grid.shape).reshape(3, -1).T * SPACING
+    axis_mm = np.array([0.0, 1.5, 32.0]) * SPACING                 # centre 1.5 rows from the border
+    radial = np.linalg.norm(index[:, 1:] - axis_mm[1:], axis=1).reshape(grid.shape)
+    occupancy = np.clip(0.5 - (radial - radius) / SPACING[1:].mean(), 0, 1)
+    hu = np.rint(40 + 1460 * occupancy).astype(np.int16)
+    labels = (hu >= 200).astype(np.int32)
+    affine = grid.index_to_patient()
+    vertices, faces = label_surface(labels, 1, ndimage.find_objects(labels)[0], affine, hu=hu,
+                                    field="half_max")
+    assert edges_shared_twice(faces) and face_areas(vertices, faces).min() > 0
+    local = (vertices - affine[:3, 3]) @ np.linalg.inv(affine[:3, :3]).T     # back to voxel index
+    n_slices = grid.shape[0]
+    assert local[:, 0].min() == pytest.approx(-0.5, abs=1e-6)               # caps at mid-voxel
+    assert local[:, 0].max() == pytest.approx(n_slices - 0.5, abs=1e-6)
+    assert local[:, 1].min() == pytest.approx(-0.5, abs=1e-6)               # the row border too
+    scanned_area = np.pi * radius**2 - _circle_cap_area(radius, radius - (1.5 + 0.5) * SPACING[1])
+    truth = scanned_area * n_slices * SPACING[0]
+    assert signed_volume(vertices, faces) == pytest.approx(truth, rel=0.03)
+
+
+def _circle_cap_area(radius: float, height: float) -> float:
+    """Area (mm²) of the segment of a circle of ``radius`` cut off by a chord ``height`` from its edge."""
+    d = radius - height
+    return radius**2 * np.arccos(d / radius) - d * np.sqrt(radius**2 - d**2)

@@ -153,6 +153,10 @@ def test_visible_human_pelvis_segments_to_a_closed_bone_surface(shared_data):
     extent = np.ptp(largest.vertices, axis=0)
     assert extent[2] > 140 and extent[0] > 140                # pelvis + spine over the 147 mm stack
     assert 3e5 < signed_volume(largest.vertices, largest.faces) < 3e6
+    # the spine and both iliac wings run out of the scan (slices z = 900 .. 1047 mm, 3 mm apart):
+    # capped half a voxel beyond the outermost slices, not ~2 slices further (894.0 / 1053.0 before)
+    z = largest.vertices[:, 2]
+    assert z.min() == pytest.approx(900.0 - 1.5, abs=1e-6) and z.max() == pytest.approx(1047.0 + 1.5, abs=1e-6)
 
 
 @pytest.mark.shared_data

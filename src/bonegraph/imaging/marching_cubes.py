@@ -21,6 +21,10 @@ Two scalar fields:
   and enclosed cavities of the field are removed, so each connected piece is one closed shell.
   The iso-level is offset by 0.25 HU so integer HU never puts a vertex exactly on a voxel
   (zero-area faces).
+
+Both fields cap a bone cut by the field of view half a voxel beyond the outermost slice (or
+row, column), where the scan's voxels end: beyond the scan the field is minus the field of the
+nearest scanned voxel, and no HU from beyond the scan enters a local level.
 """
 
 from __future__ import annotations
@@ -46,23 +50,33 @@ def _padded_box(shape: tuple[int, ...], box: tuple[slice, ...]) -> tuple[tuple[s
     return tuple(grown), np.array(missing)
 
 
-def _half_max_field(inside: np.ndarray, hu: np.ndarray, threshold_hu: float, others: np.ndarray
-                    ) -> np.ndarray:
+def _scanned(shape: tuple[int, ...], missing: np.ndarray) -> tuple[slice, ...]:
+    """The part of a padded box of ``shape`` that lies inside the scan (``missing``: (3, 2) voxels)."""
+    return tuple(slice(a, n - b) for (a, b), n in zip(missing, shape, strict=True))
+
+
+def _half_max_field(inside: np.ndarray, hu: np.ndarray, threshold_hu: float, others: np.ndarray,
+                    missing: np.ndarray) -> np.ndarray:
     """(n0, n1, n2) float32 field, > 0 inside, crossing 0 at the local half-maximum (see module).
 
     ``others`` marks voxels of other labels: where two labels touch, the surface is put
     mid-voxel on their common boundary, so touching fragments meet without overlapping.
+    ``missing`` (3, 2) counts the padding voxels per side that lie beyond the scan.
     """
     from scipy import ndimage
 
     hu = hu.astype(np.float32)
+    scan = _scanned(inside.shape, missing)
+    beyond = np.ones(inside.shape, bool)
+    beyond[scan] = False
     core = ndimage.binary_erosion(inside, border_value=0)
     far = ~ndimage.binary_dilation(inside)
     band = ~core & ~far
     bone = ndimage.maximum_filter(np.where(inside, hu, -np.inf), size=3)
-    background = ndimage.minimum_filter(np.where(inside, np.inf, hu), size=3)
-    level = np.where(band, 0.5 * (bone + background), np.nan)
-    usable = band & np.isfinite(level)
+    background = ndimage.minimum_filter(np.where(inside | beyond, np.inf, hu), size=3)
+    level = np.full(inside.shape, np.nan, np.float32)
+    level[band] = 0.5 * (bone[band] + background[band])
+    usable = band & ~beyond & np.isfinite(level)
     # every voxel takes the level of its nearest band voxel
     nearest = ndimage.distance_transform_edt(~usable, return_distances=False, return_indices=True)
     level = level[tuple(nearest)]
@@ -80,6 +94,7 @@ def _half_max_field(inside: np.ndarray, hu: np.ndarray, threshold_hu: float, oth
     if others.any():
         field[inside & ndimage.binary_dilation(others)] = MASK_FIELD_HU
         field[others] = -MASK_FIELD_HU
+    field[beyond] = -np.abs(np.pad(field[scan], missing, mode="edge"))[beyond]   # caps at mid-voxel
     return _single_solid(field)
 
 
@@ -130,7 +145,7 @@ def label_surface(
         if hu is None:
             raise ValueError("field='half_max' needs the HU volume")
         others = (local != 0) & ~inside
-        values = _half_max_field(inside, np.pad(hu[grown], missing, mode="edge"), threshold_hu, others)
+        values = _half_max_field(inside, np.pad(hu[grown], missing), threshold_hu, others, missing)
         level = 0.0
     else:
         values = inside.astype(np.float32)
