@@ -11,12 +11,12 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import json
-import multiprocessing
 import os
 import time
 import traceback
 from pathlib import Path
 
+from bonegraph import worker_process
 from bonegraph.artifacts.base import Artifact
 from bonegraph.artifacts.paths import InputPath
 from bonegraph.cache import Cache, CorruptEntry
@@ -36,6 +36,13 @@ def execute_task(task: dict) -> dict:
     discover()
     cache = Cache(Path(task["cache_root"]))
     spec = get_node(task["type"])
+    if spec is None:
+        return _failure(
+            f"node type {task['type']!r} is not registered in this worker process; install its package "
+            "where the workers run (or set $BONEGRAPH_NODE_MODULES there too)",
+            2,
+            started,
+        )
     try:
         with cache.lock(task["key"]):
             if not task.get("force"):
@@ -109,9 +116,15 @@ class SerialExecutor:
     def shutdown(self) -> None:
         pass
 
+    def terminate(self) -> None:
+        pass   # tasks run in this process: the interruption already stopped them
+
 
 class PoolExecutor:
-    """A local process pool (PyMeshLab and Python code hold the GIL); started on first use."""
+    """A local process pool (PyMeshLab and Python code hold the GIL); started on first use.
+
+    Its workers die with this process (see ``worker_process``) and never run the main script.
+    """
 
     name = "pool"
 
@@ -121,8 +134,12 @@ class PoolExecutor:
 
     def _ensure_pool(self) -> cf.ProcessPoolExecutor:
         if self._pool is None:
-            context = multiprocessing.get_context("spawn")
-            self._pool = cf.ProcessPoolExecutor(max_workers=self.jobs, mp_context=context)
+            self._pool = cf.ProcessPoolExecutor(
+                max_workers=self.jobs,
+                mp_context=worker_process.WorkerContext(),
+                initializer=worker_process.exit_with_parent,
+                initargs=(os.getpid(),),
+            )
         return self._pool
 
     def submit(self, task: dict) -> cf.Future:
@@ -141,6 +158,13 @@ class PoolExecutor:
 
     def shutdown(self) -> None:
         if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+    def terminate(self) -> None:
+        """Stop now (the run was interrupted): kill the workers, drop queued and running tasks."""
+        if self._pool is not None:
+            worker_process.kill_workers(self._pool)
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
 
@@ -172,6 +196,9 @@ class DaskExecutor:
 
     def shutdown(self) -> None:
         pass
+
+    def terminate(self) -> None:
+        pass   # the cluster belongs to the batch, which closes it
 
 
 def make_executor(name: str, jobs: int | None = None, client=None):
