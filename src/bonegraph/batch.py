@@ -151,8 +151,11 @@ def _run_on_dask(graph, cache, cases, out, address, workers) -> list[dict]:
             with lock:
                 rows[case] = row
 
-        with ThreadPoolExecutor(max_workers=max(1, min(len(cases), 8))) as pool:
+        pool = ThreadPoolExecutor(max_workers=max(1, min(len(cases), 8)))
+        try:
             list(pool.map(one, cases))
+        finally:   # on SIGTERM do not wait for the cases: closing the cluster below ends them
+            pool.shutdown(wait=False, cancel_futures=True)
         return [rows[case] for case, _ in cases]
     finally:
         client.close()

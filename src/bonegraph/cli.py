@@ -14,6 +14,7 @@ import traceback
 from pathlib import Path
 
 from bonegraph.errors import BonegraphError, UserError
+from bonegraph.termination import EXIT_CODE, Terminated, raise_on_sigterm
 
 
 def _pairs(values: list[str], flag: str) -> dict[str, str]:
@@ -297,6 +298,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     debug = args.debug
+    raise_on_sigterm()
     try:
         return args.func(args)
     except BonegraphError as exc:
@@ -307,6 +309,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("bonegraph: interrupted", file=sys.stderr)
         return 130
+    except Terminated:
+        print("bonegraph: terminated (SIGTERM): workers stopped, finished nodes stay cached", file=sys.stderr)
+        return EXIT_CODE
     except BrokenPipeError:  # output piped into `head` and closed: not an error
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0

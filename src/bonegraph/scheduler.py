@@ -35,6 +35,7 @@ from bonegraph.fingerprint import module_fingerprint
 from bonegraph.graph import Graph
 from bonegraph.hashing import canonical, canonical_json
 from bonegraph.progress import Progress
+from bonegraph.termination import Terminated, uninterrupted
 
 KEY_SCHEMA = 1
 STAGING_PREFIX = ".bonegraph-staging-"
@@ -187,6 +188,9 @@ class Scheduler:
                     written = self._materialise(out_dir, states, selected, forced, resolved_inputs, progress)
                 except BonegraphError as exc:
                     output_error = exc
+        except (KeyboardInterrupt, Terminated):
+            self.executor.terminate()   # stop the workers now, not after their running nodes
+            raise
         finally:
             progress.close()
             self.executor.shutdown()
@@ -464,9 +468,10 @@ def write_outputs(out_dir: Path, artifacts: dict[str, Artifact]) -> list[str]:
             target = out_dir / relative
             _check_inside(out_dir, target)
             moves.append((path, target))
-        for source, target in moves:
-            target.parent.mkdir(parents=True, exist_ok=True)
-            os.replace(source, target)
+        with uninterrupted():   # all of the run's files or none
+            for source, target in moves:
+                target.parent.mkdir(parents=True, exist_ok=True)
+                os.replace(source, target)
         return [str(target.relative_to(out_dir)) for _, target in moves]
     except OSError as exc:
         raise UserError(f"--out {out_dir}: cannot write outputs ({exc.strerror})") from None
