@@ -4,7 +4,8 @@ print clearance and compare the gaps. Run from the repository root:
 
     .venv/bin/python examples/run_python.py [OUT]        # default OUT: out/run_python
 
-The guard ``if __name__ == "__main__"`` is needed: nodes run in worker processes.
+Nodes run in worker processes that never import this script, so a script without an
+``if __name__ == "__main__"`` guard works too; the guard keeps ``main`` importable.
 """
 
 from __future__ import annotations
