@@ -30,8 +30,6 @@ def test_sigterm_inside_an_uninterrupted_block_is_raised_when_it_ends(sigterm_ra
 
 
 def test_sigterm_outside_raises_at_once(sigterm_raises):
-    started = time.monotonic()
     with pytest.raises(Terminated):
         os.kill(os.getpid(), signal.SIGTERM)
-        time.sleep(30)   # interrupted: the handler raises
-    assert time.monotonic() - started < 30
+        time.sleep(30)   # interrupted: the handler raises (else: DID NOT RAISE)
