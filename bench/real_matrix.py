@@ -21,7 +21,8 @@ finished or the error line, seconds, residual overlap of each fragment pair (mmÂ
 intersection of the exported STLs), the least vertex-to-surface clearance (mm), the thinnest
 wall before / after (mm, 1st percentile of the ray thickness, ``print_check.wall_thickness``),
 the deviation of the input vertices from the output surface away from pin holes (RMS, max mm),
-the far-field movement (input vertices > 3 mm from every other fragment and from every pin),
+the far-field movement (input vertices > 3 mm + one edge ring from every other fragment and
+from every pin), the deepest overlap before removal (mm, metrics.json),
 the largest volume loss (%), pins placed / skipped. Writes bench/results/real_matrix.json and
 prints a Markdown table.
 
@@ -47,7 +48,7 @@ GRAPHS = ROOT / "graphs"
 LHDL_BONES = ("femur_r", "tibia_r", "pelvis_no_sacrum", "patella_r", "talus_r")
 FRACSEGNET = (("002", "LI"), ("004", "LI"), ("004", "RI"), ("004", "SA"))
 REMOVALS = ("project", "boolean", "laplacian")
-FAR_MM = 3.0          # far field: farther than this from every other fragment and every pin
+FAR_MM = 3.0          # far field: farther than this (and one edge ring) from every other fragment and every pin
 PIN_MARGIN_MM = 1.5   # deviation "away from pin holes": input vertices this far from every pin
 RUN_TIMEOUT_S = 1800
 
@@ -211,14 +212,18 @@ def measure(out: Path, cache_root: Path) -> dict:
         for m in names:
             if m != n:
                 near_other |= SurfaceQuery(before[m].vertices, before[m].faces).distance(v0) <= FAR_MM
+        ring = np.zeros(len(v0), dtype=bool)
+        ring[f0[near_other[f0].any(axis=1)].ravel()] = True  # the near vertices and one ring around them
         deviation.append(moved[away_from_pins])
-        far.append(moved[away_from_pins & ~near_other])
+        far.append(moved[away_from_pins & ~ring])
         v0_volume = signed_volume(v0, f0)
         volume_loss = max(volume_loss, 100.0 * (v0_volume - signed_volume(*after[n])) / v0_volume)
     deviation, far = np.concatenate(deviation), np.concatenate(far)
     skipped = metrics.get("pins_skipped", metrics.get("pins", {}).get("skipped", []))
     return {
         "parts": len(names),
+        "max_depth_before_mm": round(max((p.get("max_overlap_depth_before_mm") or 0.0)
+                                         for p in metrics["pairs"].values()), 3) if metrics["pairs"] else 0.0,
         "residual_overlap_mm3": round(float(overlap), 4),
         "min_clearance_mm": round(float(clearance), 3) if np.isfinite(clearance) else None,
         "min_wall_before_mm": round(float(min(walls_before)), 2),
@@ -233,7 +238,7 @@ def measure(out: Path, cache_root: Path) -> dict:
     }
 
 
-COLUMNS = ("case", "graph", "finished", "seconds", "residual_overlap_mm3", "min_clearance_mm",
+COLUMNS = ("case", "graph", "finished", "seconds", "max_depth_before_mm", "residual_overlap_mm3", "min_clearance_mm",
            "min_wall_before_mm", "min_wall_after_mm", "deviation_rms_mm", "deviation_max_mm",
            "far_field_max_mm", "volume_loss_max_pct", "pins_placed", "pins_skipped", "error")
 
