@@ -4,7 +4,7 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test bench setup browser lint
+.PHONY: demo test bench matrix setup browser lint
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -29,6 +29,10 @@ test: $(STAMP) browser
 bench: $(STAMP)
 	@mkdir -p bench/results
 	@for script in bench/bench_*.py; do echo "== $$script"; $(PY) $$script || exit 1; done
+
+# Every shipped print graph on every real case in ../shared/data (~45 min on 2 cores).
+matrix: $(STAMP)
+	$(PY) bench/real_matrix.py
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check src nodes tests bench
