@@ -129,16 +129,23 @@ def fractured_femur_pair(
 
 
 def fractured_bone_pair(
-    bone: Path, faces_per_fragment: int | None = None, push_mm: float = 0.5, seed: int = 0, angle_deg: float = 35.0
+    bone: Path,
+    faces_per_fragment: int | None = None,
+    push_mm: float = 0.5,
+    seed: int = 0,
+    angle_deg: float = 35.0,
+    shell: int | None = None,
 ):
     """Two closed parts of the bone surface in ``bone`` (STL), interpenetrating by ``push_mm``
     across a rough cut; ``faces_per_fragment`` None keeps the bone's own triangles (the cut's
-    roughness then follows its median edge).
+    roughness then follows its median edge); ``shell`` k cuts only the file's k-th closed shell
+    (one hip bone of a pelvis), None all of them (a tibia with its fibula).
 
     Returns (va, fa, vb, fb) float64 mm / int32, cached as .npz under bench/results.
     """
     size = "native" if faces_per_fragment is None else str(faces_per_fragment)
     tag = f"{size}_{push_mm}_{seed}" + ("" if angle_deg == 35.0 else f"_{angle_deg:g}deg")
+    tag += "" if shell is None else f"_shell{shell}"
     stem = "femur" if bone == FEMUR else bone.stem
     cache = RESULTS / "detect_inputs" / f"{stem}_{tag}.npz"
     if cache.is_file():
@@ -149,6 +156,11 @@ def fractured_bone_pair(
     from bonegraph.geometry.topology import surface_area
 
     vertices, faces = read_stl(bone)
+    if shell is not None:
+        from bonegraph.geometry.cleaning import submesh
+        from bonegraph.geometry.topology import connected_components
+
+        vertices, faces, _ = submesh(vertices, faces, connected_components(faces, len(vertices))[1] == shell)
     if faces_per_fragment is None:
         bone_solid = _manifold(vertices, faces)
         edge = median_edge_length(vertices, faces)

@@ -2,7 +2,7 @@
 
 Cases (inputs written under ``--work``, never into the project):
 - ``fi_<id>``: the six Fracture-Insights tibial PCL avulsion STLs, host + fragments as shells;
-- ``lhdl_<bone>``: the LHDL femur, tibia + fibula, pelvis, patella and talus, each cut by a
+- ``lhdl_<bone>``: the LHDL femur, tibia + fibula, one hip bone, patella and talus, each cut by a
   rough oblique surface and mis-reduced (tilted 2Â°, pushed 0.6 mm in, slid 0.5 mm:
   ``bench_detect.fractured_bone_pair`` at the bone's own resolution);
 - ``sunk_<id>``: avulsions 104375 and 136682 with the (largest) fragment pushed a third of its
@@ -21,7 +21,7 @@ finished or the error line, seconds, residual overlap of each fragment pair (mmÂ
 intersection of the exported STLs), the least vertex-to-surface clearance (mm), the thinnest
 wall before / after (mm, 1st percentile of the ray thickness, ``print_check.wall_thickness``),
 the deviation of the input vertices from the output surface away from pin holes (RMS, max mm),
-the far-field movement (input vertices > 3 mm + one edge ring from every other fragment and
+the far-field movement (input vertices > 3 mm + one edge ring outside every other fragment and
 from every pin), the deepest overlap before removal (mm, metrics.json),
 the largest volume loss (%), pins placed / skipped. Writes bench/results/real_matrix.json and
 prints a Markdown table.
@@ -45,7 +45,7 @@ ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "data"
 RESULTS = ROOT / "bench" / "results"
 GRAPHS = ROOT / "graphs"
-LHDL_BONES = ("femur_r", "tibia_r", "pelvis_no_sacrum", "patella_r", "talus_r")
+LHDL_BONES = {"femur_r": None, "tibia_r": None, "pelvis_no_sacrum": 0, "patella_r": None, "talus_r": None}  # shell cut
 FRACSEGNET = (("002", "LI"), ("004", "LI"), ("004", "RI"), ("004", "SA"))
 REMOVALS = ("project", "boolean", "laplacian")
 FAR_MM = 3.0          # far field: farther than this (and one edge ring) from every other fragment and every pin
@@ -90,7 +90,8 @@ def _lhdl_case(work: Path, bone: str) -> Path:
 
     folder = work / "inputs" / f"lhdl_{bone}"
     if not folder.is_dir():
-        va, fa, vb, fb = fractured_bone_pair(DATA / "staple_lhdl_ct_bones" / f"{bone}.stl", None, push_mm=0.6)
+        path = DATA / "staple_lhdl_ct_bones" / f"{bone}.stl"
+        va, fa, vb, fb = fractured_bone_pair(path, None, push_mm=0.6, shell=LHDL_BONES[bone])
         folder.mkdir(parents=True)
         (folder / "proximal.stl").write_bytes(write_binary_stl(va, fa))
         (folder / "distal.stl").write_bytes(write_binary_stl(vb, fb))
@@ -211,7 +212,7 @@ def measure(out: Path, cache_root: Path) -> dict:
         near_other = np.zeros(len(v0), dtype=bool)
         for m in names:
             if m != n:
-                near_other |= SurfaceQuery(before[m].vertices, before[m].faces).distance(v0) <= FAR_MM
+                near_other |= SurfaceQuery(before[m].vertices, before[m].faces).signed_distance(v0) <= FAR_MM
         ring = np.zeros(len(v0), dtype=bool)
         ring[f0[near_other[f0].any(axis=1)].ravel()] = True  # the near vertices and one ring around them
         deviation.append(moved[away_from_pins])
