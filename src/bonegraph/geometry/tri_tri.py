@@ -21,7 +21,7 @@ import numba as nb
 import numpy as np
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _orient(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz):
     """det[b-a, c-a, d-a]: > 0 when d is on the side of (a, b, c) its normal points to."""
     ux, uy, uz = bx - ax, by - ay, bz - az
@@ -30,12 +30,12 @@ def _orient(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz):
     return wx * (uy * vz - uz * vy) + wy * (uz * vx - ux * vz) + wz * (ux * vy - uy * vx)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def orient3d(a, b, c, d):
     return _orient(a[0], a[1], a[2], b[0], b[1], b[2], c[0], c[1], c[2], d[0], d[1], d[2])
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _snap(value, scale):
     """Sign of a plane determinant, zero within ``scale`` (= tolerance x normal length)."""
     if value > scale:
@@ -45,52 +45,65 @@ def _snap(value, scale):
     return 0.0
 
 
-@nb.njit(cache=True, inline="always")
-def _check_min_max(p1, q1, r1, p2, q2, r2):
-    """Interval overlap on the planes' common line, as two orientation signs."""
+@nb.njit(cache=True)
+def _lone_vertex(dp, dq, dr):
+    """``(rotation, flip)`` that brings the triangle (p, q, r) with plane signs ``dp``, ``dq``, ``dr``
+    to Devillers–Guigue's canonical form: after rotating the corners by ``rotation`` (0: p q r,
+    1: q r p, 2: r p q) the first corner is alone on its side of the other plane (or on it), and
+    ``flip`` says the *other* triangle's last two corners swap so that this side is positive.
+    Signs not all zero (coplanar pairs are decided in 2D)."""
+    if dp > 0.0:
+        if dq > 0.0:
+            return 2, True
+        if dr > 0.0:
+            return 1, True
+        return 0, False
+    if dp < 0.0:
+        if dq < 0.0:
+            return 2, False
+        if dr < 0.0:
+            return 1, False
+        return 0, True
+    if dq < 0.0:
+        if dr >= 0.0:
+            return 1, True
+        return 0, False
+    if dq > 0.0:
+        if dr > 0.0:
+            return 0, True
+        return 1, False
+    if dr > 0.0:
+        return 2, False
+    return 2, True
+
+
+@nb.njit(cache=True)
+def _tri_tri_3d(t1, t2, d1, d2):
+    """Non-coplanar closed triangles ``t1``, ``t2`` (3, 3) intersect, given the signs ``d1`` (3-tuple)
+    of t1's corners against t2's plane and ``d2`` of t2's against t1's (neither all zero).
+
+    Both triangles are brought to canonical form (``_lone_vertex``: a rotation of each, and a
+    swap of the other's last two corners), then their intervals on the planes' common line
+    overlap iff two orientation signs say so."""
+    rot1, swap2 = _lone_vertex(d1[0], d1[1], d1[2])
+    # t2's corners in the order the flip leaves them, and their signs
+    b = (0, 2, 1) if swap2 else (0, 1, 2)
+    rot2, swap1 = _lone_vertex(d2[b[0]], d2[b[1]], d2[b[2]])
+    p1, q1, r1 = t1[rot1], t1[(rot1 + 1) % 3], t1[(rot1 + 2) % 3]
+    if swap1:
+        q1, r1 = r1, q1
+    p2, q2, r2 = t2[b[rot2]], t2[b[(rot2 + 1) % 3]], t2[b[(rot2 + 2) % 3]]
     if orient3d(q1, p2, p1, q2) > 0.0:
         return False
-    if orient3d(p1, p2, r1, r2) > 0.0:
-        return False
-    return True
+    return not orient3d(p1, p2, r1, r2) > 0.0
 
 
-@nb.njit(cache=True, inline="always")
-def _tri_tri_3d(p1, q1, r1, p2, q2, r2, dp2, dq2, dr2):
-    """T1 permuted so that p1 is alone on its side of T2's plane; permute T2 likewise."""
-    if dp2 > 0.0:
-        if dq2 > 0.0:
-            return _check_min_max(p1, r1, q1, r2, p2, q2)
-        if dr2 > 0.0:
-            return _check_min_max(p1, r1, q1, q2, r2, p2)
-        return _check_min_max(p1, q1, r1, p2, q2, r2)
-    if dp2 < 0.0:
-        if dq2 < 0.0:
-            return _check_min_max(p1, q1, r1, r2, p2, q2)
-        if dr2 < 0.0:
-            return _check_min_max(p1, q1, r1, q2, r2, p2)
-        return _check_min_max(p1, r1, q1, p2, q2, r2)
-    if dq2 < 0.0:
-        if dr2 >= 0.0:
-            return _check_min_max(p1, r1, q1, q2, r2, p2)
-        return _check_min_max(p1, q1, r1, p2, q2, r2)
-    if dq2 > 0.0:
-        if dr2 > 0.0:
-            return _check_min_max(p1, r1, q1, p2, q2, r2)
-        return _check_min_max(p1, q1, r1, q2, r2, p2)
-    if dr2 > 0.0:
-        return _check_min_max(p1, q1, r1, r2, p2, q2)
-    if dr2 < 0.0:
-        return _check_min_max(p1, r1, q1, r2, p2, q2)
-    return False  # unreachable: all-zero T2 signs mean coplanar, handled by the caller
-
-
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _orient2d(ax, ay, bx, by, cx, cy):
     return (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _sign2d(value, scale):
     if value > scale:
         return 1
@@ -188,32 +201,10 @@ def triangle_pair_intersects(t1, t2, tolerance):
         # tolerance in the 2D test: orient2d is an area, so scale by the longest edge
         scale = tolerance * np.sqrt(max(_sq_len(p1, q1), _sq_len(q1, r1), _sq_len(r1, p1)))
         return _coplanar_2d(t1, t2, n1 if (n1**2).sum() >= (n2**2).sum() else n2, scale), True
-    if dp1 > 0.0:
-        if dq1 > 0.0:
-            return _tri_tri_3d(r1, p1, q1, p2, r2, q2, dp2, dr2, dq2), False
-        if dr1 > 0.0:
-            return _tri_tri_3d(q1, r1, p1, p2, r2, q2, dp2, dr2, dq2), False
-        return _tri_tri_3d(p1, q1, r1, p2, q2, r2, dp2, dq2, dr2), False
-    if dp1 < 0.0:
-        if dq1 < 0.0:
-            return _tri_tri_3d(r1, p1, q1, p2, q2, r2, dp2, dq2, dr2), False
-        if dr1 < 0.0:
-            return _tri_tri_3d(q1, r1, p1, p2, q2, r2, dp2, dq2, dr2), False
-        return _tri_tri_3d(p1, q1, r1, p2, r2, q2, dp2, dr2, dq2), False
-    if dq1 < 0.0:
-        if dr1 >= 0.0:
-            return _tri_tri_3d(q1, r1, p1, p2, r2, q2, dp2, dr2, dq2), False
-        return _tri_tri_3d(p1, q1, r1, p2, q2, r2, dp2, dq2, dr2), False
-    if dq1 > 0.0:
-        if dr1 > 0.0:
-            return _tri_tri_3d(p1, q1, r1, p2, r2, q2, dp2, dr2, dq2), False
-        return _tri_tri_3d(q1, r1, p1, p2, q2, r2, dp2, dq2, dr2), False
-    if dr1 > 0.0:
-        return _tri_tri_3d(r1, p1, q1, p2, q2, r2, dp2, dq2, dr2), False
-    return _tri_tri_3d(r1, p1, q1, p2, r2, q2, dp2, dr2, dq2), False
+    return _tri_tri_3d(t1, t2, (dp1, dq1, dr1), (dp2, dq2, dr2)), False
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _sq_len(a, b):
     return (a[0] - b[0]) ** 2 + (a[1] - b[1]) ** 2 + (a[2] - b[2]) ** 2
 
