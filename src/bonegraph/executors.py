@@ -13,10 +13,12 @@ import concurrent.futures as cf
 import json
 import multiprocessing
 import os
+import threading
 import time
 import traceback
 from pathlib import Path
 
+from bonegraph import compile_progress
 from bonegraph.artifacts.base import Artifact
 from bonegraph.artifacts.paths import InputPath
 from bonegraph.cache import Cache, CorruptEntry
@@ -111,18 +113,32 @@ class SerialExecutor:
 
 
 class PoolExecutor:
-    """A local process pool (PyMeshLab and Python code hold the GIL); started on first use."""
+    """A local process pool (PyMeshLab and Python code hold the GIL); started on first use.
+
+    The workers' compile lines (``compile_progress``) come back through a queue and are shown
+    by this process, so they reach the run's progress display instead of garbling it."""
 
     name = "pool"
 
     def __init__(self, jobs: int | None = None) -> None:
         self.jobs = max(1, jobs or os.cpu_count() or 1)
         self._pool: cf.ProcessPoolExecutor | None = None
+        self._lines = None
+        self._relay: threading.Thread | None = None
 
     def _ensure_pool(self) -> cf.ProcessPoolExecutor:
         if self._pool is None:
             context = multiprocessing.get_context("spawn")
-            self._pool = cf.ProcessPoolExecutor(max_workers=self.jobs, mp_context=context)
+            if self._lines is None:
+                self._lines = context.SimpleQueue()
+                self._relay = threading.Thread(target=_relay_lines, args=(self._lines,), daemon=True)
+                self._relay.start()
+            self._pool = cf.ProcessPoolExecutor(
+                max_workers=self.jobs,
+                mp_context=context,
+                initializer=compile_progress.set_report,
+                initargs=(self._lines.put,),
+            )
         return self._pool
 
     def submit(self, task: dict) -> cf.Future:
@@ -143,6 +159,16 @@ class PoolExecutor:
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
+        if self._relay is not None:
+            self._lines.put(None)
+            self._relay.join()
+            self._lines, self._relay = None, None
+
+
+def _relay_lines(lines) -> None:
+    """Show the workers' compile lines here until ``None`` arrives."""
+    for line in iter(lines.get, None):
+        compile_progress.emit(line)
 
 
 class DaskExecutor:

@@ -73,6 +73,13 @@ class Progress:
             extra = f"  {note}" if note else ""
             print(f"  {LABELS[state]:<8} {node_id} ({self.types[node_id]}){timing}{extra}", file=self.stream)
 
+    def message(self, line: str) -> None:
+        """Print one line above the live table (or among the event lines); nothing when disabled."""
+        if self.live is not None:
+            self.live.console.print(line, markup=False, highlight=False)
+        elif self.enabled:
+            print(line, file=self.stream, flush=True)
+
     def close(self) -> None:
         if self.live is not None:
             self.live.update(self._table())

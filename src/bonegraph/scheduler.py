@@ -25,6 +25,7 @@ from pathlib import Path
 
 import networkx as nx
 
+from bonegraph import compile_progress
 from bonegraph.artifacts.base import Artifact
 from bonegraph.artifacts.paths import InputPath
 from bonegraph.cache import Cache, CorruptEntry, default_cache_root, process_alive
@@ -181,12 +182,13 @@ class Scheduler:
         written: list[str] = []
         output_error: BonegraphError | None = None
         try:
-            self._execute(selected, forced, resolved_inputs, states, progress)
-            if out_dir is not None and all(s.status in ("hit", "miss") for s in states.values()):
-                try:
-                    written = self._materialise(out_dir, states, selected, forced, resolved_inputs, progress)
-                except BonegraphError as exc:
-                    output_error = exc
+            with compile_progress.reporting(progress.message):
+                self._execute(selected, forced, resolved_inputs, states, progress)
+                if out_dir is not None and all(s.status in ("hit", "miss") for s in states.values()):
+                    try:
+                        written = self._materialise(out_dir, states, selected, forced, resolved_inputs, progress)
+                    except BonegraphError as exc:
+                        output_error = exc
         finally:
             progress.close()
             self.executor.shutdown()

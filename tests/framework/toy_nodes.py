@@ -70,3 +70,18 @@ def read_text(*, path: InputPath, params: ReadParams) -> dict:
     if params.fail:
         raise InputFileError(path.files[0], "asked to fail")
     return {"out": Record({"value": float(sum(f.stat().st_size for f in path.files))})}
+
+
+class EdgeParams(Params):
+    size: float = param(1.0, "leg length of the right triangle", unit="mm")
+
+
+@node("test.longest_edge", version=1, inputs={}, outputs={"out": Record}, params=EdgeParams)
+def longest_edge(*, params: EdgeParams) -> dict:
+    """Longest edge of a right triangle with legs ``size`` (a real numba kernel: compiles once)."""
+    import numpy as np
+
+    from bonegraph.geometry.overlap_check import longest_edge as kernel
+
+    vertices = np.array([[0.0, 0.0, 0.0], [params.size, 0.0, 0.0], [0.0, params.size, 0.0]])
+    return {"out": Record({"value": float(kernel(vertices, np.array([[0, 1, 2]])))})}
