@@ -169,13 +169,15 @@ def _coplanar_2d(t1, t2, normal, scale):
 
 @nb.njit(cache=True)
 def _normal(a, b, c):
-    n = np.empty(3)
+    """(b - a) x (c - a) as a 3-tuple (scalars: no array to allocate per pair)."""
     ux, uy, uz = b[0] - a[0], b[1] - a[1], b[2] - a[2]
     vx, vy, vz = c[0] - a[0], c[1] - a[1], c[2] - a[2]
-    n[0] = uy * vz - uz * vy
-    n[1] = uz * vx - ux * vz
-    n[2] = ux * vy - uy * vx
-    return n
+    return uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
+
+
+@nb.njit(cache=True)
+def _sq_norm(n):
+    return n[0] * n[0] + n[1] * n[1] + n[2] * n[2]
 
 
 @nb.njit(cache=True)
@@ -184,14 +186,14 @@ def triangle_pair_intersects(t1, t2, tolerance):
     p1, q1, r1 = t1[0], t1[1], t1[2]
     p2, q2, r2 = t2[0], t2[1], t2[2]
     n2 = _normal(p2, q2, r2)
-    scale2 = tolerance * np.sqrt(n2[0] * n2[0] + n2[1] * n2[1] + n2[2] * n2[2])
+    scale2 = tolerance * np.sqrt(_sq_norm(n2))
     dp1 = _snap(orient3d(p2, q2, r2, p1), scale2)
     dq1 = _snap(orient3d(p2, q2, r2, q1), scale2)
     dr1 = _snap(orient3d(p2, q2, r2, r1), scale2)
     if dp1 * dq1 > 0.0 and dp1 * dr1 > 0.0:
         return False, False
     n1 = _normal(p1, q1, r1)
-    scale1 = tolerance * np.sqrt(n1[0] * n1[0] + n1[1] * n1[1] + n1[2] * n1[2])
+    scale1 = tolerance * np.sqrt(_sq_norm(n1))
     dp2 = _snap(orient3d(p1, q1, r1, p2), scale1)
     dq2 = _snap(orient3d(p1, q1, r1, q2), scale1)
     dr2 = _snap(orient3d(p1, q1, r1, r2), scale1)
@@ -200,7 +202,7 @@ def triangle_pair_intersects(t1, t2, tolerance):
     if (dp1 == 0.0 and dq1 == 0.0 and dr1 == 0.0) or (dp2 == 0.0 and dq2 == 0.0 and dr2 == 0.0):
         # tolerance in the 2D test: orient2d is an area, so scale by the longest edge
         scale = tolerance * np.sqrt(max(_sq_len(p1, q1), _sq_len(q1, r1), _sq_len(r1, p1)))
-        return _coplanar_2d(t1, t2, n1 if (n1**2).sum() >= (n2**2).sum() else n2, scale), True
+        return _coplanar_2d(t1, t2, n1 if _sq_norm(n1) >= _sq_norm(n2) else n2, scale), True
     return _tri_tri_3d(t1, t2, (dp1, dq1, dr1), (dp2, dq2, dr2)), False
 
 
@@ -255,28 +257,34 @@ def triangles_intersect(
 
 
 @nb.njit(cache=True)
-def _plane_crossing(t, d, direction, lo_hi_points):
-    """Extent of triangle ``t`` ∩ other plane along ``direction``: (tmin, tmax) and points."""
+def _plane_value(p, origin, normal):
+    """(p - origin) . normal for ``p``, ``origin`` (3,) and ``normal`` (3-tuple)."""
+    return (p[0] - origin[0]) * normal[0] + (p[1] - origin[1]) * normal[1] + (p[2] - origin[2]) * normal[2]
+
+
+@nb.njit(cache=True)
+def _plane_crossing(t, d, direction, ends):
+    """Extent of triangle ``t`` (3, 3) ∩ the other plane along ``direction`` (3-tuple), given
+    the corners' plane values ``d`` (3-tuple): (tmin, tmax), their points written to ``ends`` (2, 3)."""
     tmin, tmax = np.inf, -np.inf
-    for e in range(3):
-        a, b = e, (e + 1) % 3
-        candidates = 0
-        point = np.empty(3)
+    for a in range(3):
+        b = (a + 1) % 3
         if d[a] == 0.0:
-            point[:] = t[a]
-            candidates = 1
+            x, y, z = t[a, 0], t[a, 1], t[a, 2]
         elif d[a] * d[b] < 0.0:
             s = d[a] / (d[a] - d[b])
-            point[:] = t[a] + s * (t[b] - t[a])
-            candidates = 1
-        if candidates:
-            value = point[0] * direction[0] + point[1] * direction[1] + point[2] * direction[2]
-            if value < tmin:
-                tmin = value
-                lo_hi_points[0] = point
-            if value > tmax:
-                tmax = value
-                lo_hi_points[1] = point
+            x = t[a, 0] + s * (t[b, 0] - t[a, 0])
+            y = t[a, 1] + s * (t[b, 1] - t[a, 1])
+            z = t[a, 2] + s * (t[b, 2] - t[a, 2])
+        else:
+            continue
+        value = x * direction[0] + y * direction[1] + z * direction[2]
+        if value < tmin:
+            tmin = value
+            ends[0, 0], ends[0, 1], ends[0, 2] = x, y, z
+        if value > tmax:
+            tmax = value
+            ends[1, 0], ends[1, 1], ends[1, 2] = x, y, z
     return tmin, tmax
 
 
@@ -284,6 +292,8 @@ def _plane_crossing(t, d, direction, lo_hi_points):
 def _segments(va, fa, vb, fb, pairs, segments):
     t1 = np.empty((3, 3))
     t2 = np.empty((3, 3))
+    ends1 = np.empty((2, 3))
+    ends2 = np.empty((2, 3))
     for k in range(len(pairs)):
         for c in range(3):
             for d in range(3):
@@ -291,14 +301,11 @@ def _segments(va, fa, vb, fb, pairs, segments):
                 t2[c, d] = vb[fb[pairs[k, 1], c], d]
         n1 = _normal(t1[0], t1[1], t1[2])
         n2 = _normal(t2[0], t2[1], t2[2])
-        direction = np.cross(n1, n2)
-        d1 = np.empty(3)  # T1 vertices vs plane 2
-        d2 = np.empty(3)
-        for c in range(3):
-            d1[c] = ((t1[c] - t2[0]) * n2).sum()
-            d2[c] = ((t2[c] - t1[0]) * n1).sum()
-        ends1 = np.zeros((2, 3))
-        ends2 = np.zeros((2, 3))
+        direction = (n1[1] * n2[2] - n1[2] * n2[1], n1[2] * n2[0] - n1[0] * n2[2], n1[0] * n2[1] - n1[1] * n2[0])
+        d1 = (_plane_value(t1[0], t2[0], n2), _plane_value(t1[1], t2[0], n2), _plane_value(t1[2], t2[0], n2))
+        d2 = (_plane_value(t2[0], t1[0], n1), _plane_value(t2[1], t1[0], n1), _plane_value(t2[2], t1[0], n1))
+        ends1[:] = 0.0
+        ends2[:] = 0.0
         lo1, hi1 = _plane_crossing(t1, d1, direction, ends1)
         lo2, hi2 = _plane_crossing(t2, d2, direction, ends2)
         segments[k, 0] = ends1[0] if lo1 >= lo2 else ends2[0]
