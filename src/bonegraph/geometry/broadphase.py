@@ -18,6 +18,8 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
+from bonegraph.geometry.kernel_arrays import coords, indices
+
 MAX_CELLS = 1 << 23  # grid size cap (~8M cells, 32 MB of int32 offsets)
 
 
@@ -36,19 +38,11 @@ class Broadphase:
     grid: tuple[int, int, int]
 
 
-@nb.njit(cache=True, nogil=True)
-def vertex_bounds(vertices):
-    """(lo (3,), hi (3,)) float64 bounding box of ``vertices`` (n, 3)."""
-    lo = vertices[0].copy()
-    hi = vertices[0].copy()
-    for v in range(1, len(vertices)):
-        for d in range(3):
-            x = vertices[v, d]
-            if x < lo[d]:
-                lo[d] = x
-            elif x > hi[d]:
-                hi[d] = x
-    return lo, hi
+def vertex_bounds(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(lo (3,), hi (3,)) float64 bounding box of ``vertices`` (n, 3) (numpy: a kernel of its own
+    would cost a compile and a cache load per process for a sub-millisecond reduction)."""
+    columns = [vertices[:, d] for d in range(3)]  # per column: 20x faster than min(axis=0) on (n, 3)
+    return np.array([c.min() for c in columns]), np.array([c.max() for c in columns])
 
 
 @nb.njit(cache=True, nogil=True)
@@ -178,7 +172,8 @@ def _pairs(boxes_a, ids_a, boxes_b, ids_b, start, members, origin, inverse, dims
     counts = np.zeros(len(boxes_b) + 1, dtype=np.int64)
     none = np.empty((0, 2), dtype=np.int32)
     for i in range(len(boxes_b)):
-        counts[i + 1] = _visit(boxes_a, boxes_b, i, start, members, origin, inverse, dims, none, 0)
+        # the offset is not used while counting; a variable, not the literal 0, keeps one signature
+        counts[i + 1] = _visit(boxes_a, boxes_b, i, start, members, origin, inverse, dims, none, counts[i])
     for i in range(1, len(counts)):
         counts[i] += counts[i - 1]
     out = np.empty((counts[-1], 2), dtype=np.int32)
@@ -215,8 +210,7 @@ def candidate_pairs(
 ) -> Broadphase:
     """Face pairs of mesh A (``va`` (na, 3) float64 mm, ``fa`` (ma, 3) int32) and mesh B whose
     boxes (grown by ``margin_mm``) overlap; each pair once, sorted by B face then cell."""
-    va, vb = np.ascontiguousarray(va, dtype=np.float64), np.ascontiguousarray(vb, dtype=np.float64)
-    fa, fb = np.ascontiguousarray(fa, dtype=np.int32), np.ascontiguousarray(fb, dtype=np.int32)
+    va, vb, fa, fb = coords(va), coords(vb), indices(fa), indices(fb)
     empty = Broadphase(np.zeros((0, 2), dtype=np.int32), 0, 0, 0.0, (0, 0, 0))
     if len(fa) == 0 or len(fb) == 0:
         return empty
@@ -231,7 +225,7 @@ def candidate_pairs(
     ids_b, boxes_b = boxes_touching(vb, fb, lo, hi, half)
     if len(ids_a) == 0 or len(ids_b) == 0:
         return Broadphase(empty.pairs, len(ids_a), len(ids_b), 0.0, (0, 0, 0))
-    edge = 0.5 * (mean_edge_length(va, fa, ids_a) + mean_edge_length(vb, fb, ids_b))
+    edge = 0.5 * (mean_edge_length(va, fa, indices(ids_a)) + mean_edge_length(vb, fb, indices(ids_b)))
     extent = np.maximum(hi - lo, 1e-9)
     cell = max(cell_factor * edge + margin_mm, float(np.cbrt(np.prod(extent) / MAX_CELLS)), 1e-9)
     dims = np.maximum(np.ceil(extent / cell).astype(np.int64), 1)

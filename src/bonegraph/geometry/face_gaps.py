@@ -19,6 +19,7 @@ import numba as nb
 import numpy as np
 
 from bonegraph.geometry.broadphase import candidate_pairs
+from bonegraph.geometry.kernel_arrays import coords, indices
 from bonegraph.geometry.signed_distance import FEATURE_EDGE, FEATURE_INSIDE, closest_on_triangle
 from bonegraph.geometry.tri_tri import triangle_pair_intersects
 
@@ -179,8 +180,7 @@ class FaceGaps:
 def face_gaps(va: np.ndarray, fa: np.ndarray, vb: np.ndarray, fb: np.ndarray, limit_mm: float) -> FaceGaps:
     """Every face pair of A (``va`` (na, 3) mm, ``fa`` (ma, 3)) and B nearer than ``limit_mm``,
     with its exact distance (see the module doc)."""
-    va, vb = np.ascontiguousarray(va, dtype=np.float64), np.ascontiguousarray(vb, dtype=np.float64)
-    fa, fb = np.ascontiguousarray(fa, dtype=np.int64), np.ascontiguousarray(fb, dtype=np.int64)
+    va, vb, fa, fb = coords(va), coords(vb), indices(fa), indices(fb)
     pairs = candidate_pairs(va, fa, vb, fb, margin_mm=limit_mm).pairs.astype(np.int64)
     gap, direction, corners_a, corners_b = _pair_gaps(va, fa, vb, fb, pairs, limit_mm)
     near = gap < limit_mm

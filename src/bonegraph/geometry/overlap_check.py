@@ -22,6 +22,7 @@ import numba as nb
 import numpy as np
 
 from bonegraph.geometry.broadphase import vertex_bounds
+from bonegraph.geometry.kernel_arrays import coords, indices
 from bonegraph.geometry.signed_distance import FEATURE_EDGE, FEATURE_INSIDE, FaceGrid, SurfaceQuery
 from bonegraph.geometry.topology import face_cross
 
@@ -77,7 +78,7 @@ def clearance_field(
 
 def longest_edge(vertices: np.ndarray, faces: np.ndarray) -> float:
     """Length mm of the longest edge of (V (n, 3) mm, F (m, 3))."""
-    return _longest_edge(np.ascontiguousarray(vertices, dtype=np.float64), np.ascontiguousarray(faces))
+    return _longest_edge(coords(vertices), indices(faces))
 
 
 @nb.njit(cache=True, nogil=True)

@@ -38,6 +38,7 @@ from scipy.sparse.csgraph import connected_components
 from bonegraph.geometry.broadphase import boxes_touching, vertex_bounds
 from bonegraph.geometry.fracture_zone import fracture_zone_labels
 from bonegraph.geometry.intersections import Intersections, intersecting_faces
+from bonegraph.geometry.kernel_arrays import coords, indices
 from bonegraph.geometry.signed_distance import SurfaceQuery, all_faces_distances, bounded_distances
 from bonegraph.geometry.tri_tri import orient3d
 from bonegraph.geometry.validation import checked_mesh
@@ -543,7 +544,8 @@ def _face_volumes(v_own, f_own, v_other, f_other, pairs, segments, info, face_re
     whole = whole[~np.isin(whole, pairs[:, 0])]
     volume[whole] = _tetra_volumes(v_own, f_own[whole], origin)
     if len(pairs):
-        _clipped_volumes(v_own, f_own, v_other, f_other, pairs, segments, info["inside"], origin, volume)
+        own, other = (coords(v_own), indices(f_own)), (coords(v_other), indices(f_other))
+        _clipped_volumes(*own, *other, indices(pairs), coords(segments), info["inside"], origin, volume)
     return volume
 
 

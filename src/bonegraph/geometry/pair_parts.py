@@ -22,6 +22,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from bonegraph.geometry.broadphase import vertex_bounds
+from bonegraph.geometry.kernel_arrays import coords, indices
 from bonegraph.geometry.overlap_check import PatchQuery, face_neighbours, in_box, longest_edge, outward_direction
 from bonegraph.geometry.signed_distance import SurfaceQuery
 from bonegraph.geometry.topology import directed_edges, unique_edges
@@ -70,7 +71,7 @@ class Part:
     ``edge_mm`` the part's longest edge."""
 
     def __init__(self, vertices: np.ndarray, faces: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
-        self.whole = (np.ascontiguousarray(vertices, dtype=np.float64), np.ascontiguousarray(faces))
+        self.whole = (coords(vertices), indices(faces))
         inside, self.face_ids = window_faces(*self.whole, lo, hi)
         self.ids, local = np.unique(self.whole[1][self.face_ids], return_inverse=True)
         self.faces = local.reshape(-1, 3).astype(np.int64)

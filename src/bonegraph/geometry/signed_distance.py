@@ -26,6 +26,7 @@ from bonegraph.geometry.broadphase import (
     mean_edge_length,
     vertex_bounds,
 )
+from bonegraph.geometry.kernel_arrays import coords, indices
 
 # Open3D's default (all hardware threads) oversubscribes a shared machine: a 5k-point query
 # took 0.29 s with it and 0.05 s with one thread here. Callers parallelise over fragments.
@@ -258,9 +259,7 @@ class FaceGrid:
     def __init__(
         self, vertices: np.ndarray, faces: np.ndarray, face_ids: np.ndarray, boxes: np.ndarray | None = None
     ) -> None:
-        self.vertices = np.ascontiguousarray(vertices, dtype=np.float64)
-        self.faces = np.ascontiguousarray(faces)
-        self.ids = np.ascontiguousarray(face_ids, dtype=np.int64)
+        self.vertices, self.faces, self.ids = coords(vertices), indices(faces), indices(face_ids)
         if len(self.ids) == 0:
             return
         if boxes is None:
@@ -270,16 +269,16 @@ class FaceGrid:
         edge = mean_edge_length(self.vertices, self.faces, self.ids)
         self.cell = max(1.5 * edge, float(np.cbrt(np.prod(extent) / MAX_CELLS)), 1e-9)
         self.dims = np.maximum(np.ceil(extent / self.cell).astype(np.int64), 1)
-        self.boxes = np.ascontiguousarray(boxes, dtype=np.float64)
+        self.boxes = coords(boxes)
         self.start, self.members = bucket_boxes(self.boxes, self.origin, 1.0 / self.cell, self.dims)
 
     def nearest(self, points: np.ndarray, radius_mm: float | np.ndarray = np.inf):
         """``grid_nearest`` of ``points`` (k, 3) mm within ``radius_mm`` (scalar or (k,))."""
-        points = np.ascontiguousarray(points, dtype=np.float64)
+        points = coords(points)
         if len(points) == 0 or len(self.ids) == 0:
             k = len(points)
             return np.full(k, np.inf), np.full(k, -1, dtype=np.int64), np.zeros(k, dtype=np.int8), np.zeros((k, 3))
-        radius = np.ascontiguousarray(np.broadcast_to(np.asarray(radius_mm, dtype=np.float64), len(points)))
+        radius = coords(np.broadcast_to(np.asarray(radius_mm, dtype=np.float64), len(points)))
         return grid_nearest(
             points,
             self.vertices,
