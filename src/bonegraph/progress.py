@@ -76,7 +76,10 @@ class Progress:
     def message(self, line: str) -> None:
         """Print one line above the live table (or among the event lines); nothing when disabled."""
         if self.live is not None:
-            self.live.console.print(line, markup=False, highlight=False)
+            from rich.markup import escape
+
+            # markup stays on: the live table re-rendered with this print needs it
+            self.live.console.print(escape(line), highlight=False)
         elif self.enabled:
             print(line, file=self.stream, flush=True)
 
