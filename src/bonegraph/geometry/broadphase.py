@@ -229,6 +229,6 @@ def candidate_pairs(
     extent = np.maximum(hi - lo, 1e-9)
     cell = max(cell_factor * edge + margin_mm, float(np.cbrt(np.prod(extent) / MAX_CELLS)), 1e-9)
     dims = np.maximum(np.ceil(extent / cell).astype(np.int64), 1)
-    start, members = bucket_boxes(boxes_a, lo, 1.0 / cell, dims)
+    start, members = bucket_boxes(coords(boxes_a), lo, 1.0 / cell, dims)
     pairs = _pairs(boxes_a, ids_a, boxes_b, ids_b, start, members, lo, 1.0 / cell, dims)
     return Broadphase(pairs, len(ids_a), len(ids_b), cell, (int(dims[0]), int(dims[1]), int(dims[2])))

@@ -125,7 +125,19 @@ def _components(n: int, i: np.ndarray, j: np.ndarray) -> np.ndarray:
 
 @nb.njit(cache=True, nogil=True)
 def _cross(a, b):
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+    """a x b as a 3-tuple (``a``, ``b``: (3,) arrays or 3-tuples; scalars, no array temporaries)."""
+    return a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]
+
+
+@nb.njit(cache=True, nogil=True)
+def _minus(a, b):
+    return a[0] - b[0], a[1] - b[1], a[2] - b[2]
+
+
+@nb.njit(cache=True, nogil=True)
+def _dot(a, b):
+    """a . b summed as numpy's ``(a * b).sum()`` does (from 0.0, in order): the same bits."""
+    return 0.0 + a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
 @nb.njit(cache=True, nogil=True)
@@ -173,30 +185,34 @@ def _clipped_volumes(v_own, f_own, v_other, f_other, pairs, segments, inside, or
         end = k
         while end < len(pairs) and pairs[end, 0] == face:
             end += 1
-        p = np.empty((3, 3))
-        for c in range(3):
-            p[c] = v_own[f_own[face, c]] - origin
-        normal = _cross(p[1] - p[0], p[2] - p[0])
-        length = np.sqrt((normal * normal).sum())
+        corners = (
+            _minus(v_own[f_own[face, 0]], origin),
+            _minus(v_own[f_own[face, 1]], origin),
+            _minus(v_own[f_own[face, 2]], origin),
+        )
+        normal = _cross(_minus(corners[1], corners[0]), _minus(corners[2], corners[0]))
+        length = np.sqrt(_dot(normal, normal))
         if length == 0.0:
             k = end
             continue
-        unit = normal / length
-        acc = np.zeros(3)
+        unit = (normal[0] / length, normal[1] / length, normal[2] / length)
+        acc_x, acc_y, acc_z = 0.0, 0.0, 0.0
         for s in range(k, end):
             if np.isnan(segments[s, 0, 0]):
                 continue
-            q0 = v_other[f_other[pairs[s, 1], 0]] - origin
-            q1 = v_other[f_other[pairs[s, 1], 1]] - origin
-            q2 = v_other[f_other[pairs[s, 1], 2]] - origin
-            other_normal = _cross(q1 - q0, q2 - q0)
-            a, b = segments[s, 0] - origin, segments[s, 1] - origin
+            other = pairs[s, 1]
+            q0 = _minus(v_other[f_other[other, 0]], origin)
+            q1 = _minus(v_other[f_other[other, 1]], origin)
+            q2 = _minus(v_other[f_other[other, 2]], origin)
+            other_normal = _cross(_minus(q1, q0), _minus(q2, q0))
+            a, b = _minus(segments[s, 0], origin), _minus(segments[s, 1], origin)
             # the inside part lies on the left of the segment seen from the own normal
-            if ((b - a) * _cross(normal, other_normal)).sum() < 0.0:
+            if _dot(_minus(b, a), _cross(normal, other_normal)) < 0.0:
                 a, b = b, a
-            acc += _cross(a, b)
+            c = _cross(a, b)
+            acc_x, acc_y, acc_z = acc_x + c[0], acc_y + c[1], acc_z + c[2]
         for e in range(3):
-            u, w = p[e], p[(e + 1) % 3]
+            u, w = corners[e], corners[(e + 1) % 3]
             n_params = _crossing_params(
                 v_own[f_own[face, e]],
                 v_own[f_own[face, (e + 1) % 3]],
@@ -208,14 +224,17 @@ def _clipped_volumes(v_own, f_own, v_other, f_other, pairs, segments, inside, or
             state = inside[f_own[face, e]]
             start = u
             for i in range(n_params):
-                x = u + params[i] * (w - u)
+                t = params[i]
+                x = (u[0] + t * (w[0] - u[0]), u[1] + t * (w[1] - u[1]), u[2] + t * (w[2] - u[2]))
                 if state:
-                    acc += _cross(start, x)
+                    c = _cross(start, x)
+                    acc_x, acc_y, acc_z = acc_x + c[0], acc_y + c[1], acc_z + c[2]
                 state = not state
                 start = x
             if state:
-                acc += _cross(start, w)
-        out[face] += (unit * p[0]).sum() * (unit * acc).sum() / 6.0
+                c = _cross(start, w)
+                acc_x, acc_y, acc_z = acc_x + c[0], acc_y + c[1], acc_z + c[2]
+        out[face] += _dot(unit, corners[0]) * _dot(unit, (acc_x, acc_y, acc_z)) / 6.0
         k = end
 
 
@@ -298,7 +317,7 @@ def _inside_vertices(
     todo = np.flatnonzero(~calm_edge)
     parity = np.zeros(len(edges), dtype=np.int8)
     parity[todo] = _edge_parity(
-        vertices, faces, v_other, f_other, edges[todo], near[owner_local[todo]], pair_start, pairs[:, 1]
+        vertices, faces, v_other, f_other, edges[todo], near[owner_local[todo]], pair_start, indices(pairs[:, 1])
     )
     n = len(vertices)
     both = np.concatenate([edges, edges[:, ::-1]])

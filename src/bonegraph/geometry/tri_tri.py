@@ -304,12 +304,15 @@ def _segments(va, fa, vb, fb, pairs, segments):
         direction = (n1[1] * n2[2] - n1[2] * n2[1], n1[2] * n2[0] - n1[0] * n2[2], n1[0] * n2[1] - n1[1] * n2[0])
         d1 = (_plane_value(t1[0], t2[0], n2), _plane_value(t1[1], t2[0], n2), _plane_value(t1[2], t2[0], n2))
         d2 = (_plane_value(t2[0], t1[0], n1), _plane_value(t2[1], t1[0], n1), _plane_value(t2[2], t1[0], n1))
-        ends1[:] = 0.0
-        ends2[:] = 0.0
+        for e in range(2):
+            for d in range(3):
+                ends1[e, d], ends2[e, d] = 0.0, 0.0
         lo1, hi1 = _plane_crossing(t1, d1, direction, ends1)
         lo2, hi2 = _plane_crossing(t2, d2, direction, ends2)
-        segments[k, 0] = ends1[0] if lo1 >= lo2 else ends2[0]
-        segments[k, 1] = ends1[1] if hi1 <= hi2 else ends2[1]
+        # element by element: array-to-array assignment would compile numba's shape-check error path
+        for d in range(3):
+            segments[k, 0, d] = ends1[0, d] if lo1 >= lo2 else ends2[0, d]
+            segments[k, 1, d] = ends1[1, d] if hi1 <= hi2 else ends2[1, d]
 
 
 def intersection_segments(
