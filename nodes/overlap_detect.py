@@ -83,7 +83,7 @@ def _pair_record(a: str, b: str, result) -> OverlapPair:
     inputs={"fragments": Fragments},
     outputs={"overlap": OverlapMap, "summary": Table, "fragments": Fragments},
     params=DetectParams,
-    libraries=("numba", "open3d-cpu", "scipy"),
+    libraries=("numba", "open3d-cpu"),
 )
 def overlap_detect(*, fragments: Fragments, params: DetectParams) -> dict:
     """Intersecting faces, penetration depth, overlap regions and fracture zones of every fragment pair."""

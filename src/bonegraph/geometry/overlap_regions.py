@@ -12,7 +12,7 @@ For a pair (A, B) of closed, outward-oriented meshes (mm):
   surface (exact grid search over the other's faces near the box, ``signed_distance.
   bounded_distances``; Open3D on the whole surface only for points deeper than the margin).
 - **regions**: faces that intersect or lie inside the other solid, grouped by edge adjacency
-  per side (scipy.sparse connected components), and linked across sides by their
+  per side (connected components by union-find), and linked across sides by their
   intersecting face pairs: one region = one connected piece of the overlap at face
   resolution (Boolean slivers much smaller than a face that touch a larger piece's faces are
   counted in that piece).
@@ -32,8 +32,6 @@ from dataclasses import dataclass
 
 import numba as nb
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 
 from bonegraph.geometry.broadphase import boxes_touching, vertex_bounds
 from bonegraph.geometry.fracture_zone import fracture_zone_labels
@@ -116,11 +114,38 @@ def edge_face_pairs(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarr
 
 
 def _components(n: int, i: np.ndarray, j: np.ndarray) -> np.ndarray:
-    """(n,) int32 connected-component label of an undirected graph with edges (i, j)."""
-    if n == 0:
-        return np.zeros(0, dtype=np.int32)
-    graph = coo_matrix((np.ones(len(i), dtype=np.int8), (i, j)), shape=(n, n))
-    return connected_components(graph, directed=False)[1].astype(np.int32)
+    """(n,) int32 connected-component label of an undirected graph with edges (i, j), numbered in
+    the order of each component's lowest node (as scipy's ``connected_components``; a kernel here
+    spares the detection scipy.sparse's import, ~0.5 s in a fresh process)."""
+    return _component_labels(n, indices(i), indices(j))
+
+
+@nb.njit(cache=True, nogil=True)
+def _root(parent, v):
+    while parent[v] != v:
+        parent[v] = parent[parent[v]]  # path halving
+        v = parent[v]
+    return v
+
+
+@nb.njit(cache=True, nogil=True)
+def _component_labels(n, i, j):
+    """Union-find whose every root is its component's lowest node, then labels in node order."""
+    parent = np.arange(n)
+    for e in range(len(i)):
+        a, b = _root(parent, i[e]), _root(parent, j[e])
+        if a != b:
+            parent[max(a, b)] = min(a, b)
+    labels = np.empty(n, dtype=np.int32)
+    count = 0
+    for v in range(n):
+        r = _root(parent, v)
+        if r == v:
+            labels[v] = count
+            count += 1
+        else:
+            labels[v] = labels[r]
+    return labels
 
 
 @nb.njit(cache=True, nogil=True)
