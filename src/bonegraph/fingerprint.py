@@ -73,10 +73,27 @@ def _module_info(name: str) -> tuple[str, tuple[str, ...]]:
 
 @functools.cache
 def _is_module(name: str) -> bool:
-    try:
-        return importlib.util.find_spec(name) is not None
-    except (ImportError, ValueError):
+    """Whether ``name`` is a module. ``find_spec`` imports the parent, so a name inside a module
+    (``from bonegraph.geometry.overlap_regions import detect_pair_overlap``) is answered from the
+    parent's spec instead: importing the algorithm (numba, scipy...) to plan a run, even a fully
+    cached one, cost seconds."""
+    parent = name.rpartition(".")[0]
+    if parent and not _is_package(parent):
         return False
+    return _spec(name) is not None
+
+
+def _is_package(name: str) -> bool:
+    spec = _spec(name)
+    return spec is not None and spec.submodule_search_locations is not None
+
+
+@functools.cache
+def _spec(name: str):
+    try:
+        return importlib.util.find_spec(name)
+    except (ImportError, ValueError):
+        return None
 
 
 _PARSE_LOCK = threading.Lock()  # ast.parse is not thread-safe on CPython 3.11 (batch runs use threads)
