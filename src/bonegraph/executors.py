@@ -12,11 +12,12 @@ from __future__ import annotations
 import concurrent.futures as cf
 import json
 import os
+import threading
 import time
 import traceback
 from pathlib import Path
 
-from bonegraph import worker_process
+from bonegraph import compile_progress, worker_process
 from bonegraph.artifacts.base import Artifact
 from bonegraph.artifacts.paths import InputPath
 from bonegraph.cache import Cache, CorruptEntry
@@ -123,22 +124,30 @@ class SerialExecutor:
 class PoolExecutor:
     """A local process pool (PyMeshLab and Python code hold the GIL); started on first use.
 
-    Its workers die with this process (see ``worker_process``) and never run the main script.
-    """
+    Its workers die with this process (see ``worker_process``) and never run the main script;
+    their compile lines (``compile_progress``) come back through a queue and are shown by this
+    process, so they reach the run's progress display instead of garbling it."""
 
     name = "pool"
 
     def __init__(self, jobs: int | None = None) -> None:
         self.jobs = max(1, jobs or os.cpu_count() or 1)
         self._pool: cf.ProcessPoolExecutor | None = None
+        self._lines = None
+        self._relay: threading.Thread | None = None
 
     def _ensure_pool(self) -> cf.ProcessPoolExecutor:
         if self._pool is None:
+            context = worker_process.WorkerContext()
+            if self._lines is None:
+                self._lines = context.SimpleQueue()
+                self._relay = threading.Thread(target=_relay_lines, args=(self._lines,), daemon=True)
+                self._relay.start()
             self._pool = cf.ProcessPoolExecutor(
                 max_workers=self.jobs,
-                mp_context=worker_process.WorkerContext(),
-                initializer=worker_process.exit_with_parent,
-                initargs=(os.getpid(),),
+                mp_context=context,
+                initializer=_start_worker,
+                initargs=(os.getpid(), self._lines.put),
             )
         return self._pool
 
@@ -160,13 +169,28 @@ class PoolExecutor:
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
+        if self._relay is not None:
+            self._lines.put(None)
+            self._relay.join()
+            self._lines, self._relay = None, None
 
     def terminate(self) -> None:
         """Stop now (the run was interrupted): kill the workers, drop queued and running tasks."""
         if self._pool is not None:
             worker_process.kill_workers(self._pool)
-            self._pool.shutdown(wait=True, cancel_futures=True)
-            self._pool = None
+        self.shutdown()
+
+
+def _start_worker(parent_pid: int, report) -> None:
+    """Pool initializer: die with the process ``parent_pid``, send compile lines to ``report``."""
+    worker_process.exit_with_parent(parent_pid)
+    compile_progress.set_report(report)
+
+
+def _relay_lines(lines) -> None:
+    """Show the workers' compile lines here until ``None`` arrives."""
+    for line in iter(lines.get, None):
+        compile_progress.emit(line)
 
 
 class DaskExecutor:

@@ -12,7 +12,7 @@ For a pair (A, B) of closed, outward-oriented meshes (mm):
   surface (exact grid search over the other's faces near the box, ``signed_distance.
   bounded_distances``; Open3D on the whole surface only for points deeper than the margin).
 - **regions**: faces that intersect or lie inside the other solid, grouped by edge adjacency
-  per side (scipy.sparse connected components), and linked across sides by their
+  per side (connected components by union-find), and linked across sides by their
   intersecting face pairs: one region = one connected piece of the overlap at face
   resolution (Boolean slivers much smaller than a face that touch a larger piece's faces are
   counted in that piece).
@@ -32,12 +32,11 @@ from dataclasses import dataclass
 
 import numba as nb
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 
 from bonegraph.geometry.broadphase import boxes_touching, vertex_bounds
 from bonegraph.geometry.fracture_zone import fracture_zone_labels
 from bonegraph.geometry.intersections import Intersections, intersecting_faces
+from bonegraph.geometry.kernel_arrays import coords, indices
 from bonegraph.geometry.signed_distance import SurfaceQuery, all_faces_distances, bounded_distances
 from bonegraph.geometry.tri_tri import orient3d
 from bonegraph.geometry.validation import checked_mesh
@@ -115,16 +114,55 @@ def edge_face_pairs(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarr
 
 
 def _components(n: int, i: np.ndarray, j: np.ndarray) -> np.ndarray:
-    """(n,) int32 connected-component label of an undirected graph with edges (i, j)."""
-    if n == 0:
-        return np.zeros(0, dtype=np.int32)
-    graph = coo_matrix((np.ones(len(i), dtype=np.int8), (i, j)), shape=(n, n))
-    return connected_components(graph, directed=False)[1].astype(np.int32)
+    """(n,) int32 connected-component label of an undirected graph with edges (i, j), numbered in
+    the order of each component's lowest node (as scipy's ``connected_components``; a kernel here
+    spares the detection scipy.sparse's import, ~0.5 s in a fresh process)."""
+    return _component_labels(n, indices(i), indices(j))
+
+
+@nb.njit(cache=True, nogil=True)
+def _root(parent, v):
+    while parent[v] != v:
+        parent[v] = parent[parent[v]]  # path halving
+        v = parent[v]
+    return v
+
+
+@nb.njit(cache=True, nogil=True)
+def _component_labels(n, i, j):
+    """Union-find whose every root is its component's lowest node, then labels in node order."""
+    parent = np.arange(n)
+    for e in range(len(i)):
+        a, b = _root(parent, i[e]), _root(parent, j[e])
+        if a != b:
+            parent[max(a, b)] = min(a, b)
+    labels = np.empty(n, dtype=np.int32)
+    count = 0
+    for v in range(n):
+        r = _root(parent, v)
+        if r == v:
+            labels[v] = count
+            count += 1
+        else:
+            labels[v] = labels[r]
+    return labels
 
 
 @nb.njit(cache=True, nogil=True)
 def _cross(a, b):
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+    """a x b as a 3-tuple (``a``, ``b``: (3,) arrays or 3-tuples; scalars, no array temporaries)."""
+    return a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]
+
+
+@nb.njit(cache=True, nogil=True)
+def _minus(a, b):
+    return a[0] - b[0], a[1] - b[1], a[2] - b[2]
+
+
+@nb.njit(cache=True, nogil=True)
+def _dot(a, b):
+    """a . b summed as numpy's ``(a * b).sum()`` does (from 0.0, in order): the same bits."""
+    return 0.0 + a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
 @nb.njit(cache=True, nogil=True)
@@ -172,30 +210,34 @@ def _clipped_volumes(v_own, f_own, v_other, f_other, pairs, segments, inside, or
         end = k
         while end < len(pairs) and pairs[end, 0] == face:
             end += 1
-        p = np.empty((3, 3))
-        for c in range(3):
-            p[c] = v_own[f_own[face, c]] - origin
-        normal = _cross(p[1] - p[0], p[2] - p[0])
-        length = np.sqrt((normal * normal).sum())
+        corners = (
+            _minus(v_own[f_own[face, 0]], origin),
+            _minus(v_own[f_own[face, 1]], origin),
+            _minus(v_own[f_own[face, 2]], origin),
+        )
+        normal = _cross(_minus(corners[1], corners[0]), _minus(corners[2], corners[0]))
+        length = np.sqrt(_dot(normal, normal))
         if length == 0.0:
             k = end
             continue
-        unit = normal / length
-        acc = np.zeros(3)
+        unit = (normal[0] / length, normal[1] / length, normal[2] / length)
+        acc_x, acc_y, acc_z = 0.0, 0.0, 0.0
         for s in range(k, end):
             if np.isnan(segments[s, 0, 0]):
                 continue
-            q0 = v_other[f_other[pairs[s, 1], 0]] - origin
-            q1 = v_other[f_other[pairs[s, 1], 1]] - origin
-            q2 = v_other[f_other[pairs[s, 1], 2]] - origin
-            other_normal = _cross(q1 - q0, q2 - q0)
-            a, b = segments[s, 0] - origin, segments[s, 1] - origin
+            other = pairs[s, 1]
+            q0 = _minus(v_other[f_other[other, 0]], origin)
+            q1 = _minus(v_other[f_other[other, 1]], origin)
+            q2 = _minus(v_other[f_other[other, 2]], origin)
+            other_normal = _cross(_minus(q1, q0), _minus(q2, q0))
+            a, b = _minus(segments[s, 0], origin), _minus(segments[s, 1], origin)
             # the inside part lies on the left of the segment seen from the own normal
-            if ((b - a) * _cross(normal, other_normal)).sum() < 0.0:
+            if _dot(_minus(b, a), _cross(normal, other_normal)) < 0.0:
                 a, b = b, a
-            acc += _cross(a, b)
+            c = _cross(a, b)
+            acc_x, acc_y, acc_z = acc_x + c[0], acc_y + c[1], acc_z + c[2]
         for e in range(3):
-            u, w = p[e], p[(e + 1) % 3]
+            u, w = corners[e], corners[(e + 1) % 3]
             n_params = _crossing_params(
                 v_own[f_own[face, e]],
                 v_own[f_own[face, (e + 1) % 3]],
@@ -207,14 +249,17 @@ def _clipped_volumes(v_own, f_own, v_other, f_other, pairs, segments, inside, or
             state = inside[f_own[face, e]]
             start = u
             for i in range(n_params):
-                x = u + params[i] * (w - u)
+                t = params[i]
+                x = (u[0] + t * (w[0] - u[0]), u[1] + t * (w[1] - u[1]), u[2] + t * (w[2] - u[2]))
                 if state:
-                    acc += _cross(start, x)
+                    c = _cross(start, x)
+                    acc_x, acc_y, acc_z = acc_x + c[0], acc_y + c[1], acc_z + c[2]
                 state = not state
                 start = x
             if state:
-                acc += _cross(start, w)
-        out[face] += (unit * p[0]).sum() * (unit * acc).sum() / 6.0
+                c = _cross(start, w)
+                acc_x, acc_y, acc_z = acc_x + c[0], acc_y + c[1], acc_z + c[2]
+        out[face] += _dot(unit, corners[0]) * _dot(unit, (acc_x, acc_y, acc_z)) / 6.0
         k = end
 
 
@@ -297,7 +342,7 @@ def _inside_vertices(
     todo = np.flatnonzero(~calm_edge)
     parity = np.zeros(len(edges), dtype=np.int8)
     parity[todo] = _edge_parity(
-        vertices, faces, v_other, f_other, edges[todo], near[owner_local[todo]], pair_start, pairs[:, 1]
+        vertices, faces, v_other, f_other, edges[todo], near[owner_local[todo]], pair_start, indices(pairs[:, 1])
     )
     n = len(vertices)
     both = np.concatenate([edges, edges[:, ::-1]])
@@ -543,7 +588,8 @@ def _face_volumes(v_own, f_own, v_other, f_other, pairs, segments, info, face_re
     whole = whole[~np.isin(whole, pairs[:, 0])]
     volume[whole] = _tetra_volumes(v_own, f_own[whole], origin)
     if len(pairs):
-        _clipped_volumes(v_own, f_own, v_other, f_other, pairs, segments, info["inside"], origin, volume)
+        own, other = (coords(v_own), indices(f_own)), (coords(v_other), indices(f_other))
+        _clipped_volumes(*own, *other, indices(pairs), coords(segments), info["inside"], origin, volume)
     return volume
 
 
