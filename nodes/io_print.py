@@ -14,17 +14,22 @@ from bonegraph.registry import node
 
 class ExportPrintParams(Params):
     min_wall_mm: float = param(
-        0.8, "Thinnest printable wall (1st percentile of the ray thickness)", unit="mm", ge=0
+        0.8, "Thinnest printable wall (ray thickness, lower median over each vertex's one-ring)", unit="mm", ge=0
+    )
+    min_thin_area_mm2: float = param(
+        1.0, "Thin walls covering less surface than this are not reported", unit="mm2", ge=0
     )
     min_volume_mm3: float = param(1.0, "Smallest printable part", unit="mm3", ge=0)
     on_problem: Literal["error", "warn"] = param(
-        "error", "A part that is not print-ready stops the run (error) or is listed in metrics.json (warn)"
+        "error",
+        "A part that is not print-ready (open, too small, or walls made thin by processing) stops the run "
+        "(error) or is listed in metrics.json (warn); walls already thin in the reference never stop it",
     )
 
 
 @node(
     "io.export_print",
-    version=1,
+    version=2,
     inputs={
         "fragments": Fragments,
         "pins": Fragments | None,
@@ -53,7 +58,9 @@ def export_print(
 
     metrics.json keys are documented in bonegraph.report.metrics (fragments.<name>.faces /
     watertight / volume_mm3, pairs.<a>|<b>.overlap_volume_before_mm3 ..., deviation.<name>.max_mm /
-    rms_mm) plus ``print.<part>`` with the readiness numbers and ``print_problems``.
+    rms_mm) plus ``print.<part>`` with the readiness numbers (``thin_regions``: centroid_mm, area_mm2,
+    min_mm, new), ``print_problems`` and ``print_notes`` (thin walls the ``reference`` already had,
+    matched by part name; a part without a reference counts every thin wall as new).
     """
     from bonegraph_nodes.io_export import unique_file_names
 
@@ -68,13 +75,21 @@ def export_print(
         raise InputDataError(f"io.export_print: pins and fragments share the names {clash}; rename one side")
     paths = unique_file_names(Fragments.from_dict(dict(parts)), "fragments", ".stl")
     stems = {name: PurePosixPath(path).stem for name, path in paths.items()}
-    readiness, problems = {}, []
+    readiness, problems, notes = {}, [], []
     for name, mesh in parts:
-        numbers, found = print_readiness(
-            name, mesh.vertices, mesh.faces, params.min_wall_mm, params.min_volume_mm3
+        before = reference[name] if reference is not None and name in reference.names else None
+        numbers, found, noted = print_readiness(
+            name,
+            mesh.vertices,
+            mesh.faces,
+            params.min_wall_mm,
+            params.min_volume_mm3,
+            (before.vertices, before.faces) if before is not None else None,
+            params.min_thin_area_mm2,
         )
         readiness[stems[name]] = numbers
         problems += found
+        notes += noted
     if problems and params.on_problem == "error":
         raise InputDataError(
             "io.export_print: not print-ready: "
@@ -91,6 +106,7 @@ def export_print(
     )
     metrics["print"] = readiness
     metrics["print_problems"] = problems
+    metrics["print_notes"] = notes
     files = {paths[name]: write_binary_stl(mesh.vertices, mesh.faces) for name, mesh in parts}
     files["assembly.3mf"] = threemf_bytes((stems[name], mesh.vertices, mesh.faces) for name, mesh in parts)
     files["metrics.json"] = (json.dumps(Record(metrics).data, indent=2, sort_keys=True) + "\n").encode()

@@ -1,4 +1,4 @@
-"""Mesh toolkit: inspect print-readiness, clean, close holes, smooth (3 variants), decimate, remesh.
+"""Mesh toolkit: inspect print-readiness, clean, close holes, smooth (3 variants), decimate, remesh, thicken.
 
 Every node works per fragment and reports what it found or changed in a ``Table``
 (one row per fragment). Topology-changing steps (clean, fill_holes, decimate, remesh)
@@ -380,3 +380,76 @@ def remesh(*, fragments: Fragments, params: RemeshParams) -> dict:
         out[name] = Mesh(vertices, faces)
         rows.append(resampling_row(name, mesh, vertices, faces, params.surface_deviation))
     return {"fragments": Fragments.from_dict(out), "report": Table(tuple(rows), "remeshing")}
+
+
+class ThickenParams(Params):
+    min_wall_mm: float = param(0.8, "Offset walls thinner than this up to it (as io.export_print)", unit="mm", gt=0)
+    rounds: int = param(6, "Measure-and-offset rounds per fragment", ge=1, le=50)
+    blend_rings: int = param(3, "Rings of neighbours the offset fades out over", ge=0, le=50)
+    min_thin_area_mm2: float = param(
+        1.0, "Thin regions covering less surface are not counted in the report", unit="mm2", ge=0
+    )
+
+
+@node(
+    "mesh.thicken",
+    version=1,
+    inputs={"fragments": Fragments},
+    outputs={"fragments": Fragments, "report": Table},
+    params=ThickenParams,
+    libraries=("open3d-cpu", "pymeshlab"),
+)
+def thicken(*, fragments: Fragments, params: ThickenParams) -> dict:
+    """Offset walls thinner than ``min_wall_mm`` outward on both sides up to it, blended into the
+    surroundings; reports regions, thickness before / after, deviation and the closure checks."""
+    from bonegraph.geometry.signed_distance import SurfaceQuery
+    from bonegraph.geometry.topology import is_watertight
+    from bonegraph.geometry.validation import checked_mesh
+    from bonegraph.geometry.wall_thickening import thicken_walls
+    from bonegraph.geometry.wall_thickness import measure_walls, thin_regions
+
+    rows, out = [], {}
+    for name, mesh in fragments.items():
+        checked_mesh(mesh.vertices, mesh.faces, name)
+        walls = measure_walls(mesh.vertices, mesh.faces)
+        before = walls.thickness
+        regions = thin_regions(mesh.vertices, mesh.faces, params.min_wall_mm, None, params.min_thin_area_mm2, walls)
+        if not (before < params.min_wall_mm).any():
+            out[name], after, result, deviation = mesh, walls, None, np.zeros(mesh.n_vertices)
+        else:
+            result = thicken_walls(mesh.vertices, mesh.faces, params.min_wall_mm, params.rounds, params.blend_rings)
+            out[name] = mesh.replace(vertices=result.vertices)
+            after = measure_walls(result.vertices, mesh.faces)
+            deviation = SurfaceQuery(mesh.vertices, mesh.faces).distance(result.vertices)
+        left = thin_regions(out[name].vertices, mesh.faces, params.min_wall_mm, None, params.min_thin_area_mm2, after)
+        rows.append(
+            {
+                "fragment": name,
+                "thin_regions_before": len(regions),
+                "thin_area_before_mm2": float(sum(r.area_mm2 for r in regions)),
+                "min_wall_before_mm": float(before.min()) if len(before) else 0.0,
+                "min_wall_after_mm": float(after.thickness.min()) if len(before) else 0.0,
+                "thin_regions_after": len(left),
+                "rounds": result.rounds if result else 0,
+                "deviation_max_mm": float(deviation.max()) if len(deviation) else 0.0,
+                "deviation_rms_mm": float(np.sqrt(np.mean(deviation**2))) if len(deviation) else 0.0,
+                "watertight_after": bool(is_watertight(mesh.faces)),
+                "reverted_vertices": result.reverted_vertices if result else 0,
+                "new_self_intersecting_faces": result.new_self_intersecting_faces if result else 0,
+                "warning": _thicken_warning(left, result, params.min_wall_mm),
+            }
+        )
+    return {"fragments": Fragments.from_dict(out), "report": Table(tuple(rows), "wall thickening")}
+
+
+def _thicken_warning(left: list, result, min_wall_mm: float) -> str:
+    """One line on what mesh.thicken could not do for a fragment ('' when nothing is left)."""
+    problems = []
+    if left:
+        problems.append(
+            f"{len(left)} thin regions left (down to {min(r.min_mm for r in left):.2f} mm < {min_wall_mm} mm); "
+            "raise rounds or blend_rings"
+        )
+    if result is not None and result.new_self_intersecting_faces:
+        problems.append(f"{result.new_self_intersecting_faces} faces self-intersect after the offset")
+    return "; ".join(problems)

@@ -2,7 +2,7 @@
 
 Uses the stable metric keys: ``fragments.<name>.{faces, watertight, volume_mm3}``,
 ``pairs.<a>|<b>.{overlap_volume_before_mm3, overlap_volume_after_mm3, gap_mean_mm, gap_max_mm}``,
-``deviation.<name>.{max_mm, rms_mm}``.
+``deviation.<name>.{max_mm, rms_mm}``, then the lines of ``print_notes`` and ``print_problems``.
 """
 
 from __future__ import annotations
@@ -47,6 +47,8 @@ def summary_lines(metrics: dict) -> list[str]:
                 f"{_number(row.get('overlap_volume_after_mm3'), 4):>10}{_number(row.get('gap_mean_mm')):>13}"
                 f"{_number(row.get('gap_max_mm')):>12}"
             )
+    lines += [f"print note: {note}" for note in metrics.get("print_notes") or ()]
+    lines += [f"print problem: {problem}" for problem in metrics.get("print_problems") or ()]
     return lines
 
 

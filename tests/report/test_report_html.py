@@ -227,7 +227,8 @@ def test_export_print_fails_loudly_on_an_open_or_thin_part():
     open_box = Mesh(open_box.vertices, open_box.faces[:-3])
     thin = box([0, 0, 0], [10, 10, 0.3], 0.5)
     fragments = Fragments.from_dict({"open": open_box, "thin": thin})
-    with pytest.raises(InputDataError, match=r"open: not watertight .*thin: walls down to 0\.30 mm"):
+    thin_wall = r"thin: processing made walls thin: 1 region, .*down to 0\.30 mm"  # no reference: new
+    with pytest.raises(InputDataError, match=r"open: not watertight .*" + thin_wall):
         export_print(
             fragments=fragments,
             pins=None,

@@ -1,56 +1,49 @@
 """report/print_check.py — is each part printable: watertight, manifold, thick enough, big enough.
 
-Wall thickness is measured by casting a ray from (just inside) every sampled vertex along
-its inward normal to the opposite side of the part (Open3D RaycastingScene, one batched
-call). A single ray at a sharp rim can graze the surface, so the reported ``wall_mm`` is the
-1st percentile of those thicknesses, not the raw minimum.
+Walls are measured by ``geometry.wall_thickness`` (a ray per vertex along its inward normal,
+the lower median over each one-ring). The thin regions (thinner than ``min_wall_mm``, at least
+``min_area_mm2``) are listed with their centroid, area and thinnest wall; given the part's
+reference (the cleaned input), a region that was already thin there is pre-existing and only
+reported, while a region made thin by processing is a problem.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-WALL_PERCENTILE = 1.0
-
-
-def wall_thickness(vertices: np.ndarray, faces: np.ndarray, max_samples: int = 20_000) -> np.ndarray:
-    """(k,) mm thickness along the inward normal at up to ``max_samples`` evenly strided vertices."""
-    from bonegraph.backends import open3d
-    from bonegraph.geometry.pins import vertex_normals
-
-    o3d = open3d()
-    normals = vertex_normals(vertices, faces)
-    step = max(1, len(vertices) // max_samples)
-    ids = np.arange(0, len(vertices), step)
-    ids = ids[np.linalg.norm(normals[ids], axis=1) > 0.5]
-    origin = vertices.min(axis=0)
-    scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(
-        o3d.core.Tensor(np.ascontiguousarray(vertices - origin, dtype=np.float32)),
-        o3d.core.Tensor(np.ascontiguousarray(faces, dtype=np.uint32)),
-    )
-    start = vertices[ids] - origin - 1e-3 * normals[ids]
-    rays = np.concatenate([start, -normals[ids]], axis=1).astype(np.float32)
-    hit = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy().astype(np.float64) + 1e-3
-    return hit[np.isfinite(hit)]
+from bonegraph.geometry.wall_thickness import MIN_AREA_MM2, ThinRegion
 
 
 def print_readiness(
-    name: str, vertices: np.ndarray, faces: np.ndarray, min_wall_mm: float, min_volume_mm3: float
-) -> tuple[dict, list[str]]:
-    """(numbers, problems) for one part; ``problems`` is empty when it is ready to print."""
+    name: str,
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    min_wall_mm: float,
+    min_volume_mm3: float,
+    reference: tuple[np.ndarray, np.ndarray] | None = None,
+    min_area_mm2: float = MIN_AREA_MM2,
+) -> tuple[dict, list[str], list[str]]:
+    """(numbers, problems, notes) for one part; ``problems`` is empty when it is ready to print,
+    ``notes`` names the thin walls the reference already had (no reference: every thin wall is new)."""
     from bonegraph.geometry.topology import mesh_report
+    from bonegraph.geometry.wall_thickness import measure_walls, thin_regions
 
     report = mesh_report(vertices, faces)
     manifold = report["nonmanifold_edges"] == 0 and report["nonmanifold_vertices"] == 0
-    thickness = wall_thickness(vertices, faces) if len(faces) else np.zeros(0)
-    wall = float(np.percentile(thickness, WALL_PERCENTILE)) if len(thickness) else 0.0
+    walls = measure_walls(vertices, faces) if len(faces) else None
+    finite = walls.thickness[np.isfinite(walls.thickness)] if walls else np.zeros(0)
+    regions = thin_regions(vertices, faces, min_wall_mm, reference, min_area_mm2, walls) if walls else []
+    new = [r for r in regions if r.new]
+    old = [r for r in regions if not r.new]
     numbers = {
         "faces": report["faces"],
         "watertight": report["watertight"],
         "manifold": manifold,
         "volume_mm3": report["volume_mm3"],
-        "wall_mm": wall,
+        "wall_mm": float(finite.min()) if len(finite) else 0.0,
+        "thin_regions": [r.as_dict() for r in regions],
+        "thin_area_new_mm2": float(sum(r.area_mm2 for r in new)),
+        "thin_area_pre_existing_mm2": float(sum(r.area_mm2 for r in old)),
     }
     problems = []
     if not report["watertight"]:
@@ -62,6 +55,26 @@ def print_readiness(
         )
     if report["volume_mm3"] < min_volume_mm3:
         problems.append(f"{name}: volume {report['volume_mm3']:.1f} mm³ < min_volume_mm3 {min_volume_mm3}")
-    if wall < min_wall_mm:
-        problems.append(f"{name}: walls down to {wall:.2f} mm < min_wall_mm {min_wall_mm}; too thin to print")
-    return numbers, problems
+    if new:
+        problems.append(
+            f"{name}: processing made walls thin: {_regions_text(new)} < min_wall_mm {min_wall_mm}; "
+            "too thin to print (mesh.thicken can offset them)"
+        )
+    notes = []
+    if old:
+        notes.append(
+            f"{name}: the input already had thin walls: {_regions_text(old)} < min_wall_mm {min_wall_mm} "
+            "(kept as in the input; mesh.thicken can offset them)"
+        )
+    return numbers, problems, notes
+
+
+def _regions_text(regions: list[ThinRegion]) -> str:
+    """'2 regions, 14.2 mm² in all, down to 0.31 mm (largest 12.0 mm² at (1.0, 2.0, 3.0) mm)'."""
+    largest = regions[0]
+    where = ", ".join(f"{x:.1f}" for x in largest.centroid_mm)
+    return (
+        f"{len(regions)} region{'s' if len(regions) > 1 else ''}, {sum(r.area_mm2 for r in regions):.1f} mm² "
+        f"in all, down to {min(r.min_mm for r in regions):.2f} mm (largest {largest.area_mm2:.1f} mm² at "
+        f"({where}) mm)"
+    )

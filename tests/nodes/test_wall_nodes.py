@@ -1,0 +1,64 @@
+"""io.export_print's wall check (pre-existing vs new thin walls) and mesh.thicken, on known solids."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from bonegraph.artifacts import Fragments, Mesh
+from bonegraph.errors import InputDataError
+from bonegraph.registry import get_node
+from wall_cases import cube_with_fin
+
+
+def export(fragments: Fragments, reference: Fragments | None, **params):
+    spec = get_node("io.export_print")
+    return spec.function(
+        fragments=fragments,
+        pins=None,
+        gap=None,
+        gap_before=None,
+        deviation=None,
+        pin_table=None,
+        reference=reference,
+        params=spec.params(**params),
+    )
+
+
+def test_a_wall_already_thin_in_the_input_is_reported_and_does_not_block():
+    part = Fragments.from_dict({"plate": Mesh(*cube_with_fin(0.5))})
+    files = export(part, part)["files"].files
+    metrics = json.loads(files["metrics.json"])
+    (region,) = metrics["print"]["plate"]["thin_regions"]
+    assert region["new"] is False and region["min_mm"] == pytest.approx(0.5, abs=1e-3)
+    assert region["centroid_mm"] == pytest.approx([14.0, 5.0, 5.0], abs=0.3)
+    assert 110 < region["area_mm2"] < 140
+    assert metrics["print_problems"] == []
+    (note,) = metrics["print_notes"]
+    assert note.startswith("plate: the input already had thin walls") and "0.50 mm" in note
+
+
+def test_a_wall_made_thin_by_processing_blocks_unless_warned():
+    reference = Fragments.from_dict({"plate": Mesh(*cube_with_fin(3.0))})
+    output = Fragments.from_dict({"plate": Mesh(*cube_with_fin(0.5))})
+    with pytest.raises(InputDataError, match=r"plate: processing made walls thin: 1 region.*0\.50 mm"):
+        export(output, reference)
+    metrics = json.loads(export(output, reference, on_problem="warn")["files"].files["metrics.json"])
+    (region,) = metrics["print"]["plate"]["thin_regions"]
+    assert region["new"] is True
+    assert metrics["print"]["plate"]["thin_area_new_mm2"] == pytest.approx(region["area_mm2"], abs=1e-3)
+
+
+def test_mesh_thicken_makes_the_plate_printable_and_reports_the_cost():
+    spec = get_node("mesh.thicken")
+    part = Fragments.from_dict({"plate": Mesh(*cube_with_fin(0.5))})
+    out = spec.function(fragments=part, params=spec.params())
+    (row,) = out["report"].rows
+    assert row["thin_regions_before"] == 1 and row["thin_regions_after"] == 0
+    assert row["min_wall_before_mm"] == pytest.approx(0.5, abs=1e-3)
+    assert row["min_wall_after_mm"] >= 0.8
+    assert 0.1 < row["deviation_max_mm"] <= 0.2 and 0 < row["deviation_rms_mm"] < row["deviation_max_mm"]
+    assert row["watertight_after"] and row["new_self_intersecting_faces"] == 0 and row["warning"] == ""
+    files = export(out["fragments"], part)["files"].files  # thickened: no thin wall left at all
+    assert json.loads(files["metrics.json"])["print"]["plate"]["thin_regions"] == []
