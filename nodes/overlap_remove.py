@@ -22,6 +22,12 @@ output surface, the same measure for every variant, beside the RMS the split ask
 faces, watertightness and folded faces (count, area) before and after, seconds);
 a pair that still fails after the last pass has ``passed`` False and a ``warning`` saying what
 is left (never a silent success).
+Walls: where a pair makes a fragment newly thinner than ``min_wall_mm`` (``geometry.wall_thickness``:
+a thin region of the output where its input was thicker; a small fragment sunk deeper than half its
+thickness), the pair is redone with the whole overlap given to the other side, and the result with
+less newly thin area is kept (column ``split_used``); per fragment the report has
+``min_wall_before_mm`` / ``min_wall_after_mm`` and the area, count and thinnest of the regions left
+newly thin (``new_thin_*``), and the row warns in one line naming a fragment left so.
 The optional ``overlap`` input (from ``overlap.detect``) supplies the fracture zone (its face
 labels) for the "outside the fracture zone" deviation when it describes these meshes; otherwise
 the zone is the input vertices within ``zone_mm`` of another fragment. The methods recompute the
@@ -59,6 +65,13 @@ class RemoveParams(Params):
     passes: int = param(3, "Passes over the pairs until every pair passes the check", ge=1, le=10)
     zone_mm: float = param(
         1.0, "Fracture zone: input vertices within this distance of another fragment", unit="mm", gt=0.0
+    )
+    min_wall_mm: float = param(
+        0.8,
+        "Thinnest printable wall (as io.export_print): a pair that makes a fragment thinner is redone with "
+        "the split moved to the other side",
+        unit="mm",
+        ge=0.0,
     )
 
 
@@ -171,7 +184,9 @@ def _remove(
     for _ in range(params.passes):
         for a, b in todo:
             start = time.perf_counter()
-            va, fa, vb, fb, details = method(*current[a], *current[b], 1.0 - params.split, (a, b))
+            va, fa, vb, fb, details = _keeping_walls(
+                method, current[a], current[b], 1.0 - params.split, (a, b), params.min_wall_mm, c
+            )
             seconds[(a, b)] += time.perf_counter() - start
             current[a], current[b] = (va, fa), (vb, fb)
             info[(a, b)] = details
@@ -203,6 +218,7 @@ def _remove(
             "watertight_after": closed_before if same_faces else closed(f1),
             **_folds(v0, f0, "before"),
             **_folds(v1, f1, "after"),
+            **_walls(original[n], current[n], params.min_wall_mm),
         }
         mesh = fragments[n]
         if keeps_faces:
@@ -221,7 +237,10 @@ def _remove(
             "pair": f"{a}|{b}",
             **checks[(a, b)],
             "passed": passed,
-            "warning": "" if passed else _failure(checks[(a, b)], c, params.passes, instead),
+            "warning": "; ".join(
+                ([] if passed else [_failure(checks[(a, b)], c, params.passes, instead)])
+                + [_thinned(n, stats[n], params.min_wall_mm) for n in (a, b) if stats[n]["new_thin_area_mm2"] > 0]
+            ),
             "former_overlap_gap_mean_mm": _former_gap(current, meshes, distances, a, b, keeps_faces),
             "seconds": seconds[(a, b)],
             **info[(a, b)],
@@ -231,6 +250,63 @@ def _remove(
         rows.append(row)
     out = Fragments(tuple(fragments.names), tuple(meshes[n] for n in fragments.names))
     return {"fragments": out, "report": Table(tuple(rows), f"overlap removal, clearance {c} mm")}
+
+
+def _new_thin_area(before: tuple, after: tuple, min_wall_mm: float) -> float:
+    """mm² of the walls of ``after`` (V, F) thinner than ``min_wall_mm`` where ``before`` (V, F), the
+    same fragment earlier, was thicker (``wall_thickness.thin_regions``; one ray batch each)."""
+    from bonegraph.geometry.wall_thickness import thin_regions
+
+    return float(sum(r.area_mm2 for r in thin_regions(*after, min_wall_mm, before) if r.new))
+
+
+def _keeping_walls(
+    method: PairMethod, a: tuple, b: tuple, share_a: float, names: tuple, min_wall_mm: float, clearance_mm: float
+):
+    """``method(*a, *b, share_a, names)``; where that makes a fragment newly thinner than
+    ``min_wall_mm`` (a small fragment sunk deeper than half its thickness), the pair is redone with
+    the whole overlap given to the other side (the thinned fragment keeps its shape), and the redo
+    is kept when it leaves less newly thin area and no more overlap volume (``pair_check``);
+    ``split_used`` in the details says which split it was."""
+    from bonegraph.geometry.overlap_check import pair_check
+
+    result = method(*a, *b, share_a, names)
+    thinned = [_new_thin_area(a, result[:2], min_wall_mm), _new_thin_area(b, result[2:4], min_wall_mm)]
+    split = 1.0 - share_a
+    moved = 1.0 if thinned[1] >= thinned[0] else 0.0  # share of a: b keeps its shape, or a does
+    if sum(thinned) > 0 and moved != share_a:
+        retry = method(*a, *b, moved, names)
+        again = [_new_thin_area(a, retry[:2], min_wall_mm), _new_thin_area(b, retry[2:4], min_wall_mm)]
+        left = [pair_check(*r[:4], clearance_mm)["overlap_volume_mm3"] for r in (result, retry)]
+        if sum(again) < sum(thinned) and left[1] <= left[0] + 1e-3:
+            result, split = retry, 1.0 - moved
+    return (*result[:4], {**result[4], "split_used": split})
+
+
+def _walls(before: tuple, after: tuple, min_wall_mm: float) -> dict:
+    """Thinnest wall (mm, ``wall_thickness.vertex_thickness``) of a fragment's input and output and
+    the area (mm²) and count of the regions the removal made thinner than ``min_wall_mm``."""
+    from bonegraph.geometry.wall_thickness import measure_walls, thin_regions
+
+    walls = measure_walls(*after)
+    new = [r for r in thin_regions(*after, min_wall_mm, before, walls=walls) if r.new]
+    return {
+        "min_wall_before_mm": float(measure_walls(*before).thickness.min()),
+        "min_wall_after_mm": float(walls.thickness.min()),
+        "new_thin_regions": len(new),
+        "new_thin_area_mm2": float(sum(r.area_mm2 for r in new)),
+        "new_thin_min_mm": min((r.min_mm for r in new), default=None),
+    }
+
+
+def _thinned(name: str, stats: dict, min_wall_mm: float) -> str:
+    """One line naming a fragment the removal left with walls thinner than ``min_wall_mm``."""
+    return (
+        f"{name}: the removal thinned {stats['new_thin_regions']} region(s), {stats['new_thin_area_mm2']:.1f} mm², "
+        f"to {stats['new_thin_min_mm']:.2f} mm < min_wall_mm {min_wall_mm} even with the split moved to the "
+        "other side; try overlap.remove.boolean with split 0 (or 1 when the earlier fragment is the thin one), "
+        "or mesh.thicken"
+    )
 
 
 def _folds(vertices: np.ndarray, faces: np.ndarray, when: str) -> dict:
@@ -304,7 +380,7 @@ def _same_faces(result, fa: np.ndarray, fb: np.ndarray) -> tuple:
 
 @node(
     "overlap.remove.laplacian",
-    version=3,
+    version=4,
     interface="overlap.remove",
     inputs=INPUTS,
     outputs=OUTPUTS,
@@ -326,7 +402,7 @@ def remove_laplacian(*, fragments: Fragments, overlap: OverlapMap | None, params
 
 @node(
     "overlap.remove.project",
-    version=4,
+    version=5,
     interface="overlap.remove",
     inputs=INPUTS,
     outputs=OUTPUTS,
@@ -356,7 +432,7 @@ def remove_project(*, fragments: Fragments, overlap: OverlapMap | None, params: 
 
 @node(
     "overlap.remove.boolean",
-    version=5,
+    version=6,
     interface="overlap.remove",
     inputs=INPUTS,
     outputs=OUTPUTS,
