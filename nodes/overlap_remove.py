@@ -284,15 +284,20 @@ def _keeping_walls(
 
 
 def _walls(before: tuple, after: tuple, min_wall_mm: float) -> dict:
-    """Thinnest wall (mm, ``wall_thickness.vertex_thickness``) of a fragment's input and output and
-    the area (mm²) and count of the regions the removal made thinner than ``min_wall_mm``."""
-    from bonegraph.geometry.wall_thickness import measure_walls, thin_regions
+    """Thinnest wall (mm, ``wall_thickness.thinnest_wall``: thin spots under 1 mm² left out) of a
+    fragment's input and output and the area (mm²), count and thinnest of the regions the removal
+    made thinner than ``min_wall_mm``."""
+    from bonegraph.geometry.wall_thickness import measure_walls, thin_regions, thinnest_wall
 
-    walls = measure_walls(*after)
-    new = [r for r in thin_regions(*after, min_wall_mm, before, walls=walls) if r.new]
+    walls = measure_walls(*before), measure_walls(*after)
+    regions = (
+        thin_regions(*before, min_wall_mm, walls=walls[0]),
+        thin_regions(*after, min_wall_mm, before, walls=walls[1]),
+    )
+    new = [r for r in regions[1] if r.new]
     return {
-        "min_wall_before_mm": float(measure_walls(*before).thickness.min()),
-        "min_wall_after_mm": float(walls.thickness.min()),
+        "min_wall_before_mm": thinnest_wall(walls[0], regions[0], min_wall_mm),
+        "min_wall_after_mm": thinnest_wall(walls[1], regions[1], min_wall_mm),
         "new_thin_regions": len(new),
         "new_thin_area_mm2": float(sum(r.area_mm2 for r in new)),
         "new_thin_min_mm": min((r.min_mm for r in new), default=None),
@@ -302,10 +307,10 @@ def _walls(before: tuple, after: tuple, min_wall_mm: float) -> dict:
 def _thinned(name: str, stats: dict, min_wall_mm: float) -> str:
     """One line naming a fragment the removal left with walls thinner than ``min_wall_mm``."""
     return (
-        f"{name}: the removal thinned {stats['new_thin_regions']} region(s), {stats['new_thin_area_mm2']:.1f} mm², "
-        f"to {stats['new_thin_min_mm']:.2f} mm < min_wall_mm {min_wall_mm} even with the split moved to the "
-        "other side; try overlap.remove.boolean with split 0 (or 1 when the earlier fragment is the thin one), "
-        "or mesh.thicken"
+        f"{name}: the removal left {stats['new_thin_regions']} region(s), {stats['new_thin_area_mm2']:.1f} mm², "
+        f"thinner than its input, down to {stats['new_thin_min_mm']:.2f} mm < min_wall_mm {min_wall_mm}, "
+        "with the split moved where that helped; try overlap.remove.boolean with split 0 (or 1 when the "
+        "earlier fragment is the thin one), or mesh.thicken"
     )
 
 

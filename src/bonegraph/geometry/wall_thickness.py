@@ -12,6 +12,7 @@
   than the reference there by more than ``THINNING_TOLERANCE_MM``), and a region holds one kind.
   The reference is matched by nearest surface point, not by vertex index, so parts whose faces
   changed (a Boolean cut) are compared as well as parts whose vertices only moved.
+- ``thinnest_wall``: the thinnest wall that covers at least ``min_area_mm2`` (or is not thin).
 """
 
 from __future__ import annotations
@@ -201,3 +202,11 @@ def thin_regions(
                 ThinRegion(groups[k], tuple(float(x) for x in centroid), float(area[k]), float(lowest[k]), kind)
             )
     return sorted(regions, key=lambda r: -r.area_mm2)
+
+
+def thinnest_wall(walls: Walls, regions: list[ThinRegion], min_wall_mm: float) -> float:
+    """The thinnest wall (mm) that counts: the thinnest of the ``regions`` (from ``thin_regions`` with
+    this ``min_wall_mm``), else the thinnest vertex at or above ``min_wall_mm`` (thin spots below the
+    regions' area threshold are left out); inf when no ray hit."""
+    at_least = walls.thickness[walls.thickness >= min_wall_mm]
+    return float(min([r.min_mm for r in regions] + ([at_least.min()] if len(at_least) else [np.inf])))

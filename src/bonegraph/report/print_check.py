@@ -26,12 +26,11 @@ def print_readiness(
     """(numbers, problems, notes) for one part; ``problems`` is empty when it is ready to print,
     ``notes`` names the thin walls the reference already had (no reference: every thin wall is new)."""
     from bonegraph.geometry.topology import mesh_report
-    from bonegraph.geometry.wall_thickness import measure_walls, thin_regions
+    from bonegraph.geometry.wall_thickness import measure_walls, thin_regions, thinnest_wall
 
     report = mesh_report(vertices, faces)
     manifold = report["nonmanifold_edges"] == 0 and report["nonmanifold_vertices"] == 0
     walls = measure_walls(vertices, faces) if len(faces) else None
-    finite = walls.thickness[np.isfinite(walls.thickness)] if walls else np.zeros(0)
     regions = thin_regions(vertices, faces, min_wall_mm, reference, min_area_mm2, walls) if walls else []
     new = [r for r in regions if r.new]
     old = [r for r in regions if not r.new]
@@ -40,7 +39,7 @@ def print_readiness(
         "watertight": report["watertight"],
         "manifold": manifold,
         "volume_mm3": report["volume_mm3"],
-        "wall_mm": float(finite.min()) if len(finite) else 0.0,
+        "wall_mm": thinnest_wall(walls, regions, min_wall_mm) if walls else 0.0,
         "thin_regions": [r.as_dict() for r in regions],
         "thin_area_new_mm2": float(sum(r.area_mm2 for r in new)),
         "thin_area_pre_existing_mm2": float(sum(r.area_mm2 for r in old)),
