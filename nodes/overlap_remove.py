@@ -266,9 +266,9 @@ def _keeping_walls(
     """``method(*a, *b, share_a, names)``; where that makes a fragment newly thinner than
     ``min_wall_mm`` (a small fragment sunk deeper than half its thickness), the pair is redone with
     the whole overlap given to the other side (the thinned fragment keeps its shape), and the redo
-    is kept when it leaves less newly thin area and no more overlap volume (``pair_check``);
-    ``split_used`` in the details says which split it was."""
-    from bonegraph.geometry.overlap_check import pair_check
+    is kept when it leaves less newly thin area and passes the check (``pair_check``) if the first
+    did; ``split_used`` in the details says which split it was."""
+    from bonegraph.geometry.overlap_check import pair_check, passes_check
 
     result = method(*a, *b, share_a, names)
     thinned = [_new_thin_area(a, result[:2], min_wall_mm), _new_thin_area(b, result[2:4], min_wall_mm)]
@@ -277,8 +277,8 @@ def _keeping_walls(
     if sum(thinned) > 0 and moved != share_a:
         retry = method(*a, *b, moved, names)
         again = [_new_thin_area(a, retry[:2], min_wall_mm), _new_thin_area(b, retry[2:4], min_wall_mm)]
-        left = [pair_check(*r[:4], clearance_mm)["overlap_volume_mm3"] for r in (result, retry)]
-        if sum(again) < sum(thinned) and left[1] <= left[0] + 1e-3:
+        clean = [passes_check(pair_check(*r[:4], clearance_mm), clearance_mm) for r in (result, retry)]
+        if sum(again) < sum(thinned) and clean[1] >= clean[0]:
             result, split = retry, 1.0 - moved
     return (*result[:4], {**result[4], "split_used": split})
 
