@@ -43,7 +43,7 @@ import numpy as np
 
 from bonegraph.artifacts import Fragments, Table
 from bonegraph.artifacts.overlap import OverlapMap
-from bonegraph.errors import ParamError
+from bonegraph.errors import BonegraphError, ParamError
 from bonegraph.params import Params, param
 from bonegraph.registry import node
 
@@ -72,6 +72,18 @@ class RemoveParams(Params):
         "the split moved to the other side",
         unit="mm",
         ge=0.0,
+    )
+    speck_mm3: float = param(
+        20.0,
+        "Fragments enclosing less than this with most of them inside another are specks: dropped, with a warning",
+        unit="mm3",
+        ge=0.0,
+    )
+    min_volume_share: float = param(
+        0.5, "Least share of its input volume each output fragment keeps; less stops the run", ge=0.0, le=1.0
+    )
+    time_limit_s: float = param(
+        60.0, "Seconds the removal may take before it stops with the pair it was on", unit="s", gt=0.0
     )
 
 
@@ -154,6 +166,51 @@ def _fracture_zones(fragments: Fragments, overlap: OverlapMap | None, distances:
     return zone
 
 
+def _specks(fragments: Fragments, names: list[str], params: RemoveParams) -> list[dict]:
+    """The fragments below ``speck_mm3`` whose vertices lie mostly inside (or within the
+    clearance of) another fragment: the removal would consume them. One row each, with its
+    volume (mm³), the share of its vertices inside and the warning."""
+    from bonegraph.geometry.signed_distance import SurfaceQuery
+    from bonegraph.geometry.topology import signed_volume
+
+    specks = []
+    for n in names:
+        v, f = fragments[n].vertices, fragments[n].faces
+        volume = signed_volume(v, f)
+        if volume >= params.speck_mm3:
+            continue
+        inside = np.zeros(len(v), dtype=bool)
+        for m in names:
+            if m != n and _boxes_meet(v, fragments[m].vertices, params.clearance_mm):
+                other = SurfaceQuery(fragments[m].vertices, fragments[m].faces)
+                inside |= other.signed_distance(v) < params.clearance_mm
+        share = float(inside.mean()) if len(v) else 1.0
+        if share > 0.5:
+            specks.append({
+                "dropped": n,
+                "volume_mm3": volume,
+                "inside_share": share,
+                "warning": f"{n}: a {volume:.1f} mm3 speck ({share:.0%} of it inside another fragment) dropped: "
+                f"below speck_mm3 {params.speck_mm3}",
+            })
+    return specks
+
+
+def _check_volumes(original: dict, current: dict, params: RemoveParams, variant: str) -> None:
+    """Stop when an output fragment is inside out or kept less than ``min_volume_share`` of its
+    input volume (mm³), naming it and what to try."""
+    from bonegraph.geometry.topology import signed_volume
+
+    for n, (v0, f0) in original.items():
+        before, after = signed_volume(v0, f0), signed_volume(*current[n])
+        if after <= 0.0 or after < params.min_volume_share * before:
+            raise BonegraphError(
+                f"{variant}: {n} kept {after:.1f} of its {before:.1f} mm3 (min_volume_share "
+                f"{params.min_volume_share}); give the overlap to the other fragment (split, order), try another "
+                "overlap.remove variant, or check the reduction"
+            )
+
+
 def _remove(
     fragments: Fragments,
     overlap: OverlapMap | None,
@@ -161,13 +218,19 @@ def _remove(
     method: PairMethod,
     keeps_faces: bool,
     instead: str,
+    variant: str,
 ) -> dict:
-    """Run ``method(va, fa, vb, fb, share_a, names)`` over the pairs in order, check, repeat."""
+    """Run ``method(va, fa, vb, fb, share_a, names, deadline)`` over the pairs in order, check,
+    repeat; the whole removal within ``time_limit_s``."""
     from bonegraph.geometry.overlap_check import deviation, pair_check, passes_check
     from bonegraph.geometry.signed_distance import SurfaceQuery
+    from bonegraph.geometry.time_limit import Deadline, TimeLimitExceeded
     from bonegraph.geometry.topology import is_watertight, nonmanifold_vertices
 
+    deadline = Deadline.after(params.time_limit_s)
     names = _ordered(fragments, params.order)
+    specks = _specks(fragments, names, params)
+    names = [n for n in names if n not in {row["dropped"] for row in specks}]
     original = {n: (fragments[n].vertices, fragments[n].faces) for n in names}
     current = dict(original)
     c = params.clearance_mm
@@ -181,12 +244,19 @@ def _remove(
     info: dict = {p: {} for p in pairs}
     checks: dict = {}
     todo = list(pairs)
-    for _ in range(params.passes):
+    for number in range(params.passes):
         for a, b in todo:
             start = time.perf_counter()
-            va, fa, vb, fb, details = _keeping_walls(
-                method, current[a], current[b], 1.0 - params.split, (a, b), params.min_wall_mm, c
-            )
+            try:
+                deadline.check("the removal")
+                va, fa, vb, fb, details = _keeping_walls(
+                    method, current[a], current[b], 1.0 - params.split, (a, b), deadline, params.min_wall_mm, c
+                )
+            except TimeLimitExceeded as exc:
+                raise BonegraphError(
+                    f"{variant}: pair {a}|{b}, pass {number + 1} of {params.passes}: {exc} (time_limit_s); try "
+                    f"{instead}, fewer passes, a decimated input, or a larger time_limit_s"
+                ) from None
             seconds[(a, b)] += time.perf_counter() - start
             current[a], current[b] = (va, fa), (vb, fb)
             info[(a, b)] = details
@@ -194,6 +264,7 @@ def _remove(
         todo = [p for p in pairs if not passes_check(checks[p], c)]
         if not todo:
             break
+    _check_volumes(original, current, params, variant)
 
     distances = _input_distances(original, pairs, max(c, params.zone_mm))
     zone = _fracture_zones(fragments, overlap, distances, params.zone_mm)
@@ -248,8 +319,9 @@ def _remove(
         for side, n in (("a", a), ("b", b)):
             row.update({f"{k}_{side}": v for k, v in stats[n].items() if k != "moved"})
         rows.append(row)
-    out = Fragments(tuple(fragments.names), tuple(meshes[n] for n in fragments.names))
-    return {"fragments": out, "report": Table(tuple(rows), f"overlap removal, clearance {c} mm")}
+    kept = [n for n in fragments.names if n in meshes]
+    out = Fragments(tuple(kept), tuple(meshes[n] for n in kept))
+    return {"fragments": out, "report": Table(tuple(rows + specks), f"overlap removal, clearance {c} mm")}
 
 
 def _new_thin_area(before: tuple, after: tuple, min_wall_mm: float) -> float:
@@ -261,21 +333,28 @@ def _new_thin_area(before: tuple, after: tuple, min_wall_mm: float) -> float:
 
 
 def _keeping_walls(
-    method: PairMethod, a: tuple, b: tuple, share_a: float, names: tuple, min_wall_mm: float, clearance_mm: float
+    method: PairMethod,
+    a: tuple,
+    b: tuple,
+    share_a: float,
+    names: tuple,
+    deadline,
+    min_wall_mm: float,
+    clearance_mm: float,
 ):
-    """``method(*a, *b, share_a, names)``; where that makes a fragment newly thinner than
+    """``method(*a, *b, share_a, names, deadline)``; where that makes a fragment newly thinner than
     ``min_wall_mm`` (a small fragment sunk deeper than half its thickness), the pair is redone with
     the whole overlap given to the other side (the thinned fragment keeps its shape), and the redo
     is kept when it leaves less newly thin area and passes the check (``pair_check``) if the first
     did; ``split_used`` in the details says which split it was."""
     from bonegraph.geometry.overlap_check import pair_check, passes_check
 
-    result = method(*a, *b, share_a, names)
+    result = method(*a, *b, share_a, names, deadline)
     thinned = [_new_thin_area(a, result[:2], min_wall_mm), _new_thin_area(b, result[2:4], min_wall_mm)]
     split = 1.0 - share_a
     moved = 1.0 if thinned[1] >= thinned[0] else 0.0  # share of a: b keeps its shape, or a does
     if sum(thinned) > 0 and moved != share_a:
-        retry = method(*a, *b, moved, names)
+        retry = method(*a, *b, moved, names, deadline)
         again = [_new_thin_area(a, retry[:2], min_wall_mm), _new_thin_area(b, retry[2:4], min_wall_mm)]
         clean = [passes_check(pair_check(*r[:4], clearance_mm), clearance_mm) for r in (result, retry)]
         if sum(again) < sum(thinned) and clean[1] >= clean[0]:
@@ -385,7 +464,7 @@ def _same_faces(result, fa: np.ndarray, fb: np.ndarray) -> tuple:
 
 @node(
     "overlap.remove.laplacian",
-    version=4,
+    version=5,
     interface="overlap.remove",
     inputs=INPUTS,
     outputs=OUTPUTS,
@@ -396,18 +475,19 @@ def remove_laplacian(*, fragments: Fragments, overlap: OverlapMap | None, params
     """Reference method: iterative umbrella-Laplacian flattening of each overlap region + one ring."""
     from bonegraph.geometry.laplacian_flatten import laplacian_flatten_pair
 
-    def method(va, fa, vb, fb, share_a, names):
+    def method(va, fa, vb, fb, share_a, names, deadline):
         result = laplacian_flatten_pair(
-            va, fa, vb, fb, params.clearance_mm, share_a, params.iterations, params.batch, params.weight
+            va, fa, vb, fb, params.clearance_mm, share_a, params.iterations, params.batch, params.weight, deadline
         )
         return _same_faces(result, fa, fb)
 
-    return _remove(fragments, overlap, params, method, True, "overlap.remove.project or overlap.remove.boolean")
+    instead = "overlap.remove.project or overlap.remove.boolean"
+    return _remove(fragments, overlap, params, method, True, instead, "overlap.remove.laplacian")
 
 
 @node(
     "overlap.remove.project",
-    version=5,
+    version=6,
     interface="overlap.remove",
     inputs=INPUTS,
     outputs=OUTPUTS,
@@ -418,7 +498,7 @@ def remove_project(*, fragments: Fragments, overlap: OverlapMap | None, params: 
     """Clearance projection: penetrating vertices pushed to the clearance, relaxed, re-projected."""
     from bonegraph.geometry.clearance_projection import project_pair
 
-    def method(va, fa, vb, fb, share_a, names):
+    def method(va, fa, vb, fb, share_a, names, deadline):
         result = project_pair(
             va,
             fa,
@@ -429,15 +509,16 @@ def remove_project(*, fragments: Fragments, overlap: OverlapMap | None, params: 
             params.rounds,
             params.relax_iterations,
             params.tolerance_mm,
+            deadline=deadline,
         )
         return _same_faces(result, fa, fb)
 
-    return _remove(fragments, overlap, params, method, True, "overlap.remove.boolean")
+    return _remove(fragments, overlap, params, method, True, "overlap.remove.boolean", "overlap.remove.project")
 
 
 @node(
     "overlap.remove.boolean",
-    version=6,
+    version=7,
     interface="overlap.remove",
     inputs=INPUTS,
     outputs=OUTPUTS,
@@ -448,7 +529,7 @@ def remove_boolean(*, fragments: Fragments, overlap: OverlapMap | None, params: 
     """The later fragment minus the earlier one (after its projected share) grown by the clearance."""
     from bonegraph.geometry.boolean_ops import boolean_pair
 
-    def method(va, fa, vb, fb, share_a, names):
+    def method(va, fa, vb, fb, share_a, names, deadline):
         result = boolean_pair(
             va,
             fa,
@@ -459,6 +540,7 @@ def remove_boolean(*, fragments: Fragments, overlap: OverlapMap | None, params: 
             params.min_volume_mm3,
             params.seam_min_angle_deg,
             names,
+            deadline=deadline,
         )
         details = {
             "slivers_dropped": result.slivers_dropped,
@@ -468,4 +550,4 @@ def remove_boolean(*, fragments: Fragments, overlap: OverlapMap | None, params: 
         }
         return result.va, result.fa, result.vb, result.fb, details
 
-    return _remove(fragments, overlap, params, method, False, "overlap.remove.project")
+    return _remove(fragments, overlap, params, method, False, "overlap.remove.project", "overlap.remove.boolean")
