@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 
 from bonegraph.artifacts import Fragments, Mesh
+from bonegraph.errors import BonegraphError
 from bonegraph.geometry.wall_thickness import vertex_thickness
 from bonegraph.registry import get_node
 from wall_cases import plate_in_block
@@ -47,9 +48,14 @@ def test_a_shallow_overlap_keeps_the_asked_split():
 
 @pytest.mark.parametrize("variant", VARIANTS)
 def test_every_variant_reports_the_walls_and_names_a_fragment_it_left_thin(variant):
-    """Whatever a variant manages on the deep case, its row says it: a fragment left with newly
-    thin walls is named in the warning, with the thinnest wall in the columns."""
-    out = remove(variant, sunk_plate(1.0), split=0.5)
+    """Whatever a variant manages on the deep case, it says so: a fragment left with newly thin
+    walls is named in the row's warning, with the thinnest wall in the columns, or the node stops
+    with one line naming the fragment it crushed (``min_volume_share``)."""
+    try:
+        out = remove(variant, sunk_plate(1.0), split=0.5)
+    except BonegraphError as exc:
+        assert str(exc).startswith(f"{variant}: plate kept ") and "\n" not in str(exc)
+        return
     (row,) = out["report"].rows
     for side, name in (("a", "block"), ("b", "plate")):
         mesh = out["fragments"][name]
