@@ -24,8 +24,8 @@ a pair that still fails after the last pass has ``passed`` False and a ``warning
 is left (never a silent success).
 Walls: where a pair makes a fragment newly thinner than ``min_wall_mm`` (``geometry.wall_thickness``:
 a thin region of the output where its input was thicker; a small fragment sunk deeper than half its
-thickness), the pair is redone with the whole overlap given to the other side, and the result with
-less newly thin area is kept (column ``split_used``); per fragment the report has
+thickness), a pair with a split between 0 and 1 is redone with the whole overlap given to the other
+side, and the redo is kept when it leaves less newly thin area (column ``split_used``); per fragment the report has
 ``min_wall_before_mm`` / ``min_wall_after_mm`` and the area, count and thinnest of the regions left
 newly thin (``new_thin_*``), and the row warns in one line naming a fragment left so.
 The optional ``overlap`` input (from ``overlap.detect``) supplies the fracture zone (its face
@@ -69,7 +69,7 @@ class RemoveParams(Params):
     min_wall_mm: float = param(
         0.8,
         "Thinnest printable wall (as io.export_print): a pair that makes a fragment thinner is redone with "
-        "the split moved to the other side",
+        "the split moved to the other side (unless split is 0 or 1); thin walls left are reported and warned",
         unit="mm",
         ge=0.0,
     )
@@ -343,8 +343,9 @@ def _keeping_walls(
     clearance_mm: float,
 ):
     """``method(*a, *b, share_a, names, deadline)``; where that makes a fragment newly thinner than
-    ``min_wall_mm`` (a small fragment sunk deeper than half its thickness), the pair is redone with
-    the whole overlap given to the other side (the thinned fragment keeps its shape), and the redo
+    ``min_wall_mm`` (a small fragment sunk deeper than half its thickness), a pair with a split
+    between 0 and 1 is redone with the whole overlap given to the other side (the thinned fragment
+    keeps its shape; a split of 0 or 1 already names the fragment that does), and the redo
     is kept when it leaves less newly thin area and passes the check (``pair_check``) if the first
     did; ``split_used`` in the details says which split it was."""
     from bonegraph.geometry.overlap_check import pair_check, passes_check
@@ -353,7 +354,7 @@ def _keeping_walls(
     thinned = [_new_thin_area(a, result[:2], min_wall_mm), _new_thin_area(b, result[2:4], min_wall_mm)]
     split = 1.0 - share_a
     moved = 1.0 if thinned[1] >= thinned[0] else 0.0  # share of a: b keeps its shape, or a does
-    if sum(thinned) > 0 and moved != share_a:
+    if sum(thinned) > 0 and 0.0 < share_a < 1.0:  # a split of 0 or 1 already says who keeps its shape
         retry = method(*a, *b, moved, names, deadline)
         again = [_new_thin_area(a, retry[:2], min_wall_mm), _new_thin_area(b, retry[2:4], min_wall_mm)]
         clean = [passes_check(pair_check(*r[:4], clearance_mm), clearance_mm) for r in (result, retry)]
@@ -387,9 +388,8 @@ def _thinned(name: str, stats: dict, min_wall_mm: float) -> str:
     """One line naming a fragment the removal left with walls thinner than ``min_wall_mm``."""
     return (
         f"{name}: the removal left {stats['new_thin_regions']} region(s), {stats['new_thin_area_mm2']:.1f} mm², "
-        f"thinner than its input, down to {stats['new_thin_min_mm']:.2f} mm < min_wall_mm {min_wall_mm}, "
-        "with the split moved where that helped; try overlap.remove.boolean with split 0 (or 1 when the "
-        "earlier fragment is the thin one), or mesh.thicken"
+        f"thinner than its input, down to {stats['new_thin_min_mm']:.2f} mm < min_wall_mm {min_wall_mm}; "
+        "try overlap.remove.boolean with split 0 (or 1 when the earlier fragment is the thin one), or mesh.thicken"
     )
 
 
