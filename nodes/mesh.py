@@ -401,12 +401,13 @@ class ThickenParams(Params):
 )
 def thicken(*, fragments: Fragments, params: ThickenParams) -> dict:
     """Offset walls thinner than ``min_wall_mm`` outward on both sides up to it, blended into the
-    surroundings; reports regions, thickness before / after, deviation and the closure checks."""
+    surroundings; reports regions, thinnest wall before / after (``wall_thickness.thinnest_wall``,
+    as io.export_print counts it), deviation from the input surface and the closure checks."""
     from bonegraph.geometry.signed_distance import SurfaceQuery
     from bonegraph.geometry.topology import is_watertight
     from bonegraph.geometry.validation import checked_mesh
     from bonegraph.geometry.wall_thickening import thicken_walls
-    from bonegraph.geometry.wall_thickness import measure_walls, thin_regions
+    from bonegraph.geometry.wall_thickness import measure_walls, thin_regions, thinnest_wall
 
     rows, out = [], {}
     for name, mesh in fragments.items():
@@ -427,8 +428,8 @@ def thicken(*, fragments: Fragments, params: ThickenParams) -> dict:
                 "fragment": name,
                 "thin_regions_before": len(regions),
                 "thin_area_before_mm2": float(sum(r.area_mm2 for r in regions)),
-                "min_wall_before_mm": float(before.min()) if len(before) else 0.0,
-                "min_wall_after_mm": float(after.thickness.min()) if len(before) else 0.0,
+                "min_wall_before_mm": thinnest_wall(walls, regions, params.min_wall_mm),
+                "min_wall_after_mm": thinnest_wall(after, left, params.min_wall_mm),
                 "thin_regions_after": len(left),
                 "rounds": result.rounds if result else 0,
                 "deviation_max_mm": float(deviation.max()) if len(deviation) else 0.0,

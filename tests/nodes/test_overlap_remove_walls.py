@@ -66,3 +66,18 @@ def test_every_variant_reports_the_walls_and_names_a_fragment_it_left_thin(varia
             assert row[f"min_wall_after_mm_{side}"] <= row[f"new_thin_min_mm_{side}"] < 0.8
     assert row["min_wall_before_mm_a"] == pytest.approx(6.0, abs=1e-3)
     assert row["min_wall_before_mm_b"] == pytest.approx(2.0, abs=1e-3)
+
+
+@pytest.mark.shared_data
+def test_a_real_fragment_sunk_into_its_host_keeps_its_walls(shared_data):
+    """Avulsion 491142: fragment1 lies 2.7 mm deep in the host (26 % of its vertices inside,
+    median wall 4.7 mm). Halving the overlap thinned 19.6 mm² of it to 0.01 mm; the redo gives
+    the host the whole overlap and the fragment keeps its walls."""
+    from test_overlap_remove import fracture_case
+
+    out = remove("overlap.remove.project", fracture_case(shared_data, "491142"))
+    row = next(r for r in out["report"].rows if r["pair"] == "host|fragment1")
+    assert row["passed"] and row["split_used"] == 0.0
+    assert row["new_thin_area_mm2_b"] == 0.0
+    assert row["min_wall_after_mm_b"] == pytest.approx(row["min_wall_before_mm_b"], abs=0.01)
+    assert row["new_thin_area_mm2_a"] == 0.0 and row["min_wall_after_mm_a"] >= 0.8  # the host absorbs it
