@@ -259,7 +259,7 @@ def _remove(
                 ) from None
             seconds[(a, b)] += time.perf_counter() - start
             current[a], current[b] = (va, fa), (vb, fb)
-            info[(a, b)] = details
+            info[(a, b)] = _split_kept(info[(a, b)], details, params.split)
         checks = {(a, b): pair_check(*current[a], *current[b], c) for a, b in pairs}
         todo = [p for p in pairs if not passes_check(checks[p], c)]
         if not todo:
@@ -346,8 +346,9 @@ def _keeping_walls(
     ``min_wall_mm`` (a small fragment sunk deeper than half its thickness), a pair with a split
     between 0 and 1 is redone with the whole overlap given to the other side (the thinned fragment
     keeps its shape; a split of 0 or 1 already names the fragment that does), and the redo
-    is kept when it leaves less newly thin area and passes the check (``pair_check``) if the first
-    did; ``split_used`` in the details says which split it was."""
+    is kept when it leaves less newly thin area and passes the check (``pair_check``), or, when
+    neither passes, leaves no more overlap volume; ``split_used`` in the details says which split
+    it was."""
     from bonegraph.geometry.overlap_check import pair_check, passes_check
 
     result = method(*a, *b, share_a, names, deadline)
@@ -357,10 +358,21 @@ def _keeping_walls(
     if sum(thinned) > 0 and 0.0 < share_a < 1.0:  # a split of 0 or 1 already says who keeps its shape
         retry = method(*a, *b, moved, names, deadline)
         again = [_new_thin_area(a, retry[:2], min_wall_mm), _new_thin_area(b, retry[2:4], min_wall_mm)]
-        clean = [passes_check(pair_check(*r[:4], clearance_mm), clearance_mm) for r in (result, retry)]
-        if sum(again) < sum(thinned) and clean[1] >= clean[0]:
+        checks = [pair_check(*r[:4], clearance_mm) for r in (result, retry)]
+        clean = [passes_check(check, clearance_mm) for check in checks]
+        no_worse = clean[1] or (
+            not clean[0] and checks[1]["overlap_volume_mm3"] <= checks[0]["overlap_volume_mm3"] + 1e-3
+        )
+        if sum(again) < sum(thinned) and no_worse:
             result, split = retry, 1.0 - moved
     return (*result[:4], {**result[4], "split_used": split})
+
+
+def _split_kept(previous: dict, details: dict, split: float) -> dict:
+    """A pair's ``details`` of its latest pass, with the ``split_used`` of an earlier pass that moved
+    the split (a later pass starts from the moved result and needs no move of its own)."""
+    moved = previous.get("split_used", split)
+    return details if moved == split else {**details, "split_used": moved}
 
 
 def _walls(before: tuple, after: tuple, min_wall_mm: float) -> dict:

@@ -198,15 +198,23 @@ def test_detect_feeds_remove_and_its_fracture_zone_is_used():
 @pytest.mark.parametrize("case", ["136682", "469456"])
 def test_real_multi_fragment_cases_end_clean_against_every_neighbour(shared_data, variant, case):
     """A host with two or three fragments, fragments touching each other too; every Boolean
-    cut passes the proof itself (no projection fall-back)."""
+    cut passes the proof itself (no projection fall-back). A row may only warn about a fragment
+    left with newly thin walls (named, with its thin area); a host that took a fragment's whole
+    share to keep the fragment's walls (``split_used`` 0) moves more (136682, projection: 0.175 mm
+    RMS, where halving the overlap thinned 24 mm² of fragment1)."""
     out = run(variant, fracture_case(shared_data, case))
     rows = out["report"].rows
     assert len(rows) >= 3
+    absorbed = any(r["split_used"] != 0.5 for r in rows if r["pair"].startswith("host|"))
     for row in rows:
-        assert row["passed"] and row["warning"] == "", row
+        assert row["passed"], row
+        for name, side in zip(row["pair"].split("|"), "ab", strict=True):
+            thinned = row[f"new_thin_area_mm2_{side}"] > 0
+            assert (f"{name}: the removal left" in row["warning"]) == thinned, row
+        assert row["warning"] == "" or "removal left" in row["warning"], row
         assert row["watertight_after_a"] and row["watertight_after_b"]
         if row["pair"].startswith("host|"):
-            assert row["deviation_rms_mm_a"] <= 0.15
+            assert row["deviation_rms_mm_a"] <= (0.2 if absorbed else 0.15)
     if variant.endswith("boolean"):
         assert {row["fallback"] for row in rows} == {""}
 
