@@ -19,7 +19,8 @@ CLI, the way a user runs it, with one cache per case.
 Measured from the exported files and the removal node's input (read from the run's cache):
 finished or the error line, seconds, residual overlap of each fragment pair (mm³, manifold3d
 intersection of the exported STLs), the least vertex-to-surface clearance (mm), the thinnest
-wall before / after (mm, 1st percentile of the ray thickness, ``print_check.wall_thickness``),
+wall before / after (mm, ``wall_thickness.thinnest_wall``, as io.export_print counts it),
+the area newly thinner than 0.8 mm (mm², ``wall_thickness.thin_regions`` against the removal's input),
 the deviation of the input vertices from the output surface away from pin holes (RMS, max mm),
 the far-field movement (input vertices > 3 mm from every other fragment and from every pin),
 the largest volume loss (%), pins placed / skipped. Writes bench/results/real_matrix.json and
@@ -49,6 +50,7 @@ FRACSEGNET = (("002", "LI"), ("004", "LI"), ("004", "RI"), ("004", "SA"))
 REMOVALS = ("project", "boolean", "laplacian")
 FAR_MM = 3.0          # far field: farther than this from every other fragment and every pin
 PIN_MARGIN_MM = 1.5   # deviation "away from pin holes": input vertices this far from every pin
+MIN_WALL_MM = 0.8     # io.export_print's default: walls thinner than this are thin
 RUN_TIMEOUT_S = 1800
 
 
@@ -177,7 +179,7 @@ def measure(out: Path, cache_root: Path) -> dict:
     from bonegraph.geometry.mesh_io import read_stl
     from bonegraph.geometry.signed_distance import SurfaceQuery
     from bonegraph.geometry.topology import signed_volume
-    from bonegraph.report.print_check import WALL_PERCENTILE, wall_thickness
+    from bonegraph.geometry.wall_thickness import measure_walls, thin_regions, thinnest_wall
 
     metrics = json.loads((out / "metrics.json").read_text())
     before = _removal_input(out, cache_root)
@@ -197,12 +199,15 @@ def measure(out: Path, cache_root: Path) -> dict:
             overlap += (solid[a] ^ solid[b]).volume()
             clearance = min(clearance, queries[b].signed_distance(after[a][0]).min(),
                             queries[a].signed_distance(after[b][0]).min())
-    walls_before, walls_after, deviation, far, volume_loss = [], [], [], [], 0.0
+    walls_before, walls_after, deviation, far, volume_loss, new_thin = [], [], [], [], 0.0, 0.0
     pin_queries = [SurfaceQuery(*p) for p in pins]
     for n in names:
         v0, f0 = before[n].vertices, before[n].faces
-        walls_before.append(np.percentile(wall_thickness(v0, f0), WALL_PERCENTILE))
-        walls_after.append(np.percentile(wall_thickness(*after[n]), WALL_PERCENTILE))
+        walls0, walls1 = measure_walls(v0, f0), measure_walls(*after[n])
+        walls_before.append(thinnest_wall(walls0, thin_regions(v0, f0, MIN_WALL_MM, walls=walls0), MIN_WALL_MM))
+        regions = thin_regions(*after[n], MIN_WALL_MM, (v0, f0), walls=walls1)
+        walls_after.append(thinnest_wall(walls1, regions, MIN_WALL_MM))
+        new_thin += sum(r.area_mm2 for r in regions if r.new)
         moved = queries[n].distance(v0)
         away_from_pins = np.ones(len(v0), dtype=bool)
         for q in pin_queries:
@@ -223,6 +228,7 @@ def measure(out: Path, cache_root: Path) -> dict:
         "min_clearance_mm": round(float(clearance), 3) if np.isfinite(clearance) else None,
         "min_wall_before_mm": round(float(min(walls_before)), 2),
         "min_wall_after_mm": round(float(min(walls_after)), 2),
+        "new_thin_area_mm2": round(float(new_thin), 1),
         "deviation_rms_mm": round(float(np.sqrt(np.mean(deviation**2))), 3),
         "deviation_max_mm": round(float(deviation.max()), 3),
         "far_field_max_mm": round(float(far.max()), 4) if len(far) else 0.0,
@@ -234,7 +240,7 @@ def measure(out: Path, cache_root: Path) -> dict:
 
 
 COLUMNS = ("case", "graph", "finished", "seconds", "residual_overlap_mm3", "min_clearance_mm",
-           "min_wall_before_mm", "min_wall_after_mm", "deviation_rms_mm", "deviation_max_mm",
+           "min_wall_before_mm", "min_wall_after_mm", "new_thin_area_mm2", "deviation_rms_mm", "deviation_max_mm",
            "far_field_max_mm", "volume_loss_max_pct", "pins_placed", "pins_skipped", "error")
 
 
