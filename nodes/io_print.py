@@ -59,8 +59,9 @@ def export_print(
     metrics.json keys are documented in bonegraph.report.metrics (fragments.<name>.faces /
     watertight / volume_mm3, pairs.<a>|<b>.overlap_volume_before_mm3 ..., deviation.<name>.max_mm /
     rms_mm) plus ``print.<part>`` with the readiness numbers (``thin_regions``: centroid_mm, area_mm2,
-    min_mm, new), ``print_problems`` and ``print_notes`` (thin walls the ``reference`` already had,
-    matched by part name; a part without a reference counts every thin wall as new).
+    min_mm, new, pin_hole_rim), ``print_problems`` and ``print_notes`` (thin walls the ``reference``
+    already had, matched by part name, and the thin lips of pin holes; a part without a reference
+    counts every thin wall as new).
     """
     from bonegraph_nodes.io_export import unique_file_names
 
@@ -76,6 +77,7 @@ def export_print(
     paths = unique_file_names(Fragments.from_dict(dict(parts)), "fragments", ".stl")
     stems = {name: PurePosixPath(path).stem for name, path in paths.items()}
     readiness, problems, notes = {}, [], []
+    pin_surfaces = [(pin.vertices, pin.faces) for _, pin in pins.items()] if pins is not None else []
     for name, mesh in parts:
         before = reference[name] if reference is not None and name in reference.names else None
         numbers, found, noted = print_readiness(
@@ -86,6 +88,7 @@ def export_print(
             params.min_volume_mm3,
             (before.vertices, before.faces) if before is not None else None,
             params.min_thin_area_mm2,
+            pin_surfaces if name in fragments.names else [],
         )
         readiness[stems[name]] = numbers
         problems += found

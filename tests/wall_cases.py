@@ -30,3 +30,19 @@ def plate_in_block(plate_mm: float = 2.0, sunk_mm: float = 1.5, edge: float = 0.
     block = manifold3d.Manifold.cube([20.0, 20.0, 6.0]).translate([-5.0, -5.0, -6.0])
     plate = manifold3d.Manifold.cube([10.0, 10.0, plate_mm]).translate([0.0, 0.0, -sunk_mm])
     return (*arrays(block.refine_to_length(edge)), *arrays(plate.refine_to_length(edge)))
+
+
+def cube_with_slanted_hole(edge: float = 0.4):
+    """(cube, drilled, pin) (V, F) each: the cube [0, 10]³, the same with a 2.2 mm hole entering its
+    top face at 60° from the vertical (the hole's lip on the downhill side is a knife edge), and a
+    2 mm pin in the hole."""
+    import manifold3d
+
+    cube = manifold3d.Manifold.cube([10.0, 10.0, 10.0])
+
+    def rod(diameter: float):
+        return manifold3d.Manifold.cylinder(8.0, diameter / 2, diameter / 2, 48).rotate([0.0, 60.0, 0.0]).translate(
+            [5.0, 5.0, 6.0]
+        )
+
+    return arrays(cube.refine_to_length(edge)), arrays((cube - rod(2.2)).refine_to_length(edge)), arrays(rod(2.0))

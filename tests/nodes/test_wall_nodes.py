@@ -9,7 +9,7 @@ import pytest
 from bonegraph.artifacts import Fragments, Mesh
 from bonegraph.errors import InputDataError
 from bonegraph.registry import get_node
-from wall_cases import cube_with_fin
+from wall_cases import cube_with_fin, cube_with_slanted_hole
 
 
 def export(fragments: Fragments, reference: Fragments | None, **params):
@@ -62,3 +62,26 @@ def test_mesh_thicken_makes_the_plate_printable_and_reports_the_cost():
     assert row["watertight_after"] and row["new_self_intersecting_faces"] == 0 and row["warning"] == ""
     files = export(out["fragments"], part)["files"].files  # thickened: no thin wall left at all
     assert json.loads(files["metrics.json"])["print"]["plate"]["thin_regions"] == []
+
+
+def test_the_thin_lip_of_a_pin_hole_is_noted_not_blocking():
+    cube, drilled, pin = cube_with_slanted_hole()
+    reference = Fragments.from_dict({"part": Mesh(*cube)})
+    output = Fragments.from_dict({"part": Mesh(*drilled)})
+    with pytest.raises(InputDataError, match="part: processing made walls thin"):  # no pin: a new thin wall
+        export(output, reference)
+    spec = get_node("io.export_print")
+    files = spec.function(
+        fragments=output,
+        pins=Fragments.from_dict({"pin_part": Mesh(*pin)}),
+        gap=None,
+        gap_before=None,
+        deviation=None,
+        pin_table=None,
+        reference=reference,
+        params=spec.params(),
+    )["files"].files
+    metrics = json.loads(files["metrics.json"])
+    rims = [r for r in metrics["print"]["part"]["thin_regions"] if r["pin_hole_rim"]]
+    assert rims and all(r["new"] for r in rims) and metrics["print_problems"] == []
+    assert any(note.startswith("part: pin hole rims are thin") for note in metrics["print_notes"])
