@@ -2,7 +2,7 @@
 
 Cases (inputs written under ``--work``, never into the project):
 - ``fi_<id>``: the six Fracture-Insights tibial PCL avulsion STLs, host + fragments as shells;
-- ``lhdl_<bone>``: the LHDL femur, tibia + fibula, pelvis, patella and talus, each cut by a
+- ``lhdl_<bone>``: the LHDL femur, tibia + fibula, one hip bone, patella and talus, each cut by a
   rough oblique surface and mis-reduced (tilted 2°, pushed 0.6 mm in, slid 0.5 mm:
   ``bench_detect.fractured_bone_pair`` at the bone's own resolution);
 - ``sunk_<id>``: avulsions 104375 and 136682 with the (largest) fragment pushed a third of its
@@ -22,7 +22,8 @@ intersection of the exported STLs), the least vertex-to-surface clearance (mm), 
 wall before / after (mm, ``wall_thickness.thinnest_wall``, as io.export_print counts it),
 the area newly thinner than 0.8 mm (mm², ``wall_thickness.thin_regions`` against the removal's input),
 the deviation of the input vertices from the output surface away from pin holes (RMS, max mm),
-the far-field movement (input vertices > 3 mm from every other fragment and from every pin),
+the far-field movement (input vertices > 3 mm + one edge ring outside every other fragment and
+from every pin), the deepest overlap before removal (mm, metrics.json),
 the largest volume loss (%), pins placed / skipped. Writes bench/results/real_matrix.json and
 prints a Markdown table.
 
@@ -45,10 +46,10 @@ ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "data"
 RESULTS = ROOT / "bench" / "results"
 GRAPHS = ROOT / "graphs"
-LHDL_BONES = ("femur_r", "tibia_r", "pelvis_no_sacrum", "patella_r", "talus_r")
+LHDL_BONES = {"femur_r": None, "tibia_r": None, "pelvis_no_sacrum": 0, "patella_r": None, "talus_r": None}  # shell cut
 FRACSEGNET = (("002", "LI"), ("004", "LI"), ("004", "RI"), ("004", "SA"))
 REMOVALS = ("project", "boolean", "laplacian")
-FAR_MM = 3.0          # far field: farther than this from every other fragment and every pin
+FAR_MM = 3.0          # far field: farther than this (and one edge ring) from every other fragment and every pin
 PIN_MARGIN_MM = 1.5   # deviation "away from pin holes": input vertices this far from every pin
 MIN_WALL_MM = 0.8     # io.export_print's default: walls thinner than this are thin
 RUN_TIMEOUT_S = 1800
@@ -91,7 +92,8 @@ def _lhdl_case(work: Path, bone: str) -> Path:
 
     folder = work / "inputs" / f"lhdl_{bone}"
     if not folder.is_dir():
-        va, fa, vb, fb = fractured_bone_pair(DATA / "staple_lhdl_ct_bones" / f"{bone}.stl", None, push_mm=0.6)
+        path = DATA / "staple_lhdl_ct_bones" / f"{bone}.stl"
+        va, fa, vb, fb = fractured_bone_pair(path, None, push_mm=0.6, shell=LHDL_BONES[bone])
         folder.mkdir(parents=True)
         (folder / "proximal.stl").write_bytes(write_binary_stl(va, fa))
         (folder / "distal.stl").write_bytes(write_binary_stl(vb, fb))
@@ -215,15 +217,19 @@ def measure(out: Path, cache_root: Path) -> dict:
         near_other = np.zeros(len(v0), dtype=bool)
         for m in names:
             if m != n:
-                near_other |= SurfaceQuery(before[m].vertices, before[m].faces).distance(v0) <= FAR_MM
+                near_other |= SurfaceQuery(before[m].vertices, before[m].faces).signed_distance(v0) <= FAR_MM
+        ring = np.zeros(len(v0), dtype=bool)
+        ring[f0[near_other[f0].any(axis=1)].ravel()] = True  # the near vertices and one ring around them
         deviation.append(moved[away_from_pins])
-        far.append(moved[away_from_pins & ~near_other])
+        far.append(moved[away_from_pins & ~ring])
         v0_volume = signed_volume(v0, f0)
         volume_loss = max(volume_loss, 100.0 * (v0_volume - signed_volume(*after[n])) / v0_volume)
     deviation, far = np.concatenate(deviation), np.concatenate(far)
     skipped = metrics.get("pins_skipped", metrics.get("pins", {}).get("skipped", []))
     return {
         "parts": len(names),
+        "max_depth_before_mm": round(max((p.get("max_overlap_depth_before_mm") or 0.0)
+                                         for p in metrics["pairs"].values()), 3) if metrics["pairs"] else 0.0,
         "residual_overlap_mm3": round(float(overlap), 4),
         "min_clearance_mm": round(float(clearance), 3) if np.isfinite(clearance) else None,
         "min_wall_before_mm": round(float(min(walls_before)), 2),
@@ -239,7 +245,7 @@ def measure(out: Path, cache_root: Path) -> dict:
     }
 
 
-COLUMNS = ("case", "graph", "finished", "seconds", "residual_overlap_mm3", "min_clearance_mm",
+COLUMNS = ("case", "graph", "finished", "seconds", "max_depth_before_mm", "residual_overlap_mm3", "min_clearance_mm",
            "min_wall_before_mm", "min_wall_after_mm", "new_thin_area_mm2", "deviation_rms_mm", "deviation_max_mm",
            "far_field_max_mm", "volume_loss_max_pct", "pins_placed", "pins_skipped", "error")
 

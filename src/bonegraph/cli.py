@@ -14,6 +14,7 @@ import traceback
 from pathlib import Path
 
 from bonegraph.errors import BonegraphError, UserError
+from bonegraph.termination import EXIT_CODE, Terminated, raise_on_sigterm
 
 
 def _pairs(values: list[str], flag: str) -> dict[str, str]:
@@ -84,11 +85,14 @@ def cmd_run(args) -> int:
 
 
 def _after_run(result, out: Path) -> None:
-    """After a successful run: add the run section to report.html, print the summary table."""
+    """After a successful run: print the nodes' warnings and the summary table, add the run
+    section to report.html."""
     if not result.ok:
         return
-    from bonegraph.summary import print_run_summary
+    from bonegraph.summary import print_run_summary, run_warnings
 
+    for line in run_warnings(result):
+        print(f"bonegraph: warning: {line}", file=sys.stderr)
     print_run_summary(out)
     report = out / "report.html"
     if report.is_file():
@@ -297,6 +301,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     debug = args.debug
+    raise_on_sigterm()
     try:
         return args.func(args)
     except BonegraphError as exc:
@@ -307,6 +312,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("bonegraph: interrupted", file=sys.stderr)
         return 130
+    except Terminated:
+        print("bonegraph: terminated (SIGTERM): workers stopped, finished nodes stay cached", file=sys.stderr)
+        return EXIT_CODE
     except BrokenPipeError:  # output piped into `head` and closed: not an error
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
