@@ -24,10 +24,11 @@ a pair that still fails after the last pass has ``passed`` False and a ``warning
 is left (never a silent success).
 Walls: where a pair makes a fragment newly thinner than ``min_wall_mm`` (``geometry.wall_thickness``:
 a thin region of the output where its input was thicker; a small fragment sunk deeper than half its
-thickness), a pair with a split between 0 and 1 is redone with the whole overlap given to the other
-side, and the redo is kept when it leaves less newly thin area (column ``split_used``); per fragment the report has
-``min_wall_before_mm`` / ``min_wall_after_mm`` and the area, count and thinnest of the regions left
-newly thin (``new_thin_*``), and the row warns in one line naming a fragment left so.
+thickness), a pair with a split between 0 and 1 is redone with the whole overlap given to the thicker
+side (median wall), and the redo is kept when it leaves less newly thin area (column
+``split_used``); per fragment the report has ``min_wall_before_mm`` / ``min_wall_after_mm`` and
+the area, count and thinnest of the regions left newly thin (``new_thin_*``), and the row warns
+in one line naming a fragment left so.
 The optional ``overlap`` input (from ``overlap.detect``) supplies the fracture zone (its face
 labels) for the "outside the fracture zone" deviation when it describes these meshes; otherwise
 the zone is the input vertices within ``zone_mm`` of another fragment. The methods recompute the
@@ -361,8 +362,8 @@ def _keeping_walls(
 ):
     """``method(*a, *b, share_a, names, deadline)``; where that makes a fragment newly thinner than
     ``min_wall_mm`` (a small fragment sunk deeper than half its thickness), a pair with a split
-    between 0 and 1 is redone with the whole overlap given to the other side (the thinned fragment
-    keeps its shape; a split of 0 or 1 already names the fragment that does), and the redo
+    between 0 and 1 is redone with the whole overlap given to the thicker side (median wall; the
+    thinner keeps its shape; a split of 0 or 1 already names the fragment that does), and the redo
     is kept when it leaves less newly thin area and passes the check (``pair_check``), or, when
     neither passes, leaves no more overlap volume; ``split_used`` in the details says which split
     it was."""
@@ -371,8 +372,8 @@ def _keeping_walls(
     result = method(*a, *b, share_a, names, deadline)
     thinned = [_new_thin_area(a, result[:2], min_wall_mm), _new_thin_area(b, result[2:4], min_wall_mm)]
     split = 1.0 - share_a
-    moved = 1.0 if thinned[1] >= thinned[0] else 0.0  # share of a: b keeps its shape, or a does
     if sum(thinned) > 0 and 0.0 < share_a < 1.0:  # a split of 0 or 1 already says who keeps its shape
+        moved = 1.0 if _median_wall(a) >= _median_wall(b) else 0.0  # the thicker side takes the whole overlap
         retry = method(*a, *b, moved, names, deadline)
         again = [_new_thin_area(a, retry[:2], min_wall_mm), _new_thin_area(b, retry[2:4], min_wall_mm)]
         checks = [pair_check(*r[:4], clearance_mm) for r in (result, retry)]
@@ -383,6 +384,14 @@ def _keeping_walls(
         if sum(again) < sum(thinned) and no_worse:
             result, split = retry, 1.0 - moved
     return (*result[:4], {**result[4], "split_used": split})
+
+
+def _median_wall(mesh: tuple) -> float:
+    """Median wall thickness (mm) of a fragment (V, F): which side of a pair is the thicker."""
+    from bonegraph.geometry.wall_thickness import vertex_thickness
+
+    thickness = vertex_thickness(*mesh)
+    return float(np.median(thickness[np.isfinite(thickness)])) if np.isfinite(thickness).any() else 0.0
 
 
 def _split_kept(previous: dict, details: dict, split: float) -> dict:
