@@ -22,6 +22,13 @@ output surface, the same measure for every variant, beside the RMS the split ask
 faces, watertightness and folded faces (count, area) before and after, seconds);
 a pair that still fails after the last pass has ``passed`` False and a ``warning`` saying what
 is left (never a silent success).
+Walls: where a pair makes a fragment newly thinner than ``min_wall_mm`` (``geometry.wall_thickness``:
+a thin region of the output where its input was thicker; a small fragment sunk deeper than half its
+thickness), a pair with a split between 0 and 1 is redone with the whole overlap given to the thicker
+side (median wall), and the redo is kept when it leaves less newly thin area (column
+``split_used``); per fragment the report has ``min_wall_before_mm`` / ``min_wall_after_mm`` and
+the area, count and thinnest of the regions left newly thin (``new_thin_*``), and the row warns
+in one line naming a fragment left so.
 The optional ``overlap`` input (from ``overlap.detect``) supplies the fracture zone (its face
 labels) for the "outside the fracture zone" deviation when it describes these meshes; otherwise
 the zone is the input vertices within ``zone_mm`` of another fragment. The methods recompute the
@@ -59,6 +66,13 @@ class RemoveParams(Params):
     passes: int = param(3, "Passes over the pairs until every pair passes the check", ge=1, le=10)
     zone_mm: float = param(
         1.0, "Fracture zone: input vertices within this distance of another fragment", unit="mm", gt=0.0
+    )
+    min_wall_mm: float = param(
+        0.8,
+        "Thinnest printable wall (as io.export_print): a pair that makes a fragment thinner is redone with "
+        "the split moved to the other side (unless split is 0 or 1); thin walls left are reported and warned",
+        unit="mm",
+        ge=0.0,
     )
     speck_mm3: float = param(
         20.0,
@@ -243,7 +257,9 @@ def _remove(
             start = time.perf_counter()
             try:
                 deadline.check("the removal")
-                va, fa, vb, fb, details = method(*current[a], *current[b], 1.0 - params.split, (a, b), deadline)
+                va, fa, vb, fb, details = _keeping_walls(
+                    method, current[a], current[b], 1.0 - params.split, (a, b), deadline, params.min_wall_mm, c
+                )
             except TimeLimitExceeded as exc:
                 raise BonegraphError(
                     f"{variant}: pair {a}|{b}, pass {number + 1} of {params.passes}: {exc} (time_limit_s); try "
@@ -257,7 +273,7 @@ def _remove(
                 continue
             seconds[(a, b)] += time.perf_counter() - start
             current[a], current[b] = (va, fa), (vb, fb)
-            info[(a, b)] = details
+            info[(a, b)] = _split_kept(info[(a, b)], details, params.split)
         names = [n for n in names if n not in consumed]
         pairs = [p for p in pairs if not set(p) & consumed.keys()]
         checks = {(a, b): pair_check(*current[a], *current[b], c) for a, b in pairs}
@@ -291,6 +307,7 @@ def _remove(
             "watertight_after": closed_before if same_faces else closed(f1),
             **_folds(v0, f0, "before"),
             **_folds(v1, f1, "after"),
+            **_walls(original[n], current[n], params.min_wall_mm),
         }
         mesh = fragments[n]
         if keeps_faces:
@@ -309,7 +326,10 @@ def _remove(
             "pair": f"{a}|{b}",
             **checks[(a, b)],
             "passed": passed,
-            "warning": "" if passed else _failure(checks[(a, b)], c, params.passes, instead),
+            "warning": "; ".join(
+                ([] if passed else [_failure(checks[(a, b)], c, params.passes, instead)])
+                + [_thinned(n, stats[n], params.min_wall_mm) for n in (a, b) if stats[n]["new_thin_area_mm2"] > 0]
+            ),
             "former_overlap_gap_mean_mm": _former_gap(current, meshes, distances, a, b, keeps_faces),
             "seconds": seconds[(a, b)],
             **info[(a, b)],
@@ -320,6 +340,95 @@ def _remove(
     kept = [n for n in fragments.names if n in meshes]
     out = Fragments(tuple(kept), tuple(meshes[n] for n in kept))
     return {"fragments": out, "report": Table(tuple(rows + specks), f"overlap removal, clearance {c} mm")}
+
+
+def _new_thin_area(before: tuple, after: tuple, min_wall_mm: float) -> float:
+    """mm² of the walls of ``after`` (V, F) thinner than ``min_wall_mm`` where ``before`` (V, F), the
+    same fragment earlier, was thicker (``wall_thickness.thin_regions``; one ray batch each)."""
+    from bonegraph.geometry.wall_thickness import thin_regions
+
+    return float(sum(r.area_mm2 for r in thin_regions(*after, min_wall_mm, before) if r.new))
+
+
+def _keeping_walls(
+    method: PairMethod,
+    a: tuple,
+    b: tuple,
+    share_a: float,
+    names: tuple,
+    deadline,
+    min_wall_mm: float,
+    clearance_mm: float,
+):
+    """``method(*a, *b, share_a, names, deadline)``; where that makes a fragment newly thinner than
+    ``min_wall_mm`` (a small fragment sunk deeper than half its thickness), a pair with a split
+    between 0 and 1 is redone with the whole overlap given to the thicker side (median wall; the
+    thinner keeps its shape; a split of 0 or 1 already names the fragment that does), and the redo
+    is kept when it leaves less newly thin area and passes the check (``pair_check``), or, when
+    neither passes, leaves no more overlap volume; ``split_used`` in the details says which split
+    it was."""
+    from bonegraph.geometry.overlap_check import pair_check, passes_check
+
+    result = method(*a, *b, share_a, names, deadline)
+    thinned = [_new_thin_area(a, result[:2], min_wall_mm), _new_thin_area(b, result[2:4], min_wall_mm)]
+    split = 1.0 - share_a
+    if sum(thinned) > 0 and 0.0 < share_a < 1.0:  # a split of 0 or 1 already says who keeps its shape
+        moved = 1.0 if _median_wall(a) >= _median_wall(b) else 0.0  # the thicker side takes the whole overlap
+        retry = method(*a, *b, moved, names, deadline)
+        again = [_new_thin_area(a, retry[:2], min_wall_mm), _new_thin_area(b, retry[2:4], min_wall_mm)]
+        checks = [pair_check(*r[:4], clearance_mm) for r in (result, retry)]
+        clean = [passes_check(check, clearance_mm) for check in checks]
+        no_worse = clean[1] or (
+            not clean[0] and checks[1]["overlap_volume_mm3"] <= checks[0]["overlap_volume_mm3"] + 1e-3
+        )
+        if sum(again) < sum(thinned) and no_worse:
+            result, split = retry, 1.0 - moved
+    return (*result[:4], {**result[4], "split_used": split})
+
+
+def _median_wall(mesh: tuple) -> float:
+    """Median wall thickness (mm) of a fragment (V, F): which side of a pair is the thicker."""
+    from bonegraph.geometry.wall_thickness import vertex_thickness
+
+    thickness = vertex_thickness(*mesh)
+    return float(np.median(thickness[np.isfinite(thickness)])) if np.isfinite(thickness).any() else 0.0
+
+
+def _split_kept(previous: dict, details: dict, split: float) -> dict:
+    """A pair's ``details`` of its latest pass, with the ``split_used`` of an earlier pass that moved
+    the split (a later pass starts from the moved result and needs no move of its own)."""
+    moved = previous.get("split_used", split)
+    return details if moved == split else {**details, "split_used": moved}
+
+
+def _walls(before: tuple, after: tuple, min_wall_mm: float) -> dict:
+    """Thinnest wall (mm, ``wall_thickness.thinnest_wall``: thin spots under 1 mm² left out) of a
+    fragment's input and output and the area (mm²), count and thinnest of the regions the removal
+    made thinner than ``min_wall_mm``."""
+    from bonegraph.geometry.wall_thickness import measure_walls, thin_regions, thinnest_wall
+
+    walls = measure_walls(*before), measure_walls(*after)
+    regions = (
+        thin_regions(*before, min_wall_mm, walls=walls[0]),
+        thin_regions(*after, min_wall_mm, before, walls=walls[1]),
+    )
+    new = [r for r in regions[1] if r.new]
+    return {
+        "min_wall_before_mm": thinnest_wall(walls[0], regions[0], min_wall_mm),
+        "min_wall_after_mm": thinnest_wall(walls[1], regions[1], min_wall_mm),
+        "new_thin_regions": len(new),
+        "new_thin_area_mm2": float(sum(r.area_mm2 for r in new)),
+        "new_thin_min_mm": min((r.min_mm for r in new), default=None),
+    }
+
+
+def _thinned(name: str, stats: dict, min_wall_mm: float) -> str:
+    """One line naming a fragment the removal left with walls thinner than ``min_wall_mm``."""
+    return (
+        f"{name}: the removal left {stats['new_thin_regions']} region(s), {stats['new_thin_area_mm2']:.1f} mm², "
+        f"thinner than its input, down to {stats['new_thin_min_mm']:.2f} mm < min_wall_mm {min_wall_mm}; "
+        "try overlap.remove.boolean with split 0 (or 1 when the earlier fragment is the thin one), or mesh.thicken"
+    )
 
 
 def _folds(vertices: np.ndarray, faces: np.ndarray, when: str) -> dict:
@@ -393,7 +502,7 @@ def _same_faces(result, fa: np.ndarray, fb: np.ndarray) -> tuple:
 
 @node(
     "overlap.remove.laplacian",
-    version=4,
+    version=5,
     interface="overlap.remove",
     inputs=INPUTS,
     outputs=OUTPUTS,
@@ -416,7 +525,7 @@ def remove_laplacian(*, fragments: Fragments, overlap: OverlapMap | None, params
 
 @node(
     "overlap.remove.project",
-    version=5,
+    version=6,
     interface="overlap.remove",
     inputs=INPUTS,
     outputs=OUTPUTS,
@@ -447,7 +556,7 @@ def remove_project(*, fragments: Fragments, overlap: OverlapMap | None, params: 
 
 @node(
     "overlap.remove.boolean",
-    version=6,
+    version=7,
     interface="overlap.remove",
     inputs=INPUTS,
     outputs=OUTPUTS,
