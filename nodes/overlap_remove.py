@@ -24,9 +24,9 @@ a pair that still fails after the last pass has ``passed`` False and a ``warning
 is left (never a silent success).
 Walls: where a pair makes a fragment newly thinner than ``min_wall_mm`` (``geometry.wall_thickness``:
 a thin region of the output where its input was thicker; a small fragment sunk deeper than half its
-thickness), a pair with a split between 0 and 1 is redone with the whole overlap given to the thicker
-side (median wall), and the redo is kept when it leaves less newly thin area (column
-``split_used``); per fragment the report has ``min_wall_before_mm`` / ``min_wall_after_mm`` and
+thickness) or keeps less than ``min_volume_share`` of its volume, a pair with a split between 0 and 1
+is redone with the whole overlap given to the thicker side (median wall), and the redo is kept when
+it leaves less newly thin area or more of the crushed fragment (column ``split_used``); per fragment the report has ``min_wall_before_mm`` / ``min_wall_after_mm`` and
 the area, count and thinnest of the regions left newly thin (``new_thin_*``), and the row warns
 in one line naming a fragment left so.
 The optional ``overlap`` input (from ``overlap.detect``) supplies the fracture zone (its face
@@ -258,7 +258,8 @@ def _remove(
             try:
                 deadline.check("the removal")
                 va, fa, vb, fb, details = _keeping_walls(
-                    method, current[a], current[b], 1.0 - params.split, (a, b), deadline, params.min_wall_mm, c
+                    method, current[a], current[b], 1.0 - params.split, (a, b), deadline, params, original[a],
+                    original[b],
                 )
             except TimeLimitExceeded as exc:
                 raise BonegraphError(
@@ -357,22 +358,27 @@ def _keeping_walls(
     share_a: float,
     names: tuple,
     deadline,
-    min_wall_mm: float,
-    clearance_mm: float,
+    params: RemoveParams,
+    input_a: tuple,
+    input_b: tuple,
 ):
     """``method(*a, *b, share_a, names, deadline)``; where that makes a fragment newly thinner than
-    ``min_wall_mm`` (a small fragment sunk deeper than half its thickness), a pair with a split
-    between 0 and 1 is redone with the whole overlap given to the thicker side (median wall; the
-    thinner keeps its shape; a split of 0 or 1 already names the fragment that does), and the redo
-    is kept when it leaves less newly thin area and passes the check (``pair_check``), or, when
-    neither passes, leaves no more overlap volume; ``split_used`` in the details says which split
-    it was."""
+    ``min_wall_mm`` (a small fragment sunk deeper than half its thickness) or leaves it less than
+    ``min_volume_share`` of its input volume (``input_a``, ``input_b``: sunk deeper than a third),
+    a pair with a split between 0 and 1 is redone with the whole overlap given to the thicker side
+    (median wall; the thinner keeps its shape; a split of 0 or 1 already names the fragment that
+    does), and the redo is kept when it leaves less newly thin area or more of the crushed
+    fragment, and passes the check (``pair_check``), or, when neither passes, leaves no more
+    overlap volume; ``split_used`` in the details says which split it was."""
     from bonegraph.geometry.overlap_check import pair_check, passes_check
 
+    min_wall_mm, clearance_mm = params.min_wall_mm, params.clearance_mm
     result = method(*a, *b, share_a, names, deadline)
     thinned = [_new_thin_area(a, result[:2], min_wall_mm), _new_thin_area(b, result[2:4], min_wall_mm)]
+    kept = _least_volume_share(result, input_a, input_b)
     split = 1.0 - share_a
-    if sum(thinned) > 0 and 0.0 < share_a < 1.0:  # a split of 0 or 1 already says who keeps its shape
+    crushed = kept < params.min_volume_share
+    if (sum(thinned) > 0 or crushed) and 0.0 < share_a < 1.0:  # a split of 0 or 1 already names who keeps its shape
         moved = 1.0 if _median_wall(a) >= _median_wall(b) else 0.0  # the thicker side takes the whole overlap
         retry = method(*a, *b, moved, names, deadline)
         again = [_new_thin_area(a, retry[:2], min_wall_mm), _new_thin_area(b, retry[2:4], min_wall_mm)]
@@ -381,9 +387,18 @@ def _keeping_walls(
         no_worse = clean[1] or (
             not clean[0] and checks[1]["overlap_volume_mm3"] <= checks[0]["overlap_volume_mm3"] + 1e-3
         )
-        if sum(again) < sum(thinned) and no_worse:
+        better = sum(again) < sum(thinned) or (crushed and _least_volume_share(retry, input_a, input_b) > kept)
+        if better and no_worse:
             result, split = retry, 1.0 - moved
     return (*result[:4], {**result[4], "split_used": split})
+
+
+def _least_volume_share(result: tuple, input_a: tuple, input_b: tuple) -> float:
+    """The smaller of the shares of their input volumes (mm³) that the pair ``result`` keeps."""
+    from bonegraph.geometry.topology import signed_volume
+
+    share_a = signed_volume(*result[:2]) / signed_volume(*input_a)
+    return min(share_a, signed_volume(*result[2:4]) / signed_volume(*input_b))
 
 
 def _median_wall(mesh: tuple) -> float:

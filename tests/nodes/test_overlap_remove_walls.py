@@ -54,7 +54,9 @@ def test_every_variant_reports_the_walls_and_names_a_fragment_it_left_thin(varia
     try:
         out = remove(variant, sunk_plate(1.0), split=0.5)
     except BonegraphError as exc:
-        assert str(exc).startswith(f"{variant}: plate kept ") and "\n" not in str(exc)
+        # the plate, or the block when the redo gave it the whole overlap (the projection pushes the
+        # block's inside vertices along the plate's nearer, far face: it wraps the plate)
+        assert str(exc).startswith((f"{variant}: plate kept ", f"{variant}: block kept ")) and "\n" not in str(exc)
         return
     (row,) = out["report"].rows
     for side, name in (("a", "block"), ("b", "plate")):
