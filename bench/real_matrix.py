@@ -63,7 +63,7 @@ class Case:
     sets: tuple[str, ...] = field(default=())
 
 
-def _write_variants(work: Path) -> None:
+def write_variants(work: Path) -> None:
     """One graph file per (print graph, removal variant), each ``extends`` the shipped graph."""
     folder = work / "graphs"
     folder.mkdir(parents=True, exist_ok=True)
@@ -245,9 +245,9 @@ def measure(out: Path, cache_root: Path) -> dict:
     }
 
 
-COLUMNS = ("case", "graph", "finished", "seconds", "max_depth_before_mm", "residual_overlap_mm3", "min_clearance_mm",
-           "min_wall_before_mm", "min_wall_after_mm", "new_thin_area_mm2", "deviation_rms_mm", "deviation_max_mm",
-           "far_field_max_mm", "volume_loss_max_pct", "pins_placed", "pins_skipped", "error")
+COLUMNS = ("case", "graph", "finished", "seconds", "parts", "max_depth_before_mm", "residual_overlap_mm3",
+           "min_clearance_mm", "min_wall_before_mm", "min_wall_after_mm", "new_thin_area_mm2", "deviation_rms_mm",
+           "deviation_max_mm", "far_field_max_mm", "volume_loss_max_pct", "pins_placed", "pins_skipped", "error")
 
 
 def markdown(rows: list[dict]) -> str:
@@ -265,7 +265,7 @@ def main() -> None:
     args = parser.parse_args()
     if not DATA.is_dir():
         sys.exit(f"real_matrix: no real data at {DATA}")
-    _write_variants(args.work)
+    write_variants(args.work)
     rows = []
     for case in real_cases(args.work):
         if args.only and not case.name.startswith(tuple(args.only)):

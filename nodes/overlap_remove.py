@@ -26,9 +26,10 @@ Walls: where a pair makes a fragment newly thinner than ``min_wall_mm`` (``geome
 a thin region of the output where its input was thicker; a small fragment sunk deeper than half its
 thickness) or keeps less than ``min_volume_share`` of its volume, a pair with a split between 0 and 1
 is redone with the whole overlap given to the thicker side (median wall), and the redo is kept when
-it leaves less newly thin area or more of the crushed fragment (column ``split_used``); per fragment the report has ``min_wall_before_mm`` / ``min_wall_after_mm`` and
-the area, count and thinnest of the regions left newly thin (``new_thin_*``), and the row warns
-in one line naming a fragment left so.
+it leaves less newly thin area or more of the crushed fragment (column ``split_used``); per
+fragment the report has ``min_wall_before_mm`` / ``min_wall_after_mm`` and the area, count and
+thinnest of the regions left newly thin (``new_thin_*``), and the row warns in one line naming a
+fragment left so.
 The optional ``overlap`` input (from ``overlap.detect``) supplies the fracture zone (its face
 labels) for the "outside the fracture zone" deviation when it describes these meshes; otherwise
 the zone is the input vertices within ``zone_mm`` of another fragment. The methods recompute the

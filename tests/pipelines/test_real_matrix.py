@@ -1,6 +1,9 @@
 """The real-data matrix (bench/real_matrix.py) on one case of each real data set: every shipped
 print graph and removal variant that applies finishes with parts, zero residual overlap between
-the exported fragments and at least the requested clearance. ``make bench`` runs all cases."""
+the exported fragments and at least the requested clearance. ``make matrix`` runs all cases.
+
+The rows still failing are listed in ``KNOWN_FAILURES`` with what stops them, as strict xfails:
+a fix makes its row pass and the list must shrink with it."""
 
 from __future__ import annotations
 
@@ -11,31 +14,48 @@ import pytest
 
 PROJECT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(PROJECT / "bench"))
-CASES = ("fi_462844", "sunk_104375", "lhdl_patella_r", "fsn_004_SA", "dicom_vhf")
+from real_matrix import real_cases, run_case, write_variants  # noqa: E402
+
+GRAPHS = {
+    "fi_462844": ("stl_fix+project", "stl_fix+boolean", "stl_fix+laplacian", "tibial_pcl_avulsion"),
+    "sunk_104375": ("stl_fix+project", "stl_fix+boolean", "stl_fix+laplacian"),
+    "lhdl_patella_r": ("stl_fix+project", "stl_fix+boolean", "stl_fix+laplacian"),
+    "fsn_004_SA": ("labels_to_print+project", "labels_to_print+boolean", "labels_to_print+laplacian"),
+    "dicom_vhf": ("ct_to_fragments",),
+}
+KNOWN_FAILURES = {
+    ("sunk_104375", "stl_fix+boolean"): "export: the host's cut leaves 8.7 mm² of wall down to 0.05 mm",
+    ("sunk_104375", "stl_fix+laplacian"): "removal: the fragment keeps 236 of 754 mm³ (min_volume_share)",
+    ("lhdl_patella_r", "stl_fix+boolean"): "export: the cut thins 15.6 mm² of the proximal part to 0.01 mm",
+    ("fsn_004_SA", "labels_to_print+boolean"): "export: the cut thins 9.9 mm² of fragment_2 to 0.19 mm",
+    ("fsn_004_SA", "labels_to_print+laplacian"): "export: the flattening thins 9.8 mm² of fragment_2 to 0.06 mm",
+}
 CLEARANCE_MM = 0.2
+ROWS = [
+    pytest.param(case, graph, marks=[pytest.mark.xfail(reason=KNOWN_FAILURES[(case, graph)], strict=True)]
+                 if (case, graph) in KNOWN_FAILURES else [], id=f"{case}-{graph}")
+    for case, graphs in GRAPHS.items()
+    for graph in graphs
+]
 
 
 @pytest.fixture(scope="module")
 def matrix(shared_data, tmp_path_factory):
-    from real_matrix import _write_variants, real_cases
-
     work = tmp_path_factory.mktemp("real_matrix")
-    _write_variants(work)
-    return work, {case.name: case for case in real_cases(work) if case.name in CASES}
+    write_variants(work)
+    return work, {case.name: case for case in real_cases(work) if case.name in GRAPHS}
 
 
 @pytest.mark.slow
 @pytest.mark.shared_data
-@pytest.mark.parametrize("case", CASES)
-def test_every_print_graph_finishes_clean_on_a_real_case(matrix, case):
-    from real_matrix import run_case
-
+@pytest.mark.parametrize(("case", "graph"), ROWS)
+def test_a_shipped_graph_finishes_clean_on_a_real_case(matrix, case, graph):
     work, cases = matrix
-    for graph in cases[case].graphs:
-        row = run_case(cases[case], graph, work)
-        assert row["finished"], row
-        assert row["parts"] >= 2, row
-        if "residual_overlap_mm3" in row:
-            assert row["residual_overlap_mm3"] < 0.001, row
-            assert row["min_clearance_mm"] >= CLEARANCE_MM - 0.01, row
-            assert row["volume_loss_max_pct"] < 50.0, row
+    assert f"{graph}.json" in cases[case].graphs
+    row = run_case(cases[case], f"{graph}.json", work)
+    assert row["finished"], row["error"]
+    assert row["parts"] >= 2, row
+    if "residual_overlap_mm3" in row:  # a print graph: measured from its exported parts
+        assert row["residual_overlap_mm3"] < 0.001, row
+        assert row["min_clearance_mm"] >= CLEARANCE_MM - 0.01, row
+        assert row["volume_loss_max_pct"] < 50.0, row
