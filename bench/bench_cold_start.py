@@ -40,7 +40,7 @@ ROOT = HERE.parent
 RESULTS = HERE / "results"
 sys.path.insert(0, str(HERE))
 
-from bench_detect import fractured_femur_pair  # noqa: E402
+from bench_detect import fractured_femur_pair, median_time  # noqa: E402
 
 COMPILED = re.compile(r"compiled\s+(\S+) in ([0-9.]+) s")
 
@@ -89,15 +89,6 @@ def demo_runs(tmp: Path) -> dict:
         "cold_node_s": {node["id"]: node["seconds"] for node in cold["nodes"]},
         "warm_node_s": {node["id"]: node["seconds"] for node in warm["nodes"]},
     }
-
-
-def median_time(function, repeat: int):
-    times, result = [], None
-    for _ in range(repeat):
-        start = time.perf_counter()
-        result = function()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times), result
 
 
 def detect_run(tmp: Path, faces: int, repeat: int) -> dict:

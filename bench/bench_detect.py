@@ -194,7 +194,7 @@ def fractured_bone_pair(
     return va, fa, vb, fb
 
 
-def _median_time(function, repeat):
+def median_time(function, repeat: int):
     times, result = [], None
     for _ in range(repeat):
         start = time.perf_counter()
@@ -219,13 +219,13 @@ def bench_size(target: int, repeat: int, angle_deg: float) -> dict:
     for path, (v, f) in zip(stl, ((va, fa), (vb, fb)), strict=True):
         if not path.is_file():
             path.write_bytes(write_binary_stl(v, f))
-    load_s, _ = _median_time(lambda: [read_stl(path) for path in stl], repeat)
+    load_s, _ = median_time(lambda: [read_stl(path) for path in stl], repeat)
     intersecting_faces(va, fa, vb, fb)  # warm-up: numba caches, page cache
     broad = candidate_pairs(va, fa, vb, fb)
-    search_s, ours = _median_time(lambda: intersecting_faces(va, fa, vb, fb, with_segments=False), repeat)
-    full_s, overlap = _median_time(lambda: detect_pair_overlap(va, fa, vb, fb), repeat)
+    search_s, ours = median_time(lambda: intersecting_faces(va, fa, vb, fb, with_segments=False), repeat)
+    full_s, overlap = median_time(lambda: detect_pair_overlap(va, fa, vb, fb), repeat)
     igl.predicates.find_intersections(va, fa64, vb, fb64)
-    igl_s, (_, igl_pairs, _) = _median_time(
+    igl_s, (_, igl_pairs, _) = median_time(
         lambda: igl.predicates.find_intersections(va, fa64, vb, fb64), repeat
     )
     same_a = np.array_equal(ours.faces_a, np.unique(igl_pairs[:, 0]))
