@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from bonegraph.backends import open3d
+from bonegraph.geometry.raycast_scene import centred_scene
 from bonegraph.geometry.topology import edge_topology, signed_volumes
 
 # five well-spread, non-axis-aligned unit directions (no ray runs along a grid edge)
@@ -31,12 +32,7 @@ RAY_DIRECTIONS = RAY_DIRECTIONS / np.linalg.norm(RAY_DIRECTIONS, axis=1, keepdim
 def inside_by_parity(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray) -> np.ndarray:
     """(k,) bool: ``points`` (k, 3) mm inside the surface (V, F) by majority ray parity."""
     o3d = open3d()
-    centre = 0.5 * (vertices.min(axis=0) + vertices.max(axis=0))
-    scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(
-        o3d.core.Tensor(np.ascontiguousarray(vertices - centre, dtype=np.float32)),
-        o3d.core.Tensor(np.ascontiguousarray(faces, dtype=np.uint32)),
-    )
+    scene, centre = centred_scene(vertices, faces)
     origins = np.repeat(points - centre, len(RAY_DIRECTIONS), axis=0)
     directions = np.tile(RAY_DIRECTIONS, (len(points), 1))
     rays = o3d.core.Tensor(np.hstack([origins, directions]).astype(np.float32))

@@ -27,6 +27,7 @@ from bonegraph.geometry.broadphase import (
     vertex_bounds,
 )
 from bonegraph.geometry.kernel_arrays import coords, indices
+from bonegraph.geometry.raycast_scene import centred_scene
 
 # Open3D's default (all hardware threads) oversubscribes a shared machine: a 5k-point query
 # took 0.29 s with it and 0.05 s with one thread here. Callers parallelise over fragments.
@@ -56,15 +57,9 @@ class SurfaceQuery:
     def __init__(self, vertices: np.ndarray, faces: np.ndarray) -> None:
         from bonegraph.backends import open3d
 
-        o3d = open3d()
         vertices, faces = _checked_surface(vertices, faces)
-        self.origin = 0.5 * (vertices.min(axis=0) + vertices.max(axis=0))
-        self._core = o3d.core
-        self._scene = o3d.t.geometry.RaycastingScene()
-        self._scene.add_triangles(
-            o3d.core.Tensor(np.ascontiguousarray(vertices - self.origin, dtype=np.float32)),
-            o3d.core.Tensor(np.ascontiguousarray(faces, dtype=np.uint32)),
-        )
+        self._core = open3d().core
+        self._scene, self.origin = centred_scene(vertices, faces)
 
     def _tensor(self, points: np.ndarray):
         points = np.asarray(points, dtype=np.float64)

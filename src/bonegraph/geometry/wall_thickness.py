@@ -33,6 +33,7 @@ def ray_thickness(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, 
     surface hit, and a corner of the face hit (the other side of the wall); inf and -1 where the
     vertex has no normal (unreferenced) or the ray leaves the part without a hit (open mesh)."""
     from bonegraph.backends import open3d
+    from bonegraph.geometry.raycast_scene import centred_scene
     from bonegraph.geometry.smoothing import vertex_normals
 
     vertices = np.asarray(vertices, dtype=np.float64)
@@ -43,12 +44,7 @@ def ray_thickness(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, 
     if len(ids) == 0 or len(faces) == 0:
         return thickness, across
     o3d = open3d()
-    origin = 0.5 * (vertices.min(axis=0) + vertices.max(axis=0))
-    scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(
-        o3d.core.Tensor(np.ascontiguousarray(vertices - origin, dtype=np.float32)),
-        o3d.core.Tensor(np.ascontiguousarray(faces, dtype=np.uint32)),
-    )
+    scene, origin = centred_scene(vertices, faces)
     start = vertices[ids] - origin - RAY_START_MM * normals[ids]
     rays = np.concatenate([start, -normals[ids]], axis=1).astype(np.float32)
     hits = scene.cast_rays(o3d.core.Tensor(rays))
