@@ -7,6 +7,8 @@ Cases (inputs written under ``--work``, never into the project):
   ``bench_detect.fractured_bone_pair`` at the bone's own resolution);
 - ``sunk_<id>``: avulsions 104375 and 136682 with the (largest) fragment pushed a third of its
   volume into the host (``bench_remove.sunk_fragment_pair``: deeper than the fragment is thick);
+- ``lhdl_femur_r_shallow``: the femur mis-reduced less (0.5° tilt, 0.3 mm push): an overlap
+  shallower than 1 mm, where the deviation goals (RMS ≤ 0.15 mm, max ≤ 1.0 mm) apply;
 - ``fsn_<case>_<bone>``: the FracSegNet pelvic label maps with two or more fragment labels;
 - ``dicom_<series>``: both DICOM series, through ``graphs/ct_to_fragments.json`` (intact bone:
   no fracture to fix, the meshes are what the CT holds).
@@ -83,17 +85,17 @@ def write_variants(work: Path) -> None:
     (folder / "ct_to_fragments.json").write_text(json.dumps(ct, indent=1) + "\n")
 
 
-def _lhdl_case(work: Path, bone: str) -> Path:
+def _lhdl_case(work: Path, bone: str, push_mm: float = 0.6, tilt_deg: float = 2.0, tag: str = "") -> Path:
     """Folder with the bone's two cut, mis-reduced parts as binary STL."""
     sys.path.insert(0, str(ROOT / "bench"))
     from bench_detect import fractured_bone_pair
 
     from bonegraph.artifacts.stl import write_binary_stl
 
-    folder = work / "inputs" / f"lhdl_{bone}"
+    folder = work / "inputs" / f"lhdl_{bone}{tag}"
     if not folder.is_dir():
         path = DATA / "staple_lhdl_ct_bones" / f"{bone}.stl"
-        va, fa, vb, fb = fractured_bone_pair(path, None, push_mm=0.6, shell=LHDL_BONES[bone])
+        va, fa, vb, fb = fractured_bone_pair(path, None, push_mm=push_mm, shell=LHDL_BONES[bone], tilt_deg=tilt_deg)
         folder.mkdir(parents=True)
         (folder / "proximal.stl").write_bytes(write_binary_stl(va, fa))
         (folder / "distal.stl").write_bytes(write_binary_stl(vb, fb))
@@ -127,6 +129,8 @@ def real_cases(work: Path) -> list[Case]:
     ]
     cases += [Case(f"sunk_{case}", stl_fix, {"fragments": _sunk_case(work, case)}) for case in ("104375", "136682")]
     cases += [Case(f"lhdl_{bone}", stl_fix, {"fragments": _lhdl_case(work, bone)}) for bone in LHDL_BONES]
+    shallow = _lhdl_case(work, "femur_r", push_mm=0.3, tilt_deg=0.5, tag="_shallow")  # overlap < 1 mm deep
+    cases.append(Case("lhdl_femur_r_shallow", stl_fix, {"fragments": shallow}))
     for number, bone in FRACSEGNET:
         folder = DATA / "fracsegnet_pelvic_fracture_ct" / number
         cases.append(Case(f"fsn_{number}_{bone}", labels, {
