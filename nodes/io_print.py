@@ -29,7 +29,7 @@ class ExportPrintParams(Params):
 
 @node(
     "io.export_print",
-    version=2,
+    version=3,
     inputs={
         "fragments": Fragments,
         "pins": Fragments | None,
@@ -38,6 +38,7 @@ class ExportPrintParams(Params):
         "deviation": Record | None,
         "pin_table": Table | None,
         "reference": Fragments | None,
+        "removal": Table | None,
     },
     outputs={"files": Files},
     params=ExportPrintParams,
@@ -53,6 +54,7 @@ def export_print(
     pin_table: Table | None,
     reference: Fragments | None,
     params: ExportPrintParams,
+    removal: Table | None = None,
 ) -> dict:
     """fragments/<name>.stl (pins beside), assembly.3mf with every part, metrics.json; checks printability.
 
@@ -61,7 +63,8 @@ def export_print(
     rms_mm) plus ``print.<part>`` with the readiness numbers (``thin_regions``: centroid_mm, area_mm2,
     min_mm, new, pin_hole_rim), ``print_problems`` and ``print_notes`` (thin walls the ``reference``
     already had, matched by part name, and the thin lips of pin holes; a part without a reference
-    counts every thin wall as new).
+    counts every thin wall as new), and ``dropped``: the specks the ``removal`` (an
+    ``overlap.remove.*`` report) left out (fragment, volume_mm3, inside_share, warning).
     """
     from bonegraph_nodes.io_export import unique_file_names
 
@@ -110,6 +113,11 @@ def export_print(
     metrics["print"] = readiness
     metrics["print_problems"] = problems
     metrics["print_notes"] = notes
+    metrics["dropped"] = [
+        {"fragment": row["dropped"], **{k: row[k] for k in ("volume_mm3", "inside_share", "warning")}}
+        for row in (removal.rows if removal is not None else ())
+        if "dropped" in row
+    ]
     files = {paths[name]: write_binary_stl(mesh.vertices, mesh.faces) for name, mesh in parts}
     files["assembly.3mf"] = threemf_bytes((stems[name], mesh.vertices, mesh.faces) for name, mesh in parts)
     files["metrics.json"] = (json.dumps(Record(metrics).data, indent=2, sort_keys=True) + "\n").encode()

@@ -85,3 +85,22 @@ def test_the_thin_lip_of_a_pin_hole_is_noted_not_blocking():
     rims = [r for r in metrics["print"]["part"]["thin_regions"] if r["pin_hole_rim"]]
     assert rims and all(r["new"] for r in rims) and metrics["print_problems"] == []
     assert any(note.startswith("part: pin hole rims are thin") for note in metrics["print_notes"])
+
+
+def test_the_specks_a_removal_dropped_are_listed_in_metrics_json():
+    """``overlap.remove.*`` drops a speck with a warning row; io.export_print lists it under
+    ``dropped`` (the parts exported are the others)."""
+    from bonegraph.artifacts import Table
+    from overlap_cases import sphere_pair
+
+    va, fa, _, _ = sphere_pair()
+    block = Mesh(va, fa)
+    warning = "speck: a 8.0 mm3 speck (100% of it inside another fragment) dropped: below speck_mm3 20.0"
+    removal = Table(({"pair": "a|b", "passed": True},
+                     {"dropped": "speck", "volume_mm3": 8.0, "inside_share": 1.0, "warning": warning}))
+    spec = get_node("io.export_print")
+    files = spec.function(fragments=Fragments.from_dict({"block": block}), pins=None, gap=None, gap_before=None,
+                          deviation=None, pin_table=None, reference=None, removal=removal, params=spec.params())
+    metrics = json.loads(files["files"].files["metrics.json"])
+    assert metrics["dropped"] == [{"fragment": "speck", "volume_mm3": 8.0, "inside_share": 1.0, "warning": warning}]
+    assert set(metrics["fragments"]) == {"block"}
