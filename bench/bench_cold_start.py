@@ -96,7 +96,7 @@ def detect_run(tmp: Path, faces: int, repeat: int) -> dict:
 
     import bonegraph
     from bonegraph.artifacts.stl import write_binary_stl
-    from bonegraph.geometry.intersections import intersecting_faces
+    from bonegraph.geometry.overlap.intersections import intersecting_faces
 
     va, fa, vb, fb = fractured_femur_pair(faces)
     folder = tmp / "pair"

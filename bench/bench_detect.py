@@ -11,7 +11,7 @@ Timed (median of 3 after a warm-up that loads the numba caches):
 - ours: exact intersecting-face search (broadphase + Devillers–Guigue) and the full
   ``detect_pair_overlap`` (search + penetration depth + regions + fracture zone);
 - libigl ``igl.predicates.find_intersections`` (AABB + exact predicates) on the same arrays.
-The face sets of both are compared; reading both fragments as binary STL (``mesh_io.read_stl``)
+The face sets of both are compared; reading both fragments as binary STL (``io.meshes.read_stl``)
 is timed too. Writes bench/results/detect.json.
 
 Run: ``.venv/bin/python bench/bench_detect.py [--sizes 50000 250000 1000000] [--repeat 3]``
@@ -153,14 +153,14 @@ def fractured_bone_pair(
     if cache.is_file():
         with np.load(cache) as z:
             return z["va"], z["fa"], z["vb"], z["fb"]
-    from bonegraph.geometry.hole_filling import median_edge_length
-    from bonegraph.geometry.mesh_io import read_stl
-    from bonegraph.geometry.topology import surface_area
+    from bonegraph.geometry.mesh.hole_filling import median_edge_length
+    from bonegraph.geometry.mesh.topology import surface_area
+    from bonegraph.io.meshes import read_stl
 
     vertices, faces = read_stl(bone)
     if shell is not None:
-        from bonegraph.geometry.cleaning import submesh
-        from bonegraph.geometry.topology import connected_components
+        from bonegraph.geometry.mesh.cleaning import submesh
+        from bonegraph.geometry.mesh.topology import connected_components
 
         vertices, faces, _ = submesh(vertices, faces, connected_components(faces, len(vertices))[1] == shell)
     if faces_per_fragment is None:
@@ -210,10 +210,10 @@ def bench_size(target: int, repeat: int, angle_deg: float) -> dict:
     import igl.predicates
 
     from bonegraph.artifacts.stl import write_binary_stl
-    from bonegraph.geometry.broadphase import candidate_pairs
-    from bonegraph.geometry.intersections import intersecting_faces
-    from bonegraph.geometry.mesh_io import read_stl
-    from bonegraph.geometry.overlap_regions import detect_pair_overlap
+    from bonegraph.geometry.overlap.intersections import intersecting_faces
+    from bonegraph.geometry.overlap.overlap_regions import detect_pair_overlap
+    from bonegraph.geometry.spatial.broadphase import candidate_pairs
+    from bonegraph.io.meshes import read_stl
 
     va, fa, vb, fb = fractured_femur_pair(target, angle_deg=angle_deg)
     fa64, fb64 = fa.astype(np.int64), fb.astype(np.int64)

@@ -23,7 +23,7 @@ from bonegraph_nodes.evaluate import DeviationParams, GapOverlapParams, deviatio
 from bonegraph_nodes.report import ReportParams, report_html
 
 from bonegraph.artifacts import Fragments, Mesh
-from bonegraph.geometry.signed_distance import SurfaceQuery
+from bonegraph.geometry.spatial.signed_distance import SurfaceQuery
 
 DATA = Path(__file__).resolve().parents[2] / "shared/data/fracture_insights_tibial_pcl/stl/462844.stl"
 TARGET_FACES = 250_000

@@ -48,8 +48,8 @@ STEPS = ("load_dicom", "threshold", "fill_internal", "split_fragments", "marchin
 
 
 def write_phantom(folder: Path) -> dict:
-    from bonegraph.imaging.dicom_writer import write_ct_series
     from bonegraph.imaging.phantom import render_phantom
+    from bonegraph.io.dicom_writer import write_ct_series
 
     ph = render_phantom(seed=PHANTOM["seed"], n_fragments=PHANTOM["n_fragments"], shape=SHAPE,
                         spacing_mm=(PHANTOM["spacing_mm"],) * 3, length_mm=PHANTOM["length_mm"],
@@ -107,10 +107,10 @@ def peers(folder: Path, repeat: int) -> dict:
     from skimage.measure import marching_cubes
 
     from bonegraph.imaging.crop import box_around
-    from bonegraph.imaging.dicom_series import read_dicom_series
     from bonegraph.imaging.fill_internal import fill_internal
     from bonegraph.imaging.fragments import connected_fragments
     from bonegraph.imaging.marching_cubes import label_surface
+    from bonegraph.io.dicom_series import read_dicom_series
 
     volume = read_dicom_series(sorted(folder.iterdir()))
     mask = volume.voxels >= 200
@@ -160,7 +160,7 @@ def accuracy(seeds: int) -> list[dict]:
     from bonegraph_nodes import mesh as mesh_nodes
     from skimage.measure import marching_cubes
 
-    from bonegraph.geometry.signed_distance import signed_distance
+    from bonegraph.geometry.spatial.signed_distance import signed_distance
     from bonegraph.imaging.phantom import render_phantom, truth_occupancy
     from bonegraph.params import validate_params
 

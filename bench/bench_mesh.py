@@ -44,8 +44,8 @@ from bonegraph.artifacts import Fragments, Mesh
 from bonegraph.artifacts.stl import write_binary_stl
 from bonegraph.backends import open3d, pymeshlab
 from bonegraph.filehash import FileHashMemo, hash_input
-from bonegraph.geometry import cleaning, convert, decimation, hole_filling, smoothing, topology
-from bonegraph.geometry.mesh_io import read_stl
+from bonegraph.geometry.mesh import cleaning, convert, decimation, hole_filling, smoothing, topology
+from bonegraph.io.meshes import read_stl
 from bonegraph.params import validate_params
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -38,15 +38,15 @@ FEMUR = ROOT.parent / "shared" / "data" / "staple_lhdl_ct_bones" / "femur_r.stl"
 sys.path.insert(0, str(ROOT / "tests"))
 
 from bonegraph.backends import open3d  # noqa: E402
-from bonegraph.geometry.icp import fracture_zones, icp, point_cloud, translation  # noqa: E402
-from bonegraph.geometry.mesh_io import read_stl  # noqa: E402
-from bonegraph.geometry.rigid_fit import fit_rigid  # noqa: E402
-from bonegraph.geometry.rigid_transform import (  # noqa: E402
+from bonegraph.geometry.reduce.icp import fracture_zones, icp, point_cloud, translation  # noqa: E402
+from bonegraph.geometry.reduce.rigid_fit import fit_rigid  # noqa: E402
+from bonegraph.geometry.reduce.rigid_transform import (  # noqa: E402
     apply_transform,
     compose,
     from_rotation_translation,
     invert,
 )
+from bonegraph.io.meshes import read_stl  # noqa: E402
 from fracture_cases import break_bone, fracture_tre_mm  # noqa: E402
 
 

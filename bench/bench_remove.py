@@ -53,10 +53,10 @@ def sunk_fragment_pair(case: str = "104375", share: float = 1 / 3):
             return z["va"], z["fa"], z["vb"], z["fb"]
     import manifold3d
 
-    from bonegraph.geometry.cleaning import submesh
-    from bonegraph.geometry.mesh_io import read_stl
-    from bonegraph.geometry.signed_distance import SurfaceQuery
-    from bonegraph.geometry.topology import connected_components
+    from bonegraph.geometry.mesh.cleaning import submesh
+    from bonegraph.geometry.mesh.topology import connected_components
+    from bonegraph.geometry.spatial.signed_distance import SurfaceQuery
+    from bonegraph.io.meshes import read_stl
 
     vertices, faces = read_stl(ROOT.parent / "shared" / "data" / "fracture_insights_tibial_pcl" / "stl" / f"{case}.stl")
     _, labels = connected_components(faces, len(vertices))
@@ -96,18 +96,18 @@ def _run(variant: str):
 
     va, fa, vb, fb = _ARRAYS
     if variant == "project":
-        from bonegraph.geometry.clearance_projection import project_pair
+        from bonegraph.geometry.removal.clearance_projection import project_pair
 
         r = project_pair(va, fa, vb, fb, CLEARANCE, 0.5)
         return (r.va, fa, r.vb, fb), {"converged": r.converged, "rounds": r.iterations}
     if variant in ("boolean", "boolean alone"):
-        from bonegraph.geometry.boolean_ops import boolean_pair
+        from bonegraph.geometry.removal.boolean_ops import boolean_pair
 
         r = boolean_pair(va, fa, vb, fb, CLEARANCE, 0.5, fall_back=variant == "boolean")
         details = {"slivers_dropped": r.slivers_dropped, "seam_degenerate_faces": r.seam_degenerate_faces}
         return (r.va, r.fa, r.vb, r.fb), {**details, "fallback": r.fallback}
     if variant == "laplacian":
-        from bonegraph.geometry.laplacian_flatten import laplacian_flatten_pair
+        from bonegraph.geometry.removal.laplacian_flatten import laplacian_flatten_pair
 
         r = laplacian_flatten_pair(va, fa, vb, fb, CLEARANCE)
         return (r.va, fa, r.vb, fb), {"converged": r.converged, "iterations": r.iterations}
@@ -132,8 +132,8 @@ def _cost(before, after) -> dict:
     the vertices of each input inside the other input, against the other's output surface."""
     import numpy as np
 
-    from bonegraph.geometry.overlap_check import deviation
-    from bonegraph.geometry.signed_distance import SurfaceQuery
+    from bonegraph.geometry.removal.overlap_check import deviation
+    from bonegraph.geometry.spatial.signed_distance import SurfaceQuery
 
     (va, fa, vb, fb), (wa, ga, wb, gb) = before, after
     rms = [
@@ -172,7 +172,7 @@ def _child(variant: str, case: str, faces: int, repeat: int, queue) -> None:
     tracemalloc.stop()
     check = {}
     if result is not None:
-        from bonegraph.geometry.overlap_check import pair_check, passes_check
+        from bonegraph.geometry.removal.overlap_check import pair_check, passes_check
 
         check = pair_check(*result, CLEARANCE)
         check = {**check, "proof": passes_check(check, CLEARANCE), **_cost(_ARRAYS, result)}

@@ -182,10 +182,10 @@ def measure(out: Path, cache_root: Path) -> dict:
     """Residual overlap, clearance, walls, deviation, far field, volume, pins (see module doc)."""
     import manifold3d
 
-    from bonegraph.geometry.mesh_io import read_stl
-    from bonegraph.geometry.signed_distance import SurfaceQuery
-    from bonegraph.geometry.topology import signed_volume
-    from bonegraph.geometry.wall_thickness import measure_walls, thin_regions, thinnest_wall
+    from bonegraph.geometry.measure.wall_thickness import measure_walls, thin_regions, thinnest_wall
+    from bonegraph.geometry.mesh.topology import signed_volume
+    from bonegraph.geometry.spatial.signed_distance import SurfaceQuery
+    from bonegraph.io.meshes import read_stl
 
     metrics = json.loads((out / "metrics.json").read_text())
     before = _removal_input(out, cache_root)

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bonegraph.imaging.dicom_writer import write_ct_series
+from bonegraph.io.dicom_writer import write_ct_series
 from bonegraph.imaging.fill_internal import fill_internal
 from bonegraph.imaging.fragments import connected_fragments
 from bonegraph.imaging.phantom import Phantom, render_phantom

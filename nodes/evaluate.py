@@ -71,7 +71,7 @@ def overlap_zone_labels(fragments: Fragments, overlap: OverlapMap) -> dict[str, 
 def reference_zones(fragments: Fragments, reference: Fragments, zone_label: str) -> dict[str, np.ndarray]:
     """{name: (n,) bool} the fracture zone of each fragment's reference mesh carried to the fragment
     (``deviation.zone_on_output``), for the fragments whose reference has a zone."""
-    from bonegraph.geometry.deviation import zone_on_output
+    from bonegraph.geometry.spatial.deviation import zone_on_output
 
     zones = {}
     for name, mesh in fragments.items():
@@ -115,7 +115,7 @@ def gap_overlap(
     Adds vertex scalars ``gap_mm`` (NaN outside the zones) and ``gap_partner`` (index of the
     counterpart) to the fragments; the record holds {"pairs": {"a|b": statistics}}.
     """
-    from bonegraph.geometry.gap_distance import fragments_gap
+    from bonegraph.geometry.measure.gap_distance import fragments_gap
 
     checked_fragments(fragments, "evaluate.gap_overlap")
     labels = overlap_zone_labels(fragments, overlap) if overlap is not None else {}
@@ -187,7 +187,7 @@ def deviation(*, fragments: Fragments, reference: Fragments, params: DeviationPa
     its ``zone_label``, else its ``gap_mm``; a zone measured on the output would drop exactly the
     fracture surfaces the step pulled away from the other fragment. No zone: outside = everything.
     """
-    from bonegraph.geometry.deviation import deviation as measure
+    from bonegraph.geometry.spatial.deviation import deviation as measure
 
     checked_fragments(fragments, "evaluate.deviation")
     missing = [n for n in fragments.names if n not in reference.names]

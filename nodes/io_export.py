@@ -44,7 +44,7 @@ def _relative(folder: str, file_name: str) -> str:
 
 def export_report(fragments: Fragments, files: dict[str, str]) -> Table:
     """One row per fragment: file, faces, watertight, and a warning when it is not."""
-    from bonegraph.geometry.topology import edge_topology
+    from bonegraph.geometry.mesh.topology import edge_topology
 
     rows = []
     for name, mesh in fragments.items():
@@ -113,7 +113,7 @@ def export_stl(*, fragments: Fragments, params: ExportParams) -> dict:
 )
 def export_ply(*, fragments: Fragments, params: ExportParams) -> dict:
     """One binary PLY per fragment with vertex colours and scalars, with a watertightness report."""
-    from bonegraph.geometry.mesh_io import ply_bytes
+    from bonegraph.io.meshes import ply_bytes
 
     names = unique_file_names(fragments, params.folder, ".ply")
     files = {
@@ -132,7 +132,7 @@ def export_ply(*, fragments: Fragments, params: ExportParams) -> dict:
 )
 def export_3mf(*, fragments: Fragments, params: Export3MFParams) -> dict:
     """One 3MF file (mm) with every fragment as an object of a single build, with a watertightness report."""
-    from bonegraph.exporters.threemf import threemf_bytes
+    from bonegraph.io.threemf import threemf_bytes
 
     filename = params.filename if params.filename.lower().endswith(".3mf") else params.filename + ".3mf"
     content = threemf_bytes((n, m.vertices, m.faces) for n, m in fragments.items())

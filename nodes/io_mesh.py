@@ -35,7 +35,7 @@ class LoadFragmentsParams(LoadMeshParams):
 
 def read_as_mesh(path, params: LoadMeshParams) -> Mesh:
     """One file as a ``Mesh`` in LPS millimetres."""
-    from bonegraph.geometry.mesh_io import read_mesh
+    from bonegraph.io.meshes import read_mesh
 
     found = read_mesh(path, max_bytes=int(params.max_file_mb * 2**20))
     vertices = found.vertices * UNIT_TO_MM[params.units]
@@ -96,8 +96,8 @@ def load_fragments(*, path: InputPath, params: LoadFragmentsParams) -> dict:
 
 def split_shells(mesh: Mesh) -> list[Mesh]:
     """The connected components of ``mesh``, largest first, each with its own vertices."""
-    from bonegraph.geometry.cleaning import submesh
-    from bonegraph.geometry.topology import connected_components
+    from bonegraph.geometry.mesh.cleaning import submesh
+    from bonegraph.geometry.mesh.topology import connected_components
 
     count, labels = connected_components(mesh.faces, mesh.n_vertices)
     parts = []

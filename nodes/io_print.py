@@ -69,7 +69,7 @@ def export_print(
     from bonegraph_nodes.io_export import unique_file_names
 
     from bonegraph.artifacts.stl import write_binary_stl
-    from bonegraph.exporters.threemf import threemf_bytes
+    from bonegraph.io.threemf import threemf_bytes
     from bonegraph.report.metrics import collect_metrics
     from bonegraph.report.print_check import print_readiness
 

@@ -38,7 +38,7 @@ class LoadDicomParams(Params):
 )
 def load_dicom(*, path: InputPath | Files, params: LoadDicomParams) -> dict:
     """One CT series from a DICOM folder (recursive), file list, or DICOM files in memory, as HU."""
-    from bonegraph.imaging.dicom_series import read_dicom_series
+    from bonegraph.io.dicom_series import read_dicom_series
 
     options = {"series_uid": params.series_uid, "spacing": params.spacing, "tilt": params.tilt,
                "duplicates": params.duplicates}
@@ -68,7 +68,7 @@ def load_volume(*, path: InputPath, params: NoParams) -> dict:
     """A CT volume in HU from NIfTI (.nii/.nii.gz) or NRRD (.nrrd/.nhdr); affine turned into LPS."""
     import numpy as np
 
-    from bonegraph.imaging.volume_io import read_volume_file, volume_format
+    from bonegraph.io.volumes import read_volume_file, volume_format
 
     file = _single_file(path)
     array, spacing, origin, direction = read_volume_file(file)
@@ -88,7 +88,7 @@ def load_label_map(*, path: InputPath, params: NoParams) -> dict:
     """An integer label map (fragments, bones) from NIfTI or NRRD; label numbers are kept."""
     import numpy as np
 
-    from bonegraph.imaging.volume_io import read_volume_file
+    from bonegraph.io.volumes import read_volume_file
 
     file = _single_file(path)
     array, spacing, origin, direction = read_volume_file(file)

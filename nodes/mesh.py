@@ -29,8 +29,8 @@ class InspectParams(Params):
 )
 def inspect(*, fragments: Fragments, params: InspectParams) -> dict:
     """Print-readiness per fragment: counts, holes, non-manifold parts, orientation, volume, area, bbox."""
-    from bonegraph.geometry.self_intersections import self_intersecting_faces
-    from bonegraph.geometry.topology import mesh_report
+    from bonegraph.geometry.mesh.self_intersections import self_intersecting_faces
+    from bonegraph.geometry.mesh.topology import mesh_report
 
     rows = []
     for name, mesh in fragments.items():
@@ -80,7 +80,7 @@ def clean(*, fragments: Fragments, params: CleanParams) -> dict:
     whose faces are all degenerate (zero area) stops the run naming it (fragments are named
     after their input files).
     """
-    from bonegraph.geometry.cleaning import clean_mesh
+    from bonegraph.geometry.mesh.cleaning import clean_mesh
 
     rows, out = [], {}
     for name, mesh in fragments.items():
@@ -120,7 +120,7 @@ class FillHolesParams(Params):
 )
 def fill_holes(*, fragments: Fragments, params: FillHolesParams) -> dict:
     """Close boundary loops up to a size with a refined, faired patch; report holes left open."""
-    from bonegraph.geometry.hole_filling import fill_holes as close_holes
+    from bonegraph.geometry.mesh.hole_filling import fill_holes as close_holes
 
     rows, out = [], {}
     for name, mesh in fragments.items():
@@ -221,16 +221,16 @@ def vertex_mask(name: str, mesh: Mesh, mask: Record | None, scalar: str) -> np.n
 
 def smooth_fragments(fragments: Fragments, mask: Record | None, params, variant: str, **options) -> dict:
     """Shared body of the ``mesh.smooth`` variants: smooth, then measure what moved."""
-    from bonegraph.geometry.deviation import deviation
-    from bonegraph.geometry.smoothing import (
+    from bonegraph.geometry.mesh.smoothing import (
         SMOOTHERS,
         displacement_summary,
         limit_displacement,
         restore_volume,
         revert_new_self_intersections,
     )
-    from bonegraph.geometry.topology import is_watertight, signed_volume
-    from bonegraph.geometry.validation import checked_mesh
+    from bonegraph.geometry.mesh.topology import is_watertight, signed_volume
+    from bonegraph.geometry.mesh.validation import checked_mesh
+    from bonegraph.geometry.spatial.deviation import deviation
 
     rows, out = [], {}
     for name, mesh in fragments.items():
@@ -289,8 +289,8 @@ def smooth_hc(*, fragments: Fragments, mask: Record | None, params: HCParams) ->
 
 def resampling_row(name: str, mesh: Mesh, vertices: np.ndarray, faces: np.ndarray, measure: bool) -> dict:
     """Report row of a node that re-triangulates: face counts, volume change, Hausdorff (opt-in)."""
-    from bonegraph.geometry.deviation import deviation
-    from bonegraph.geometry.topology import signed_volume
+    from bonegraph.geometry.mesh.topology import signed_volume
+    from bonegraph.geometry.spatial.deviation import deviation
 
     before = signed_volume(mesh.vertices, mesh.faces)
     row = {
@@ -329,8 +329,8 @@ class DecimateParams(MeasuredParams):
 )
 def decimate(*, fragments: Fragments, params: DecimateParams) -> dict:
     """Quadric edge-collapse decimation to a face budget or an error bound, topology-preserving."""
-    from bonegraph.geometry.decimation import decimate as collapse
-    from bonegraph.geometry.decimation import decimate_to_error
+    from bonegraph.geometry.mesh.decimation import decimate as collapse
+    from bonegraph.geometry.mesh.decimation import decimate_to_error
 
     options = {"preserve_topology": params.preserve_topology, "quality_threshold": params.quality_threshold}
     rows, out = [], {}
@@ -371,7 +371,7 @@ class RemeshParams(MeasuredParams):
 )
 def remesh(*, fragments: Fragments, params: RemeshParams) -> dict:
     """Isotropic explicit remeshing to a target edge length (PyMeshLab); reports faces and volume."""
-    from bonegraph.geometry.remeshing import isotropic_remesh
+    from bonegraph.geometry.mesh.remeshing import isotropic_remesh
 
     rows, out = [], {}
     for name, mesh in fragments.items():
@@ -410,11 +410,11 @@ def thicken(*, fragments: Fragments, params: ThickenParams) -> dict:
     """Offset walls thinner than ``min_wall_mm`` outward on both sides up to it, blended into the
     surroundings; reports regions, thinnest wall before / after (``wall_thickness.thinnest_wall``,
     as io.export_print counts it), deviation from the input surface and the closure checks."""
-    from bonegraph.geometry.signed_distance import SurfaceQuery
-    from bonegraph.geometry.topology import is_watertight
-    from bonegraph.geometry.validation import checked_mesh
-    from bonegraph.geometry.wall_thickening import thicken_walls
-    from bonegraph.geometry.wall_thickness import measure_walls, thin_regions, thinnest_wall
+    from bonegraph.geometry.measure.wall_thickening import thicken_walls
+    from bonegraph.geometry.measure.wall_thickness import measure_walls, thin_regions, thinnest_wall
+    from bonegraph.geometry.mesh.topology import is_watertight
+    from bonegraph.geometry.mesh.validation import checked_mesh
+    from bonegraph.geometry.spatial.signed_distance import SurfaceQuery
 
     rows, out = [], {}
     for name, mesh in fragments.items():

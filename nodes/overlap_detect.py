@@ -3,7 +3,7 @@
 
 Detection per pair = exact intersecting-face search (cell-grid broadphase + Devillers–Guigue
 predicates), penetrating vertices with depth, overlap regions with area / depth / exact volume
-and border loops, and the fracture-zone face labels (``bonegraph.geometry.overlap_regions``).
+and border loops, and the fracture-zone face labels (``bonegraph.geometry.overlap.overlap_regions``).
 Pairs run in threads (the numba kernels and Open3D queries release the GIL).
 """
 
@@ -89,9 +89,9 @@ def overlap_detect(*, fragments: Fragments, params: DetectParams) -> dict:
     """Intersecting faces, penetration depth, overlap regions and fracture zones of every fragment pair."""
     from concurrent.futures import ThreadPoolExecutor
 
-    from bonegraph.geometry.broadphase import vertex_bounds
-    from bonegraph.geometry.overlap_regions import detect_pair_overlap
-    from bonegraph.geometry.validation import checked_mesh
+    from bonegraph.geometry.mesh.validation import checked_mesh
+    from bonegraph.geometry.overlap.overlap_regions import detect_pair_overlap
+    from bonegraph.geometry.spatial.broadphase import vertex_bounds
 
     names = list(fragments.names)
     arrays = [checked_mesh(m.vertices, m.faces, f"fragment {n!r}") for n, m in fragments.items()]
@@ -159,7 +159,7 @@ def export_overlap(
 ) -> dict:
     """metrics.json (per fragment and pair: counts, volume, depth; the detection's seconds per
     stage when its ``summary`` is given) + <fragment>_overlap.ply."""
-    from bonegraph.geometry.mesh_io import ply_bytes
+    from bonegraph.io.meshes import ply_bytes
 
     metrics = {"pairs": {f"{item.a}|{item.b}": dict(item.stats) for item in overlap.pairs}}
     if summary is not None:

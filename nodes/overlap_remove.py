@@ -22,7 +22,7 @@ output surface, the same measure for every variant, beside the RMS the split ask
 faces, watertightness and folded faces (count, area) before and after, seconds);
 a pair that still fails after the last pass has ``passed`` False and a ``warning`` saying what
 is left (never a silent success).
-Walls: where a pair makes a fragment newly thinner than ``min_wall_mm`` (``geometry.wall_thickness``:
+Walls: where a pair makes a fragment newly thinner than ``min_wall_mm`` (``geometry.measure.wall_thickness``:
 a thin region of the output where its input was thicker; a small fragment sunk deeper than half its
 thickness) or keeps less than ``min_volume_share`` of its volume, a pair with a split between 0 and 1
 is redone with the whole overlap given to the thicker side (median wall), and the redo is kept when
@@ -137,8 +137,8 @@ def _input_distances(original: dict, pairs: list, reach_mm: float) -> dict:
     """(n,) mm signed distance of each input fragment's vertices to each input fragment it is
     paired with, keyed ``(x, y)``, exact wherever below ``reach_mm`` (``clearance_field``; one
     query per fragment): the zone, the needed moves and the former overlap all read it."""
-    from bonegraph.geometry.overlap_check import clearance_field
-    from bonegraph.geometry.signed_distance import SurfaceQuery
+    from bonegraph.geometry.removal.overlap_check import clearance_field
+    from bonegraph.geometry.spatial.signed_distance import SurfaceQuery
 
     queries = {n: SurfaceQuery(*original[n]) for pair in pairs for n in pair}
     return {
@@ -172,8 +172,8 @@ def _specks(fragments: Fragments, names: list[str], params: RemoveParams) -> lis
     """The fragments below ``speck_mm3`` whose vertices lie mostly inside (or within the
     clearance of) another fragment: the removal would consume them. One row each, with its
     volume (mm³), the share of its vertices inside and the warning."""
-    from bonegraph.geometry.signed_distance import SurfaceQuery
-    from bonegraph.geometry.topology import signed_volume
+    from bonegraph.geometry.mesh.topology import signed_volume
+    from bonegraph.geometry.spatial.signed_distance import SurfaceQuery
 
     specks = []
     for n in names:
@@ -204,7 +204,7 @@ def _speck_row(name: str, volume_mm3: float, inside_share: float, why: str, para
 def _check_volumes(original: dict, current: dict, params: RemoveParams, variant: str) -> None:
     """Stop when an output fragment is inside out or kept less than ``min_volume_share`` of its
     input volume (mm³), naming it and what to try."""
-    from bonegraph.geometry.topology import signed_volume
+    from bonegraph.geometry.mesh.topology import signed_volume
 
     for n, (v0, f0) in original.items():
         before, after = signed_volume(v0, f0), signed_volume(*current[n])
@@ -227,11 +227,11 @@ def _remove(
 ) -> dict:
     """Run ``method(va, fa, vb, fb, share_a, names, deadline)`` over the pairs in order, check,
     repeat; the whole removal within ``time_limit_s``."""
-    from bonegraph.geometry.boolean_ops import FragmentConsumed
-    from bonegraph.geometry.overlap_check import deviation, pair_check, passes_check
-    from bonegraph.geometry.signed_distance import SurfaceQuery
-    from bonegraph.geometry.time_limit import Deadline, TimeLimitExceeded
-    from bonegraph.geometry.topology import is_watertight, nonmanifold_vertices, signed_volume
+    from bonegraph.geometry.mesh.topology import is_watertight, nonmanifold_vertices, signed_volume
+    from bonegraph.geometry.removal.boolean_ops import FragmentConsumed
+    from bonegraph.geometry.removal.overlap_check import deviation, pair_check, passes_check
+    from bonegraph.geometry.removal.time_limit import Deadline, TimeLimitExceeded
+    from bonegraph.geometry.spatial.signed_distance import SurfaceQuery
 
     deadline = Deadline.after(params.time_limit_s)
     names = _ordered(fragments, params.order)
@@ -347,7 +347,7 @@ def _remove(
 def _new_thin_area(before: tuple, after: tuple, min_wall_mm: float) -> float:
     """mm² of the walls of ``after`` (V, F) thinner than ``min_wall_mm`` where ``before`` (V, F), the
     same fragment earlier, was thicker (``wall_thickness.thin_regions``; one ray batch each)."""
-    from bonegraph.geometry.wall_thickness import thin_regions
+    from bonegraph.geometry.measure.wall_thickness import thin_regions
 
     return float(sum(r.area_mm2 for r in thin_regions(*after, min_wall_mm, before) if r.new))
 
@@ -371,7 +371,7 @@ def _keeping_walls(
     does), and the redo is kept when it leaves less newly thin area or more of the crushed
     fragment, and passes the check (``pair_check``), or, when neither passes, leaves no more
     overlap volume; ``split_used`` in the details says which split it was."""
-    from bonegraph.geometry.overlap_check import pair_check, passes_check
+    from bonegraph.geometry.removal.overlap_check import pair_check, passes_check
 
     min_wall_mm, clearance_mm = params.min_wall_mm, params.clearance_mm
     result = method(*a, *b, share_a, names, deadline)
@@ -396,7 +396,7 @@ def _keeping_walls(
 
 def _least_volume_share(result: tuple, input_a: tuple, input_b: tuple) -> float:
     """The smaller of the shares of their input volumes (mm³) that the pair ``result`` keeps."""
-    from bonegraph.geometry.topology import signed_volume
+    from bonegraph.geometry.mesh.topology import signed_volume
 
     share_a = signed_volume(*result[:2]) / signed_volume(*input_a)
     return min(share_a, signed_volume(*result[2:4]) / signed_volume(*input_b))
@@ -404,7 +404,7 @@ def _least_volume_share(result: tuple, input_a: tuple, input_b: tuple) -> float:
 
 def _median_wall(mesh: tuple) -> float:
     """Median wall thickness (mm) of a fragment (V, F): which side of a pair is the thicker."""
-    from bonegraph.geometry.wall_thickness import vertex_thickness
+    from bonegraph.geometry.measure.wall_thickness import vertex_thickness
 
     thickness = vertex_thickness(*mesh)
     return float(np.median(thickness[np.isfinite(thickness)])) if np.isfinite(thickness).any() else 0.0
@@ -421,7 +421,7 @@ def _walls(before: tuple, after: tuple, min_wall_mm: float) -> dict:
     """Thinnest wall (mm, ``wall_thickness.thinnest_wall``: thin spots under 1 mm² left out) of a
     fragment's input and output and the area (mm²), count and thinnest of the regions the removal
     made thinner than ``min_wall_mm``."""
-    from bonegraph.geometry.wall_thickness import measure_walls, thin_regions, thinnest_wall
+    from bonegraph.geometry.measure.wall_thickness import measure_walls, thin_regions, thinnest_wall
 
     walls = measure_walls(*before), measure_walls(*after)
     regions = (
@@ -450,7 +450,7 @@ def _thinned(name: str, stats: dict, min_wall_mm: float) -> str:
 def _folds(vertices: np.ndarray, faces: np.ndarray, when: str) -> dict:
     """Folded faces of a fragment (``topology.folded_faces``): how many, and their area (mm²:
     the seam's needle faces count many at a small area)."""
-    from bonegraph.geometry.topology import face_areas, folded_faces
+    from bonegraph.geometry.mesh.topology import face_areas, folded_faces
 
     folded = folded_faces(vertices, faces)
     return {
@@ -489,7 +489,7 @@ def _former_gap(current, meshes, distances: dict, a: str, b: str, keeps_faces: b
     """Mean gap (mm) to the other output fragment over the vertices of both that were inside the
     other input (same faces; ``distances`` from ``_input_distances``), or that moved and now face
     it within 2 mm (Boolean seams)."""
-    from bonegraph.geometry.signed_distance import SurfaceQuery
+    from bonegraph.geometry.spatial.signed_distance import SurfaceQuery
 
     gaps = []
     for x, y in ((a, b), (b, a)):
@@ -506,7 +506,7 @@ def _former_gap(current, meshes, distances: dict, a: str, b: str, keeps_faces: b
 
 
 def _same_faces(result, fa: np.ndarray, fb: np.ndarray) -> tuple:
-    from bonegraph.geometry.laplacian_flatten import label_regions, vertex_adjacency
+    from bonegraph.geometry.removal.laplacian_flatten import label_regions, vertex_adjacency
 
     remaining = sum(
         label_regions(vertex_adjacency(f, len(mask)), mask)[0]
@@ -527,7 +527,7 @@ def _same_faces(result, fa: np.ndarray, fb: np.ndarray) -> tuple:
 )
 def remove_laplacian(*, fragments: Fragments, overlap: OverlapMap | None, params: LaplacianParams) -> dict:
     """Reference method: iterative umbrella-Laplacian flattening of each overlap region + one ring."""
-    from bonegraph.geometry.laplacian_flatten import laplacian_flatten_pair
+    from bonegraph.geometry.removal.laplacian_flatten import laplacian_flatten_pair
 
     def method(va, fa, vb, fb, share_a, names, deadline):
         result = laplacian_flatten_pair(
@@ -550,7 +550,7 @@ def remove_laplacian(*, fragments: Fragments, overlap: OverlapMap | None, params
 )
 def remove_project(*, fragments: Fragments, overlap: OverlapMap | None, params: ProjectParams) -> dict:
     """Clearance projection: penetrating vertices pushed to the clearance, relaxed, re-projected."""
-    from bonegraph.geometry.clearance_projection import project_pair
+    from bonegraph.geometry.removal.clearance_projection import project_pair
 
     def method(va, fa, vb, fb, share_a, names, deadline):
         result = project_pair(
@@ -581,7 +581,7 @@ def remove_project(*, fragments: Fragments, overlap: OverlapMap | None, params: 
 )
 def remove_boolean(*, fragments: Fragments, overlap: OverlapMap | None, params: BooleanParams) -> dict:
     """The later fragment minus the earlier one (after its projected share) grown by the clearance."""
-    from bonegraph.geometry.boolean_ops import boolean_pair
+    from bonegraph.geometry.removal.boolean_ops import boolean_pair
 
     def method(va, fa, vb, fb, share_a, names, deadline):
         result = boolean_pair(

@@ -37,8 +37,8 @@ def fractured_bone(*, params: FracturedBoneParams) -> dict:
     holds, per fragment, the 4x4 displacement T_k from its anatomical position (fragment_1 stays:
     identity) and its volume; reducing fragment_k onto fragment_1 must give inverse(T_k).
     """
-    from bonegraph.imaging.dicom_writer import write_ct_series
     from bonegraph.imaging.phantom import render_phantom
+    from bonegraph.io.dicom_writer import write_ct_series
 
     spacing = (params.spacing_mm,) * 3
     try:

@@ -21,7 +21,7 @@ from bonegraph.registry import node
 @node("io.load_landmarks", version=1, inputs={"path": InputPath}, outputs={"landmarks": Landmarks})
 def load_landmarks(*, path: InputPath, params) -> dict:
     """Read landmarks: a Slicer .mrk.json / .fcsv or our JSON per fragment (named after it), or one JSON."""
-    from bonegraph.landmark_io import SUFFIXES, fragment_name, read_landmarks
+    from bonegraph.io.landmarks import SUFFIXES, fragment_name, read_landmarks
 
     files = path.files
     if len(files) > 1:  # a folder may hold other files (a Slicer scene, notes): skip them
@@ -46,8 +46,8 @@ class PairedPointsParams(Params):
       outputs={"transforms": Transforms, "fre": Table}, params=PairedPointsParams)
 def paired_points(*, fragments: Fragments, landmarks: Landmarks, params: PairedPointsParams) -> dict:
     """Rigid least-squares (SVD) pose of each fragment from landmarks paired by label, onto a reference."""
-    from bonegraph.geometry.rigid_fit import fit_rigid
-    from bonegraph.geometry.rigid_transform import apply_transform
+    from bonegraph.geometry.reduce.rigid_fit import fit_rigid
+    from bonegraph.geometry.reduce.rigid_transform import apply_transform
 
     if not len(fragments):
         raise InputDataError("reduce.paired_points: no fragments to reduce; check the fragments input")
@@ -72,7 +72,7 @@ def paired_points(*, fragments: Fragments, landmarks: Landmarks, params: PairedP
 
 def largest_fragment(fragments: Fragments) -> str:
     """Name of the fragment enclosing the largest volume."""
-    from bonegraph.geometry.topology import signed_volume
+    from bonegraph.geometry.mesh.topology import signed_volume
 
     volumes = [abs(signed_volume(m.vertices, m.faces)) for m in fragments.meshes]
     return fragments.names[max(range(len(volumes)), key=volumes.__getitem__)]
@@ -162,8 +162,8 @@ def refine_in_order(fragments: Fragments, transforms: Transforms, params: IcpPar
 
     A fragment with no fracture zone within ``zone_mm`` of the others keeps its paired-point
     pose: its row says ``fitted`` False with a ``warning``, and the others go on."""
-    from bonegraph.geometry.icp import pose_change, refine_pose
-    from bonegraph.geometry.rigid_transform import apply_transform
+    from bonegraph.geometry.reduce.icp import pose_change, refine_pose
+    from bonegraph.geometry.reduce.rigid_transform import apply_transform
 
     missing = [n for n in transforms.names if n not in fragments.names]
     if missing:
@@ -211,7 +211,7 @@ def unfitted_warning(name: str, onto: str, source, target, params: IcpParams) ->
       outputs={"fragments": Fragments})
 def apply(*, fragments: Fragments, transforms: Transforms, params) -> dict:
     """Move every fragment by its transform (exact float64; fragments without one stay put)."""
-    from bonegraph.geometry.rigid_transform import apply_transform
+    from bonegraph.geometry.reduce.rigid_transform import apply_transform
 
     def moved(name, mesh):
         matrix = transforms[name]
@@ -226,7 +226,7 @@ def export_transforms(*, transforms: Transforms, params) -> dict:
     """Write transforms.json (4x4 per fragment, LPS mm) and transforms/<fragment>.tfm for 3D Slicer."""
     import json
 
-    from bonegraph.geometry.rigid_transform import itk_transform_text
+    from bonegraph.geometry.reduce.rigid_transform import itk_transform_text
 
     document = {
         "coordinate_system": "LPS",

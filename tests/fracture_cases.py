@@ -13,8 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from bonegraph.geometry.rigid_transform import apply_transform, compose, from_rotation_translation
-from bonegraph.geometry.signed_distance import SurfaceQuery
+from bonegraph.geometry.reduce.rigid_transform import apply_transform, compose, from_rotation_translation
+from bonegraph.geometry.spatial.signed_distance import SurfaceQuery
 
 
 @dataclass(frozen=True)

@@ -74,7 +74,7 @@ def _module_info(name: str) -> tuple[str, tuple[str, ...]]:
 @functools.cache
 def _is_module(name: str) -> bool:
     """Whether ``name`` is a module. ``find_spec`` imports the parent, so a name inside a module
-    (``from bonegraph.geometry.overlap_regions import detect_pair_overlap``) is answered from the
+    (``from bonegraph.geometry.overlap.overlap_regions import detect_pair_overlap``) is answered from the
     parent's spec instead: importing the algorithm (numba, scipy...) to plan a run, even a fully
     cached one, cost seconds."""
     parent = name.rpartition(".")[0]

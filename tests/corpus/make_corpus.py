@@ -482,7 +482,7 @@ def _mesh_cases(folder: Path) -> list[Case]:
 
 # --- DICOM cases -------------------------------------------------------------------------------
 def _ct_series(seed: int = 0, n: int = 6, spacing: float = 1.0) -> dict[str, bytes]:
-    from bonegraph.imaging.dicom_writer import write_ct_series
+    from bonegraph.io.dicom_writer import write_ct_series
 
     voxels = np.full((n, 16, 16), -1000, dtype=np.int16)
     voxels[:, 4:12, 4:12] = 1200

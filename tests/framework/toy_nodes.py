@@ -81,7 +81,7 @@ def longest_edge(*, params: EdgeParams) -> dict:
     """Longest edge of a right triangle with legs ``size`` (a real numba kernel: compiles once)."""
     import numpy as np
 
-    from bonegraph.geometry.overlap_check import longest_edge as kernel
+    from bonegraph.geometry.removal.overlap_check import longest_edge as kernel
 
     vertices = np.array([[0.0, 0.0, 0.0], [params.size, 0.0, 0.0], [0.0, params.size, 0.0]])
     return {"out": Record({"value": float(kernel(vertices, np.array([[0, 1, 2]])))})}

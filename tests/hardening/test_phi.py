@@ -56,7 +56,7 @@ def phi_series(folder: Path) -> list[str]:
     """Write a CT of two separate bone blocks, every slice tagged with ``PHI``; return its UIDs."""
     import pydicom
 
-    from bonegraph.imaging.dicom_writer import write_ct_series
+    from bonegraph.io.dicom_writer import write_ct_series
 
     voxels = np.full((20, 32, 32), -1000, dtype=np.int16)
     voxels[3:17, 4:14, 4:28] = 1300

@@ -17,7 +17,7 @@ from bonegraph_nodes.io_mesh import split_shells
 from bonegraph.artifacts import Fragments, Mesh
 from bonegraph.artifacts.stl import write_binary_stl
 from bonegraph.errors import InputDataError
-from bonegraph.geometry.mesh_io import read_stl
+from bonegraph.io.meshes import read_stl
 from bonegraph.params import validate_params
 from bonegraph.report.html import build_report
 from bonegraph.report.metrics import collect_metrics, metric_warnings, placed_pins

@@ -19,10 +19,10 @@ from bonegraph.artifacts import Fragments, Mesh, Record
 from bonegraph.artifacts.stl import write_binary_stl
 from bonegraph.errors import InputFileError, ParamError
 from bonegraph.filehash import FileHashMemo, hash_input
-from bonegraph.geometry import topology
-from bonegraph.geometry.cleaning import submesh
-from bonegraph.geometry.deviation import deviation
-from bonegraph.geometry.mesh_io import read_mesh, read_stl
+from bonegraph.geometry.mesh import topology
+from bonegraph.geometry.mesh.cleaning import submesh
+from bonegraph.geometry.spatial.deviation import deviation
+from bonegraph.io.meshes import read_mesh, read_stl
 from bonegraph.params import validate_params
 
 GRAPH = Path(__file__).parents[2] / "graphs" / "mesh_repair.json"

@@ -14,7 +14,7 @@ from bonegraph.artifacts import Fragments, Mesh
 from bonegraph.artifacts.base import read_artifact, write_artifact
 from bonegraph.artifacts.overlap import OverlapMap
 from bonegraph.artifacts.stl import write_binary_stl
-from bonegraph.geometry.fracture_zone import ZONE_BOUNDARY
+from bonegraph.geometry.overlap.fracture_zone import ZONE_BOUNDARY
 from bonegraph.registry import get_node
 
 GRAPH = Path(__file__).resolve().parents[2] / "graphs" / "detect_overlap.json"

@@ -80,7 +80,7 @@ def test_split_one_keeps_the_earlier_fragment_in_order():
 
 def test_the_report_says_what_the_split_asks_of_each_fragment():
     """``deviation_rms_needed_mm``: the RMS of each vertex's share of its deficit to the clearance."""
-    from bonegraph.geometry.signed_distance import SurfaceQuery
+    from bonegraph.geometry.spatial.signed_distance import SurfaceQuery
 
     va, fa, vb, fb = sphere_pair()
     pair = Fragments.from_dict({"a": Mesh(va, fa), "b": Mesh(vb, fb)})
@@ -101,9 +101,9 @@ def test_unknown_names_in_order_are_a_parameter_error():
 
 
 def fracture_case(shared_data: Path, case: str) -> Fragments:
-    from bonegraph.geometry.cleaning import submesh
-    from bonegraph.geometry.mesh_io import read_stl
-    from bonegraph.geometry.topology import connected_components
+    from bonegraph.geometry.mesh.cleaning import submesh
+    from bonegraph.geometry.mesh.topology import connected_components
+    from bonegraph.io.meshes import read_stl
 
     vertices, faces = read_stl(shared_data / "fracture_insights_tibial_pcl" / "stl" / f"{case}.stl")
     count, labels = connected_components(faces, len(vertices))
@@ -241,7 +241,7 @@ def cube(size_mm: float, centre: np.ndarray) -> Mesh:
 def test_a_speck_inside_another_fragment_is_dropped_with_a_warning_and_the_rest_go_on(variant):
     """An 8 mm³ cube sunk wholly in ``a`` (the Boolean used to stop: "left nothing of this
     fragment"); a 8 mm³ cube standing free is no speck to drop."""
-    from bonegraph.geometry.topology import signed_volume
+    from bonegraph.geometry.mesh.topology import signed_volume
 
     spheres = three_spheres()
     centre = spheres["a"].vertices.mean(axis=0)

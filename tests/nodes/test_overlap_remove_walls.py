@@ -6,7 +6,7 @@ import pytest
 
 from bonegraph.artifacts import Fragments, Mesh
 from bonegraph.errors import BonegraphError
-from bonegraph.geometry.wall_thickness import vertex_thickness
+from bonegraph.geometry.measure.wall_thickness import vertex_thickness
 from bonegraph.registry import get_node
 from wall_cases import plate_in_block
 

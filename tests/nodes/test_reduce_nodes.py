@@ -14,8 +14,8 @@ from bonegraph.artifacts.landmarks import Landmarks
 from bonegraph.artifacts.transform import Transforms
 from bonegraph.errors import InputDataError, InputFileError, ParamError
 from bonegraph.filehash import FileHashMemo, hash_input
-from bonegraph.geometry.rigid_transform import apply_transform, invert, parse_itk_transform_text
-from bonegraph.geometry.signed_distance import SurfaceQuery
+from bonegraph.geometry.reduce.rigid_transform import apply_transform, invert, parse_itk_transform_text
+from bonegraph.geometry.spatial.signed_distance import SurfaceQuery
 from bonegraph.params import validate_params
 
 LANDMARK_DATA = Path(__file__).parents[1] / "data" / "landmarks"
@@ -218,7 +218,7 @@ def test_reduce_graph_on_a_broken_femur(shared_data, tmp_path):
 
     import bonegraph.scheduler
     from bonegraph.artifacts.stl import write_binary_stl
-    from bonegraph.geometry.mesh_io import read_stl
+    from bonegraph.io.meshes import read_stl
     from fracture_cases import break_bone
 
     case = break_bone(*read_stl(shared_data / "staple_lhdl_ct_bones" / "femur_r.stl"))
@@ -260,7 +260,7 @@ def test_load_landmarks_skips_other_files_in_a_folder(tmp_path):
 def test_mirror_landmarks_need_allow_reflection_and_apply_keeps_normals_outward():
     import manifold3d
 
-    from bonegraph.geometry.topology import signed_volume
+    from bonegraph.geometry.mesh.topology import signed_volume
 
     box = manifold3d.Manifold.cube([10.0, 20.0, 30.0]).to_mesh64()
     mesh = Mesh(np.asarray(box.vert_properties)[:, :3], np.asarray(box.tri_verts))

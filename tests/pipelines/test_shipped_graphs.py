@@ -212,7 +212,7 @@ def test_example_landmarks_are_what_the_case_script_writes_and_read_back(tmp_pat
     assert written == ["fragment_1.mrk.json", "fragment_2.mrk.json"]
     for name in written:
         assert (folders["landmarks"] / name).read_bytes() == (shipped / name).read_bytes()
-    from bonegraph.landmark_io import read_landmarks
+    from bonegraph.io.landmarks import read_landmarks
 
     landmarks = read_landmarks(sorted(shipped.iterdir()))
     labels, _, _, _ = landmarks.pairs("fragment_2", "fragment_1")

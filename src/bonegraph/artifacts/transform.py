@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from bonegraph.artifacts.base import Artifact
-from bonegraph.geometry.rigid_transform import checked_matrix
+from bonegraph.geometry.reduce.rigid_transform import checked_matrix
 
 
 @dataclass(frozen=True, eq=False)

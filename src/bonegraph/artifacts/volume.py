@@ -80,7 +80,7 @@ class Volume(GridMixin, Artifact, kind="volume"):
     """A CT volume: ``voxels`` (n0, n1, n2) HU (int16 or float32) on an LPS grid.
 
     ``metadata`` is de-identified series information (geometry and acquisition
-    technique only, see ``imaging.dicom_series.KEPT_TAGS``) plus loader notes.
+    technique only, see ``io.dicom_series.KEPT_TAGS``) plus loader notes.
     """
 
     voxels: np.ndarray

@@ -46,7 +46,7 @@ def fragment_metrics(fragments: Fragments, reference: Fragments | None) -> dict:
     ``manifold`` here means no edge with three or more faces; io.export_print's check also
     looks at non-manifold vertices.
     """
-    from bonegraph.geometry.topology import connected_components, edge_topology, signed_volume, surface_area
+    from bonegraph.geometry.mesh.topology import connected_components, edge_topology, signed_volume, surface_area
 
     out = {}
     for name, mesh in fragments.items():

@@ -1,6 +1,6 @@
 """report/print_check.py — is each part printable: watertight, manifold, thick enough, big enough.
 
-Walls are measured by ``geometry.wall_thickness`` (a ray per vertex along its inward normal,
+Walls are measured by ``geometry.measure.wall_thickness`` (a ray per vertex along its inward normal,
 the lower median over each one-ring). The thin regions (thinner than ``min_wall_mm``, at least
 ``min_area_mm2``) are listed with their centroid, area and thinnest wall; given the part's
 reference (the cleaned input), a region that was already thin there is pre-existing and only
@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from bonegraph.geometry.wall_thickness import MIN_AREA_MM2, ThinRegion
+from bonegraph.geometry.measure.wall_thickness import MIN_AREA_MM2, ThinRegion
 
 PIN_RIM_MM = 1.0  # a thin region whose vertices lie this near a pin (median) is a pin hole's rim
 
@@ -31,8 +31,8 @@ def print_readiness(
     """(numbers, problems, notes) for one part; ``problems`` is empty when it is ready to print,
     ``notes`` names the thin walls the reference already had (no reference: every thin wall is new)
     and those on the rim of a hole for one of the ``pins`` (V, F)."""
-    from bonegraph.geometry.topology import mesh_report
-    from bonegraph.geometry.wall_thickness import measure_walls, thin_regions, thinnest_wall
+    from bonegraph.geometry.measure.wall_thickness import measure_walls, thin_regions, thinnest_wall
+    from bonegraph.geometry.mesh.topology import mesh_report
 
     report = mesh_report(vertices, faces)
     manifold = report["nonmanifold_edges"] == 0 and report["nonmanifold_vertices"] == 0
@@ -84,7 +84,7 @@ def print_readiness(
 def _at_pin(points: np.ndarray, pins: list[tuple[np.ndarray, np.ndarray]]) -> bool:
     """True when the median distance of ``points`` (k, 3) mm to the nearest pin surface is within
     ``PIN_RIM_MM``."""
-    from bonegraph.geometry.signed_distance import SurfaceQuery
+    from bonegraph.geometry.spatial.signed_distance import SurfaceQuery
 
     if not len(pins) or not len(points):
         return False

@@ -1,0 +1,2 @@
+"""geometry.overlap — overlap detection: intersecting faces, regions and penetration depth,
+the fracture zone."""

@@ -1,0 +1,1 @@
+"""geometry.reduce — the reduction: rigid transforms, paired-point fit (SVD), ICP."""
