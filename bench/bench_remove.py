@@ -102,8 +102,9 @@ def _run(variant: str):
         return (r.va, fa, r.vb, fb), {"converged": r.converged, "rounds": r.iterations}
     if variant in ("boolean", "boolean alone"):
         from bonegraph.geometry.removal.boolean_ops import boolean_pair
+        from bonegraph.geometry.removal.clearance_projection import project_pair
 
-        r = boolean_pair(va, fa, vb, fb, CLEARANCE, 0.5, fall_back=variant == "boolean")
+        r = boolean_pair(va, fa, vb, fb, CLEARANCE, 0.5, fall_back=variant == "boolean", project=project_pair)
         details = {"slivers_dropped": r.slivers_dropped, "seam_degenerate_faces": r.seam_degenerate_faces}
         return (r.va, r.fa, r.vb, r.fb), {**details, "fallback": r.fallback}
     if variant == "laplacian":

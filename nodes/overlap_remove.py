@@ -506,7 +506,7 @@ def _former_gap(current, meshes, distances: dict, a: str, b: str, keeps_faces: b
 
 
 def _same_faces(result, fa: np.ndarray, fb: np.ndarray) -> tuple:
-    from bonegraph.geometry.removal.laplacian_flatten import label_regions, vertex_adjacency
+    from bonegraph.geometry.mesh.neighbourhood import label_regions, vertex_adjacency
 
     remaining = sum(
         label_regions(vertex_adjacency(f, len(mask)), mask)[0]
@@ -582,6 +582,7 @@ def remove_project(*, fragments: Fragments, overlap: OverlapMap | None, params: 
 def remove_boolean(*, fragments: Fragments, overlap: OverlapMap | None, params: BooleanParams) -> dict:
     """The later fragment minus the earlier one (after its projected share) grown by the clearance."""
     from bonegraph.geometry.removal.boolean_ops import boolean_pair
+    from bonegraph.geometry.removal.clearance_projection import project_pair
 
     def method(va, fa, vb, fb, share_a, names, deadline):
         result = boolean_pair(
@@ -595,6 +596,7 @@ def remove_boolean(*, fragments: Fragments, overlap: OverlapMap | None, params: 
             params.seam_min_angle_deg,
             names,
             deadline=deadline,
+            project=project_pair,
         )
         details = {
             "slivers_dropped": result.slivers_dropped,

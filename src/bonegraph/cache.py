@@ -166,6 +166,9 @@ class Cache:
 
     def get(self, artifact_hash: str) -> Artifact:
         """Read and verify an artefact; on corruption evict it and raise ``CorruptEntry``."""
+        from bonegraph.registry import discover  # node modules import the artefact kinds they use
+
+        discover()
         folder = self.object_dir(artifact_hash)
         try:
             artifact = read_artifact(folder, verify=True)

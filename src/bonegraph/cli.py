@@ -233,9 +233,28 @@ def cmd_cache(args) -> int:
 
 
 def cmd_batch(args) -> int:
-    from bonegraph.batch import run_batch
+    """Print one line per case and exit 1 if any case failed."""
+    from bonegraph.batch import batch
 
-    return run_batch(args)
+    rows = batch(
+        Path(args.graph),
+        args.cases,
+        Path(args.out),
+        args.executor,
+        args.scheduler_address,
+        args.workers,
+        _overrides(args.set),
+        Path(args.cache_dir) if args.cache_dir else None,
+    )
+    for row in rows:
+        note = f"  {row['error']}" if row["error"] else ""
+        print(
+            f"  {row['status']:<6} {row['case']:<20} {row['seconds']:7.2f}s "
+            f"({row['computed']} computed, {row['cached']} cached){note}"
+        )
+    failed = sum(row["status"] != "ok" for row in rows)
+    print(f"{len(rows) - failed}/{len(rows)} cases ok -> {Path(args.out) / 'batch_summary.csv'}")
+    return 1 if failed else 0
 
 
 def build_parser() -> argparse.ArgumentParser:

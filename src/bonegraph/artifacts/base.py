@@ -114,10 +114,6 @@ def read_artifact(directory: Path, verify: bool = True) -> Artifact:
             arrays = {k: npz[k] for k in npz.files}
     except Exception as exc:  # zipfile/numpy raise many types on damaged bytes; all mean "corrupt"
         raise ValueError(f"unreadable payload in {directory}: {type(exc).__name__}: {exc}") from None
-    if isinstance(kind, str) and kind not in ARTIFACT_KINDS:
-        from bonegraph.registry import discover  # node modules import the artefact kinds they use
-
-        discover()
     cls = ARTIFACT_KINDS.get(kind) if isinstance(kind, str) else None
     if cls is None:
         raise ValueError(f"unknown artefact kind {kind!r} in {directory}")

@@ -17,7 +17,7 @@ from bonegraph.geometry.measure.pins import (
     place_pins,
     vertex_normals,
 )
-from bonegraph.geometry.removal.boolean_ops import manifold_solid, solid_arrays
+from bonegraph.geometry.mesh.solid import manifold_solid, solid_arrays
 
 
 def box(lo, hi, edge_mm=1.25):

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import trimesh
-from test_tri_tri import reference_intersects
 
 from bonegraph.errors import InputDataError
 from bonegraph.geometry.overlap.intersections import intersecting_faces
+from tri_tri_reference import reference_intersects
 
 
 def box(lo, hi, subdivisions=0):

@@ -69,7 +69,7 @@ def test_sphere_pushed_into_sphere_depth_and_volume():
 
 
 def test_volume_matches_exact_boolean():
-    from bonegraph.geometry.removal.boolean_ops import manifold_solid
+    from bonegraph.geometry.mesh.solid import manifold_solid
 
     va, fa = sphere(np.zeros(3), 10.0, 4)
     vb, fb = sphere(np.array([14.0, 3.0, 1.0]), 8.0, 4)
@@ -106,7 +106,7 @@ def test_apart_fragments_have_no_overlap():
 
 
 def test_fragment_within_the_other_box_needs_one_ray_per_piece():
-    from bonegraph.geometry.removal.boolean_ops import manifold_solid
+    from bonegraph.geometry.mesh.solid import manifold_solid
 
     va, fa = sphere(np.zeros(3), 10.0, 4)
     vb, fb = sphere(np.array([7.0, 7.0, 0.0]), 2.0, 3)  # its box lies inside A's box

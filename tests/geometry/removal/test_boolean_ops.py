@@ -9,22 +9,21 @@ import numpy as np
 import pytest
 
 from bonegraph.errors import InputDataError
+from bonegraph.geometry.mesh.solid import already_welded, manifold_solid, solid_arrays, welded
 from bonegraph.geometry.mesh.topology import is_watertight, nonmanifold_vertices
-from bonegraph.geometry.removal.boolean_ops import (
-    already_welded,
-    boolean_pair,
-    degenerate_faces,
-    drop_slivers,
-    manifold_solid,
-    solid_arrays,
-    suspects_gap,
-    welded,
-)
+from bonegraph.geometry.removal import boolean_ops
+from bonegraph.geometry.removal.boolean_ops import degenerate_faces, drop_slivers, suspects_gap
+from bonegraph.geometry.removal.clearance_projection import project_pair
 from bonegraph.geometry.removal.overlap_check import pair_check, passes_check
 from bonegraph.geometry.spatial.signed_distance import SurfaceQuery
 from overlap_cases import cut_cylinder_pair, helical_pair, knife_edge_pair, sphere_pair
 
 C = 0.2
+
+
+def boolean_pair(*args, **kwargs):
+    """``boolean_ops.boolean_pair`` with the clearance projection, as the node gives it."""
+    return boolean_ops.boolean_pair(*args, project=project_pair, **kwargs)
 
 
 def cube_soup():

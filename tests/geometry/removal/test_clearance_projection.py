@@ -5,16 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bonegraph.geometry.removal.clearance_projection import (
-    Pushes,
-    SampleBounds,
-    free_edges,
-    project_pair,
-    relax_displacement,
-    stalled,
-)
-from bonegraph.geometry.removal.laplacian_flatten import UmbrellaOperator, pair_setup, vertex_adjacency
+from bonegraph.geometry.mesh.neighbourhood import UmbrellaOperator, vertex_adjacency
+from bonegraph.geometry.removal.clearance_projection import project_pair, relax_displacement, stalled
 from bonegraph.geometry.removal.overlap_check import deviation, longest_edge, pair_check
+from bonegraph.geometry.removal.pair_setup import pair_setup
+from bonegraph.geometry.removal.pushes import Pushes, SampleBounds, free_edges
 from bonegraph.geometry.spatial.signed_distance import SurfaceQuery
 from overlap_cases import cut_cylinder_pair, helical_pair, sphere_pair
 

@@ -4,16 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from bonegraph.geometry.removal.laplacian_flatten import (
-    UmbrellaOperator,
-    grow,
-    label_regions,
-    laplacian_flatten_pair,
-    too_near,
-    vertex_adjacency,
-)
+from bonegraph.geometry.mesh.neighbourhood import UmbrellaOperator, grow, label_regions, vertex_adjacency
+from bonegraph.geometry.removal.laplacian_flatten import laplacian_flatten_pair
 from bonegraph.geometry.removal.overlap_check import longest_edge, pair_check
 from bonegraph.geometry.removal.pair_parts import Part, PartDistance, signed_distances, window
+from bonegraph.geometry.removal.pair_setup import too_near
 from bonegraph.geometry.spatial.signed_distance import SurfaceQuery
 from overlap_cases import arrays, cut_cylinder_pair, helical_pair, sphere_pair
 

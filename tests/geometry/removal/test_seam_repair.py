@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from bonegraph.geometry.mesh.solid import manifold_solid, position_keys, solid_arrays
 from bonegraph.geometry.mesh.topology import is_watertight, nonmanifold_vertices, signed_volume
-from bonegraph.geometry.removal.boolean_ops import degenerate_faces, manifold_solid, position_keys, solid_arrays
+from bonegraph.geometry.removal.boolean_ops import degenerate_faces
 from bonegraph.geometry.removal.seam_repair import repaired_seam
 from bonegraph.geometry.spatial.signed_distance import SurfaceQuery
 

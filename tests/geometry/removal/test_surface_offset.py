@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bonegraph.geometry.removal.boolean_ops import solid_arrays
+from bonegraph.geometry.mesh.solid import solid_arrays
 from bonegraph.geometry.removal.surface_offset import REFINE_BELOW, offset_directions, offset_vertices
 from overlap_cases import sphere_pair
 

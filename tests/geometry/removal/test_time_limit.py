@@ -30,13 +30,15 @@ def test_every_removal_method_checks_its_deadline_in_its_rounds(method, loop):
     from bonegraph.geometry.removal.laplacian_flatten import laplacian_flatten_pair
 
     call = {"project": project_pair, "boolean": boolean_pair, "laplacian": laplacian_flatten_pair}[method]
+    given = {"project": project_pair} if method == "boolean" else {}
     passed = Deadline(time.monotonic() - 1.0, 1.0)
     with pytest.raises(TimeLimitExceeded, match=loop):
-        call(*sphere_pair(), 0.2, 0.5, deadline=passed)
+        call(*sphere_pair(), 0.2, 0.5, deadline=passed, **given)
 
 
 def test_the_boolean_touch_up_checks_its_deadline():
     from bonegraph.geometry.removal.boolean_ops import boolean_pair
+    from bonegraph.geometry.removal.clearance_projection import project_pair
 
     with pytest.raises(TimeLimitExceeded, match="the Boolean's touch-up"):
-        boolean_pair(*sphere_pair(), 0.2, 0.0, deadline=Deadline(time.monotonic() - 1.0, 1.0))
+        boolean_pair(*sphere_pair(), 0.2, 0.0, deadline=Deadline(time.monotonic() - 1.0, 1.0), project=project_pair)

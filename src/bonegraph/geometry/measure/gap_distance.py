@@ -22,8 +22,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from bonegraph.errors import InputDataError
+from bonegraph.geometry.mesh.solid import manifold_solid
 from bonegraph.geometry.mesh.topology import face_areas
-from bonegraph.geometry.removal.boolean_ops import manifold_solid
 from bonegraph.geometry.spatial.signed_distance import SurfaceQuery
 
 

@@ -26,7 +26,7 @@ import numpy as np
 
 from bonegraph.errors import InputDataError
 from bonegraph.geometry.measure.gap_distance import boxes_touch, near_signed_distance, vertex_areas
-from bonegraph.geometry.removal.boolean_ops import manifold_solid, solid_arrays
+from bonegraph.geometry.mesh.solid import manifold_solid, solid_arrays
 from bonegraph.geometry.spatial.signed_distance import SurfaceQuery
 
 

@@ -161,7 +161,7 @@ def thin_regions(
     measured.
     """
     from bonegraph.geometry.measure.gap_distance import vertex_areas
-    from bonegraph.geometry.removal.laplacian_flatten import label_regions, vertex_adjacency
+    from bonegraph.geometry.mesh.neighbourhood import label_regions, vertex_adjacency
 
     vertices = np.asarray(vertices, dtype=np.float64)
     faces = np.asarray(faces, dtype=np.int64)

@@ -3,7 +3,7 @@
 For a pair (A, B) with clearance ``c`` and ``share_a`` = the part of the overlap A gives up,
 one fragment keeps its faces and the other is cut:
 
-- ``0 < share_a < 1``: A gives up its share by the clearance projection (``project_pair``, the
+- ``0 < share_a < 1``: A gives up its share by the clearance projection (``project``: ``project_pair``, the
   faces kept, its vertices moved out of the overlap) and that surface ``A'`` divides the
   overlap; ``B' = B − offset(A', c)``;
 - ``share_a = 0``: ``B' = B − offset(A, c)``; ``share_a = 1``: ``A' = A − offset(B, c)``.
@@ -42,93 +42,20 @@ pass) falls back to the projection at once.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from bonegraph.errors import InputDataError
+from bonegraph.geometry.mesh.solid import manifold_solid, position_keys, solid_arrays
 from bonegraph.geometry.mesh.topology import face_cross
-from bonegraph.geometry.mesh.validation import checked_mesh
 from bonegraph.geometry.removal.overlap_check import near_surface
+from bonegraph.geometry.removal.pair_setup import PairRemoval
 from bonegraph.geometry.removal.surface_offset import offset_vertices
 from bonegraph.geometry.removal.time_limit import NO_DEADLINE, Deadline
 
 TOOL_REACH_MM = 0.5  # mm: the tool's offsets are evened out within this + twice the offset of the cut one
-
-
-def welded(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(vertices (k, 3) float64, faces (m', 3) int32)`` with coincident vertices merged,
-    faces that collapse onto a repeated vertex dropped and unreferenced vertices removed.
-
-    Arrays that need none of this (the usual case: every mesh after its first weld) come back
-    as they are, in their own order; the test is one sort of a 64-bit hash per vertex."""
-    vertices = np.asarray(vertices, dtype=np.float64) + 0.0  # + 0.0 turns -0.0 into 0.0
-    faces = np.asarray(faces)
-    if already_welded(vertices, faces):
-        return vertices, faces.astype(np.int32)
-    unique, inverse = np.unique(vertices, axis=0, return_inverse=True)
-    faces = inverse.reshape(-1)[np.asarray(faces, dtype=np.int64)]
-    keep = (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 2] != faces[:, 0])
-    faces = faces[keep]
-    used, compact = np.unique(faces, return_inverse=True)
-    return unique[used], compact.reshape(-1, 3).astype(np.int32)
-
-
-def position_keys(vertices: np.ndarray) -> np.ndarray:
-    """(n,) uint64 hash of the bits of each (n, 3) float64 row: equal rows, equal keys (-0.0
-    and 0.0 differ: add 0.0 first where that matters)."""
-    bits = np.ascontiguousarray(vertices, dtype=np.float64).view(np.uint64)
-    with np.errstate(over="ignore"):
-        key = bits[:, 0] * np.uint64(0x9E3779B97F4A7C15)
-        key ^= bits[:, 1] * np.uint64(0xC2B2AE3D27D4EB4F)
-        key ^= bits[:, 2] * np.uint64(0x165667B19E3779F9)
-    return key
-
-
-def already_welded(vertices: np.ndarray, faces: np.ndarray) -> bool:
-    """True when (V (n, 3) float64, F (m, 3)) has no two equal vertex rows (-0.0 already made
-    0.0), no face with a repeated corner and no unreferenced vertex. Equal rows have equal
-    hashes of their bits; if no two hashes are equal no rows are (equal hashes of different rows
-    only cost the caller the exact path)."""
-    if len(vertices) == 0 or len(faces) == 0:
-        return False
-    key = position_keys(vertices)
-    key.sort()
-    if np.any(key[1:] == key[:-1]):
-        return False
-    distinct = (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 2] != faces[:, 0])
-    return bool(distinct.all() and np.bincount(faces.ravel(), minlength=len(vertices)).all())
-
-
-def manifold_solid(vertices: np.ndarray, faces: np.ndarray, name: str = "mesh"):
-    """A ``manifold3d.Manifold`` of (V, F) after welding, or ``InputDataError`` if not a closed
-    2-manifold (``vertices`` (n, 3) mm, ``faces`` (m, 3) int)."""
-    import manifold3d
-
-    vertices, faces = checked_mesh(vertices, faces, name)
-    vertices, faces = welded(vertices, faces)
-    solid = manifold3d.Manifold(
-        manifold3d.Mesh64(
-            vert_properties=np.ascontiguousarray(vertices),
-            tri_verts=np.ascontiguousarray(faces, dtype=np.uint64),
-        )
-    )
-    status = solid.status()
-    if status != manifold3d.Error.NoError:
-        raise InputDataError(
-            f"{name}: not a closed 2-manifold for the Boolean ({status.name}); run mesh repair (close holes, "
-            "fix non-manifold edges) first"
-        )
-    return solid
-
-
-def solid_arrays(solid) -> tuple[np.ndarray, np.ndarray]:
-    """``(vertices (n, 3) float64 mm, faces (m, 3) int32)`` of a ``manifold3d.Manifold``."""
-    mesh = solid.to_mesh64()
-    return (
-        np.ascontiguousarray(np.asarray(mesh.vert_properties)[:, :3], dtype=np.float64),
-        np.ascontiguousarray(np.asarray(mesh.tri_verts), dtype=np.int32),
-    )
 
 
 def drop_slivers(vertices: np.ndarray, faces: np.ndarray, min_volume_mm3: float) -> tuple[np.ndarray, np.ndarray, int]:
@@ -249,8 +176,8 @@ def touched_up(
     as is, for up to ``rounds`` rounds (the clearance-projection pushes, without relaxation:
     the deficits are small), each checking ``deadline``.
     """
-    from bonegraph.geometry.removal.clearance_projection import clearance_round, free_samples
-    from bonegraph.geometry.removal.laplacian_flatten import pair_setup
+    from bonegraph.geometry.removal.pair_setup import pair_setup
+    from bonegraph.geometry.removal.pushes import clearance_round, free_samples
 
     tolerance = 0.005
     setup = pair_setup(va, fa, vb, fb, clearance_mm + tolerance)
@@ -363,6 +290,8 @@ def boolean_pair(
     touch_up_rounds: int = 8,
     fall_back: bool = True,
     deadline: Deadline = NO_DEADLINE,
+    *,
+    project: Callable[..., PairRemoval],
 ) -> BooleanPair:
     """Remove the overlap of A (``va`` (na, 3) mm, ``fa``) and B, A giving up ``share_a`` of it
     and B the rest, leaving ``clearance_mm`` between them: B is cut by the Boolean difference
@@ -371,16 +300,16 @@ def boolean_pair(
 
     When the touch-up does not settle and the proof (``overlap_check.pair_check``) fails,
     ``fall_back`` runs the clearance projection on the input pair instead (faces kept,
-    ``BooleanPair.fallback == "project"``). The projections and the touch-up check ``deadline``."""
-    from bonegraph.geometry.removal.clearance_projection import project_pair
-
+    ``BooleanPair.fallback == "project"``). The projections and the touch-up check ``deadline``.
+    ``project`` is the clearance projection (``clearance_projection.project_pair``, given by the
+    caller: one removal method does not import another)."""
     projected = None
     cut_a = share_a >= 1.0
     if cut_a:
         kept, kept_faces, cut, cut_faces = vb, fb, va, fa
     elif share_a > 0.0:
         # not snugged: B's cut follows A' anyway, and the pulls leave A' rougher for its offset
-        projected = project_pair(va, fa, vb, fb, clearance_mm, share_a, snug=False, deadline=deadline)
+        projected = project(va, fa, vb, fb, clearance_mm, share_a, snug=False, deadline=deadline)
         kept, kept_faces, cut, cut_faces = projected.va, fa, vb, fb
     else:
         kept, kept_faces, cut, cut_faces = va, fa, vb, fb
@@ -392,7 +321,7 @@ def boolean_pair(
         # the cut met a surface it had been cut to before (a second pass): near-coincident faces
         # shatter into many (avulsion 466654: 3460 -> 136610 faces, then minutes of touch-up);
         # the projection of the inputs keeps both topologies
-        projected = project_pair(va, fa, vb, fb, clearance_mm, share_a, deadline=deadline)
+        projected = project(va, fa, vb, fb, clearance_mm, share_a, deadline=deadline)
         return BooleanPair(projected.va, np.asarray(fa), projected.vb, np.asarray(fb), 0, fallback="project")
     cut, cut_faces = piece.vertices, piece.faces
     if len(cut_faces) == 0:
@@ -413,7 +342,7 @@ def boolean_pair(
         # edges): the projection of the inputs keeps both topologies and often settles those;
         # when it does not either, the cut stays (the caller's proof reports the pair)
         if projected is None:
-            projected = project_pair(va, fa, vb, fb, clearance_mm, share_a, deadline=deadline)
+            projected = project(va, fa, vb, fb, clearance_mm, share_a, deadline=deadline)
         if projected.converged:
             return BooleanPair(projected.va, np.asarray(fa), projected.vb, np.asarray(fb), 0, fallback="project")
     return BooleanPair(

@@ -209,7 +209,7 @@ def outward_direction(offset: np.ndarray, sd: np.ndarray, normals: np.ndarray) -
 
 def intersection_volume(va: np.ndarray, fa: np.ndarray, vb: np.ndarray, fb: np.ndarray) -> float:
     """Exact volume mm³ of A ∩ B (manifold3d, float64) of two closed manifold meshes."""
-    from bonegraph.geometry.removal.boolean_ops import manifold_solid
+    from bonegraph.geometry.mesh.solid import manifold_solid
 
     return float((manifold_solid(va, fa, "A") ^ manifold_solid(vb, fb, "B")).volume())
 
@@ -222,7 +222,7 @@ def pair_check(va: np.ndarray, fa: np.ndarray, vb: np.ndarray, fb: np.ndarray, c
     signed vertex distance both ways, ``inf`` when the boxes are apart), ``min_surface_gap_mm``
     (exact, searched up to 2 × clearance + 1 mm).
     """
-    from bonegraph.geometry.removal.boolean_ops import manifold_solid
+    from bonegraph.geometry.mesh.solid import manifold_solid
 
     reach = 2.0 * clearance_mm + 1.0
     sd_a = clearance_field(va, SurfaceQuery(vb, fb), vb, fb, reach)

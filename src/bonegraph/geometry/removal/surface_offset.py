@@ -21,8 +21,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from bonegraph.geometry.mesh.neighbourhood import UmbrellaOperator, vertex_adjacency
 from bonegraph.geometry.mesh.topology import face_cross
-from bonegraph.geometry.removal.laplacian_flatten import UmbrellaOperator, vertex_adjacency
 
 MIN_COSINE = 0.1  # the smallest d · n_f the factor honours (moves of at most 10 × distance)
 REFINE_BELOW = 0.5  # directions whose factor would exceed 2 are refined (shorter spikes)
