@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 from bonegraph_nodes.connect import PinParams, pins
-from bonegraph_nodes.evaluate import DeviationParams, GapOverlapParams, deviation, gap_overlap
+from bonegraph_nodes.measure import DeviationParams, GapOverlapParams, deviation, gap_overlap
 from bonegraph_nodes.report import ReportParams, report_html
 
 from bonegraph.artifacts import Fragments, Mesh

@@ -12,7 +12,7 @@ from xml.etree import ElementTree
 import numpy as np
 import pytest
 import trimesh
-from bonegraph_nodes.evaluate import DeviationParams, GapOverlapParams, deviation, gap_overlap
+from bonegraph_nodes.measure import DeviationParams, GapOverlapParams, deviation, gap_overlap
 from bonegraph_nodes.io_print import ExportPrintParams, export_print
 from bonegraph_nodes.report import ReportParams, report_html
 
@@ -271,7 +271,7 @@ def test_export_print_sanitises_part_names():
 
 
 def test_gap_zones_from_the_overlap_map_labels():
-    from bonegraph_nodes.overlap_detect import DetectParams, overlap_detect
+    from bonegraph_nodes.overlap import DetectParams, overlap_detect
 
     fragments = blocks(-0.4)
     overlap = overlap_detect(fragments=fragments, params=DetectParams())["overlap"]

@@ -75,7 +75,7 @@ def test_a_real_fragment_sunk_into_its_host_keeps_its_walls(shared_data):
     """Avulsion 491142: fragment1 lies 2.7 mm deep in the host (26 % of its vertices inside,
     median wall 4.7 mm). Halving the overlap thinned 19.6 mm² of it to 0.01 mm; the redo gives
     the host the whole overlap and the fragment keeps its walls."""
-    from test_overlap_remove import fracture_case
+    from test_removal import fracture_case
 
     out = remove("overlap.remove.project", fracture_case(shared_data, "491142"))
     row = next(r for r in out["report"].rows if r["pair"] == "host|fragment1")
