@@ -55,6 +55,17 @@ class Case:
     timeout_s: float = 60.0
 
 
+def run_args(graph: Path, *options: str, **inputs: object) -> tuple[str, ...]:
+    """``run GRAPH *options --input name=value ...`` (the inputs in the order given)."""
+    given = [part for name, value in inputs.items() for part in ("--input", f"{name}={value}")]
+    return ("run", str(graph), *given, *options)
+
+
+def refused(name: str, args: tuple[str, ...], message: str, nodes: tuple[str, ...] = (), **options) -> Case:
+    """A case the CLI must refuse: exit code 2 and ``message``; its group is ``name`` up to the slash."""
+    return Case(name, name.split("/")[0], args, 2, message, nodes, **options)
+
+
 def cli_env(extra_paths: tuple[str, ...] = ()) -> dict[str, str]:
     """Environment for CLI subprocesses: the toy test nodes importable, no inherited cache."""
     env = dict(os.environ)
@@ -304,13 +315,11 @@ def _mesh_cases(folder: Path) -> list[Case]:
         path = data / file_name
         path.write_bytes(content)
         cases.append(
-            Case(
-                f"mesh/{file_name}",
-                "mesh",
-                ("run", str(graph), "--input", f"mesh={path}"),
-                2,
-                f"{file_name}: {message}",
-                ("io.load_fragments",),
+            refused(
+                f'mesh/{file_name}',
+                run_args(graph, mesh=path),
+                f'{file_name}: {message}',
+                ('io.load_fragments',),
             )
         )
 
@@ -318,13 +327,11 @@ def _mesh_cases(folder: Path) -> list[Case]:
     with open(sparse, "wb") as handle:
         handle.truncate(1100 * 2**20)  # no disk blocks: proves the size limit comes before reading
     cases.append(
-        Case(
-            "mesh/sparse_1100mb.stl",
-            "mesh",
-            ("run", str(graph), "--input", f"mesh={sparse}"),
-            2,
-            "over the 1024 MB limit",
-            ("io.load_fragments",),
+        refused(
+            'mesh/sparse_1100mb.stl',
+            run_args(graph, mesh=sparse),
+            'over the 1024 MB limit',
+            ('io.load_fragments',),
         )
     )
 
@@ -333,13 +340,11 @@ def _mesh_cases(folder: Path) -> list[Case]:
     (mixed / "good.stl").write_bytes(icosphere_stl())
     (mixed / "bad.stl").write_bytes(_binary_stl(nan_triangles))
     cases.append(
-        Case(
-            "mesh/one_bad_in_folder",
-            "mesh",
-            ("run", str(graph), "--input", f"mesh={mixed}"),
-            2,
-            f"bad.stl: {NAN_COORDINATES}",
-            ("io.load_fragments",),
+        refused(
+            'mesh/one_bad_in_folder',
+            run_args(graph, mesh=mixed),
+            f'bad.stl: {NAN_COORDINATES}',
+            ('io.load_fragments',),
         )
     )
     no_mesh = data / "no_mesh_in_folder"
@@ -347,35 +352,16 @@ def _mesh_cases(folder: Path) -> list[Case]:
     (no_mesh / "notes.txt").write_text("not a mesh")
     (no_mesh / "scan.pdf").write_bytes(b"%PDF-1.4")
     cases.append(
-        Case(
-            "mesh/no_mesh_in_folder",
-            "mesh",
-            ("run", str(graph), "--input", f"mesh={no_mesh}"),
-            2,
-            "holds no mesh file",
-            ("io.load_fragments",),
-        )
+        refused('mesh/no_mesh_in_folder', run_args(graph, mesh=no_mesh), 'holds no mesh file', ('io.load_fragments',))
     )
     hidden_only = data / "hidden_only"
     hidden_only.mkdir(exist_ok=True)
     (hidden_only / ".DS_Store").write_bytes(b"\x00")
     cases.append(
-        Case(
-            "mesh/empty_folder",
-            "mesh",
-            ("run", str(graph), "--input", f"mesh={hidden_only}"),
-            2,
-            "the folder holds no file",
-        )
+        refused('mesh/empty_folder', run_args(graph, mesh=hidden_only), 'the folder holds no file')
     )
     cases.append(
-        Case(
-            "mesh/missing_file",
-            "mesh",
-            ("run", str(graph), "--input", f"mesh={data / 'absent.stl'}"),
-            2,
-            "absent.stl: no such file or folder",
-        )
+        refused('mesh/missing_file', run_args(graph, mesh=data / 'absent.stl'), 'absent.stl: no such file or folder')
     )
 
     single = _graph(
@@ -386,13 +372,11 @@ def _mesh_cases(folder: Path) -> list[Case]:
         inputs=("mesh",),
     )
     cases.append(
-        Case(
-            "mesh/load_mesh_folder_of_two",
-            "mesh",
-            ("run", str(single), "--input", f"mesh={mixed}"),
-            2,
-            "io.load_mesh takes one file, got 2",
-            ("io.load_mesh",),
+        refused(
+            'mesh/load_mesh_folder_of_two',
+            run_args(single, mesh=mixed),
+            'io.load_mesh takes one file, got 2',
+            ('io.load_mesh',),
         )
     )
 
@@ -408,26 +392,22 @@ def _mesh_cases(folder: Path) -> list[Case]:
         inputs=("mesh",),
     )
     cases.append(
-        Case(
-            "mesh/duplicate_faces_2m.stl",
-            "mesh",
-            ("run", str(cleaned), "--input", f"mesh={duplicates}"),
-            2,
-            "every fragment is below min_faces=20",
-            ("io.load_fragments", "mesh.clean"),
+        refused(
+            'mesh/duplicate_faces_2m.stl',
+            run_args(cleaned, mesh=duplicates),
+            'every fragment is below min_faces=20',
+            ('io.load_fragments', 'mesh.clean'),
         )
     )
     flat = data / "all_faces_degenerate.stl"  # four triangles on one line: no area anywhere
     line = np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0]], dtype=np.float32)
     flat.write_bytes(_binary_stl(np.stack([line + [3 * k, 0, 0] for k in range(4)])))
     cases.append(
-        Case(
-            "mesh/all_faces_degenerate.stl",
-            "mesh",
-            ("run", str(cleaned), "--input", f"mesh={flat}"),
-            2,
-            "all_faces_degenerate: all 4 faces are degenerate (zero area",
-            ("io.load_fragments", "mesh.clean"),
+        refused(
+            'mesh/all_faces_degenerate.stl',
+            run_args(cleaned, mesh=flat),
+            'all_faces_degenerate: all 4 faces are degenerate (zero area',
+            ('io.load_fragments', 'mesh.clean'),
         )
     )
 
@@ -456,25 +436,21 @@ def _mesh_cases(folder: Path) -> list[Case]:
 
     # a folder name the baseline did not use, so the export node computes before the write is refused
     cases.append(
-        Case(
-            "outputs/export_folder_is_link_outside",
-            "outputs",
-            ("run", str(export), "--input", f"mesh={good}", "--set", "stl.folder=linked"),
-            2,
-            "link leading outside the out dir",
-            ("io.load_fragments", "io.export_stl"),
+        refused(
+            'outputs/export_folder_is_link_outside',
+            run_args(export, '--set', 'stl.folder=linked', mesh=good),
+            'link leading outside the out dir',
+            ('io.load_fragments', 'io.export_stl'),
             prepare_out=link_folder_outside,
         )
     )
     for label, folder_param in (("dotdot", "../../escaped"), ("inner_dotdot", "stl/../../escaped")):
         cases.append(
-            Case(
-                f"outputs/export_folder_{label}",
-                "outputs",
-                ("run", str(export), "--input", f"mesh={good}", "--set", f"stl.folder={folder_param}"),
-                2,
+            refused(
+                f'outputs/export_folder_{label}',
+                run_args(export, '--set', f'stl.folder={folder_param}', mesh=good),
                 f"$.nodes.stl.params.folder: Value error, output path {folder_param!r} must not contain '..'",
-                ("io.load_fragments", "io.export_stl"),
+                ('io.load_fragments', 'io.export_stl'),
             )
         )
     return cases
@@ -635,14 +611,7 @@ def _dicom_cases(folder: Path) -> list[Case]:
     add("no_geometry", {n: _edit(c, _no_spacing) for n, c in series.items()}, "no image geometry")
     add("multiframe", {n: _edit(c, _multiframe) for n, c in series.items()}, "multi-frame image")
     cases = [
-        Case(
-            f"dicom/{name}",
-            "dicom",
-            ("run", str(graph), "--input", f"ct={path}"),
-            2,
-            message,
-            ("io.load_dicom",),
-        )
+        refused(f'dicom/{name}', run_args(graph, ct=path), message, ('io.load_dicom',))
         for name, (path, message) in folders.items()
     ]
     two = _series_folder(
@@ -651,13 +620,11 @@ def _dicom_cases(folder: Path) -> list[Case]:
         {**{f"a_{n}": c for n, c in series.items()}, **{f"b_{n}": c for n, c in other.items()}},
     )
     cases.append(
-        Case(
-            "dicom/two_series_unknown_uid",
-            "dicom",
-            ("run", str(graph), "--input", f"ct={two}", "--set", "load.series_uid=1.2.3.4.5"),
-            2,
-            "is not among the 2 series found",
-            ("io.load_dicom",),
+        refused(
+            'dicom/two_series_unknown_uid',
+            run_args(graph, '--set', 'load.series_uid=1.2.3.4.5', ct=two),
+            'is not among the 2 series found',
+            ('io.load_dicom',),
         )
     )
     return cases
@@ -738,14 +705,7 @@ def _volume_cases(folder: Path) -> list[Case]:
         inputs=("image",),
     )
     cases = [
-        Case(
-            f"volume/{name}",
-            "volume",
-            ("run", str(load), "--input", f"image={path}"),
-            2,
-            message,
-            ("io.load_volume",),
-        )
+        refused(f'volume/{name}', run_args(load, image=path), message, ('io.load_volume',))
         for name, (path, message) in volumes.items()
     ]
     label_maps = {
@@ -753,14 +713,7 @@ def _volume_cases(folder: Path) -> list[Case]:
         "fractional_labels.nii": (np.where(ct > 0, 1.5, 0).astype(np.float32), "non-integer values"),
     }
     cases += [
-        Case(
-            f"volume/{name}",
-            "volume",
-            ("run", str(labels), "--input", f"image={_nifti(root / name, data)}"),
-            2,
-            message,
-            ("io.load_label_map",),
-        )
+        refused(f'volume/{name}', run_args(labels, image=_nifti(root / name, data)), message, ('io.load_label_map',))
         for name, (data, message) in label_maps.items()
     ]
     return cases
@@ -853,14 +806,7 @@ def _landmark_cases(folder: Path) -> list[Case]:
         for file_name, text in files.items():
             (path / file_name).write_text(text)
         cases.append(
-            Case(
-                f"landmarks/{name}",
-                "landmarks",
-                ("run", str(graph), "--input", f"landmarks={path}"),
-                2,
-                message,
-                ("io.load_landmarks",),
-            )
+            refused(f'landmarks/{name}', run_args(graph, landmarks=path), message, ('io.load_landmarks',))
         )
     return cases
 
@@ -1022,67 +968,28 @@ def _graph_cases(folder: Path) -> list[Case]:
     messages["extends_fifo"], files["extends_fifo"] = "fifo.json", via
 
     cases = [
-        Case(
-            f"graph/{name}",
-            "graph",
-            ("run", str(path)),
-            2,
-            messages[name],
-            timeout_s=20 if "fifo" in name else 60,
-        )
+        refused(f'graph/{name}', run_args(path), messages[name], timeout_s=20 if 'fifo' in name else 60)
         for name, path in files.items()
     ]
     cases += [
-        Case("graph/set_unknown_node", "graph", ("run", str(good), "--set", "zz.value=1"), 2, "no node 'zz'"),
-        Case(
-            "graph/set_malformed",
-            "graph",
-            ("run", str(good), "--set", "novalue"),
-            2,
-            "expected node.param=value",
-        ),
-        Case(
-            "graph/set_wrong_type",
-            "graph",
-            ("run", str(good), "--set", "c.value=abc"),
-            2,
-            "$.nodes.c.params.value",
-        ),
-        Case("graph/set_nan", "graph", ("run", str(good), "--set", "c.value=NaN"), 2, NOT_FINITE),
-        Case("graph/set_overflow", "graph", ("run", str(good), "--set", "c.value=1e999"), 2, NOT_FINITE),
-        Case(
-            "graph/input_undeclared",
-            "graph",
-            ("run", str(good), "--input", f"ghost={good}"),
-            2,
-            "the graph declares no such input",
-        ),
-        Case(
-            "graph/input_malformed",
-            "graph",
-            ("run", str(good), "--input", "nothing"),
-            2,
-            "expected name=value",
-        ),
-        Case(
-            "graph/missing_graph_file", "graph", ("run", str(root / "absent.json")), 2, "no such graph file"
-        ),
-        Case(
-            "graph/until_unknown", "graph", ("run", str(good), "--until", "zz"), 2, "--until zz: no such node"
-        ),
-        Case(
-            "graph/force_unknown", "graph", ("run", str(good), "--force", "zz"), 2, "--force zz: no such node"
-        ),
+        refused('graph/set_unknown_node', run_args(good, '--set', 'zz.value=1'), "no node 'zz'"),
+        refused('graph/set_malformed', run_args(good, '--set', 'novalue'), 'expected node.param=value'),
+        refused('graph/set_wrong_type', run_args(good, '--set', 'c.value=abc'), '$.nodes.c.params.value'),
+        refused('graph/set_nan', run_args(good, '--set', 'c.value=NaN'), NOT_FINITE),
+        refused('graph/set_overflow', run_args(good, '--set', 'c.value=1e999'), NOT_FINITE),
+        refused('graph/input_undeclared', run_args(good, ghost=good), 'the graph declares no such input'),
+        refused('graph/input_malformed', run_args(good, '--input', 'nothing'), 'expected name=value'),
+        refused('graph/missing_graph_file', run_args(root / 'absent.json'), 'no such graph file'),
+        refused('graph/until_unknown', run_args(good, '--until', 'zz'), '--until zz: no such node'),
+        refused('graph/force_unknown', run_args(good, '--force', 'zz'), '--force zz: no such node'),
     ]
     reader = _write_json(root / "reader.json", READER_GRAPH)
     cases += [
-        Case("graph/input_required", "graph", ("run", str(reader)), 2, "graph input 'data' is required"),
-        Case(
-            "graph/input_glob_matches_nothing",
-            "graph",
-            ("run", str(reader), "--input", f"data={root}/*.nothing"),
-            2,
-            "the pattern matches no file",
+        refused('graph/input_required', run_args(reader), "graph input 'data' is required"),
+        refused(
+            'graph/input_glob_matches_nothing',
+            run_args(reader, data=f'{root}/*.nothing'),
+            'the pattern matches no file',
         ),
     ]
     outside = folder / "outside"
@@ -1093,12 +1000,10 @@ def _graph_cases(folder: Path) -> list[Case]:
         (out / "result.json").symlink_to(outside / "result.json")
 
     cases.append(
-        Case(
-            "outputs/result_is_link_outside",
-            "outputs",
-            ("run", str(good)),
-            2,
-            "link leading outside the out dir",
+        refused(
+            'outputs/result_is_link_outside',
+            run_args(good),
+            'link leading outside the out dir',
             prepare_out=link_result_outside,
         )
     )
@@ -1125,24 +1030,20 @@ def _batch_cases(folder: Path) -> list[Case]:
     for name, (content, message) in sheets.items():
         (root / name).write_bytes(content)
         cases.append(
-            Case(f"batch/{name}", "batch", ("batch", str(graph), "--cases", str(root / name)), 2, message)
+            refused(f'batch/{name}', ('batch', str(graph), '--cases', str(root / name)), message)
         )
     cases.append(
-        Case(
-            "batch/glob_matches_nothing",
-            "batch",
-            ("batch", str(graph), "--cases", f"{root}/*.none"),
-            2,
-            "the pattern matches nothing",
+        refused(
+            'batch/glob_matches_nothing',
+            ('batch', str(graph), '--cases', f'{root}/*.none'),
+            'the pattern matches nothing',
         )
     )
     cases.append(
-        Case(
-            "batch/missing_csv",
-            "batch",
-            ("batch", str(graph), "--cases", str(root / "absent.csv")),
-            2,
-            "absent.csv: no such file",
+        refused(
+            'batch/missing_csv',
+            ('batch', str(graph), '--cases', str(root / 'absent.csv')),
+            'absent.csv: no such file',
         )
     )
     return cases
