@@ -9,26 +9,13 @@ import pytest
 from bonegraph.artifacts import Fragments, Mesh
 from bonegraph.errors import InputDataError
 from bonegraph.registry import get_node
+from report_cases import export_alone
 from wall_cases import cube_with_fin, cube_with_slanted_hole
-
-
-def export(fragments: Fragments, reference: Fragments | None, **params):
-    spec = get_node("io.export_print")
-    return spec.function(
-        fragments=fragments,
-        pins=None,
-        gap=None,
-        gap_before=None,
-        deviation=None,
-        pin_table=None,
-        reference=reference,
-        params=spec.params(**params),
-    )
 
 
 def test_a_wall_already_thin_in_the_input_is_reported_and_does_not_block():
     part = Fragments.from_dict({"plate": Mesh(*cube_with_fin(0.5))})
-    files = export(part, part)["files"].files
+    files = export_alone(part, part)
     metrics = json.loads(files["metrics.json"])
     (region,) = metrics["print"]["plate"]["thin_regions"]
     assert region["new"] is False and region["min_mm"] == pytest.approx(0.5, abs=1e-3)
@@ -43,8 +30,8 @@ def test_a_wall_made_thin_by_processing_blocks_unless_warned():
     reference = Fragments.from_dict({"plate": Mesh(*cube_with_fin(3.0))})
     output = Fragments.from_dict({"plate": Mesh(*cube_with_fin(0.5))})
     with pytest.raises(InputDataError, match=r"plate: processing made walls thin: 1 region.*0\.50 mm"):
-        export(output, reference)
-    metrics = json.loads(export(output, reference, on_problem="warn")["files"].files["metrics.json"])
+        export_alone(output, reference)
+    metrics = json.loads(export_alone(output, reference, on_problem="warn")["metrics.json"])
     (region,) = metrics["print"]["plate"]["thin_regions"]
     assert region["new"] is True
     assert metrics["print"]["plate"]["thin_area_new_mm2"] == pytest.approx(region["area_mm2"], abs=1e-3)
@@ -60,7 +47,7 @@ def test_mesh_thicken_makes_the_plate_printable_and_reports_the_cost():
     assert row["min_wall_after_mm"] >= 0.8
     assert 0.1 < row["deviation_max_mm"] <= 0.2 and 0 < row["deviation_rms_mm"] < row["deviation_max_mm"]
     assert row["watertight_after"] and row["new_self_intersecting_faces"] == 0 and row["warning"] == ""
-    files = export(out["fragments"], part)["files"].files  # thickened: no thin wall left at all
+    files = export_alone(out["fragments"], part)  # thickened: no thin wall left at all
     assert json.loads(files["metrics.json"])["print"]["plate"]["thin_regions"] == []
 
 
@@ -69,7 +56,7 @@ def test_the_thin_lip_of_a_pin_hole_is_noted_not_blocking():
     reference = Fragments.from_dict({"part": Mesh(*cube)})
     output = Fragments.from_dict({"part": Mesh(*drilled)})
     with pytest.raises(InputDataError, match="part: processing made walls thin"):  # no pin: a new thin wall
-        export(output, reference)
+        export_alone(output, reference)
     spec = get_node("io.export_print")
     files = spec.function(
         fragments=output,
@@ -98,9 +85,7 @@ def test_the_specks_a_removal_dropped_are_listed_in_metrics_json():
     warning = "speck: a 8.0 mm3 speck (100% of it inside another fragment) dropped: below speck_mm3 20.0"
     removal = Table(({"pair": "a|b", "passed": True},
                      {"dropped": "speck", "volume_mm3": 8.0, "inside_share": 1.0, "warning": warning}))
-    spec = get_node("io.export_print")
-    files = spec.function(fragments=Fragments.from_dict({"block": block}), pins=None, gap=None, gap_before=None,
-                          deviation=None, pin_table=None, reference=None, removal=removal, params=spec.params())
-    metrics = json.loads(files["files"].files["metrics.json"])
+    files = export_alone(Fragments.from_dict({"block": block}), removal=removal)
+    metrics = json.loads(files["metrics.json"])
     assert metrics["dropped"] == [{"fragment": "speck", "volume_mm3": 8.0, "inside_share": 1.0, "warning": warning}]
     assert set(metrics["fragments"]) == {"block"}

@@ -17,13 +17,11 @@ import threading
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
-import trimesh
 from bonegraph_nodes.measure import DeviationParams, GapOverlapParams, deviation, gap_overlap
-from bonegraph_nodes.report import ReportParams, report_html
 
-from bonegraph.artifacts import Fragments, Mesh
+from bonegraph.artifacts import Fragments
+from report_cases import box, report_files
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 BASH = shutil.which("bash") or "/bin/bash"
@@ -171,15 +169,6 @@ def browser(tmp_path):
     tools.close()
 
 
-def box(lo, hi) -> Mesh:
-    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
-    mesh = trimesh.creation.box(extents=hi - lo)
-    mesh.apply_translation((lo + hi) / 2)
-    v, f = trimesh.remesh.subdivide_to_size(mesh.vertices, mesh.faces, 1.25)
-    mesh = trimesh.Trimesh(v, f, process=True)
-    return Mesh(mesh.vertices, mesh.faces)
-
-
 def write_report(folder: Path) -> Path:
     before = Fragments.from_dict(
         {"lower": box([0, 0, 0], [20, 20, 10]), "upper": box([2, 2, 9.6], [18, 18, 20])}
@@ -188,17 +177,8 @@ def write_report(folder: Path) -> Path:
     gap_before = gap_overlap(fragments=before, overlap=None, params=GapOverlapParams())
     gap_after = gap_overlap(fragments=after, overlap=None, params=GapOverlapParams())
     dev = deviation(fragments=gap_after["fragments"], reference=before, params=DeviationParams())
-    files = report_html(
-        fragments=dev["fragments"],
-        reference=before,
-        gap=gap_after["metrics"],
-        gap_before=gap_before["metrics"],
-        deviation=dev["metrics"],
-        pins=None,
-        params=ReportParams(),
-    )["files"]
     path = folder / "report.html"
-    path.write_bytes(files.files["report.html"])
+    path.write_bytes(report_files(before, gap_before, gap_after, dev)["report.html"])
     return path
 
 

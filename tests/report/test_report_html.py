@@ -11,26 +11,16 @@ from xml.etree import ElementTree
 
 import numpy as np
 import pytest
-import trimesh
-from bonegraph_nodes.measure import DeviationParams, GapOverlapParams, deviation, gap_overlap
 from bonegraph_nodes.io_print import ExportPrintParams, export_print
-from bonegraph_nodes.report import ReportParams, report_html
+from bonegraph_nodes.measure import DeviationParams, GapOverlapParams, deviation, gap_overlap
 
 from bonegraph.artifacts import Fragments, Mesh
 from bonegraph.artifacts.stl import write_binary_stl
 from bonegraph.errors import InputDataError
 from bonegraph.report.html import RUN_MARKER, add_run_section, build_report
+from report_cases import box, export_alone, report_files
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
-
-
-def box(lo, hi, edge_mm=1.25) -> Mesh:
-    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
-    mesh = trimesh.creation.box(extents=hi - lo)
-    mesh.apply_translation((lo + hi) / 2)
-    v, f = trimesh.remesh.subdivide_to_size(mesh.vertices, mesh.faces, edge_mm)
-    mesh = trimesh.Trimesh(v, f, process=True)
-    return Mesh(mesh.vertices, mesh.faces)
 
 
 def blocks(gap: float) -> Fragments:
@@ -129,15 +119,7 @@ def test_gap_after_a_step_is_measured_on_the_inputs_zone(same_faces):
 
 def test_report_is_self_contained_with_tables_and_pictures(evaluated):
     before, gap_before, gap_after, dev = evaluated
-    files = report_html(
-        fragments=dev["fragments"],
-        reference=before,
-        gap=gap_after["metrics"],
-        gap_before=gap_before["metrics"],
-        deviation=dev["metrics"],
-        pins=None,
-        params=ReportParams(),
-    )["files"].files
+    files = report_files(before, gap_before, gap_after, dev)
     text = files["report.html"].decode()
     assert text.startswith("<!DOCTYPE html>") and RUN_MARKER in text
     images = re.findall(r'<img alt="[^"]*" src="data:image/png;base64,([A-Za-z0-9+/=]+)">', text)
@@ -229,26 +211,8 @@ def test_export_print_fails_loudly_on_an_open_or_thin_part():
     fragments = Fragments.from_dict({"open": open_box, "thin": thin})
     thin_wall = r"thin: processing made walls thin: 1 region, .*down to 0\.30 mm"  # no reference: new
     with pytest.raises(InputDataError, match=r"open: not watertight .*" + thin_wall):
-        export_print(
-            fragments=fragments,
-            pins=None,
-            gap=None,
-            gap_before=None,
-            deviation=None,
-            pin_table=None,
-            reference=None,
-            params=ExportPrintParams(min_wall_mm=0.8),
-        )
-    files = export_print(
-        fragments=fragments,
-        pins=None,
-        gap=None,
-        gap_before=None,
-        deviation=None,
-        pin_table=None,
-        reference=None,
-        params=ExportPrintParams(min_wall_mm=0.8, on_problem="warn"),
-    )["files"].files
+        export_alone(fragments, min_wall_mm=0.8)
+    files = export_alone(fragments, min_wall_mm=0.8, on_problem="warn")
     assert len(json.loads(files["metrics.json"])["print_problems"]) == 2
 
 
@@ -256,16 +220,7 @@ def test_export_print_sanitises_part_names():
     fragments = Fragments.from_dict(
         {"left femur": box([0, 0, 0], [5, 5, 5]), "left/femur": box([9, 0, 0], [14, 5, 5])}
     )
-    files = export_print(
-        fragments=fragments,
-        pins=None,
-        gap=None,
-        gap_before=None,
-        deviation=None,
-        pin_table=None,
-        reference=None,
-        params=ExportPrintParams(),
-    )["files"].files
+    files = export_alone(fragments)
     assert {"fragments/left_femur.stl", "fragments/left_femur_1.stl"} <= set(files)
     assert set(json.loads(files["metrics.json"])["print"]) == {"left_femur", "left_femur_1"}
 
