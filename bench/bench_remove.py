@@ -97,20 +97,27 @@ def _run(variant: str):
     va, fa, vb, fb = _ARRAYS
     if variant == "project":
         from bonegraph.geometry.removal.clearance_projection import project_pair
+        from bonegraph.geometry.removal.pair_setup import RemovalPair
 
-        r = project_pair(va, fa, vb, fb, CLEARANCE, 0.5)
+        r = project_pair(RemovalPair(va, fa, vb, fb, CLEARANCE, 0.5))
         return (r.va, fa, r.vb, fb), {"converged": r.converged, "rounds": r.iterations}
     if variant in ("boolean", "boolean alone"):
         from bonegraph.geometry.removal.boolean_ops import boolean_pair
         from bonegraph.geometry.removal.clearance_projection import project_pair
+        from bonegraph.geometry.removal.pair_setup import RemovalPair
 
-        r = boolean_pair(va, fa, vb, fb, CLEARANCE, 0.5, fall_back=variant == "boolean", project=project_pair)
+        r = boolean_pair(
+            RemovalPair(va, fa, vb, fb, CLEARANCE, 0.5),
+            fall_back=variant == "boolean",
+            project=project_pair,
+        )
         details = {"slivers_dropped": r.slivers_dropped, "seam_degenerate_faces": r.seam_degenerate_faces}
         return (r.va, r.fa, r.vb, r.fb), {**details, "fallback": r.fallback}
     if variant == "laplacian":
         from bonegraph.geometry.removal.laplacian_flatten import laplacian_flatten_pair
+        from bonegraph.geometry.removal.pair_setup import RemovalPair
 
-        r = laplacian_flatten_pair(va, fa, vb, fb, CLEARANCE)
+        r = laplacian_flatten_pair(RemovalPair(va, fa, vb, fb, CLEARANCE))
         return (r.va, fa, r.vb, fb), {"converged": r.converged, "iterations": r.iterations}
     if variant == "manifold3d B-A":
         import manifold3d

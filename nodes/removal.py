@@ -528,10 +528,15 @@ def _same_faces(result, fa: np.ndarray, fb: np.ndarray) -> tuple:
 def remove_laplacian(*, fragments: Fragments, overlap: OverlapMap | None, params: LaplacianParams) -> dict:
     """Reference method: iterative umbrella-Laplacian flattening of each overlap region + one ring."""
     from bonegraph.geometry.removal.laplacian_flatten import laplacian_flatten_pair
+    from bonegraph.geometry.removal.pair_setup import RemovalPair
 
     def method(va, fa, vb, fb, share_a, names, deadline):
         result = laplacian_flatten_pair(
-            va, fa, vb, fb, params.clearance_mm, share_a, params.iterations, params.batch, params.weight, deadline
+            RemovalPair(va, fa, vb, fb, params.clearance_mm, share_a),
+            params.iterations,
+            params.batch,
+            params.weight,
+            deadline,
         )
         return _same_faces(result, fa, fb)
 
@@ -551,15 +556,11 @@ def remove_laplacian(*, fragments: Fragments, overlap: OverlapMap | None, params
 def remove_project(*, fragments: Fragments, overlap: OverlapMap | None, params: ProjectParams) -> dict:
     """Clearance projection: penetrating vertices pushed to the clearance, relaxed, re-projected."""
     from bonegraph.geometry.removal.clearance_projection import project_pair
+    from bonegraph.geometry.removal.pair_setup import RemovalPair
 
     def method(va, fa, vb, fb, share_a, names, deadline):
         result = project_pair(
-            va,
-            fa,
-            vb,
-            fb,
-            params.clearance_mm,
-            share_a,
+            RemovalPair(va, fa, vb, fb, params.clearance_mm, share_a),
             params.rounds,
             params.relax_iterations,
             params.tolerance_mm,
@@ -583,15 +584,11 @@ def remove_boolean(*, fragments: Fragments, overlap: OverlapMap | None, params: 
     """The later fragment minus the earlier one (after its projected share) grown by the clearance."""
     from bonegraph.geometry.removal.boolean_ops import boolean_pair
     from bonegraph.geometry.removal.clearance_projection import project_pair
+    from bonegraph.geometry.removal.pair_setup import RemovalPair
 
     def method(va, fa, vb, fb, share_a, names, deadline):
         result = boolean_pair(
-            va,
-            fa,
-            vb,
-            fb,
-            params.clearance_mm,
-            share_a,
+            RemovalPair(va, fa, vb, fb, params.clearance_mm, share_a),
             params.min_volume_mm3,
             params.seam_min_angle_deg,
             names,

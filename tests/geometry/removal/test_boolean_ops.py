@@ -15,6 +15,7 @@ from bonegraph.geometry.removal import boolean_ops
 from bonegraph.geometry.removal.boolean_ops import degenerate_faces, drop_slivers, suspects_gap
 from bonegraph.geometry.removal.clearance_projection import project_pair
 from bonegraph.geometry.removal.overlap_check import pair_check, passes_check
+from bonegraph.geometry.removal.pair_setup import RemovalPair
 from bonegraph.geometry.spatial.signed_distance import SurfaceQuery
 from overlap_cases import cut_cylinder_pair, helical_pair, knife_edge_pair, sphere_pair
 
@@ -83,7 +84,7 @@ def test_slivers_below_the_volume_threshold_are_dropped():
 @pytest.mark.parametrize("share", [0.5, 1.0, 0.0])
 def test_spheres_meet_every_criterion(share):
     va, fa, vb, fb = sphere_pair()
-    result = boolean_pair(va, fa, vb, fb, C, share)
+    result = boolean_pair(RemovalPair(va, fa, vb, fb, C, share))
     check = pair_check(result.va, result.fa, result.vb, result.fb, C)
     assert check["overlap_volume_mm3"] < 1e-3
     assert check["inside_vertices_a"] == check["inside_vertices_b"] == 0
@@ -101,7 +102,7 @@ def test_rough_cut_by_the_boolean_and_its_touch_up_alone():
     """The touch-up's region takes both ends of every edge whose midpoint is too near, which
     settles the rough cut's knife-edge rims without the fall-back."""
     va, fa, vb, fb = cut_cylinder_pair()
-    result = boolean_pair(va, fa, vb, fb, C, 0.5)
+    result = boolean_pair(RemovalPair(va, fa, vb, fb, C, 0.5))
     assert result.fallback == ""
     assert passes_check(pair_check(result.va, result.fa, result.vb, result.fb, C), C)
 
@@ -109,13 +110,13 @@ def test_rough_cut_by_the_boolean_and_its_touch_up_alone():
 def test_helical_cut_by_the_boolean_alone():
     """The twisted case: B cut by the projected A's offset passes the proof without the fall-back."""
     va, fa, vb, fb = helical_pair()
-    result = boolean_pair(va, fa, vb, fb, C, 0.5, fall_back=False)
+    result = boolean_pair(RemovalPair(va, fa, vb, fb, C, 0.5), fall_back=False)
     assert passes_check(pair_check(result.va, result.fa, result.vb, result.fb, C), C)
 
 
 def test_the_kept_fragment_keeps_its_faces_and_the_cut_one_fits_it_at_the_clearance():
     va, fa, vb, fb = cut_cylinder_pair()
-    result = boolean_pair(va, fa, vb, fb, C, 0.5)
+    result = boolean_pair(RemovalPair(va, fa, vb, fb, C, 0.5))
     assert result.fallback == "" and np.array_equal(result.fa, fa) and len(result.fb) != len(fb)
     # B's cut follows A's moved fracture surface: A's former-overlap vertices end at the clearance
     inside = SurfaceQuery(vb, fb).signed_distance(va) < 0
@@ -126,9 +127,9 @@ def test_the_kept_fragment_keeps_its_faces_and_the_cut_one_fits_it_at_the_cleara
 def test_a_knife_edge_the_offset_falls_short_at_is_settled_by_the_touch_up():
     """A 2° wedge kept as it is (split 1): its edge needs an offset factor of ~29, above the cap."""
     va, fa, vb, fb = knife_edge_pair(2.0)
-    short = boolean_pair(va, fa, vb, fb, C, 0.0, touch_up_rounds=0)
+    short = boolean_pair(RemovalPair(va, fa, vb, fb, C, 0.0), touch_up_rounds=0)
     assert pair_check(short.va, short.fa, short.vb, short.fb, C)["min_surface_gap_mm"] < C - 0.01
-    result = boolean_pair(va, fa, vb, fb, C, 0.0)
+    result = boolean_pair(RemovalPair(va, fa, vb, fb, C, 0.0))
     assert result.fallback == "" and np.array_equal(result.va, va)
     assert passes_check(pair_check(result.va, result.fa, result.vb, result.fb, C), C)
 
@@ -138,7 +139,7 @@ def test_a_cut_that_fails_the_proof_falls_back_to_projecting_the_inputs():
     va, fa, vb, fb = sphere_pair(segments=48)
     tip = np.argmax(va[:, 0])  # in the overlap; its four neighbours sit 1.04 mm off the axis
     va[tip] = [va[np.unique(fa[(fa == tip).any(axis=1)]), 0].min(), 2.5, 0.0]
-    result = boolean_pair(va, fa, vb, fb, C, 0.0, touch_up_rounds=1)  # one push round does not settle it
+    result = boolean_pair(RemovalPair(va, fa, vb, fb, C, 0.0), touch_up_rounds=1)  # one push round does not settle it
     assert result.fallback == "project"
     assert np.array_equal(result.fa, fa) and np.array_equal(result.fb, fb)
     assert passes_check(pair_check(result.va, result.fa, result.vb, result.fb, C), C)
@@ -153,7 +154,7 @@ def test_the_rough_cut_real_femur_passes_at_every_split_without_the_fall_back(sh
     from bench_detect import fractured_femur_pair
 
     va, fa, vb, fb = fractured_femur_pair(60000)
-    result = boolean_pair(va, fa, vb, fb, C, share)
+    result = boolean_pair(RemovalPair(va, fa, vb, fb, C, share))
     assert result.fallback == ""
     assert passes_check(pair_check(result.va, result.fa, result.vb, result.fb, C), C)
 
@@ -164,7 +165,7 @@ def test_an_engulfed_fragment_is_an_input_error():
     va, fa = solid_arrays(manifold3d.Manifold.sphere(8.0, 48))
     vb, fb = solid_arrays(manifold3d.Manifold.sphere(1.0, 24))
     with pytest.raises(InputDataError, match="left nothing"):
-        boolean_pair(va, fa, vb, fb, C, 0.0, names=("host", "chip"))
+        boolean_pair(RemovalPair(va, fa, vb, fb, C, 0.0), names=("host", "chip"))
 
 
 def test_already_welded_arrays_pass_through_and_signed_zeros_still_merge():
@@ -190,8 +191,8 @@ def test_the_real_femur_cut_seam_is_left_without_slivers(shared_data):
     from bench_detect import fractured_femur_pair
 
     va, fa, vb, fb = fractured_femur_pair(60000)
-    raw = boolean_pair(va, fa, vb, fb, C, 0.5, seam_min_angle_deg=0.0)
-    result = boolean_pair(va, fa, vb, fb, C, 0.5)
+    raw = boolean_pair(RemovalPair(va, fa, vb, fb, C, 0.5), seam_min_angle_deg=0.0)
+    result = boolean_pair(RemovalPair(va, fa, vb, fb, C, 0.5))
     assert raw.seam_repairs == 0 and raw.seam_degenerate_faces >= 50
     assert result.seam_repairs > raw.seam_degenerate_faces
     assert result.seam_degenerate_faces <= 0.1 * raw.seam_degenerate_faces

@@ -8,7 +8,7 @@ import pytest
 from bonegraph.geometry.mesh.neighbourhood import UmbrellaOperator, vertex_adjacency
 from bonegraph.geometry.removal.clearance_projection import project_pair, relax_displacement, stalled
 from bonegraph.geometry.removal.overlap_check import deviation, longest_edge, pair_check
-from bonegraph.geometry.removal.pair_setup import pair_setup
+from bonegraph.geometry.removal.pair_setup import RemovalPair, pair_setup
 from bonegraph.geometry.removal.pushes import Pushes, SampleBounds, free_edges
 from bonegraph.geometry.spatial.signed_distance import SurfaceQuery
 from overlap_cases import cut_cylinder_pair, helical_pair, sphere_pair
@@ -43,7 +43,7 @@ def rms(a, b):
 
 def test_spheres_shared_meet_every_criterion():
     va, fa, vb, fb = sphere_pair()
-    result = project_pair(va, fa, vb, fb, C, share_a=0.5)
+    result = project_pair(RemovalPair(va, fa, vb, fb, C, 0.5))
     assert result.converged
     assert_no_overlap(result.va, fa, result.vb, fb)
     for v0, v1, free in ((va, result.va, result.free_a), (vb, result.vb, result.free_b)):
@@ -54,7 +54,7 @@ def test_spheres_shared_meet_every_criterion():
 
 def test_giving_the_overlap_to_one_fragment_leaves_the_other_bit_identical():
     va, fa, vb, fb = sphere_pair()
-    result = project_pair(va, fa, vb, fb, C, share_a=0.0)
+    result = project_pair(RemovalPair(va, fa, vb, fb, C, 0.0))
     assert np.array_equal(result.va, va)
     assert result.converged
     assert_no_overlap(result.va, fa, result.vb, fb)
@@ -65,7 +65,7 @@ def test_rough_cut_cylinder_meets_the_guarantee_with_small_deviation():
     vertices is large, and the rounds that fall back to position relaxation cost detail, so the
     displacement RMS here is 0.176 / 0.177 mm (measured; surface deviation 0.149 / 0.150)."""
     va, fa, vb, fb = cut_cylinder_pair()
-    result = project_pair(va, fa, vb, fb, C, share_a=0.5)
+    result = project_pair(RemovalPair(va, fa, vb, fb, C, 0.5))
     assert result.converged
     assert_no_overlap(result.va, fa, result.vb, fb)
     assert np.abs(result.va - va)[~result.free_a].max() < 1e-6
@@ -80,7 +80,7 @@ def test_helical_cut_meets_the_guarantee():
     along the wall (displacement RMS 0.93 mm) and bends the wall (surface deviation RMS 0.32,
     max 4.8 mm, measured): above the 0.15 mm goal, bounded here so it cannot grow unseen."""
     va, fa, vb, fb = helical_pair()
-    result = project_pair(va, fa, vb, fb, C, share_a=0.5)
+    result = project_pair(RemovalPair(va, fa, vb, fb, C, 0.5))
     assert result.converged
     assert_no_overlap(result.va, fa, result.vb, fb)
     assert np.abs(result.va - va)[~result.free_a].max() < 1e-6
@@ -93,8 +93,8 @@ def test_helical_cut_meets_the_guarantee():
 
 def test_the_snug_stage_brings_the_former_overlap_closer_without_losing_the_clearance():
     va, fa, vb, fb = cut_cylinder_pair()
-    loose = project_pair(va, fa, vb, fb, C, share_a=0.5, snug=False)
-    snug = project_pair(va, fa, vb, fb, C, share_a=0.5)
+    loose = project_pair(RemovalPair(va, fa, vb, fb, C, 0.5), snug=False)
+    snug = project_pair(RemovalPair(va, fa, vb, fb, C, 0.5))
     assert loose.converged and snug.converged
     assert_no_overlap(snug.va, fa, snug.vb, fb)
     assert np.abs(snug.va - va)[~snug.free_a].max() < 1e-6
@@ -133,7 +133,7 @@ def test_free_edges_and_displacement_relaxation_keep_fixed_vertices():
 @pytest.mark.parametrize("share", [0.0, 1.0])
 def test_one_sided_projection_on_spheres(share):
     va, fa, vb, fb = sphere_pair()
-    result = project_pair(va, fa, vb, fb, C, share_a=share)
+    result = project_pair(RemovalPair(va, fa, vb, fb, C, share))
     assert result.converged
     assert_no_overlap(result.va, fa, result.vb, fb)
     kept = result.vb if share == 1.0 else result.va

@@ -8,7 +8,7 @@ from bonegraph.geometry.mesh.neighbourhood import UmbrellaOperator, grow, label_
 from bonegraph.geometry.removal.laplacian_flatten import laplacian_flatten_pair
 from bonegraph.geometry.removal.overlap_check import longest_edge, pair_check
 from bonegraph.geometry.removal.pair_parts import Part, PartDistance, signed_distances, window
-from bonegraph.geometry.removal.pair_setup import too_near
+from bonegraph.geometry.removal.pair_setup import RemovalPair, too_near
 from bonegraph.geometry.spatial.signed_distance import SurfaceQuery
 from overlap_cases import arrays, cut_cylinder_pair, helical_pair, sphere_pair
 
@@ -58,7 +58,7 @@ def test_label_regions_counts_separate_groups():
 
 def test_spheres_are_flattened_clear_and_untouched_outside():
     va, fa, vb, fb = sphere_pair()
-    result = laplacian_flatten_pair(va, fa, vb, fb, C)
+    result = laplacian_flatten_pair(RemovalPair(va, fa, vb, fb, C))
     assert result.converged
     check = pair_check(result.va, fa, result.vb, fb, C)
     assert check["overlap_volume_mm3"] < 1e-3
@@ -72,7 +72,7 @@ def test_rough_cut_reaches_clearance_but_leaves_a_wide_gap():
     """As in the reference study: the overlap goes, the flattened faces end far apart (mean gap
     over the former overlap ~1.5 mm measured, above clearance + 0.2) and the rough detail is lost."""
     va, fa, vb, fb = cut_cylinder_pair()
-    result = laplacian_flatten_pair(va, fa, vb, fb, C)
+    result = laplacian_flatten_pair(RemovalPair(va, fa, vb, fb, C))
     assert result.converged
     check = pair_check(result.va, fa, result.vb, fb, C)
     assert check["overlap_volume_mm3"] < 1e-3
@@ -84,7 +84,7 @@ def test_helical_cut_clears_only_by_flattening_the_helix():
     """The twisted case: clearance is reached, at a displacement RMS of ~1.4 mm (surface
     deviation RMS 0.63 mm, measured)."""
     va, fa, vb, fb = helical_pair()
-    result = laplacian_flatten_pair(va, fa, vb, fb, C)
+    result = laplacian_flatten_pair(RemovalPair(va, fa, vb, fb, C))
     check = pair_check(result.va, fa, result.vb, fb, C)
     assert result.converged == (check["inside_vertices_a"] == check["inside_vertices_b"] == 0)
     rms = np.sqrt(np.mean(np.sum((result.va - va) ** 2, axis=1)))
@@ -93,7 +93,7 @@ def test_helical_cut_clears_only_by_flattening_the_helix():
 
 def test_iteration_cap_is_reported_never_claimed_as_success():
     va, fa, vb, fb = cut_cylinder_pair()
-    result = laplacian_flatten_pair(va, fa, vb, fb, C, iterations=5, batch=5)
+    result = laplacian_flatten_pair(RemovalPair(va, fa, vb, fb, C), iterations=5, batch=5)
     assert not result.converged
     assert result.iterations == 5
     adjacency = vertex_adjacency(fa, len(va))
@@ -106,7 +106,7 @@ def test_keeping_one_fragment_fixed_is_reported_when_flattening_cannot_clear_it(
     """A flat membrane over A's cap cannot clear B's convex cap pushed into it: the method stops
     at the cap and says so instead of claiming success."""
     va, fa, vb, fb = sphere_pair()
-    result = laplacian_flatten_pair(va, fa, vb, fb, C, share_a=1.0, iterations=1000)
+    result = laplacian_flatten_pair(RemovalPair(va, fa, vb, fb, C, 1.0), iterations=1000)
     assert np.array_equal(result.vb, vb)
     assert not result.converged and result.remaining_a.any()
     assert pair_check(result.va, fa, result.vb, fb, C)["min_vertex_clearance_mm"] < C

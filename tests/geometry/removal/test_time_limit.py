@@ -6,6 +6,7 @@ import time
 
 import pytest
 
+from bonegraph.geometry.removal.pair_setup import RemovalPair
 from bonegraph.geometry.removal.time_limit import NO_DEADLINE, Deadline, TimeLimitExceeded
 from overlap_cases import sphere_pair
 
@@ -33,7 +34,7 @@ def test_every_removal_method_checks_its_deadline_in_its_rounds(method, loop):
     given = {"project": project_pair} if method == "boolean" else {}
     passed = Deadline(time.monotonic() - 1.0, 1.0)
     with pytest.raises(TimeLimitExceeded, match=loop):
-        call(*sphere_pair(), 0.2, 0.5, deadline=passed, **given)
+        call(RemovalPair(*sphere_pair(), 0.2, 0.5), deadline=passed, **given)
 
 
 def test_the_boolean_touch_up_checks_its_deadline():
@@ -41,4 +42,8 @@ def test_the_boolean_touch_up_checks_its_deadline():
     from bonegraph.geometry.removal.clearance_projection import project_pair
 
     with pytest.raises(TimeLimitExceeded, match="the Boolean's touch-up"):
-        boolean_pair(*sphere_pair(), 0.2, 0.0, deadline=Deadline(time.monotonic() - 1.0, 1.0), project=project_pair)
+        boolean_pair(
+            RemovalPair(*sphere_pair(), 0.2, 0.0),
+            deadline=Deadline(time.monotonic() - 1.0, 1.0),
+            project=project_pair,
+        )

@@ -9,6 +9,7 @@ import pytest
 from bonegraph.geometry.mesh.topology import directed_edges
 from bonegraph.geometry.removal.clearance_projection import project_pair
 from bonegraph.geometry.removal.overlap_check import pair_check
+from bonegraph.geometry.removal.pair_setup import RemovalPair
 from bonegraph.geometry.spatial.face_gaps import _pair_gaps, face_gaps, segment_segment
 from bonegraph.geometry.spatial.signed_distance import SurfaceQuery
 from overlap_cases import arrays
@@ -80,6 +81,6 @@ def test_edges_passing_each_other_are_found_where_every_sample_is_farther():
 
 def test_the_projection_clears_edges_passing_each_other():
     va, fa, vb, fb = crossed_edges(0.1)
-    result = project_pair(va, fa, vb, fb, 0.2, share_a=0.5)
+    result = project_pair(RemovalPair(va, fa, vb, fb, 0.2, 0.5))
     assert result.converged
     assert pair_check(result.va, fa, result.vb, fb, 0.2)["min_surface_gap_mm"] >= 0.2 - 1e-6

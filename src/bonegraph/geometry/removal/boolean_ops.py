@@ -51,7 +51,7 @@ from bonegraph.errors import InputDataError
 from bonegraph.geometry.mesh.solid import manifold_solid, position_keys, solid_arrays
 from bonegraph.geometry.mesh.topology import face_cross
 from bonegraph.geometry.removal.overlap_check import near_surface
-from bonegraph.geometry.removal.pair_setup import PairRemoval
+from bonegraph.geometry.removal.pair_setup import PairRemoval, RemovalPair
 from bonegraph.geometry.removal.surface_offset import offset_vertices
 from bonegraph.geometry.removal.time_limit import NO_DEADLINE, Deadline
 
@@ -278,12 +278,7 @@ def cut_by_offset(
 
 
 def boolean_pair(
-    va: np.ndarray,
-    fa: np.ndarray,
-    vb: np.ndarray,
-    fb: np.ndarray,
-    clearance_mm: float = 0.2,
-    share_a: float = 0.5,
+    pair: RemovalPair,
     min_volume_mm3: float = 0.01,
     seam_min_angle_deg: float = 2.0,
     names: tuple[str, str] = ("A", "B"),
@@ -293,7 +288,7 @@ def boolean_pair(
     *,
     project: Callable[..., PairRemoval],
 ) -> BooleanPair:
-    """Remove the overlap of A (``va`` (na, 3) mm, ``fa``) and B, A giving up ``share_a`` of it
+    """Remove the overlap of the ``pair``'s A (``va`` (na, 3) mm, ``fa``) and B, A giving up ``share_a`` of it
     and B the rest, leaving ``clearance_mm`` between them: B is cut by the Boolean difference
     with A (after A's share of the projection) grown by the clearance, or A by B's when A gives
     up everything (see the module doc).
@@ -303,13 +298,14 @@ def boolean_pair(
     ``BooleanPair.fallback == "project"``). The projections and the touch-up check ``deadline``.
     ``project`` is the clearance projection (``clearance_projection.project_pair``, given by the
     caller: one removal method does not import another)."""
+    va, fa, vb, fb, clearance_mm, share_a = pair
     projected = None
     cut_a = share_a >= 1.0
     if cut_a:
         kept, kept_faces, cut, cut_faces = vb, fb, va, fa
     elif share_a > 0.0:
         # not snugged: B's cut follows A' anyway, and the pulls leave A' rougher for its offset
-        projected = project(va, fa, vb, fb, clearance_mm, share_a, snug=False, deadline=deadline)
+        projected = project(pair, snug=False, deadline=deadline)
         kept, kept_faces, cut, cut_faces = projected.va, fa, vb, fb
     else:
         kept, kept_faces, cut, cut_faces = va, fa, vb, fb
@@ -321,7 +317,7 @@ def boolean_pair(
         # the cut met a surface it had been cut to before (a second pass): near-coincident faces
         # shatter into many (avulsion 466654: 3460 -> 136610 faces, then minutes of touch-up);
         # the projection of the inputs keeps both topologies
-        projected = project(va, fa, vb, fb, clearance_mm, share_a, deadline=deadline)
+        projected = project(pair, deadline=deadline)
         return BooleanPair(projected.va, np.asarray(fa), projected.vb, np.asarray(fb), 0, fallback="project")
     cut, cut_faces = piece.vertices, piece.faces
     if len(cut_faces) == 0:
@@ -342,7 +338,7 @@ def boolean_pair(
         # edges): the projection of the inputs keeps both topologies and often settles those;
         # when it does not either, the cut stays (the caller's proof reports the pair)
         if projected is None:
-            projected = project(va, fa, vb, fb, clearance_mm, share_a, deadline=deadline)
+            projected = project(pair, deadline=deadline)
         if projected.converged:
             return BooleanPair(projected.va, np.asarray(fa), projected.vb, np.asarray(fb), 0, fallback="project")
     return BooleanPair(

@@ -25,7 +25,7 @@ import numpy as np
 
 from bonegraph.geometry.mesh.neighbourhood import UmbrellaOperator, grow
 from bonegraph.geometry.mesh.topology import face_cross
-from bonegraph.geometry.removal.pair_setup import PairRemoval, pair_setup
+from bonegraph.geometry.removal.pair_setup import PairRemoval, RemovalPair, pair_setup
 from bonegraph.geometry.removal.pushes import Pushes, SampleBounds, clearance_round, free_samples
 from bonegraph.geometry.removal.time_limit import NO_DEADLINE, Deadline
 from bonegraph.geometry.spatial.face_gaps import face_gaps
@@ -188,19 +188,14 @@ DETAIL_DROP = 0.25  # the displacement relaxation goes on while each 2 rounds re
 
 
 def project_pair(
-    va: np.ndarray,
-    fa: np.ndarray,
-    vb: np.ndarray,
-    fb: np.ndarray,
-    clearance_mm: float = 0.2,
-    share_a: float = 0.5,
+    pair: RemovalPair,
     rounds: int = 12,
     relax_iterations: int = 3,
     tolerance_mm: float = 0.005,
     snug: bool = True,
     deadline: Deadline = NO_DEADLINE,
 ) -> PairRemoval:
-    """Clearance projection of fragments A (``va`` (na, 3) mm, ``fa`` (ma, 3)) and B.
+    """Clearance projection of the ``pair``'s fragments A (``va`` (na, 3) mm, ``fa`` (ma, 3)) and B.
 
     Aims at ``clearance_mm + tolerance_mm`` so float32 queries still meet ``clearance_mm``.
     Up to ``rounds`` rounds relax the displacement field (detail-preserving) before each
@@ -221,6 +216,7 @@ def project_pair(
     unless ``snug`` is False, and settled against the exact face gaps (``settled_exactly``).
     Every round checks ``deadline`` (``TimeLimitExceeded``).
     """
+    va, fa, vb, fb, clearance_mm, share_a = pair
     setup = pair_setup(va, fa, vb, fb, clearance_mm + tolerance_mm)
     va, vb = setup.part_a.vertices.copy(), setup.part_b.vertices.copy()
     fa, fb = setup.part_a.faces, setup.part_b.faces

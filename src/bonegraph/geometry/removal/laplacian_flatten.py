@@ -20,27 +20,23 @@ import numpy as np
 
 from bonegraph.geometry.mesh.neighbourhood import UmbrellaOperator
 from bonegraph.geometry.removal.pair_parts import MovingSurface
-from bonegraph.geometry.removal.pair_setup import PairRemoval, pair_setup
+from bonegraph.geometry.removal.pair_setup import PairRemoval, RemovalPair, pair_setup
 from bonegraph.geometry.removal.time_limit import NO_DEADLINE, Deadline
 
 
 def laplacian_flatten_pair(
-    va: np.ndarray,
-    fa: np.ndarray,
-    vb: np.ndarray,
-    fb: np.ndarray,
-    clearance_mm: float = 0.2,
-    share_a: float = 0.5,
+    pair: RemovalPair,
     iterations: int = 5000,
     batch: int = 25,
     weight: float = 1.0,
     deadline: Deadline = NO_DEADLINE,
 ) -> PairRemoval:
-    """Flatten the overlap of fragments A (``va`` (na, 3) mm, ``fa`` (ma, 3)) and B: umbrella
+    """Flatten the overlap of the ``pair``'s fragments A (``va`` (na, 3) mm, ``fa`` (ma, 3)) and B: umbrella
     steps on region + one ring of each, re-tested every ``batch`` iterations, until every free
     vertex is ≥ ``clearance_mm`` outside the other or ``iterations`` is hit. The method has no
     proportional split: ``share_a`` 0 keeps A fixed, 1 keeps B fixed, anything between frees both.
     Every batch checks ``deadline``."""
+    va, fa, vb, fb, clearance_mm, share_a = pair
     setup = pair_setup(va, fa, vb, fb, clearance_mm, midpoints=False)
     va, vb = setup.part_a.vertices.copy(), setup.part_b.vertices.copy()
     free_a = setup.free_a & (share_a > 0.0)

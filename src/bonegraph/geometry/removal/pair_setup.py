@@ -12,6 +12,7 @@ clearance is ``overlap_check``.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import scipy.sparse as sp
@@ -21,6 +22,19 @@ from bonegraph.geometry.mesh.topology import directed_edges
 from bonegraph.geometry.removal.overlap_check import longest_edge
 from bonegraph.geometry.removal.pair_parts import MovingSurface, Part, PartDistance, signed_distances, window
 from bonegraph.geometry.spatial.face_gaps import face_gaps
+
+
+class RemovalPair(NamedTuple):
+    """What every removal method is given: fragments A (``va`` (na, 3) mm, ``fa`` (ma, 3) int) and
+    B (``vb``, ``fb``), the ``clearance_mm`` to leave between them and ``share_a``, the part of
+    the overlap A gives up (B gives up the rest: 0 keeps A as it is, 1 keeps B)."""
+
+    va: np.ndarray
+    fa: np.ndarray
+    vb: np.ndarray
+    fb: np.ndarray
+    clearance_mm: float = 0.2
+    share_a: float = 0.5
 
 
 @dataclass(frozen=True)
