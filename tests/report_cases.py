@@ -24,29 +24,16 @@ def box(lo, hi, edge_mm: float = 1.25) -> Mesh:
 def report_files(reference: Fragments, gap_before: dict, gap_after: dict, dev: dict) -> dict[str, bytes]:
     """The files of report.html on the outputs of evaluate.gap_overlap (before and after removal)
     and evaluate.deviation, without pins."""
-    return report_html(
-        fragments=dev["fragments"],
-        reference=reference,
-        gap=gap_after["metrics"],
-        gap_before=gap_before["metrics"],
-        deviation=dev["metrics"],
-        pins=None,
-        params=ReportParams(),
-    )["files"].files
+    measured = {"gap": gap_after["metrics"], "gap_before": gap_before["metrics"], "deviation": dev["metrics"]}
+    files = report_html(fragments=dev["fragments"], reference=reference, pins=None, params=ReportParams(), **measured)
+    return files["files"].files
 
 
 def export_alone(
     fragments: Fragments, reference: Fragments | None = None, removal: Table | None = None, **params
 ) -> dict[str, bytes]:
     """The files io.export_print writes for ``fragments`` with no pins and no measurements."""
-    return export_print(
-        fragments=fragments,
-        pins=None,
-        gap=None,
-        gap_before=None,
-        deviation=None,
-        pin_table=None,
-        reference=reference,
-        removal=removal,
-        params=ExportPrintParams(**params),
-    )["files"].files
+    nothing = dict.fromkeys(("pins", "gap", "gap_before", "deviation", "pin_table"))
+    params = ExportPrintParams(**params)
+    files = export_print(fragments=fragments, reference=reference, removal=removal, params=params, **nothing)
+    return files["files"].files

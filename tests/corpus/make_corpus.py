@@ -315,12 +315,7 @@ def _mesh_cases(folder: Path) -> list[Case]:
         path = data / file_name
         path.write_bytes(content)
         cases.append(
-            refused(
-                f'mesh/{file_name}',
-                run_args(graph, mesh=path),
-                f'{file_name}: {message}',
-                ('io.load_fragments',),
-            )
+            refused(f"mesh/{file_name}", run_args(graph, mesh=path), f"{file_name}: {message}", ("io.load_fragments",))
         )
 
     sparse = data / "sparse_1100mb.stl"
@@ -328,10 +323,10 @@ def _mesh_cases(folder: Path) -> list[Case]:
         handle.truncate(1100 * 2**20)  # no disk blocks: proves the size limit comes before reading
     cases.append(
         refused(
-            'mesh/sparse_1100mb.stl',
+            "mesh/sparse_1100mb.stl",
             run_args(graph, mesh=sparse),
-            'over the 1024 MB limit',
-            ('io.load_fragments',),
+            "over the 1024 MB limit",
+            ("io.load_fragments",),
         )
     )
 
@@ -341,10 +336,10 @@ def _mesh_cases(folder: Path) -> list[Case]:
     (mixed / "bad.stl").write_bytes(_binary_stl(nan_triangles))
     cases.append(
         refused(
-            'mesh/one_bad_in_folder',
+            "mesh/one_bad_in_folder",
             run_args(graph, mesh=mixed),
-            f'bad.stl: {NAN_COORDINATES}',
-            ('io.load_fragments',),
+            f"bad.stl: {NAN_COORDINATES}",
+            ("io.load_fragments",),
         )
     )
     no_mesh = data / "no_mesh_in_folder"
@@ -352,16 +347,14 @@ def _mesh_cases(folder: Path) -> list[Case]:
     (no_mesh / "notes.txt").write_text("not a mesh")
     (no_mesh / "scan.pdf").write_bytes(b"%PDF-1.4")
     cases.append(
-        refused('mesh/no_mesh_in_folder', run_args(graph, mesh=no_mesh), 'holds no mesh file', ('io.load_fragments',))
+        refused("mesh/no_mesh_in_folder", run_args(graph, mesh=no_mesh), "holds no mesh file", ("io.load_fragments",))
     )
     hidden_only = data / "hidden_only"
     hidden_only.mkdir(exist_ok=True)
     (hidden_only / ".DS_Store").write_bytes(b"\x00")
+    cases.append(refused("mesh/empty_folder", run_args(graph, mesh=hidden_only), "the folder holds no file"))
     cases.append(
-        refused('mesh/empty_folder', run_args(graph, mesh=hidden_only), 'the folder holds no file')
-    )
-    cases.append(
-        refused('mesh/missing_file', run_args(graph, mesh=data / 'absent.stl'), 'absent.stl: no such file or folder')
+        refused("mesh/missing_file", run_args(graph, mesh=data / 'absent.stl'), "absent.stl: no such file or folder")
     )
 
     single = _graph(
@@ -373,10 +366,10 @@ def _mesh_cases(folder: Path) -> list[Case]:
     )
     cases.append(
         refused(
-            'mesh/load_mesh_folder_of_two',
+            "mesh/load_mesh_folder_of_two",
             run_args(single, mesh=mixed),
-            'io.load_mesh takes one file, got 2',
-            ('io.load_mesh',),
+            "io.load_mesh takes one file, got 2",
+            ("io.load_mesh",),
         )
     )
 
@@ -393,10 +386,10 @@ def _mesh_cases(folder: Path) -> list[Case]:
     )
     cases.append(
         refused(
-            'mesh/duplicate_faces_2m.stl',
+            "mesh/duplicate_faces_2m.stl",
             run_args(cleaned, mesh=duplicates),
-            'every fragment is below min_faces=20',
-            ('io.load_fragments', 'mesh.clean'),
+            "every fragment is below min_faces=20",
+            ("io.load_fragments", "mesh.clean"),
         )
     )
     flat = data / "all_faces_degenerate.stl"  # four triangles on one line: no area anywhere
@@ -404,10 +397,10 @@ def _mesh_cases(folder: Path) -> list[Case]:
     flat.write_bytes(_binary_stl(np.stack([line + [3 * k, 0, 0] for k in range(4)])))
     cases.append(
         refused(
-            'mesh/all_faces_degenerate.stl',
+            "mesh/all_faces_degenerate.stl",
             run_args(cleaned, mesh=flat),
-            'all_faces_degenerate: all 4 faces are degenerate (zero area',
-            ('io.load_fragments', 'mesh.clean'),
+            "all_faces_degenerate: all 4 faces are degenerate (zero area",
+            ("io.load_fragments", "mesh.clean"),
         )
     )
 
@@ -437,20 +430,20 @@ def _mesh_cases(folder: Path) -> list[Case]:
     # a folder name the baseline did not use, so the export node computes before the write is refused
     cases.append(
         refused(
-            'outputs/export_folder_is_link_outside',
-            run_args(export, '--set', 'stl.folder=linked', mesh=good),
-            'link leading outside the out dir',
-            ('io.load_fragments', 'io.export_stl'),
+            "outputs/export_folder_is_link_outside",
+            run_args(export, "--set", "stl.folder=linked", mesh=good),
+            "link leading outside the out dir",
+            ("io.load_fragments", "io.export_stl"),
             prepare_out=link_folder_outside,
         )
     )
     for label, folder_param in (("dotdot", "../../escaped"), ("inner_dotdot", "stl/../../escaped")):
         cases.append(
             refused(
-                f'outputs/export_folder_{label}',
-                run_args(export, '--set', f'stl.folder={folder_param}', mesh=good),
+                f"outputs/export_folder_{label}",
+                run_args(export, "--set", f"stl.folder={folder_param}", mesh=good),
                 f"$.nodes.stl.params.folder: Value error, output path {folder_param!r} must not contain '..'",
-                ('io.load_fragments', 'io.export_stl'),
+                ("io.load_fragments", "io.export_stl"),
             )
         )
     return cases
@@ -611,7 +604,7 @@ def _dicom_cases(folder: Path) -> list[Case]:
     add("no_geometry", {n: _edit(c, _no_spacing) for n, c in series.items()}, "no image geometry")
     add("multiframe", {n: _edit(c, _multiframe) for n, c in series.items()}, "multi-frame image")
     cases = [
-        refused(f'dicom/{name}', run_args(graph, ct=path), message, ('io.load_dicom',))
+        refused(f"dicom/{name}", run_args(graph, ct=path), message, ("io.load_dicom",))
         for name, (path, message) in folders.items()
     ]
     two = _series_folder(
@@ -621,10 +614,10 @@ def _dicom_cases(folder: Path) -> list[Case]:
     )
     cases.append(
         refused(
-            'dicom/two_series_unknown_uid',
-            run_args(graph, '--set', 'load.series_uid=1.2.3.4.5', ct=two),
-            'is not among the 2 series found',
-            ('io.load_dicom',),
+            "dicom/two_series_unknown_uid",
+            run_args(graph, "--set", "load.series_uid=1.2.3.4.5", ct=two),
+            "is not among the 2 series found",
+            ("io.load_dicom",),
         )
     )
     return cases
@@ -705,7 +698,7 @@ def _volume_cases(folder: Path) -> list[Case]:
         inputs=("image",),
     )
     cases = [
-        refused(f'volume/{name}', run_args(load, image=path), message, ('io.load_volume',))
+        refused(f"volume/{name}", run_args(load, image=path), message, ("io.load_volume",))
         for name, (path, message) in volumes.items()
     ]
     label_maps = {
@@ -713,7 +706,7 @@ def _volume_cases(folder: Path) -> list[Case]:
         "fractional_labels.nii": (np.where(ct > 0, 1.5, 0).astype(np.float32), "non-integer values"),
     }
     cases += [
-        refused(f'volume/{name}', run_args(labels, image=_nifti(root / name, data)), message, ('io.load_label_map',))
+        refused(f"volume/{name}", run_args(labels, image=_nifti(root / name, data)), message, ("io.load_label_map",))
         for name, (data, message) in label_maps.items()
     ]
     return cases
@@ -805,9 +798,7 @@ def _landmark_cases(folder: Path) -> list[Case]:
         path.mkdir(parents=True, exist_ok=True)
         for file_name, text in files.items():
             (path / file_name).write_text(text)
-        cases.append(
-            refused(f'landmarks/{name}', run_args(graph, landmarks=path), message, ('io.load_landmarks',))
-        )
+        cases.append(refused(f"landmarks/{name}", run_args(graph, landmarks=path), message, ("io.load_landmarks",)))
     return cases
 
 
@@ -968,28 +959,28 @@ def _graph_cases(folder: Path) -> list[Case]:
     messages["extends_fifo"], files["extends_fifo"] = "fifo.json", via
 
     cases = [
-        refused(f'graph/{name}', run_args(path), messages[name], timeout_s=20 if 'fifo' in name else 60)
+        refused(f"graph/{name}", run_args(path), messages[name], timeout_s=20 if 'fifo' in name else 60)
         for name, path in files.items()
     ]
     cases += [
-        refused('graph/set_unknown_node', run_args(good, '--set', 'zz.value=1'), "no node 'zz'"),
-        refused('graph/set_malformed', run_args(good, '--set', 'novalue'), 'expected node.param=value'),
-        refused('graph/set_wrong_type', run_args(good, '--set', 'c.value=abc'), '$.nodes.c.params.value'),
-        refused('graph/set_nan', run_args(good, '--set', 'c.value=NaN'), NOT_FINITE),
-        refused('graph/set_overflow', run_args(good, '--set', 'c.value=1e999'), NOT_FINITE),
-        refused('graph/input_undeclared', run_args(good, ghost=good), 'the graph declares no such input'),
-        refused('graph/input_malformed', run_args(good, '--input', 'nothing'), 'expected name=value'),
-        refused('graph/missing_graph_file', run_args(root / 'absent.json'), 'no such graph file'),
-        refused('graph/until_unknown', run_args(good, '--until', 'zz'), '--until zz: no such node'),
-        refused('graph/force_unknown', run_args(good, '--force', 'zz'), '--force zz: no such node'),
+        refused("graph/set_unknown_node", run_args(good, "--set", "zz.value=1"), "no node 'zz'"),
+        refused("graph/set_malformed", run_args(good, "--set", "novalue"), "expected node.param=value"),
+        refused("graph/set_wrong_type", run_args(good, "--set", "c.value=abc"), "$.nodes.c.params.value"),
+        refused("graph/set_nan", run_args(good, "--set", "c.value=NaN"), NOT_FINITE),
+        refused("graph/set_overflow", run_args(good, "--set", "c.value=1e999"), NOT_FINITE),
+        refused("graph/input_undeclared", run_args(good, ghost=good), "the graph declares no such input"),
+        refused("graph/input_malformed", run_args(good, "--input", "nothing"), "expected name=value"),
+        refused("graph/missing_graph_file", run_args(root / 'absent.json'), "no such graph file"),
+        refused("graph/until_unknown", run_args(good, "--until", "zz"), "--until zz: no such node"),
+        refused("graph/force_unknown", run_args(good, "--force", "zz"), "--force zz: no such node"),
     ]
     reader = _write_json(root / "reader.json", READER_GRAPH)
     cases += [
-        refused('graph/input_required', run_args(reader), "graph input 'data' is required"),
+        refused("graph/input_required", run_args(reader), "graph input 'data' is required"),
         refused(
-            'graph/input_glob_matches_nothing',
-            run_args(reader, data=f'{root}/*.nothing'),
-            'the pattern matches no file',
+            "graph/input_glob_matches_nothing",
+            run_args(reader, data=f"{root}/*.nothing"),
+            "the pattern matches no file",
         ),
     ]
     outside = folder / "outside"
@@ -1001,9 +992,9 @@ def _graph_cases(folder: Path) -> list[Case]:
 
     cases.append(
         refused(
-            'outputs/result_is_link_outside',
+            "outputs/result_is_link_outside",
             run_args(good),
-            'link leading outside the out dir',
+            "link leading outside the out dir",
             prepare_out=link_result_outside,
         )
     )
@@ -1029,21 +1020,19 @@ def _batch_cases(folder: Path) -> list[Case]:
     cases = []
     for name, (content, message) in sheets.items():
         (root / name).write_bytes(content)
-        cases.append(
-            refused(f'batch/{name}', ('batch', str(graph), '--cases', str(root / name)), message)
-        )
+        cases.append(refused(f"batch/{name}", ("batch", str(graph), "--cases", str(root / name)), message))
     cases.append(
         refused(
-            'batch/glob_matches_nothing',
-            ('batch', str(graph), '--cases', f'{root}/*.none'),
-            'the pattern matches nothing',
+            "batch/glob_matches_nothing",
+            ("batch", str(graph), "--cases", f"{root}/*.none"),
+            "the pattern matches nothing",
         )
     )
     cases.append(
         refused(
-            'batch/missing_csv',
-            ('batch', str(graph), '--cases', str(root / 'absent.csv')),
-            'absent.csv: no such file',
+            "batch/missing_csv",
+            ("batch", str(graph), "--cases", str(root / 'absent.csv')),
+            "absent.csv: no such file",
         )
     )
     return cases

@@ -9,7 +9,7 @@ import trimesh
 from bonegraph.artifacts.stl import write_binary_stl
 from bonegraph.errors import InputFileError
 from bonegraph.geometry.mesh import topology
-from bonegraph.io import meshes as mesh_io
+from bonegraph.io import meshes
 
 
 @pytest.fixture
@@ -20,7 +20,7 @@ def sphere():
 def test_binary_stl_welds_to_closed_mesh(tmp_path, sphere):
     path = tmp_path / "s.stl"
     path.write_bytes(write_binary_stl(sphere.vertices, sphere.faces))
-    vertices, faces = mesh_io.read_stl(path)
+    vertices, faces = meshes.read_stl(path)
     assert vertices.dtype == np.float64 and faces.dtype == np.int32
     assert len(vertices) == len(sphere.vertices) and len(faces) == len(sphere.faces)
     assert topology.is_watertight(faces)
@@ -30,41 +30,41 @@ def test_binary_stl_welds_to_closed_mesh(tmp_path, sphere):
 
 def test_negative_zero_welds_with_zero(tmp_path):
     corners = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [-0.0, 0, 0], [0, 1, 0], [0, 0, 1]], np.float32)
-    vertices, faces = mesh_io.weld_corners(corners)
+    vertices, faces = meshes.weld_corners(corners)
     assert len(vertices) == 4
     assert faces[0, 0] == faces[1, 0]
 
 
 def test_ascii_stl_and_other_formats_match_trimesh(tmp_path, sphere):
     (tmp_path / "a.stl").write_text(trimesh.exchange.stl.export_stl_ascii(sphere))
-    vertices, faces = mesh_io.read_stl(tmp_path / "a.stl")
+    vertices, faces = meshes.read_stl(tmp_path / "a.stl")
     assert len(vertices) == len(sphere.vertices) and topology.is_watertight(faces)
     for suffix in ("ply", "obj", "off"):
         path = tmp_path / f"s.{suffix}"
         sphere.export(path)
-        got = mesh_io.read_mesh(path)
+        got = meshes.read_mesh(path)
         assert np.allclose(got.vertices, sphere.vertices), suffix
         assert np.array_equal(got.faces, sphere.faces), suffix
     sphere.export(tmp_path / "t.ply", encoding="ascii")
-    assert np.array_equal(mesh_io.read_mesh(tmp_path / "t.ply").faces, sphere.faces)
+    assert np.array_equal(meshes.read_mesh(tmp_path / "t.ply").faces, sphere.faces)
 
 
 def test_polygons_are_fan_triangulated(tmp_path):
     (tmp_path / "q.obj").write_text(
         "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 0 2 0\nf 1/1 2/2 3/3 4/4\nf -1 -2 3\n"
     )
-    got = mesh_io.read_mesh(tmp_path / "q.obj")
+    got = meshes.read_mesh(tmp_path / "q.obj")
     assert got.faces.tolist() == [[0, 1, 2], [0, 2, 3], [4, 3, 2]]
     (tmp_path / "q.off").write_text("OFF\n5 2 0\n0 0 0\n1 0 0\n1 1 0\n0 1 0\n0 2 0\n4 0 1 2 3\n3 4 3 2\n")
-    assert mesh_io.read_mesh(tmp_path / "q.off").faces.tolist() == [[0, 1, 2], [0, 2, 3], [4, 3, 2]]
+    assert meshes.read_mesh(tmp_path / "q.off").faces.tolist() == [[0, 1, 2], [0, 2, 3], [4, 3, 2]]
 
 
 def test_ply_writer_keeps_colours_and_scalars(tmp_path, sphere):
     depth = np.linspace(0, 1, len(sphere.vertices))
     colors = np.tile(np.array([[10, 200, 30]], np.uint8), (len(sphere.vertices), 1))
     path = tmp_path / "c.ply"
-    path.write_bytes(mesh_io.ply_bytes(sphere.vertices, sphere.faces, {"depth_mm": depth}, colors))
-    got = mesh_io.read_mesh(path)
+    path.write_bytes(meshes.ply_bytes(sphere.vertices, sphere.faces, {"depth_mm": depth}, colors))
+    got = meshes.read_mesh(path)
     assert np.array_equal(got.vertices, sphere.vertices) and np.array_equal(got.faces, sphere.faces)
     assert np.array_equal(got.vertex_scalars["depth_mm"], depth)
     assert np.array_equal(got.vertex_colors, colors)
@@ -111,26 +111,26 @@ def test_bad_files_raise_one_line_input_file_error(tmp_path, name, content, mess
     path = tmp_path / name
     path.write_bytes(content)
     with pytest.raises(InputFileError, match=message) as info:
-        mesh_io.read_mesh(path)
+        meshes.read_mesh(path)
     assert "\n" not in str(info.value) and name in str(info.value)
 
 
 def test_missing_and_oversized_files(tmp_path, sphere):
     with pytest.raises(InputFileError, match="no such mesh file"):
-        mesh_io.read_mesh(tmp_path / "gone.stl")
+        meshes.read_mesh(tmp_path / "gone.stl")
     path = tmp_path / "big.stl"
     path.write_bytes(write_binary_stl(sphere.vertices, sphere.faces))
     with pytest.raises(InputFileError, match="limit"):
-        mesh_io.read_stl(path, max_bytes=1000)
+        meshes.read_stl(path, max_bytes=1000)
 
 
 @pytest.mark.shared_data
 def test_real_stl_matches_readme_counts(shared_data):
-    vertices, faces = mesh_io.read_stl(shared_data / "staple_lhdl_ct_bones" / "tibia_r.stl")
+    vertices, faces = meshes.read_stl(shared_data / "staple_lhdl_ct_bones" / "tibia_r.stl")
     assert len(faces) == 77514
     report = topology.mesh_report(vertices, faces)
     assert report["watertight"] and report["components"] == 2 and report["nonmanifold_vertices"] == 0
     assert report["volume_mm3"] == pytest.approx(409651, rel=1e-4)
-    vertices, faces = mesh_io.read_stl(shared_data / "fracture_insights_tibial_pcl" / "stl" / "466654.stl")
+    vertices, faces = meshes.read_stl(shared_data / "fracture_insights_tibial_pcl" / "stl" / "466654.stl")
     count, labels = topology.connected_components(faces)
     assert count == 8 and np.bincount(labels).tolist() == [12446, 2578, 2486, 1236, 938, 768, 746, 508]

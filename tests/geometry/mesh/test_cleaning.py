@@ -10,7 +10,7 @@ from bonegraph.errors import InputDataError
 from bonegraph.geometry.mesh import topology
 from bonegraph.geometry.mesh.cleaning import clean_mesh, submesh
 from bonegraph.geometry.mesh.internal_shells import enclosed_components
-from bonegraph.io import meshes as mesh_io
+from bonegraph.io.meshes import read_stl
 
 
 def sphere(radius=10.0, centre=(0.0, 0.0, 0.0), level=3):
@@ -149,7 +149,7 @@ def test_bad_arrays_raise():
 @pytest.mark.shared_data
 @pytest.mark.parametrize("name", ["pelvis_no_sacrum.stl", "talus_r.stl"])
 def test_real_closed_bones_pass_unchanged(shared_data, name):
-    vertices, faces = mesh_io.read_stl(shared_data / "staple_lhdl_ct_bones" / name)
+    vertices, faces = read_stl(shared_data / "staple_lhdl_ct_bones" / name)
     out_v, out_f, report = clean_mesh(vertices, faces)
     assert len(out_f) == len(faces) and report["flipped_faces"] == 0
     assert_closed_outward(out_v, out_f)
@@ -158,7 +158,7 @@ def test_real_closed_bones_pass_unchanged(shared_data, name):
 
 @pytest.mark.shared_data
 def test_real_fracture_specks_dropped_fragments_kept(shared_data):
-    vertices, faces = mesh_io.read_stl(shared_data / "fracture_insights_tibial_pcl" / "stl" / "491142.stl")
+    vertices, faces = read_stl(shared_data / "fracture_insights_tibial_pcl" / "stl" / "491142.stl")
     out_v, out_f, report = clean_mesh(vertices, faces)
     assert report["small_components_removed"] == 2 and report["internal_shells_removed"] == 0
     assert report["components_out"] == 4

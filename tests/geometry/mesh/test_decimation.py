@@ -8,12 +8,12 @@ from bonegraph.geometry.mesh import topology
 from bonegraph.geometry.mesh.decimation import decimate, decimate_to_error
 from bonegraph.geometry.mesh.remeshing import isotropic_remesh
 from bonegraph.geometry.spatial.deviation import deviation
-from bonegraph.io import meshes as mesh_io
+from bonegraph.io import meshes
 
 
 @pytest.fixture(scope="module")
 def talus(shared_data):
-    return mesh_io.read_stl(shared_data / "staple_lhdl_ct_bones" / "talus_r.stl")
+    return meshes.read_stl(shared_data / "staple_lhdl_ct_bones" / "talus_r.stl")
 
 
 @pytest.mark.shared_data
