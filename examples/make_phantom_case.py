@@ -22,11 +22,11 @@ from pathlib import Path
 
 import numpy as np
 
-from bonegraph.io.dicom_writer import write_ct_series
 from bonegraph.imaging.fill_internal import fill_internal
 from bonegraph.imaging.fragments import connected_fragments
 from bonegraph.imaging.phantom import Phantom, render_phantom
 from bonegraph.imaging.segmentation import threshold
+from bonegraph.io.dicom_writer import write_ct_series
 
 SLICER_SCHEMA = (
     "https://raw.githubusercontent.com/slicer/slicer/master/Modules/Loadable/Markups/Resources/"
