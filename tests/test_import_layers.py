@@ -11,7 +11,8 @@ import pytest
 PROJECT = Path(__file__).resolve().parents[1]
 PACKAGES = {"bonegraph": PROJECT / "src" / "bonegraph", "bonegraph_nodes": PROJECT / "nodes"}
 # geometry/'s sub-packages from the bottom up: a step imports the layers before it, never its own level
-GEOMETRY_LAYERS = (("spatial",), ("mesh",), ("reduce", "overlap", "measure", "removal"))
+# (removal sits above measure: its methods and their node check and trim the walls they leave)
+GEOMETRY_LAYERS = (("spatial",), ("mesh",), ("reduce", "overlap", "measure"), ("removal",))
 
 
 def package_modules(packages: dict[str, Path]) -> dict[str, Path]:
@@ -141,7 +142,9 @@ def test_a_circle_through_a_relative_and_a_function_level_import_is_found(tmp_pa
     assert find_cycle(import_graph({"toy": root})) == []
 
 
-@pytest.mark.parametrize(("importer", "imported"), [("mesh", "removal"), ("measure", "removal"), ("spatial", "mesh")])
+@pytest.mark.parametrize(
+    ("importer", "imported"), [("mesh", "removal"), ("measure", "removal"), ("overlap", "measure"), ("spatial", "mesh")]
+)
 def test_a_step_importing_a_sibling_or_a_layer_above_is_reported(tmp_path, importer, imported):
     files = {"__init__.py": "", "geometry/__init__.py": ""}
     for step in (importer, imported):
