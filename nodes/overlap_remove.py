@@ -29,7 +29,9 @@ is redone with the whole overlap given to the thicker side (median wall), and th
 it leaves less newly thin area or more of the crushed fragment (column ``split_used``); per
 fragment the report has ``min_wall_before_mm`` / ``min_wall_after_mm`` and the area, count and
 thinnest of the regions left newly thin (``new_thin_*``), and the row warns in one line naming a
-fragment left so.
+fragment left so. With ``trim_thin`` (the default) the lips left newly thin after all passes are cut
+off (``geometry.thin_trim``: only material goes, so the proof cannot get worse; it is taken again);
+``thin_trimmed_regions`` / ``thin_trimmed_mm3`` per fragment say how many and how much.
 The optional ``overlap`` input (from ``overlap.detect``) supplies the fracture zone (its face
 labels) for the "outside the fracture zone" deviation when it describes these meshes; otherwise
 the zone is the input vertices within ``zone_mm`` of another fragment. The methods recompute the
@@ -86,6 +88,11 @@ class RemoveParams(Params):
     )
     time_limit_s: float = param(
         60.0, "Seconds the removal may take before it stops with the pair it was on", unit="s", gt=0.0
+    )
+    trim_thin: bool = param(
+        True,
+        "Cut off the walls thinner than min_wall_mm that the removal left where the input was thicker (lips: "
+        "what a ball of min_wall_mm / 2 does not fit into, geometry.thin_trim); off: they are reported and warned",
     )
 
 
@@ -284,6 +291,8 @@ def _remove(
             break
     specks += consumed.values()
     original = {n: original[n] for n in names}
+    trims = _trimmed(current, original, params, deadline) if params.trim_thin else {}
+    checks.update({(a, b): pair_check(*current[a], *current[b], c) for a, b in pairs if {a, b} & trims.keys()})
     _check_volumes(original, current, params, variant)
 
     distances = _input_distances(original, pairs, max(c, params.zone_mm))
@@ -294,13 +303,13 @@ def _remove(
         (v0, f0), (v1, f1) = original[n], current[n]
         _, dev = deviation(v0, f0, v1, f1, zone[n])
         dev["deviation_rms_needed_mm"] = float(np.sqrt(np.mean(needed[n] ** 2)))
-        if keeps_faces:
+        same_faces = f1 is f0 or (f1.shape == f0.shape and np.array_equal(f1, f0))
+        if keeps_faces and same_faces:
             moved = np.linalg.norm(v1 - v0, axis=1)
         else:
             moved = np.abs(SurfaceQuery(v0, f0).signed_distance(v1))
         closed = lambda f: bool(is_watertight(f) and len(nonmanifold_vertices(f)) == 0)  # noqa: E731
         closed_before = closed(f0)
-        same_faces = f1 is f0 or (f1.shape == f0.shape and np.array_equal(f1, f0))
         stats[n] = {
             **dev,
             "faces_before": len(f0),
@@ -310,9 +319,11 @@ def _remove(
             **_folds(v0, f0, "before"),
             **_folds(v1, f1, "after"),
             **_walls(original[n], current[n], params.min_wall_mm),
+            "thin_trimmed_regions": trims[n].regions if n in trims else 0,
+            "thin_trimmed_mm3": trims[n].volume_mm3 if n in trims else 0.0,
         }
         mesh = fragments[n]
-        if keeps_faces:
+        if keeps_faces and same_faces:
             meshes[n] = mesh.replace(
                 vertices=v1, vertex_scalars={**mesh.vertex_scalars, "displacement_mm": moved}
             )
@@ -321,6 +332,7 @@ def _remove(
                 vertices=v1, faces=f1, vertex_scalars={"displacement_mm": moved}, vertex_colors=None
             )
         stats[n]["moved"] = moved
+    kept_faces = {n for n in names if keeps_faces and n not in trims}
     rows = []
     for a, b in pairs:
         passed = passes_check(checks[(a, b)], c)
@@ -332,7 +344,7 @@ def _remove(
                 ([] if passed else [_failure(checks[(a, b)], c, params.passes, instead)])
                 + [_thinned(n, stats[n], params.min_wall_mm) for n in (a, b) if stats[n]["new_thin_area_mm2"] > 0]
             ),
-            "former_overlap_gap_mean_mm": _former_gap(current, meshes, distances, a, b, keeps_faces),
+            "former_overlap_gap_mean_mm": _former_gap(current, meshes, distances, a, b, kept_faces),
             "seconds": seconds[(a, b)],
             **info[(a, b)],
         }
@@ -342,6 +354,31 @@ def _remove(
     kept = [n for n in fragments.names if n in meshes]
     out = Fragments(tuple(kept), tuple(meshes[n] for n in kept))
     return {"fragments": out, "report": Table(tuple(rows + specks), f"overlap removal, clearance {c} mm")}
+
+
+def _trimmed(current: dict, original: dict, params: RemoveParams, deadline) -> dict:
+    """Cut off the lips the removal left thinner than ``min_wall_mm`` where the input (``original``)
+    was thicker (``thin_trim.trim_new_thin``), in ``current`` in place; the trims (name -> ``Trimmed``)
+    of the fragments that lost a lip. A trim that would leave a fragment less than
+    ``min_volume_share`` of its input (a fragment the removal crushed, not a lip) is not made: its
+    thin walls stay, reported and warned."""
+    from bonegraph.geometry.thin_trim import trim_new_thin
+    from bonegraph.geometry.time_limit import TimeLimitExceeded
+    from bonegraph.geometry.topology import signed_volume
+
+    trims = {}
+    for n in original:
+        try:
+            deadline.check("the thin-wall trim")
+        except TimeLimitExceeded as exc:
+            raise BonegraphError(
+                f"{n}: {exc} (time_limit_s); try a larger time_limit_s, or trim_thin false and mesh.thicken"
+            ) from None
+        trimmed = trim_new_thin(*current[n], original[n], params.min_wall_mm)
+        kept = signed_volume(trimmed.vertices, trimmed.faces) / signed_volume(*original[n])
+        if trimmed.regions and kept >= params.min_volume_share:
+            current[n], trims[n] = (trimmed.vertices, trimmed.faces), trimmed
+    return trims
 
 
 def _new_thin_area(before: tuple, after: tuple, min_wall_mm: float) -> float:
@@ -485,16 +522,16 @@ def _failure(check: dict, clearance_mm: float, passes: int, instead: str) -> str
     )
 
 
-def _former_gap(current, meshes, distances: dict, a: str, b: str, keeps_faces: bool) -> float:
+def _former_gap(current, meshes, distances: dict, a: str, b: str, kept_faces: set) -> float:
     """Mean gap (mm) to the other output fragment over the vertices of both that were inside the
-    other input (same faces; ``distances`` from ``_input_distances``), or that moved and now face
-    it within 2 mm (Boolean seams)."""
+    other input (fragments in ``kept_faces``, whose faces the removal kept; ``distances`` from
+    ``_input_distances``), or that moved and now face it within 2 mm (Boolean seams, trimmed lips)."""
     from bonegraph.geometry.signed_distance import SurfaceQuery
 
     gaps = []
     for x, y in ((a, b), (b, a)):
         vx, vy = current[x][0], current[y]
-        if keeps_faces:
+        if x in kept_faces:
             sd = SurfaceQuery(*vy).signed_distance(vx[distances[(x, y)] < 0])
         else:
             points = vx[meshes[x].vertex_scalars["displacement_mm"] > 1e-6]
@@ -518,7 +555,7 @@ def _same_faces(result, fa: np.ndarray, fb: np.ndarray) -> tuple:
 
 @node(
     "overlap.remove.laplacian",
-    version=5,
+    version=6,
     interface="overlap.remove",
     inputs=INPUTS,
     outputs=OUTPUTS,
@@ -541,7 +578,7 @@ def remove_laplacian(*, fragments: Fragments, overlap: OverlapMap | None, params
 
 @node(
     "overlap.remove.project",
-    version=6,
+    version=7,
     interface="overlap.remove",
     inputs=INPUTS,
     outputs=OUTPUTS,
@@ -572,7 +609,7 @@ def remove_project(*, fragments: Fragments, overlap: OverlapMap | None, params: 
 
 @node(
     "overlap.remove.boolean",
-    version=7,
+    version=8,
     interface="overlap.remove",
     inputs=INPUTS,
     outputs=OUTPUTS,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from bonegraph.artifacts import Fragments, Mesh
@@ -83,3 +84,37 @@ def test_a_real_fragment_sunk_into_its_host_keeps_its_walls(shared_data):
     assert row["new_thin_area_mm2_b"] == 0.0
     assert row["min_wall_after_mm_b"] == pytest.approx(row["min_wall_before_mm_b"], abs=0.01)
     assert row["new_thin_area_mm2_a"] == 0.0 and row["min_wall_after_mm_a"] >= 0.8  # the host absorbs it
+
+
+def block_under_shifted_block(edge: float = 0.5) -> Fragments:
+    """A 10 mm cube ("bottom") under a block ("top") sunk 0.5 mm into it but shifted 0.3 mm in +x:
+    cutting the bottom by the top grown by 0.2 mm leaves it a lip 0.1 mm wide and 0.7 mm tall
+    along its x = 0 edge, where the cube was 10 mm thick."""
+    import manifold3d
+
+    from overlap_cases import arrays
+
+    bottom = arrays(manifold3d.Manifold.cube([10.0, 10.0, 10.0]).refine_to_length(edge))
+    top = arrays(manifold3d.Manifold.cube([9.7, 10.0, 5.0]).translate([0.3, 0.0, 9.5]).refine_to_length(edge))
+    return Fragments.from_dict({"top": Mesh(*top), "bottom": Mesh(*bottom)})
+
+
+@pytest.mark.parametrize("trim_thin", [False, True])
+def test_the_lip_a_boolean_cut_leaves_is_trimmed_or_named(trim_thin):
+    from bonegraph.geometry.signed_distance import SurfaceQuery
+
+    fragments = block_under_shifted_block()
+    out = remove("overlap.remove.boolean", fragments, split=1.0, trim_thin=trim_thin)
+    (row,) = out["report"].rows
+    assert row["passed"] and row["new_thin_area_mm2_a"] == 0.0
+    if not trim_thin:
+        assert row["new_thin_area_mm2_b"] > 10.0 and row["new_thin_min_mm_b"] < 0.2
+        assert "bottom: the removal left 1 region(s)" in row["warning"]
+        assert row["thin_trimmed_mm3_b"] == 0.0
+        return
+    assert row["warning"] == "" and row["new_thin_area_mm2_b"] == 0.0 and row["min_wall_after_mm_b"] >= 0.8
+    assert row["thin_trimmed_regions_b"] == 1
+    assert 0.7 <= row["thin_trimmed_mm3_b"] <= 3.0  # the 0.1 × 0.7 × 10 mm lip and the corner it stood on
+    bottom, before = out["fragments"]["bottom"], fragments["bottom"].vertices
+    away = before[(before[:, 2] < 9.0) & ((before[:, 0] > 2.0) | (before[:, 2] < 7.0))]  # below the cut, off the lip
+    assert np.abs(SurfaceQuery(bottom.vertices, bottom.faces).signed_distance(away)).max() < 1e-6
