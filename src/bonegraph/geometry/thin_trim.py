@@ -107,7 +107,7 @@ def _lip_solid(vertices: np.ndarray, faces: np.ndarray, query, ids: np.ndarray, 
     spacing = max(spacing, float(np.prod(hi - lo) / MAX_WINDOW_POINTS) ** (1.0 / 3.0))
     if spacing > min_wall_mm / 3.0:
         return None
-    axes = [np.arange(a, b + spacing, spacing) for a, b in zip(lo, hi)]
+    axes = [np.arange(a, b + spacing, spacing) for a, b in zip(lo, hi, strict=True)]
     grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1)
     shape = grid.shape[:3]
     flat = grid.reshape(-1, 3)
