@@ -368,15 +368,14 @@ def _trimmed(current: dict, original: dict, params: RemoveParams, deadline) -> d
 
     trims = {}
     for n in original:
+        least = params.min_volume_share * signed_volume(*original[n])
         try:
-            deadline.check("the thin-wall trim")
+            trimmed = trim_new_thin(*current[n], original[n], params.min_wall_mm, least, deadline)
         except TimeLimitExceeded as exc:
             raise BonegraphError(
                 f"{n}: {exc} (time_limit_s); try a larger time_limit_s, or trim_thin false and mesh.thicken"
             ) from None
-        trimmed = trim_new_thin(*current[n], original[n], params.min_wall_mm)
-        kept = signed_volume(trimmed.vertices, trimmed.faces) / signed_volume(*original[n])
-        if trimmed.regions and kept >= params.min_volume_share:
+        if trimmed.regions:
             current[n], trims[n] = (trimmed.vertices, trimmed.faces), trimmed
     return trims
 

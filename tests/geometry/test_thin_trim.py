@@ -42,3 +42,29 @@ def test_a_wall_thinned_but_still_printable_is_left_alone():
     part = cube_with_fin(1.2)
     trimmed = trim_new_thin(*part, cube_with_fin(3.0), 0.8)
     assert trimmed.regions == 0 and trimmed.vertices is part[0]
+
+
+def folded_cube_top() -> tuple[tuple, tuple]:
+    """(cube, folded): a 10 mm cube and the same with its top vertices within 1 mm of the top's
+    centre pushed 1.5 mm sideways and 0.2 mm down, over their neighbours (a fold that reads as a
+    0.1 mm wall: the rays from the folded faces hit the faces folded over them)."""
+    cube = arrays(manifold3d.Manifold.cube([10.0, 10.0, 10.0]).refine_to_length(0.5))
+    vertices = cube[0].copy()
+    top = (np.abs(vertices[:, 2] - 10.0) < 1e-9) & (np.linalg.norm(vertices[:, :2] - 5.0, axis=1) < 1.0)
+    vertices[top] += [1.5, 0.0, -0.2]
+    return cube, (vertices, cube[1])
+
+
+def test_a_fold_that_reads_thin_is_cleared_near_it_only():
+    from bonegraph.geometry.thin_trim import _without_lips
+
+    cube, folded = folded_cube_top()
+    regions = [r for r in thin_regions(*folded, 0.8, cube) if r.new]
+    assert regions and min(r.min_mm for r in regions) < 0.2
+    whole = trim_new_thin(*folded, cube, 0.8)
+    assert whole.regions >= 1 and whole.left_mm2 == 0.0 and whole.volume_mm3 < 2.0
+    vertices, faces = _without_lips(*folded, [r.vertices for r in regions], 0.8, rebuild=True)
+    assert not [r for r in thin_regions(vertices, faces, 0.8, cube) if r.new]
+    assert np.abs(SurfaceQuery(*cube).signed_distance(vertices)).max() < 0.3
+    away = cube[0][cube[0][:, 2] < 8.0]
+    assert np.abs(SurfaceQuery(vertices, faces).signed_distance(away)).max() < 1e-6

@@ -11,10 +11,13 @@ face meets the outer surface at a shallow angle), a print breaks it off or canno
    the signed distance, dilation by the Euclidean distance transform): what no such ball fits
    into is thinner than ``min_wall_mm``;
 3. the lip solid: what the opening takes away within ``min_wall_mm`` of the region's faces,
-   meshed by marching cubes, subtracted from the part with an exact Boolean (manifold3d).
+   meshed by marching cubes, subtracted from the part with an exact Boolean (manifold3d);
+4. measured again; a region still thin after a cut (the removal folded the surface there, so the
+   signed distance sees no thin material to cut) is rebuilt: the part within ``min_wall_mm`` of
+   it is replaced by its opening clipped to the part (marching cubes of the exact signed distance).
 
 The part only loses material, so no overlap or clearance can get worse, and bone away from the
-regions is untouched. Repeated (``MAX_ROUNDS``) while a cut leaves a new thin region.
+regions is untouched. At most ``MAX_ROUNDS`` rounds.
 """
 
 from __future__ import annotations
@@ -23,9 +26,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from bonegraph.geometry.time_limit import NO_DEADLINE, Deadline
+
 MAX_ROUNDS = 3  # trim, measure again; a cut that leaves a new lip is cut again at most this often
-MAX_WINDOW_POINTS = 1_500_000  # grid points per region window (the spacing grows beyond it)
+MAX_WINDOW_POINTS = 300_000  # grid points per region window (the spacing grows beyond it)
+BAND_STEP = 4  # the band near a region is found on every 4th grid point, then refined
 PAD_VOXELS = 2  # grid points outside the window edge on every side, so marching cubes closes the lip solid
+REBUILD_INSET_MM = 0.05  # a rebuilt surface lies this far inside the part it replaces
 MIN_PIECE_MM3 = 0.5  # pieces a cut separates from the part and smaller than this are dropped
 
 
@@ -42,24 +49,38 @@ class Trimmed:
 
 
 def trim_new_thin(
-    vertices: np.ndarray, faces: np.ndarray, reference: tuple[np.ndarray, np.ndarray], min_wall_mm: float
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    reference: tuple[np.ndarray, np.ndarray],
+    min_wall_mm: float,
+    min_volume_mm3: float = 0.0,
+    deadline: Deadline = NO_DEADLINE,
 ) -> Trimmed:
     """The closed part (V (n, 3) mm, F (m, 3)) with the walls thinner than ``min_wall_mm`` that its
-    ``reference`` (V, F: its input) did not have cut off (the part unchanged, same arrays, where
-    there are none)."""
+    ``reference`` (V, F: its input) did not have cut off. The part comes back unchanged (same
+    arrays, ``regions`` 0) where there are none, or where cutting them would leave it less than
+    ``min_volume_mm3`` (a wall crushed, not a lip); ``deadline`` is checked before every cut."""
     from bonegraph.geometry.topology import signed_volume
     from bonegraph.geometry.wall_thickness import thin_regions
 
+    start = vertices, faces
     start_volume = signed_volume(vertices, faces)
     regions_cut, left = 0, 0.0
-    for _ in range(MAX_ROUNDS):
+    for number in range(MAX_ROUNDS):
         new = [r for r in thin_regions(vertices, faces, min_wall_mm, reference) if r.new]
         left = float(sum(r.area_mm2 for r in new))
         if not new:
             break
-        cut = _without_lips(vertices, faces, [r.vertices for r in new], min_wall_mm)
-        if cut is None:
+        deadline.check("the thin-wall trim")
+        cut = _without_lips(vertices, faces, [r.vertices for r in new], min_wall_mm, rebuild=number > 0)
+        if cut is None and number > 0:
             break
+        if cut is None:
+            continue  # no lip to cut (a fold reads thin): the next round rebuilds
+        if signed_volume(*cut) < min_volume_mm3:
+            return Trimmed(
+                *start, 0.0, 0, float(sum(r.area_mm2 for r in thin_regions(*start, min_wall_mm, reference) if r.new))
+            )
         vertices, faces = cut
         regions_cut += len(new)
     else:
@@ -67,34 +88,101 @@ def trim_new_thin(
     return Trimmed(vertices, faces, float(start_volume - signed_volume(vertices, faces)), regions_cut, left)
 
 
-def _without_lips(vertices: np.ndarray, faces: np.ndarray, regions: list[np.ndarray], min_wall_mm: float):
-    """(V, F) of the part minus the lip solids of the thin ``regions`` (vertex id arrays), or None
-    when no region gave a lip solid the Boolean accepts."""
+def _without_lips(
+    vertices: np.ndarray, faces: np.ndarray, regions: list[np.ndarray], min_wall_mm: float, rebuild: bool
+):
+    """(V, F) of the part without the lips of the thin ``regions`` (vertex id arrays), or None when
+    no region gave a solid the Boolean accepts. ``rebuild``: instead of subtracting the lip, the
+    part near the region is replaced by its opening (clipped to the part), which also clears a
+    wall that reads thin because the removal folded its surface (no ball-sized lip to cut)."""
+    import manifold3d
+
     from bonegraph.geometry.boolean_ops import drop_slivers, manifold_solid, solid_arrays
     from bonegraph.geometry.signed_distance import SurfaceQuery
 
     query = SurfaceQuery(vertices, faces)
-    lips = [lip for ids in regions if (lip := _lip_solid(vertices, faces, query, ids, min_wall_mm)) is not None]
-    if not lips:
+    windows = [w for ids in regions if (w := _window(vertices, faces, query, ids, min_wall_mm)) is not None]
+    if rebuild:
+        # the kept opening reaches one voxel past the removed neighbourhood (the two overlap: no seam
+        # crack) and stays REBUILD_INSET_MM inside the part (marching cubes cuts concave corners outward)
+        pairs = [
+            (
+                w.solid(w.to_region),
+                w.solid(np.maximum.reduce([w.to_region - w.spacing, w.opened_by, w.inside + REBUILD_INSET_MM])),
+            )
+            for w in windows
+        ]
+        pairs = [(near, kept) for near, kept in pairs if near is not None and kept is not None]
+        removed, added = [near for near, _ in pairs], [kept for _, kept in pairs]
+    else:
+        removed = [lip for w in windows if (lip := w.solid(np.maximum(w.to_region, -w.opened_by))) is not None]
+        added = []
+    if not removed:
         return None
-    part = manifold_solid(vertices, faces, "thin trim")
-    for lip in lips:
-        part = part - lip
+    part = manifold_solid(vertices, faces, "thin trim") - manifold3d.Manifold.batch_boolean(
+        removed, manifold3d.OpType.Add
+    )
+    if added:
+        part = part + manifold3d.Manifold.batch_boolean(added, manifold3d.OpType.Add)
     cut_vertices, cut_faces = solid_arrays(part)
     cut_vertices, cut_faces, _ = drop_slivers(cut_vertices, cut_faces, MIN_PIECE_MM3)
     return (cut_vertices, cut_faces) if len(cut_faces) else None
 
 
-def _lip_solid(vertices: np.ndarray, faces: np.ndarray, query, ids: np.ndarray, min_wall_mm: float):
-    """The ``manifold3d.Manifold`` of what a ball opening of radius ~``min_wall_mm`` / 2 takes from
-    the part within ``min_wall_mm`` of the faces around the vertices ``ids``, or None (the window
-    too large for a fine grid, or the marching-cubes surface not a closed manifold)."""
-    import manifold3d
+@dataclass(frozen=True)
+class _Window:
+    """Fields (mm) on a grid of ``spacing`` mm from ``lo`` (3,) mm around one thin region: ``inside``
+    the part's signed distance (negative inside), ``opened_by`` the distance outside the part's
+    opening (<= 0 inside it), ``to_region`` the distance beyond ``min_wall_mm`` from the region's faces."""
+
+    lo: np.ndarray
+    spacing: float
+    inside: np.ndarray
+    opened_by: np.ndarray
+    to_region: np.ndarray
+
+    def solid(self, field: np.ndarray):
+        """The ``manifold3d.Manifold`` where ``field`` <= 0 (marching cubes), or None (empty, or the
+        surface not a closed manifold)."""
+        import manifold3d
+        from skimage.measure import marching_cubes
+
+        from bonegraph.geometry.topology import signed_volume
+
+        field = np.pad(np.minimum(field, 1.0), PAD_VOXELS, constant_values=1.0)
+        if field.min() >= 0:
+            return None
+        vertices, faces, _, _ = marching_cubes(field, level=0.0, spacing=(self.spacing,) * 3)
+        vertices = vertices + self.lo - PAD_VOXELS * self.spacing
+        if signed_volume(vertices, faces) < 0:
+            faces = faces[:, ::-1]
+        solid = manifold3d.Manifold(
+            manifold3d.Mesh64(
+                vert_properties=np.ascontiguousarray(vertices, dtype=np.float64),
+                tri_verts=np.ascontiguousarray(faces, dtype=np.uint64),
+            )
+        )
+        return solid if solid.status() == manifold3d.Error.NoError and solid.volume() > 0 else None
+
+
+def _band(region, axes: list[np.ndarray], reach_mm: float) -> np.ndarray:
+    """(shape) bool: the points of the grid ``axes`` (3 arrays, mm) that may lie within ``reach_mm``
+    of the ``region`` (a ``SurfaceQuery``), from its distance on every ``BAND_STEP``-th point."""
+    coarse = [a[::BAND_STEP] for a in axes]
+    spacing = float(axes[0][1] - axes[0][0]) if len(axes[0]) > 1 else 0.0
+    anchors = np.stack(np.meshgrid(*coarse, indexing="ij"), axis=-1).reshape(-1, 3)
+    near = (region.distance(anchors) <= reach_mm + BAND_STEP * spacing * np.sqrt(3.0)).reshape([len(c) for c in coarse])
+    index = np.ix_(*[np.arange(len(a)) // BAND_STEP for a in axes])
+    return near[index]
+
+
+def _window(vertices: np.ndarray, faces: np.ndarray, query, ids: np.ndarray, min_wall_mm: float) -> _Window | None:
+    """The fields around the thin region of vertices ``ids``: the part (its ``SurfaceQuery``) opened
+    by a ball of radius ~``min_wall_mm`` / 2; None where the window is too large for a grid finer
+    than ``min_wall_mm`` / 3."""
     from scipy.ndimage import distance_transform_edt
-    from skimage.measure import marching_cubes
 
     from bonegraph.geometry.signed_distance import SurfaceQuery
-    from bonegraph.geometry.topology import signed_volume
 
     spacing = min_wall_mm / 4.0
     erode = min_wall_mm / 2.0 + spacing / 2.0  # a wall thinner than 2 × this holds no eroded point
@@ -108,29 +196,12 @@ def _lip_solid(vertices: np.ndarray, faces: np.ndarray, query, ids: np.ndarray, 
     if spacing > min_wall_mm / 3.0:
         return None
     axes = [np.arange(a, b + spacing, spacing) for a, b in zip(lo, hi, strict=True)]
-    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1)
-    shape = grid.shape[:3]
-    flat = grid.reshape(-1, 3)
-    eroded = (query.signed_distance(flat) < -erode).reshape(shape)
-    if eroded.any():
-        opened_by = distance_transform_edt(~eroded, sampling=spacing) - dilate  # <= 0 inside the opened part
-    else:
-        opened_by = np.full(shape, np.inf)
-    to_region = SurfaceQuery(vertices, region_faces).distance(flat).reshape(shape) - near
-    field = np.maximum(to_region, -opened_by)  # <= 0: near the region and outside the opened part
-    field = np.pad(np.minimum(field, 1.0), PAD_VOXELS, constant_values=1.0)
-    if field.min() >= 0:
-        return None
-    mc_vertices, mc_faces, _, _ = marching_cubes(field, level=0.0, spacing=(spacing,) * 3)
-    mc_vertices = mc_vertices + lo - PAD_VOXELS * spacing
-    if signed_volume(mc_vertices, mc_faces) < 0:
-        mc_faces = mc_faces[:, ::-1]
-    lip = manifold3d.Manifold(
-        manifold3d.Mesh64(
-            vert_properties=np.ascontiguousarray(mc_vertices, dtype=np.float64),
-            tri_verts=np.ascontiguousarray(mc_faces, dtype=np.uint64),
-        )
-    )
-    if lip.status() != manifold3d.Error.NoError or lip.volume() <= 0:
-        return None
-    return lip
+    shape = tuple(len(a) for a in axes)
+    band = _band(SurfaceQuery(vertices, region_faces), axes, near + dilate + 2 * spacing)
+    points = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1)[band]
+    inside, to_region = np.ones(shape), np.ones(shape)  # beyond the band: outside the part and the lip
+    inside[band] = query.signed_distance(points)
+    to_region[band] = SurfaceQuery(vertices, region_faces).distance(points) - near
+    eroded = inside < -erode
+    opened_by = distance_transform_edt(~eroded, sampling=spacing) - dilate if eroded.any() else np.full(shape, np.inf)
+    return _Window(lo, spacing, inside, opened_by, to_region)
