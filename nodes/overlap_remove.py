@@ -1,7 +1,8 @@
 """Overlap removal: three interchangeable variants of ``overlap.remove`` with a print clearance.
 
 - ``overlap.remove.laplacian``: the reference method, iterative umbrella-Laplacian flattening
-  of each overlap region + one ring (region boundary fixed);
+  of each overlap region + one ring (region boundary fixed); a pair it leaves crushed (below
+  ``min_volume_share``) or unclean falls back to the projection (column ``fallback`` = "project");
 - ``overlap.remove.project``: penetrating vertices projected to the clearance along the other
   fragment's normal, relaxed and re-projected, then those that ended well beyond the clearance
   pulled back part of the way (a snug fit); nothing outside region + one ring moves;
@@ -9,8 +10,8 @@
   with the earlier one grown by the clearance, the earlier one having first given up its share
   of the overlap by projection (it keeps its faces); sliver pieces dropped and the seam's sliver
   faces collapsed or flipped away (columns ``seam_repairs``, ``seam_degenerate_faces``: an angle
-  below 1°); a pair whose cut fails the proof falls back to the projection of its inputs
-  (column ``fallback`` = "project").
+  below 1°); a pair whose cut fails the proof, or would consume a fragment larger than a speck,
+  falls back to the projection of its inputs (column ``fallback`` = "project").
 
 Pairs are processed in reduction ``order`` (earlier fragments are references; ``split`` is the
 share of each pair's overlap the later fragment gives up). After every pass all pairs whose
@@ -231,9 +232,11 @@ def _remove(
     keeps_faces: bool,
     instead: str,
     variant: str,
+    fallback: PairMethod | None = None,
 ) -> dict:
     """Run ``method(va, fa, vb, fb, share_a, names, deadline)`` over the pairs in order, check,
-    repeat; the whole removal within ``time_limit_s``."""
+    repeat; the whole removal within ``time_limit_s``; ``fallback`` (same call) for a pair that
+    ``method`` leaves crushed or unclean (``_keeping_walls``)."""
     from bonegraph.geometry.boolean_ops import FragmentConsumed
     from bonegraph.geometry.overlap_check import deviation, pair_check, passes_check
     from bonegraph.geometry.signed_distance import SurfaceQuery
@@ -267,7 +270,7 @@ def _remove(
                 deadline.check("the removal")
                 va, fa, vb, fb, details = _keeping_walls(
                     method, current[a], current[b], 1.0 - params.split, (a, b), deadline, params, original[a],
-                    original[b],
+                    original[b], fallback,
                 )
             except TimeLimitExceeded as exc:
                 raise BonegraphError(
@@ -398,6 +401,7 @@ def _keeping_walls(
     params: RemoveParams,
     input_a: tuple,
     input_b: tuple,
+    fallback: PairMethod | None = None,
 ):
     """``method(*a, *b, share_a, names, deadline)``; where that makes a fragment newly thinner than
     ``min_wall_mm`` (a small fragment sunk deeper than half its thickness) or leaves it less than
@@ -406,7 +410,9 @@ def _keeping_walls(
     (median wall; the thinner keeps its shape; a split of 0 or 1 already names the fragment that
     does), and the redo is kept when it leaves less newly thin area or more of the crushed
     fragment, and passes the check (``pair_check``), or, when neither passes, leaves no more
-    overlap volume; ``split_used`` in the details says which split it was."""
+    overlap volume; ``split_used`` in the details says which split it was. Where the kept result
+    still leaves a fragment below ``min_volume_share`` or fails the check, the pair is done again
+    by ``fallback`` (the same way), whose result is kept when it passes and keeps the volumes."""
     from bonegraph.geometry.overlap_check import pair_check, passes_check
 
     min_wall_mm, clearance_mm = params.min_wall_mm, params.clearance_mm
@@ -427,6 +433,13 @@ def _keeping_walls(
         better = sum(again) < sum(thinned) or (crushed and _least_volume_share(retry, input_a, input_b) > kept)
         if better and no_worse:
             result, split = retry, 1.0 - moved
+    if fallback is not None:
+        crushed = _least_volume_share(result, input_a, input_b) < params.min_volume_share
+        if crushed or not passes_check(pair_check(*result[:4], clearance_mm), clearance_mm):
+            other = _keeping_walls(fallback, a, b, share_a, names, deadline, params, input_a, input_b)
+            kept = _least_volume_share(other, input_a, input_b) >= params.min_volume_share
+            if kept and passes_check(pair_check(*other[:4], clearance_mm), clearance_mm):
+                return other
     return (*result[:4], {**result[4], "split_used": split})
 
 
@@ -541,6 +554,16 @@ def _former_gap(current, meshes, distances: dict, a: str, b: str, kept_faces: se
     return float(values.mean()) if len(values) else float("nan")
 
 
+def _projected(va, fa, vb, fb, share_a: float, clearance_mm: float, deadline, details: dict) -> tuple:
+    """The clearance projection (default rounds) of a pair another variant could not clear, as a
+    pair method's result: (va, fa, vb, fb, details with ``fallback`` "project")."""
+    from bonegraph.geometry.clearance_projection import project_pair
+
+    result = project_pair(va, fa, vb, fb, clearance_mm, share_a, deadline=deadline)
+    va, fa, vb, fb, own = _same_faces(result, fa, fb)
+    return va, fa, vb, fb, {**details, **own, "fallback": "project"}
+
+
 def _same_faces(result, fa: np.ndarray, fb: np.ndarray) -> tuple:
     from bonegraph.geometry.laplacian_flatten import label_regions, vertex_adjacency
 
@@ -554,7 +577,7 @@ def _same_faces(result, fa: np.ndarray, fb: np.ndarray) -> tuple:
 
 @node(
     "overlap.remove.laplacian",
-    version=6,
+    version=7,
     interface="overlap.remove",
     inputs=INPUTS,
     outputs=OUTPUTS,
@@ -562,17 +585,23 @@ def _same_faces(result, fa: np.ndarray, fb: np.ndarray) -> tuple:
     libraries=("open3d-cpu", "manifold3d"),
 )
 def remove_laplacian(*, fragments: Fragments, overlap: OverlapMap | None, params: LaplacianParams) -> dict:
-    """Reference method: iterative umbrella-Laplacian flattening of each overlap region + one ring."""
+    """Reference method: iterative umbrella-Laplacian flattening of each overlap region + one ring;
+    a pair the flattening leaves crushed or unclean (a fragment sunk deep: flattening cannot carve
+    a pocket) is done by the clearance projection instead (column ``fallback`` = "project")."""
     from bonegraph.geometry.laplacian_flatten import laplacian_flatten_pair
 
     def method(va, fa, vb, fb, share_a, names, deadline):
         result = laplacian_flatten_pair(
             va, fa, vb, fb, params.clearance_mm, share_a, params.iterations, params.batch, params.weight, deadline
         )
-        return _same_faces(result, fa, fb)
+        va, fa, vb, fb, details = _same_faces(result, fa, fb)
+        return va, fa, vb, fb, {**details, "fallback": ""}
+
+    def projection(va, fa, vb, fb, share_a, names, deadline):
+        return _projected(va, fa, vb, fb, share_a, params.clearance_mm, deadline, {})
 
     instead = "overlap.remove.project or overlap.remove.boolean"
-    return _remove(fragments, overlap, params, method, True, instead, "overlap.remove.laplacian")
+    return _remove(fragments, overlap, params, method, True, instead, "overlap.remove.laplacian", projection)
 
 
 @node(
@@ -608,7 +637,7 @@ def remove_project(*, fragments: Fragments, overlap: OverlapMap | None, params: 
 
 @node(
     "overlap.remove.boolean",
-    version=8,
+    version=9,
     interface="overlap.remove",
     inputs=INPUTS,
     outputs=OUTPUTS,
@@ -616,22 +645,32 @@ def remove_project(*, fragments: Fragments, overlap: OverlapMap | None, params: 
     libraries=("open3d-cpu", "manifold3d"),
 )
 def remove_boolean(*, fragments: Fragments, overlap: OverlapMap | None, params: BooleanParams) -> dict:
-    """The later fragment minus the earlier one (after its projected share) grown by the clearance."""
-    from bonegraph.geometry.boolean_ops import boolean_pair
+    """The later fragment minus the earlier one (after its projected share) grown by the clearance;
+    a pair whose cut would consume a fragment larger than a speck (``speck_mm3``) is projected instead
+    (column ``fallback`` = "project")."""
+    from bonegraph.geometry.boolean_ops import FragmentConsumed, boolean_pair
+    from bonegraph.geometry.topology import signed_volume
 
     def method(va, fa, vb, fb, share_a, names, deadline):
-        result = boolean_pair(
-            va,
-            fa,
-            vb,
-            fb,
-            params.clearance_mm,
-            share_a,
-            params.min_volume_mm3,
-            params.seam_min_angle_deg,
-            names,
-            deadline=deadline,
-        )
+        try:
+            result = boolean_pair(
+                va,
+                fa,
+                vb,
+                fb,
+                params.clearance_mm,
+                share_a,
+                params.min_volume_mm3,
+                params.seam_min_angle_deg,
+                names,
+                deadline=deadline,
+            )
+        except FragmentConsumed as exc:
+            consumed = (va, fa) if exc.name == names[0] else (vb, fb)
+            if signed_volume(*consumed) < params.speck_mm3:
+                raise  # a speck: dropped by the removal, with its warning row
+            cut_columns = {"slivers_dropped": 0, "seam_repairs": 0, "seam_degenerate_faces": 0}
+            return _projected(va, fa, vb, fb, share_a, params.clearance_mm, deadline, cut_columns)
         details = {
             "slivers_dropped": result.slivers_dropped,
             "seam_repairs": result.seam_repairs,

@@ -8,7 +8,7 @@ import pytest
 
 from bonegraph.geometry.boolean_ops import manifold_solid
 from bonegraph.geometry.signed_distance import SurfaceQuery
-from bonegraph.geometry.thin_trim import trim_new_thin
+from bonegraph.geometry.thin_trim import SKIN_MM, trim_new_thin
 from bonegraph.geometry.topology import signed_volume
 from bonegraph.geometry.wall_thickness import thin_regions
 from overlap_cases import arrays
@@ -65,6 +65,6 @@ def test_a_fold_that_reads_thin_is_cleared_near_it_only():
     assert whole.regions >= 1 and whole.left_mm2 == 0.0 and whole.volume_mm3 < 2.0
     vertices, faces = _without_lips(*folded, [r.vertices for r in regions], 0.8, rebuild=True)
     assert not [r for r in thin_regions(vertices, faces, 0.8, cube) if r.new]
-    assert np.abs(SurfaceQuery(*cube).signed_distance(vertices)).max() < 0.3
+    assert np.abs(SurfaceQuery(*cube).signed_distance(vertices)).max() < 0.2 + SKIN_MM + 0.05  # fold + skin
     away = cube[0][cube[0][:, 2] < 8.0]
     assert np.abs(SurfaceQuery(vertices, faces).signed_distance(away)).max() < 1e-6

@@ -118,3 +118,26 @@ def test_the_lip_a_boolean_cut_leaves_is_trimmed_or_named(trim_thin):
     bottom, before = out["fragments"]["bottom"], fragments["bottom"].vertices
     away = before[(before[:, 2] < 9.0) & ((before[:, 0] > 2.0) | (before[:, 2] < 7.0))]  # below the cut, off the lip
     assert np.abs(SurfaceQuery(bottom.vertices, bottom.faces).signed_distance(away)).max() < 1e-6
+
+
+@pytest.mark.shared_data
+def test_a_fragment_sunk_a_third_into_its_host_is_projected_where_flattening_would_crush_it(shared_data):
+    """Avulsion 104375 with the fragment pushed a third of its volume into the host: the Laplacian
+    flattening kept 236 of the fragment's 754 mm³ (it cannot carve the host a pocket); the pair
+    falls back to the clearance projection, which ends clean with the fragment's walls kept."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
+    from bench_remove import sunk_fragment_pair
+
+    from bonegraph.geometry.topology import signed_volume
+
+    va, fa, vb, fb = sunk_fragment_pair("104375")
+    fragments = Fragments.from_dict({"host": Mesh(va, fa), "fragment": Mesh(vb, fb)})
+    out = remove("overlap.remove.laplacian", fragments)
+    (row,) = out["report"].rows
+    assert row["passed"] and row["fallback"] == "project", row
+    fragment = out["fragments"]["fragment"]
+    assert signed_volume(fragment.vertices, fragment.faces) >= 0.5 * signed_volume(vb, fb)
+    assert row["new_thin_area_mm2_b"] == 0.0

@@ -23,13 +23,7 @@ GRAPHS = {
     "fsn_004_SA": ("labels_to_print+project", "labels_to_print+boolean", "labels_to_print+laplacian"),
     "dicom_vhf": ("ct_to_fragments",),
 }
-KNOWN_FAILURES = {
-    ("sunk_104375", "stl_fix+boolean"): "export: the host's cut leaves 8.7 mm² of wall down to 0.05 mm",
-    ("sunk_104375", "stl_fix+laplacian"): "removal: the fragment keeps 236 of 754 mm³ (min_volume_share)",
-    ("lhdl_patella_r", "stl_fix+boolean"): "export: the cut thins 15.6 mm² of the proximal part to 0.01 mm",
-    ("fsn_004_SA", "labels_to_print+boolean"): "export: the cut thins 9.9 mm² of fragment_2 to 0.19 mm",
-    ("fsn_004_SA", "labels_to_print+laplacian"): "export: the flattening thins 9.8 mm² of fragment_2 to 0.06 mm",
-}
+KNOWN_FAILURES: dict[tuple[str, str], str] = {}  # (case, graph) -> what stops it; none left on these cases
 CLEARANCE_MM = 0.2
 ROWS = [
     pytest.param(case, graph, marks=[pytest.mark.xfail(reason=KNOWN_FAILURES[(case, graph)], strict=True)]

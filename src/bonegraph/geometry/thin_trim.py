@@ -13,8 +13,8 @@ face meets the outer surface at a shallow angle), a print breaks it off or canno
 3. the lip solid: what the opening takes away within ``min_wall_mm`` of the region's faces,
    meshed by marching cubes, subtracted from the part with an exact Boolean (manifold3d);
 4. measured again; a region still thin after a cut (the removal folded the surface there, so the
-   signed distance sees no thin material to cut) is rebuilt: the part within ``min_wall_mm`` of
-   it is replaced by its opening clipped to the part (marching cubes of the exact signed distance).
+   signed distance sees no thin material to cut) is cut again with the part's skin on the region
+   (``SKIN_MM`` deep, fading to nothing halfway to the neighbourhood's edge).
 
 The part only loses material, so no overlap or clearance can get worse, and bone away from the
 regions is untouched. At most ``MAX_ROUNDS`` rounds.
@@ -32,7 +32,7 @@ MAX_ROUNDS = 3  # trim, measure again; a cut that leaves a new lip is cut again 
 MAX_WINDOW_POINTS = 300_000  # grid points per region window (the spacing grows beyond it)
 BAND_STEP = 4  # the band near a region is found on every 4th grid point, then refined
 PAD_VOXELS = 2  # grid points outside the window edge on every side, so marching cubes closes the lip solid
-REBUILD_INSET_MM = 0.05  # a rebuilt surface lies this far inside the part it replaces
+SKIN_MM = 0.2  # a rebuild also cuts the part's surface this deep on the region (a fold lies in it)
 MIN_PIECE_MM3 = 0.5  # pieces a cut separates from the part and smaller than this are dropped
 
 
@@ -63,38 +63,41 @@ def trim_new_thin(
     from bonegraph.geometry.topology import signed_volume
     from bonegraph.geometry.wall_thickness import thin_regions
 
-    start = vertices, faces
+    def new_thin(v: np.ndarray, f: np.ndarray) -> tuple[list, float]:
+        regions = [r for r in thin_regions(v, f, min_wall_mm, reference) if r.new]
+        return regions, float(sum(r.area_mm2 for r in regions))
+
     start_volume = signed_volume(vertices, faces)
-    regions_cut, left = 0, 0.0
+    new, area = new_thin(vertices, faces)
+    best = (area, vertices, faces, 0)  # the least new thin area so far, and the regions cut to get there
+    cuts = 0
     for number in range(MAX_ROUNDS):
-        new = [r for r in thin_regions(vertices, faces, min_wall_mm, reference) if r.new]
-        left = float(sum(r.area_mm2 for r in new))
         if not new:
             break
         deadline.check("the thin-wall trim")
         cut = _without_lips(vertices, faces, [r.vertices for r in new], min_wall_mm, rebuild=number > 0)
-        if cut is None and number > 0:
-            break
-        if cut is None:
+        if cut is not None and abs(signed_volume(*cut) - signed_volume(vertices, faces)) < 1e-6:
+            cut = None  # the lip solid missed the part: nothing cut
+        if cut is None and number == 0:
             continue  # no lip to cut (a fold reads thin): the next round rebuilds
-        if signed_volume(*cut) < min_volume_mm3:
-            return Trimmed(
-                *start, 0.0, 0, float(sum(r.area_mm2 for r in thin_regions(*start, min_wall_mm, reference) if r.new))
-            )
+        if cut is None or signed_volume(*cut) < min_volume_mm3:
+            break  # nothing more to cut, or a crushed wall, not a lip
         vertices, faces = cut
-        regions_cut += len(new)
-    else:
-        left = float(sum(r.area_mm2 for r in thin_regions(vertices, faces, min_wall_mm, reference) if r.new))
-    return Trimmed(vertices, faces, float(start_volume - signed_volume(vertices, faces)), regions_cut, left)
+        cuts += len(new)
+        new, area = new_thin(vertices, faces)
+        if area < best[0]:
+            best = (area, vertices, faces, cuts)
+    area, vertices, faces, cuts = best
+    return Trimmed(vertices, faces, float(start_volume - signed_volume(vertices, faces)), cuts, area)
 
 
 def _without_lips(
     vertices: np.ndarray, faces: np.ndarray, regions: list[np.ndarray], min_wall_mm: float, rebuild: bool
 ):
     """(V, F) of the part without the lips of the thin ``regions`` (vertex id arrays), or None when
-    no region gave a solid the Boolean accepts. ``rebuild``: instead of subtracting the lip, the
-    part near the region is replaced by its opening (clipped to the part), which also clears a
-    wall that reads thin because the removal folded its surface (no ball-sized lip to cut)."""
+    no region gave a solid the Boolean accepts. ``rebuild``: the cut also takes the part's skin on
+    the region (``SKIN_MM``), which clears a wall that reads thin because the removal folded its
+    surface (no ball-sized lip to cut: the fold lies in the skin)."""
     import manifold3d
 
     from bonegraph.geometry.boolean_ops import drop_slivers, manifold_solid, solid_arrays
@@ -103,27 +106,17 @@ def _without_lips(
     query = SurfaceQuery(vertices, faces)
     windows = [w for ids in regions if (w := _window(vertices, faces, query, ids, min_wall_mm)) is not None]
     if rebuild:
-        # the kept opening reaches one voxel past the removed neighbourhood (the two overlap: no seam
-        # crack) and stays REBUILD_INSET_MM inside the part (marching cubes cuts concave corners outward)
-        pairs = [
-            (
-                w.solid(w.to_region),
-                w.solid(np.maximum.reduce([w.to_region - w.spacing, w.opened_by, w.inside + REBUILD_INSET_MM])),
-            )
-            for w in windows
-        ]
-        pairs = [(near, kept) for near, kept in pairs if near is not None and kept is not None]
-        removed, added = [near for near, _ in pairs], [kept for _, kept in pairs]
+        # also the part's skin, SKIN_MM deep on the region's faces, fading to nothing halfway to the
+        # neighbourhood's edge and clear of the part beyond it (the cut crosses the surface cleanly)
+        fields = [np.maximum(w.to_region, np.minimum(-w.opened_by, -(w.inside + w.skin(SKIN_MM)))) for w in windows]
     else:
-        removed = [lip for w in windows if (lip := w.solid(np.maximum(w.to_region, -w.opened_by))) is not None]
-        added = []
+        fields = [np.maximum(w.to_region, -w.opened_by) for w in windows]
+    removed = [lip for field, w in zip(fields, windows, strict=True) if (lip := w.solid(field)) is not None]
     if not removed:
         return None
     part = manifold_solid(vertices, faces, "thin trim") - manifold3d.Manifold.batch_boolean(
         removed, manifold3d.OpType.Add
     )
-    if added:
-        part = part + manifold3d.Manifold.batch_boolean(added, manifold3d.OpType.Add)
     cut_vertices, cut_faces = solid_arrays(part)
     cut_vertices, cut_faces, _ = drop_slivers(cut_vertices, cut_faces, MIN_PIECE_MM3)
     return (cut_vertices, cut_faces) if len(cut_faces) else None
@@ -133,13 +126,21 @@ def _without_lips(
 class _Window:
     """Fields (mm) on a grid of ``spacing`` mm from ``lo`` (3,) mm around one thin region: ``inside``
     the part's signed distance (negative inside), ``opened_by`` the distance outside the part's
-    opening (<= 0 inside it), ``to_region`` the distance beyond ``min_wall_mm`` from the region's faces."""
+    opening (<= 0 inside it), ``to_region`` the distance beyond ``near_mm`` (``min_wall_mm``) from the
+    region's faces."""
 
     lo: np.ndarray
     spacing: float
     inside: np.ndarray
     opened_by: np.ndarray
     to_region: np.ndarray
+    near_mm: float
+
+    def skin(self, depth_mm: float) -> np.ndarray:
+        """``depth_mm`` on the region's faces, falling linearly through 0 at ``near_mm`` / 2 from them
+        to ``-depth_mm`` at ``near_mm`` and beyond."""
+        distance = self.to_region + self.near_mm
+        return depth_mm * np.clip(1.0 - 2.0 * distance / self.near_mm, -1.0, 1.0)
 
     def solid(self, field: np.ndarray):
         """The ``manifold3d.Manifold`` where ``field`` <= 0 (marching cubes), or None (empty, or the
@@ -204,4 +205,4 @@ def _window(vertices: np.ndarray, faces: np.ndarray, query, ids: np.ndarray, min
     to_region[band] = SurfaceQuery(vertices, region_faces).distance(points) - near
     eroded = inside < -erode
     opened_by = distance_transform_edt(~eroded, sampling=spacing) - dilate if eroded.any() else np.full(shape, np.inf)
-    return _Window(lo, spacing, inside, opened_by, to_region)
+    return _Window(lo, spacing, inside, opened_by, to_region, near)
