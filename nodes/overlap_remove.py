@@ -411,8 +411,9 @@ def _keeping_walls(
     does), and the redo is kept when it leaves less newly thin area or more of the crushed
     fragment, and passes the check (``pair_check``), or, when neither passes, leaves no more
     overlap volume; ``split_used`` in the details says which split it was. Where the kept result
-    still leaves a fragment below ``min_volume_share`` or fails the check, the pair is done again
-    by ``fallback`` (the same way), whose result is kept when it passes and keeps the volumes."""
+    still leaves a fragment newly thin, below ``min_volume_share`` or failing the check, the pair is
+    done again by ``fallback`` (the same way), whose result is kept when it passes, keeps the
+    volumes and leaves less newly thin area (or the kept result was crushed or unclean)."""
     from bonegraph.geometry.overlap_check import pair_check, passes_check
 
     min_wall_mm, clearance_mm = params.min_wall_mm, params.clearance_mm
@@ -432,13 +433,18 @@ def _keeping_walls(
         )
         better = sum(again) < sum(thinned) or (crushed and _least_volume_share(retry, input_a, input_b) > kept)
         if better and no_worse:
-            result, split = retry, 1.0 - moved
+            result, split, thinned = retry, 1.0 - moved, again
     if fallback is not None:
         crushed = _least_volume_share(result, input_a, input_b) < params.min_volume_share
-        if crushed or not passes_check(pair_check(*result[:4], clearance_mm), clearance_mm):
+        unclean = not passes_check(pair_check(*result[:4], clearance_mm), clearance_mm)
+        if sum(thinned) > 0 or crushed or unclean:
             other = _keeping_walls(fallback, a, b, share_a, names, deadline, params, input_a, input_b)
-            kept = _least_volume_share(other, input_a, input_b) >= params.min_volume_share
-            if kept and passes_check(pair_check(*other[:4], clearance_mm), clearance_mm):
+            thinner = _new_thin_area(a, other[:2], min_wall_mm) + _new_thin_area(b, other[2:4], min_wall_mm)
+            if (
+                (crushed or unclean or thinner < sum(thinned))
+                and _least_volume_share(other, input_a, input_b) >= params.min_volume_share
+                and passes_check(pair_check(*other[:4], clearance_mm), clearance_mm)
+            ):
                 return other
     return (*result[:4], {**result[4], "split_used": split})
 

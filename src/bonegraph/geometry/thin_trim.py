@@ -29,7 +29,7 @@ import numpy as np
 from bonegraph.geometry.time_limit import NO_DEADLINE, Deadline
 
 MAX_ROUNDS = 3  # trim, measure again; a cut that leaves a new lip is cut again at most this often
-MAX_WINDOW_POINTS = 300_000  # grid points per region window (the spacing grows beyond it)
+MAX_WINDOW_POINTS = 1_000_000  # grid points per region window (the spacing grows beyond it); fields only in a band
 BAND_STEP = 4  # the band near a region is found on every 4th grid point, then refined
 PAD_VOXELS = 2  # grid points outside the window edge on every side, so marching cubes closes the lip solid
 SKIN_MM = 0.2  # a rebuild also cuts the part's surface this deep on the region (a fold lies in it)
