@@ -2,8 +2,7 @@
 print graph and removal variant that applies finishes with parts, zero residual overlap between
 the exported fragments and at least the requested clearance. ``make matrix`` runs all cases.
 
-The rows still failing are listed in ``KNOWN_FAILURES`` with what stops them, as strict xfails:
-a fix makes its row pass and the list must shrink with it."""
+Every row here must finish clean: a row that stops is a defect to fix, not to mark as expected."""
 
 from __future__ import annotations
 
@@ -23,14 +22,8 @@ GRAPHS = {
     "fsn_004_SA": ("labels_to_print+project", "labels_to_print+boolean", "labels_to_print+laplacian"),
     "dicom_vhf": ("ct_to_fragments",),
 }
-KNOWN_FAILURES: dict[tuple[str, str], str] = {}  # (case, graph) -> what stops it; none left on these cases
 CLEARANCE_MM = 0.2
-ROWS = [
-    pytest.param(case, graph, marks=[pytest.mark.xfail(reason=KNOWN_FAILURES[(case, graph)], strict=True)]
-                 if (case, graph) in KNOWN_FAILURES else [], id=f"{case}-{graph}")
-    for case, graphs in GRAPHS.items()
-    for graph in graphs
-]
+ROWS = [pytest.param(case, graph, id=f"{case}-{graph}") for case, graphs in GRAPHS.items() for graph in graphs]
 
 
 @pytest.fixture(scope="module")
