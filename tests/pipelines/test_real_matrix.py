@@ -2,8 +2,7 @@
 print graph and removal variant that applies finishes with parts, zero residual overlap between
 the exported fragments and at least the requested clearance. ``make matrix`` runs all cases.
 
-The rows still failing are listed in ``KNOWN_FAILURES`` with what stops them, as strict xfails:
-a fix makes its row pass and the list must shrink with it."""
+Every row here must finish clean: a row that stops is a defect to fix, not to mark as expected."""
 
 from __future__ import annotations
 
@@ -23,20 +22,8 @@ GRAPHS = {
     "fsn_004_SA": ("labels_to_print+project", "labels_to_print+boolean", "labels_to_print+laplacian"),
     "dicom_vhf": ("ct_to_fragments",),
 }
-KNOWN_FAILURES = {
-    ("sunk_104375", "stl_fix+boolean"): "export: the host's cut leaves 8.7 mm² of wall down to 0.05 mm",
-    ("sunk_104375", "stl_fix+laplacian"): "removal: the fragment keeps 236 of 754 mm³ (min_volume_share)",
-    ("lhdl_patella_r", "stl_fix+boolean"): "export: the cut thins 15.6 mm² of the proximal part to 0.01 mm",
-    ("fsn_004_SA", "labels_to_print+boolean"): "export: the cut thins 9.9 mm² of fragment_2 to 0.19 mm",
-    ("fsn_004_SA", "labels_to_print+laplacian"): "export: the flattening thins 9.8 mm² of fragment_2 to 0.06 mm",
-}
 CLEARANCE_MM = 0.2
-ROWS = [
-    pytest.param(case, graph, marks=[pytest.mark.xfail(reason=KNOWN_FAILURES[(case, graph)], strict=True)]
-                 if (case, graph) in KNOWN_FAILURES else [], id=f"{case}-{graph}")
-    for case, graphs in GRAPHS.items()
-    for graph in graphs
-]
+ROWS = [pytest.param(case, graph, id=f"{case}-{graph}") for case, graphs in GRAPHS.items() for graph in graphs]
 
 
 @pytest.fixture(scope="module")
