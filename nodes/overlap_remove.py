@@ -672,9 +672,8 @@ def remove_boolean(*, fragments: Fragments, overlap: OverlapMap | None, params: 
                 deadline=deadline,
             )
         except FragmentConsumed as exc:
-            consumed = (va, fa) if exc.name == names[0] else (vb, fb)
-            if signed_volume(*consumed) < params.speck_mm3:
-                raise  # a speck: dropped by the removal, with its warning row
+            if signed_volume(fragments[exc.name].vertices, fragments[exc.name].faces) < params.speck_mm3:
+                raise  # a speck (as input): dropped by the removal, with its warning row
             cut_columns = {"slivers_dropped": 0, "seam_repairs": 0, "seam_degenerate_faces": 0}
             return _projected(va, fa, vb, fb, share_a, params.clearance_mm, deadline, cut_columns)
         details = {
