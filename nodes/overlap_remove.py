@@ -672,10 +672,15 @@ def remove_boolean(*, fragments: Fragments, overlap: OverlapMap | None, params: 
                 deadline=deadline,
             )
         except FragmentConsumed as exc:
-            if signed_volume(fragments[exc.name].vertices, fragments[exc.name].faces) < params.speck_mm3:
+            volume = signed_volume(fragments[exc.name].vertices, fragments[exc.name].faces)
+            if volume < params.speck_mm3:
                 raise  # a speck (as input): dropped by the removal, with its warning row
             cut_columns = {"slivers_dropped": 0, "seam_repairs": 0, "seam_degenerate_faces": 0}
-            return _projected(va, fa, vb, fb, share_a, params.clearance_mm, deadline, cut_columns)
+            projected = _projected(va, fa, vb, fb, share_a, params.clearance_mm, deadline, cut_columns)
+            kept = projected[:2] if exc.name == names[0] else projected[2:4]
+            if signed_volume(*kept) < params.min_volume_share * volume:
+                raise  # the projection cannot keep it either: the cut's reason stands
+            return projected
         details = {
             "slivers_dropped": result.slivers_dropped,
             "seam_repairs": result.seam_repairs,
