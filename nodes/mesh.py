@@ -169,6 +169,11 @@ class SmoothParams(MeasuredParams):
         False,
         "Closed meshes: move smoothed vertices along their normals to restore the volume (before the limit)",
     )
+    keep_extent: bool = param(
+        True,
+        "No vertex leaves the input's bounding box: a bone the scan's field of view cut keeps its caps at "
+        "half a voxel beyond the outermost slice (Taubin's inflating step pushed their rims past it)",
+    )
 
 
 class LaplacianParams(SmoothParams):
@@ -239,8 +244,14 @@ def smooth_fragments(fragments: Fragments, mask: Record | None, params, variant:
         vertices = SMOOTHERS[variant](mesh.vertices, mesh.faces, params.iterations, mask=movable, **options)
         before = signed_volume(mesh.vertices, mesh.faces)
         closed = is_watertight(mesh.faces)
+        restorable = movable
+        if params.keep_extent:
+            low, high = mesh.vertices.min(axis=0), mesh.vertices.max(axis=0)
+            vertices = np.clip(vertices, low, high)
+            inside_box = ~((vertices == low) | (vertices == high)).any(axis=1)  # the volume step keeps those held on it
+            restorable = inside_box if movable is None else movable & inside_box
         if params.preserve_volume and closed:
-            vertices = restore_volume(vertices, mesh.faces, before, movable)
+            vertices = restore_volume(vertices, mesh.faces, before, restorable)
         if params.max_displacement_mm > 0:  # after the volume step, so the limit holds exactly
             vertices = limit_displacement(mesh.vertices, vertices, params.max_displacement_mm)
         checks = {}
@@ -269,19 +280,19 @@ def smooth_fragments(fragments: Fragments, mask: Record | None, params, variant:
     return {"fragments": Fragments.from_dict(out), "deviation": Table(tuple(rows), f"{variant} smoothing")}
 
 
-@node("mesh.smooth.laplacian", version=1, interface="mesh.smooth", params=LaplacianParams, **SMOOTH_PORTS)
+@node("mesh.smooth.laplacian", version=2, interface="mesh.smooth", params=LaplacianParams, **SMOOTH_PORTS)
 def smooth_laplacian(*, fragments: Fragments, mask: Record | None, params: LaplacianParams) -> dict:
     """Umbrella-Laplacian smoothing (shrinks), optionally only inside a vertex mask; reports deviation."""
     return smooth_fragments(fragments, mask, params, "laplacian", lam=params.lam)
 
 
-@node("mesh.smooth.taubin", version=1, interface="mesh.smooth", params=TaubinParams, **SMOOTH_PORTS)
+@node("mesh.smooth.taubin", version=2, interface="mesh.smooth", params=TaubinParams, **SMOOTH_PORTS)
 def smooth_taubin(*, fragments: Fragments, mask: Record | None, params: TaubinParams) -> dict:
     """Taubin lambda/mu smoothing (no shrinking), optionally only inside a vertex mask; reports deviation."""
     return smooth_fragments(fragments, mask, params, "taubin", lam=params.lam, mu=params.mu)
 
 
-@node("mesh.smooth.hc", version=1, interface="mesh.smooth", params=HCParams, **SMOOTH_PORTS)
+@node("mesh.smooth.hc", version=2, interface="mesh.smooth", params=HCParams, **SMOOTH_PORTS)
 def smooth_hc(*, fragments: Fragments, mask: Record | None, params: HCParams) -> dict:
     """HC-Laplacian smoothing (volume-preserving), optionally only inside a vertex mask; reports deviation."""
     return smooth_fragments(fragments, mask, params, "hc", alpha=params.alpha, beta=params.beta)

@@ -259,3 +259,25 @@ def test_fill_holes_warns_about_holes_it_leaves_open():
     row = result["report"].rows[0]
     assert not row["watertight"] and row["holes_after"] == 1
     assert row["warning"].startswith("not watertight: 1 holes left open")
+
+
+@pytest.mark.parametrize("keep_extent", [True, False])
+def test_smoothing_keeps_a_capped_bone_inside_its_input_box(keep_extent):
+    """A cylinder with flat caps (a bone the scan's field of view cut): Taubin's inflating step
+    pushes the cap rims beyond the cap planes unless ``keep_extent`` holds them in the input's box."""
+    import manifold3d
+
+    from overlap_cases import arrays
+
+    v, f = arrays(manifold3d.Manifold.cylinder(20.0, 5.0, 5.0, 24).refine_to_length(1.0))
+    noisy = v + np.random.default_rng(3).normal(0.0, 0.05, v.shape) * (np.abs(v[:, 2:3] - 10.0) < 9.0)
+    fragments = Fragments.from_dict({"bone": Mesh(noisy, f)})
+    out = run_node(mesh_nodes.smooth_taubin, fragments=fragments, mask=None,
+                   params={"iterations": 10, "keep_extent": keep_extent})["fragments"]["bone"]
+    z, (low, high) = out.vertices[:, 2], (noisy[:, 2].min(), noisy[:, 2].max())  # the caps: z = 0 and 20 mm
+    if keep_extent:
+        assert z.min() >= low and z.max() <= high
+        assert np.all(out.vertices.min(axis=0) >= noisy.min(axis=0) - 1e-12)
+        assert np.all(out.vertices.max(axis=0) <= noisy.max(axis=0) + 1e-12)
+    else:
+        assert z.min() < low - 0.01 or z.max() > high + 0.01

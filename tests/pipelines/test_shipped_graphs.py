@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 
 import networkx as nx
+import numpy as np
 import pytest
 
 from bonegraph.graph import load_graph
@@ -226,3 +227,19 @@ def test_example_cases_file_names_every_input_of_ct_to_print():
     cases = read_cases(str(PROJECT / "examples" / "cases.csv"), load_graph(GRAPHS / "ct_to_print.json"))
     assert [case for case, _ in cases] == ["seed0", "seed1", "seed2", "seed3"]
     assert all(set(inputs) == {"ct", "landmarks"} for _, inputs in cases)
+
+
+@pytest.mark.shared_data
+def test_ct_to_fragments_keeps_a_bone_the_scan_cuts_within_half_a_voxel_of_it(shared_data, tmp_path):
+    """The VHF pelvis series holds slices z = 900 .. 1047 mm, 3 mm apart; the spine and both iliac
+    wings run out of it. Marching cubes caps them half a voxel beyond the outermost slices, and the
+    smoothing after it keeps them there (Taubin's inflating step pushed the cap rims to 898.25 and
+    1048.75 mm)."""
+    from bonegraph.geometry.mesh_io import read_stl
+
+    out = tmp_path / "out"
+    run_graph(GRAPHS / "ct_to_fragments.json", out, tmp_path / "cache",
+              {"ct": shared_data / "vhf_pelvis_ct_dicom" / "dicom"})
+    z = np.concatenate([read_stl(p)[0][:, 2] for p in sorted((out / "fragments").glob("*.stl"))])
+    assert z.min() >= 900.0 - 1.5 - 1e-4 and z.max() <= 1047.0 + 1.5 + 1e-4
+    assert z.min() < 900.0 - 1.4 and z.max() > 1047.0 + 1.4  # the caps are there, not shaved off
