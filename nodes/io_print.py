@@ -22,14 +22,15 @@ class ExportPrintParams(Params):
     min_volume_mm3: float = param(1.0, "Smallest printable part", unit="mm3", ge=0)
     on_problem: Literal["error", "warn"] = param(
         "error",
-        "A part that is not print-ready (open, too small, or walls made thin by processing) stops the run "
-        "(error) or is listed in metrics.json (warn); walls already thin in the reference never stop it",
+        "A part that is not print-ready (open, too small, walls made thin by processing, or a pair the removal "
+        "left overlapping or nearer than its clearance) stops the run (error) or is listed in metrics.json "
+        "(warn); walls already thin in the reference never stop it",
     )
 
 
 @node(
     "io.export_print",
-    version=3,
+    version=4,
     inputs={
         "fragments": Fragments,
         "pins": Fragments | None,
@@ -64,7 +65,9 @@ def export_print(
     min_mm, new, pin_hole_rim), ``print_problems`` and ``print_notes`` (thin walls the ``reference``
     already had, matched by part name, and the thin lips of pin holes; a part without a reference
     counts every thin wall as new), and ``dropped``: the specks the ``removal`` (an
-    ``overlap.remove.*`` report) left out (fragment, volume_mm3, inside_share, warning).
+    ``overlap.remove.*`` report) left out (fragment, volume_mm3, inside_share, warning). A pair that
+    report says is not clean (``passed`` false: still overlapping, or nearer than the clearance) is a
+    print problem: parts that do not assemble.
     """
     from bonegraph_nodes.io_export import unique_file_names
 
@@ -96,6 +99,11 @@ def export_print(
         readiness[stems[name]] = numbers
         problems += found
         notes += noted
+    problems += [
+        f"{row['pair']}: the removal left this pair {row['warning'].split(';')[0]}"
+        for row in (removal.rows if removal is not None else ())
+        if "pair" in row and not row.get("passed", True)
+    ]
     if problems and params.on_problem == "error":
         raise InputDataError(
             "io.export_print: not print-ready: "

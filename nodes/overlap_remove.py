@@ -5,7 +5,8 @@
   ``min_volume_share``) or unclean falls back to the projection (column ``fallback`` = "project");
 - ``overlap.remove.project``: penetrating vertices projected to the clearance along the other
   fragment's normal, relaxed and re-projected, then those that ended well beyond the clearance
-  pulled back part of the way (a snug fit); nothing outside region + one ring moves;
+  pulled back part of the way (a snug fit); nothing outside region + one ring moves; a pair it
+  leaves crushed or unclean falls back to the Boolean cut (column ``fallback`` = "boolean");
 - ``overlap.remove.boolean``: the later fragment cut by the exact Boolean difference (manifold3d)
   with the earlier one grown by the clearance, the earlier one having first given up its share
   of the overlap by projection (it keeps its faces); sliver pieces dropped and the seam's sliver
@@ -233,6 +234,7 @@ def _remove(
     instead: str,
     variant: str,
     fallback: PairMethod | None = None,
+    fallback_when_thin: bool = True,
 ) -> dict:
     """Run ``method(va, fa, vb, fb, share_a, names, deadline)`` over the pairs in order, check,
     repeat; the whole removal within ``time_limit_s``; ``fallback`` (same call) for a pair that
@@ -270,7 +272,7 @@ def _remove(
                 deadline.check("the removal")
                 va, fa, vb, fb, details = _keeping_walls(
                     method, current[a], current[b], 1.0 - params.split, (a, b), deadline, params, original[a],
-                    original[b], fallback,
+                    original[b], fallback, fallback_when_thin,
                 )
             except TimeLimitExceeded as exc:
                 raise BonegraphError(
@@ -335,7 +337,7 @@ def _remove(
                 vertices=v1, faces=f1, vertex_scalars={"displacement_mm": moved}, vertex_colors=None
             )
         stats[n]["moved"] = moved
-    kept_faces = {n for n in names if keeps_faces and n not in trims}
+    kept_faces = {n for n in names if np.array_equal(current[n][1], original[n][1])}  # vertex ids still match
     rows = []
     for a, b in pairs:
         passed = passes_check(checks[(a, b)], c)
@@ -402,6 +404,7 @@ def _keeping_walls(
     input_a: tuple,
     input_b: tuple,
     fallback: PairMethod | None = None,
+    fallback_when_thin: bool = True,
 ):
     """``method(*a, *b, share_a, names, deadline)``; where that makes a fragment newly thinner than
     ``min_wall_mm`` (a small fragment sunk deeper than half its thickness) or leaves it less than
@@ -411,9 +414,10 @@ def _keeping_walls(
     does), and the redo is kept when it leaves less newly thin area or more of the crushed
     fragment, and passes the check (``pair_check``), or, when neither passes, leaves no more
     overlap volume; ``split_used`` in the details says which split it was. Where the kept result
-    still leaves a fragment newly thin, below ``min_volume_share`` or failing the check, the pair is
-    done again by ``fallback`` (the same way), whose result is kept when it passes, keeps the
-    volumes and leaves less newly thin area (or the kept result was crushed or unclean)."""
+    still leaves a fragment newly thin (with ``fallback_when_thin``), below ``min_volume_share`` or
+    failing the check, the pair is done again by ``fallback`` (the same way), whose result is kept
+    when it passes, keeps the volumes and leaves less newly thin area (or the kept result was crushed
+    or unclean)."""
     from bonegraph.geometry.overlap_check import pair_check, passes_check
 
     min_wall_mm, clearance_mm = params.min_wall_mm, params.clearance_mm
@@ -437,7 +441,7 @@ def _keeping_walls(
     if fallback is not None:
         crushed = _least_volume_share(result, input_a, input_b) < params.min_volume_share
         unclean = not passes_check(pair_check(*result[:4], clearance_mm), clearance_mm)
-        if sum(thinned) > 0 or crushed or unclean:
+        if (fallback_when_thin and sum(thinned) > 0) or crushed or unclean:
             other = _keeping_walls(fallback, a, b, share_a, names, deadline, params, input_a, input_b)
             thinner = _new_thin_area(a, other[:2], min_wall_mm) + _new_thin_area(b, other[2:4], min_wall_mm)
             if (
@@ -570,6 +574,23 @@ def _projected(va, fa, vb, fb, share_a: float, clearance_mm: float, deadline, de
     return va, fa, vb, fb, {**details, **own, "fallback": "project"}
 
 
+def _cut(va, fa, vb, fb, share_a: float, names: tuple, clearance_mm: float, deadline) -> tuple:
+    """The Boolean removal (default slivers and seam repair) of a pair the projection could not
+    clear, as a pair method's result (``fallback`` "boolean"); the pair as it came where the cut
+    would consume a fragment (the caller then keeps its own result)."""
+    from bonegraph.geometry.boolean_ops import FragmentConsumed, boolean_pair
+
+    defaults = BooleanParams()
+    try:
+        result = boolean_pair(
+            va, fa, vb, fb, clearance_mm, share_a, defaults.min_volume_mm3, defaults.seam_min_angle_deg, names,
+            deadline=deadline,
+        )
+    except FragmentConsumed:
+        return va, fa, vb, fb, {"fallback": "boolean"}
+    return result.va, result.fa, result.vb, result.fb, {"fallback": "boolean" if not result.fallback else "project"}
+
+
 def _same_faces(result, fa: np.ndarray, fb: np.ndarray) -> tuple:
     from bonegraph.geometry.laplacian_flatten import label_regions, vertex_adjacency
 
@@ -612,7 +633,7 @@ def remove_laplacian(*, fragments: Fragments, overlap: OverlapMap | None, params
 
 @node(
     "overlap.remove.project",
-    version=7,
+    version=8,
     interface="overlap.remove",
     inputs=INPUTS,
     outputs=OUTPUTS,
@@ -636,9 +657,15 @@ def remove_project(*, fragments: Fragments, overlap: OverlapMap | None, params: 
             params.tolerance_mm,
             deadline=deadline,
         )
-        return _same_faces(result, fa, fb)
+        va, fa, vb, fb, details = _same_faces(result, fa, fb)
+        return va, fa, vb, fb, {**details, "fallback": ""}
 
-    return _remove(fragments, overlap, params, method, True, "overlap.remove.boolean", "overlap.remove.project")
+    def cut(va, fa, vb, fb, share_a, names, deadline):
+        return _cut(va, fa, vb, fb, share_a, names, params.clearance_mm, deadline)
+
+    return _remove(
+        fragments, overlap, params, method, True, "overlap.remove.boolean", "overlap.remove.project", cut, False
+    )
 
 
 @node(

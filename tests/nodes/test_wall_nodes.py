@@ -104,3 +104,31 @@ def test_the_specks_a_removal_dropped_are_listed_in_metrics_json():
     metrics = json.loads(files["files"].files["metrics.json"])
     assert metrics["dropped"] == [{"fragment": "speck", "volume_mm3": 8.0, "inside_share": 1.0, "warning": warning}]
     assert set(metrics["fragments"]) == {"block"}
+
+
+@pytest.mark.parametrize("on_problem", ["error", "warn"])
+def test_a_pair_the_removal_left_unclean_blocks_the_export_unless_warned(on_problem):
+    """An ``overlap.remove.*`` row with ``passed`` false (parts that would not assemble) is a print
+    problem naming the pair and what is left."""
+    from bonegraph.artifacts import Table
+    from overlap_cases import sphere_pair
+
+    va, fa, _, _ = sphere_pair()
+    warning = ("NOT CLEAN after 3 passes: 0/0 vertices inside, 0 mm3 overlap, gap 0.123 mm (clearance 0.2 mm); "
+               "do not print as is: raise passes, try overlap.remove.boolean, or fix the reduction")
+    removal = Table(({"pair": "a|b", "passed": False, "warning": warning}, {"pair": "a|c", "passed": True}))
+    spec = get_node("io.export_print")
+
+    def run():
+        return spec.function(fragments=Fragments.from_dict({"a": Mesh(va, fa)}), pins=None, gap=None,
+                             gap_before=None, deviation=None, pin_table=None, reference=None, removal=removal,
+                             params=spec.params(on_problem=on_problem))
+
+    expected = "a|b: the removal left this pair NOT CLEAN after 3 passes: 0/0 vertices inside, 0 mm3 overlap, gap 0.123"
+    if on_problem == "error":
+        with pytest.raises(InputDataError, match=expected.replace("|", r"\|").replace("(", r"\(")) as caught:
+            run()
+        assert "a|c" not in str(caught.value) and "\n" not in str(caught.value)
+        return
+    metrics = json.loads(run()["files"].files["metrics.json"])
+    assert len(metrics["print_problems"]) == 1 and metrics["print_problems"][0].startswith(expected)
