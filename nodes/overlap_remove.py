@@ -91,6 +91,11 @@ class RemoveParams(Params):
     time_limit_s: float = param(
         60.0, "Seconds the removal may take before it stops with the pair it was on", unit="s", gt=0.0
     )
+    fallback: bool = param(
+        True,
+        "A pair this variant leaves crushed or unclean (the Laplacian: also newly thin; the Boolean: a cut that "
+        "consumes a fragment) is done by another method (column fallback); off: the variant alone, as published",
+    )
     trim_thin: bool = param(
         True,
         "Cut off the walls thinner than min_wall_mm that the removal left where the input was thicker (lips: "
@@ -246,6 +251,7 @@ def _remove(
     from bonegraph.geometry.topology import is_watertight, nonmanifold_vertices, signed_volume
 
     deadline = Deadline.after(params.time_limit_s)
+    fallback = fallback if params.fallback else None
     names = _ordered(fragments, params.order)
     specks = _specks(fragments, names, params)
     names = [n for n in names if n not in {row["dropped"] for row in specks}]
@@ -700,7 +706,7 @@ def remove_boolean(*, fragments: Fragments, overlap: OverlapMap | None, params: 
             )
         except FragmentConsumed as exc:
             volume = signed_volume(fragments[exc.name].vertices, fragments[exc.name].faces)
-            if volume < params.speck_mm3:
+            if volume < params.speck_mm3 or not params.fallback:
                 raise  # a speck (as input): dropped by the removal, with its warning row
             cut_columns = {"slivers_dropped": 0, "seam_repairs": 0, "seam_degenerate_faces": 0}
             projected = _projected(va, fa, vb, fb, share_a, params.clearance_mm, deadline, cut_columns)

@@ -222,11 +222,18 @@ def test_real_multi_fragment_cases_end_clean_against_every_neighbour(shared_data
 def test_a_pair_left_unclean_is_reported_loudly_never_as_passed():
     va, fa, vb, fb = sphere_pair()
     fragments = Fragments.from_dict({"a": Mesh(va, fa), "b": Mesh(vb, fb)})
-    out = run("overlap.remove.laplacian", fragments, iterations=1, batch=1, passes=1)
+    out = run("overlap.remove.laplacian", fragments, iterations=1, batch=1, passes=1, fallback=False)
     (row,) = out["report"].rows
-    assert not row["passed"] and not row["converged"]
+    assert not row["passed"] and not row["converged"] and row["fallback"] == ""
     assert row["warning"].startswith("NOT CLEAN after 1 passes") and "do not print" in row["warning"]
     assert "try overlap.remove.project or overlap.remove.boolean" in row["warning"]  # not itself
+
+
+def test_a_pair_the_flattening_leaves_unclean_is_done_by_the_projection():
+    va, fa, vb, fb = sphere_pair()
+    fragments = Fragments.from_dict({"a": Mesh(va, fa), "b": Mesh(vb, fb)})
+    (row,) = run("overlap.remove.laplacian", fragments, iterations=1, batch=1, passes=1)["report"].rows
+    assert row["passed"] and row["fallback"] == "project" and row["warning"] == ""
 
 
 def cube(size_mm: float, centre: np.ndarray) -> Mesh:
