@@ -28,6 +28,18 @@ class ExportPrintParams(Params):
     )
 
 
+CLEARANCE_SLACK_MM = 0.01  # a pair this much nearer than its clearance still assembles (print tolerance)
+
+
+def _apart_less_than_asked(row: dict) -> bool:
+    """Whether a removal report's row (``pair_check`` columns and ``clearance_mm``) says the pair
+    overlaps (>= 0.001 mm³) or lies nearer than its clearance by more than ``CLEARANCE_SLACK_MM``;
+    a row without those columns counts as its ``passed`` says."""
+    if "overlap_volume_mm3" not in row or "clearance_mm" not in row:
+        return True
+    return row["overlap_volume_mm3"] >= 1e-3 or row["min_surface_gap_mm"] < row["clearance_mm"] - CLEARANCE_SLACK_MM
+
+
 @node(
     "io.export_print",
     version=4,
@@ -66,8 +78,8 @@ def export_print(
     already had, matched by part name, and the thin lips of pin holes; a part without a reference
     counts every thin wall as new), and ``dropped``: the specks the ``removal`` (an
     ``overlap.remove.*`` report) left out (fragment, volume_mm3, inside_share, warning). A pair that
-    report says is not clean (``passed`` false: still overlapping, or nearer than the clearance) is a
-    print problem: parts that do not assemble.
+    report says is not clean and that still overlaps or lies nearer than its clearance by more than
+    ``CLEARANCE_SLACK_MM`` is a print problem: parts that do not assemble.
     """
     from bonegraph_nodes.io_export import unique_file_names
 
@@ -102,7 +114,7 @@ def export_print(
     problems += [
         f"{row['pair']}: the removal left this pair {row['warning'].split(';')[0]}"
         for row in (removal.rows if removal is not None else ())
-        if "pair" in row and not row.get("passed", True)
+        if "pair" in row and not row.get("passed", True) and _apart_less_than_asked(row)
     ]
     if problems and params.on_problem == "error":
         raise InputDataError(

@@ -351,6 +351,7 @@ def _remove(
         row = {
             "pair": f"{a}|{b}",
             **checks[(a, b)],
+            "clearance_mm": c,
             "passed": passed,
             "warning": "; ".join(
                 ([] if passed else [_failure(checks[(a, b)], c, params.passes, instead)])

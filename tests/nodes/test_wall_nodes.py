@@ -117,3 +117,25 @@ def test_a_pair_the_removal_left_unclean_blocks_the_export_unless_warned(on_prob
         return
     metrics = json.loads(run()["files"].files["metrics.json"])
     assert len(metrics["print_problems"]) == 1 and metrics["print_problems"][0].startswith(expected)
+
+
+def test_a_pair_short_of_its_clearance_by_less_than_the_print_tolerance_exports():
+    """466654 (Boolean, split 0): the proof failed a pair on one vertex for a surface gap of
+    0.197 mm against 0.2 mm; 0.003 mm assembles. The same pair 0.123 mm apart stops the export."""
+    from bonegraph.artifacts import Table
+    from overlap_cases import sphere_pair
+
+    va, fa, _, _ = sphere_pair()
+    spec = get_node("io.export_print")
+
+    def export_with(gap_mm: float):
+        warning = f"NOT CLEAN after 3 passes: 1/0 vertices inside, 0 mm3 overlap, gap {gap_mm} mm (clearance 0.2 mm)"
+        row = {"pair": "a|b", "passed": False, "warning": warning, "overlap_volume_mm3": 0.0,
+               "min_surface_gap_mm": gap_mm, "clearance_mm": 0.2}
+        return spec.function(fragments=Fragments.from_dict({"a": Mesh(va, fa)}), pins=None, gap=None,
+                             gap_before=None, deviation=None, pin_table=None, reference=None,
+                             removal=Table((row,)), params=spec.params())
+
+    assert json.loads(export_with(0.197)["files"].files["metrics.json"])["print_problems"] == []
+    with pytest.raises(InputDataError, match=r"a\|b: the removal left this pair NOT CLEAN"):
+        export_with(0.123)
