@@ -661,7 +661,8 @@ def remove_laplacian(*, fragments: Fragments, overlap: OverlapMap | None, params
     libraries=("open3d-cpu", "manifold3d"),
 )
 def remove_project(*, fragments: Fragments, overlap: OverlapMap | None, params: ProjectParams) -> dict:
-    """Clearance projection: penetrating vertices pushed to the clearance, relaxed, re-projected."""
+    """Clearance projection: penetrating vertices pushed to the clearance, relaxed, re-projected; a
+    pair it leaves crushed or unclean is cut by the Boolean instead (column ``fallback`` = "boolean")."""
     from bonegraph.geometry.removal.clearance_projection import project_pair
     from bonegraph.geometry.removal.pair_setup import RemovalPair
 
