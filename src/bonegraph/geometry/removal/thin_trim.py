@@ -67,28 +67,29 @@ def trim_new_thin(
         regions = [r for r in thin_regions(v, f, min_wall_mm, reference) if r.new]
         return regions, float(sum(r.area_mm2 for r in regions))
 
-    start_volume = signed_volume(vertices, faces)
+    volume = start_volume = signed_volume(vertices, faces)
     new, area = new_thin(vertices, faces)
-    best = (area, vertices, faces, 0)  # the least new thin area so far, and the regions cut to get there
+    best = (area, vertices, faces, 0, volume)  # the least new thin area so far, the regions cut to get there
     cuts = 0
     for number in range(MAX_ROUNDS):
         if not new:
             break
         deadline.check("the thin-wall trim")
         cut = _without_lips(vertices, faces, [r.vertices for r in new], min_wall_mm, rebuild=number > 0)
-        if cut is not None and abs(signed_volume(*cut) - signed_volume(vertices, faces)) < 1e-6:
+        cut_volume = signed_volume(*cut) if cut is not None else volume
+        if cut is not None and abs(cut_volume - volume) < 1e-6:
             cut = None  # the lip solid missed the part: nothing cut
         if cut is None and number == 0:
             continue  # no lip to cut (a fold reads thin): the next round rebuilds
-        if cut is None or signed_volume(*cut) < min_volume_mm3:
+        if cut is None or cut_volume < min_volume_mm3:
             break  # nothing more to cut, or a crushed wall, not a lip
-        vertices, faces = cut
+        (vertices, faces), volume = cut, cut_volume
         cuts += len(new)
         new, area = new_thin(vertices, faces)
         if area < best[0]:
-            best = (area, vertices, faces, cuts)
-    area, vertices, faces, cuts = best
-    return Trimmed(vertices, faces, float(start_volume - signed_volume(vertices, faces)), cuts, area)
+            best = (area, vertices, faces, cuts, volume)
+    area, vertices, faces, cuts, volume = best
+    return Trimmed(vertices, faces, float(start_volume - volume), cuts, area)
 
 
 def _without_lips(
