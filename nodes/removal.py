@@ -6,7 +6,8 @@
 - ``overlap.remove.project``: penetrating vertices projected to the clearance along the other
   fragment's normal, relaxed and re-projected, then those that ended well beyond the clearance
   pulled back part of the way (a snug fit); nothing outside region + one ring moves; a pair it
-  leaves crushed or unclean falls back to the Boolean cut (column ``fallback`` = "boolean");
+  leaves crushed, unclean or newly thin falls back to the Boolean cut where that leaves less newly
+  thin area (column ``fallback`` = "boolean");
 - ``overlap.remove.boolean``: the later fragment cut by the exact Boolean difference (manifold3d)
   with the earlier one grown by the clearance, the earlier one having first given up its share
   of the overlap by projection (it keeps its faces); sliver pieces dropped and the seam's sliver
@@ -17,7 +18,10 @@
 Pairs are processed in reduction ``order`` (earlier fragments are references; ``split`` is the
 share of each pair's overlap the later fragment gives up). After every pass all pairs whose
 boxes meet are checked, and pairs still too near are processed again (``passes``), so fixing
-A–B cannot leave a new A–C overlap unseen. The ``report`` has one row per checked pair with the
+A–B cannot leave a new A–C overlap unseen. A pair still failing after the last pass (a host
+pushed clear of one fragment towards another) gets one of its fragments projected clear of its
+neighbours at once (``geometry.removal.neighbour_settle``; column ``settled_fragment``).
+The ``report`` has one row per checked pair with the
 proof (``overlap_check.pair_check``) and the cost (deviation: each input vertex's distance to the
 output surface, the same measure for every variant, beside the RMS the split asks for,
 ``deviation_rms_needed_mm``; the displacement where the faces were kept;
@@ -26,9 +30,9 @@ a pair that still fails after the last pass has ``passed`` False and a ``warning
 is left (never a silent success).
 Walls: where a pair makes a fragment newly thinner than ``min_wall_mm`` (``geometry.measure.wall_thickness``:
 a thin region of the output where its input was thicker; a small fragment sunk deeper than half its
-thickness) or keeps less than ``min_volume_share`` of its volume, a pair with a split between 0 and 1
-is redone with the whole overlap given to the thicker side (median wall), and the redo is kept when
-it leaves less newly thin area or more of the crushed fragment (column ``split_used``); per
+thickness), keeps less than ``min_volume_share`` of its volume or is left unclean, a pair with a split
+between 0 and 1 is redone with the whole overlap given to the thicker side (median wall), then to the
+other (``geometry.removal.split_choice``; column ``split_used``); per
 fragment the report has ``min_wall_before_mm`` / ``min_wall_after_mm`` and the area, count and
 thinnest of the regions left newly thin (``new_thin_*``), and the row warns in one line naming a
 fragment left so. With ``trim_thin`` (the default) the lips left newly thin after all passes are cut
@@ -43,7 +47,7 @@ penetration they need against the current meshes (they change them pair after pa
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -52,6 +56,9 @@ from bonegraph.artifacts.overlap import OverlapMap
 from bonegraph.errors import BonegraphError, ParamError
 from bonegraph.params import Params, param
 from bonegraph.registry import node
+
+if TYPE_CHECKING:
+    from bonegraph.geometry.removal.split_choice import PairMethod
 
 INPUTS = {"fragments": Fragments, "overlap": OverlapMap | None}
 OUTPUTS = {"fragments": Fragments, "report": Table}
@@ -94,7 +101,9 @@ class RemoveParams(Params):
     fallback: bool = param(
         True,
         "A pair this variant leaves crushed or unclean (the Laplacian: also newly thin; the Boolean: a cut that "
-        "consumes a fragment) is done by another method (column fallback); off: the variant alone, as published",
+        "consumes a fragment) is done by another method (column fallback), and a pair still unclean after the passes "
+        "gets one fragment projected clear of all its neighbours (column settled_fragment); off: the variant alone, "
+        "as published (the projection still settles)",
     )
     trim_thin: bool = param(
         True,
@@ -143,9 +152,6 @@ def _boxes_meet(va: np.ndarray, vb: np.ndarray, reach: float) -> bool:
     return bool(
         np.all(va.min(axis=0) - reach <= vb.max(axis=0)) and np.all(vb.min(axis=0) - reach <= va.max(axis=0))
     )
-
-
-PairMethod = Callable[..., tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]]
 
 
 def _input_distances(original: dict, pairs: list, reach_mm: float) -> dict:
@@ -241,13 +247,17 @@ def _remove(
     variant: str,
     fallback: PairMethod | None = None,
     fallback_when_thin: bool = True,
+    projects: bool = False,
 ) -> dict:
     """Run ``method(va, fa, vb, fb, share_a, names, deadline)`` over the pairs in order, check,
     repeat; the whole removal within ``time_limit_s``; ``fallback`` (same call) for a pair that
-    ``method`` leaves crushed or unclean (``_keeping_walls``)."""
+    ``method`` leaves crushed or unclean (``split_choice.choose_split``). Pairs still unclean after
+    the passes are settled by projection (``_settled``) when ``method`` ``projects`` or with the
+    ``fallback`` param."""
     from bonegraph.geometry.mesh.topology import is_watertight, nonmanifold_vertices, signed_volume
     from bonegraph.geometry.removal.boolean_ops import FragmentConsumed
     from bonegraph.geometry.removal.overlap_check import deviation, pair_check, passes_check
+    from bonegraph.geometry.removal.split_choice import PairWalls, SplitRules, choose_split
     from bonegraph.geometry.removal.time_limit import Deadline, TimeLimitExceeded
     from bonegraph.geometry.spatial.signed_distance import SurfaceQuery
 
@@ -269,6 +279,8 @@ def _remove(
     info: dict = {p: {} for p in pairs}
     checks: dict = {}
     consumed: dict = {}  # specks a Boolean cut left nothing of: name -> their row
+    proofs: dict = {}  # pair -> (mesh a, mesh b, pair_check) of its last result
+    rules = SplitRules(params.min_wall_mm, c, params.min_volume_share)
     todo = list(pairs)
     for number in range(params.passes):
         for a, b in todo:
@@ -277,9 +289,9 @@ def _remove(
             start = time.perf_counter()
             try:
                 deadline.check("the removal")
-                va, fa, vb, fb, details = _keeping_walls(
-                    method, current[a], current[b], 1.0 - params.split, (a, b), deadline, params, original[a],
-                    original[b], fallback, fallback_when_thin,
+                walls = PairWalls(current[a], current[b], original[a], original[b])
+                kept = choose_split(
+                    method, walls, 1.0 - params.split, (a, b), deadline, rules, fallback, fallback_when_thin
                 )
             except TimeLimitExceeded as exc:
                 raise BonegraphError(
@@ -293,18 +305,28 @@ def _remove(
                 consumed[exc.name] = _speck_row(exc.name, volume, 1.0, "the removal consumed it", params)
                 continue
             seconds[(a, b)] += time.perf_counter() - start
+            va, fa, vb, fb, details = kept.result
             current[a], current[b] = (va, fa), (vb, fb)
-            info[(a, b)] = _split_kept(info[(a, b)], details, params.split)
+            proofs[(a, b)] = (current[a], current[b], kept.check)
+            info[(a, b)] = _split_kept(info[(a, b)], {**details, "split_used": kept.split}, params.split)
         names = [n for n in names if n not in consumed]
         pairs = [p for p in pairs if not set(p) & consumed.keys()]
-        checks = {(a, b): pair_check(*current[a], *current[b], c) for a, b in pairs}
+        checks = {(a, b): _proof(proofs, current, a, b, c) for a, b in pairs}
         todo = [p for p in pairs if not passes_check(checks[p], c)]
         if not todo:
             break
     specks += consumed.values()
     original = {n: original[n] for n in names}
-    trims = _trimmed(current, original, params, deadline) if params.trim_thin else {}
-    checks.update({(a, b): pair_check(*current[a], *current[b], c) for a, b in pairs if {a, b} & trims.keys()})
+    trims: dict = {}  # name -> (thin regions cut, mm3 cut)
+    if params.trim_thin:
+        _trimmed(trims, current, original, params, deadline)
+        checks.update({(a, b): pair_check(*current[a], *current[b], c) for a, b in pairs if {a, b} & trims.keys()})
+    settled = set()
+    if (projects or params.fallback) and not all(passes_check(checks[p], c) for p in pairs):
+        settled = _settled(current, pairs, checks, info, params, deadline)
+        if settled and params.trim_thin:
+            _trimmed(trims, current, {n: original[n] for n in settled}, params, deadline)
+            checks.update({(a, b): pair_check(*current[a], *current[b], c) for a, b in pairs if {a, b} & settled})
     _check_volumes(original, current, params, variant)
 
     distances = _input_distances(original, pairs, max(c, params.zone_mm))
@@ -331,8 +353,8 @@ def _remove(
             **_folds(v0, f0, "before"),
             **_folds(v1, f1, "after"),
             **_walls(original[n], current[n], params.min_wall_mm),
-            "thin_trimmed_regions": trims[n].regions if n in trims else 0,
-            "thin_trimmed_mm3": trims[n].volume_mm3 if n in trims else 0.0,
+            "thin_trimmed_regions": trims.get(n, (0, 0.0))[0],
+            "thin_trimmed_mm3": trims.get(n, (0, 0.0))[1],
         }
         mesh = fragments[n]
         if keeps_faces and same_faces:
@@ -360,6 +382,7 @@ def _remove(
             "former_overlap_gap_mean_mm": _former_gap(current, meshes, distances, a, b, kept_faces),
             "seconds": seconds[(a, b)],
             **info[(a, b)],
+            "settled_fragment": next((n for n in (a, b) if n in settled), ""),
         }
         for side, n in (("a", a), ("b", b)):
             row.update({f"{k}_{side}": v for k, v in stats[n].items() if k != "moved"})
@@ -369,17 +392,59 @@ def _remove(
     return {"fragments": out, "report": Table(tuple(rows + specks), f"overlap removal, clearance {c} mm")}
 
 
-def _trimmed(current: dict, original: dict, params: RemoveParams, deadline) -> dict:
-    """Cut off the lips the removal left thinner than ``min_wall_mm`` where the input (``original``)
-    was thicker (``thin_trim.trim_new_thin``), in ``current`` in place; the trims (name -> ``Trimmed``)
-    of the fragments that lost a lip. A trim that would leave a fragment less than
-    ``min_volume_share`` of its input (a fragment the removal crushed, not a lip) is not made: its
-    thin walls stay, reported and warned."""
+def _settled(current: dict, pairs: list, checks: dict, info: dict, params: RemoveParams, deadline) -> set:
+    """After the passes, a pair still failing gets one fragment projected clear of its neighbours
+    with the whole deficit on it (``neighbour_settle``): first the fragment that gave up the larger
+    share (``split_used``; at 0.5 the one with more neighbours), then the other; each against the
+    neighbours it fails with, then against all of them at once. The first that clears at least one
+    of the fragment's failing pairs and fails none that passed is kept (in ``current`` and ``checks``,
+    in place). The names of the fragments moved so."""
+    from bonegraph.geometry.removal.neighbour_settle import settle_against
+    from bonegraph.geometry.removal.overlap_check import pair_check, passes_check
+    from bonegraph.geometry.removal.time_limit import TimeLimitExceeded
+
+    c = params.clearance_mm
+    degree = {n: sum(n in p for p in pairs) for p in pairs for n in p}
+    settled = set()
+    for a, b in pairs:
+        if passes_check(checks[(a, b)], c):
+            continue
+        split = info[(a, b)].get("split_used", params.split)
+        first = a if split < 0.5 or (split == 0.5 and degree[a] >= degree[b]) else b
+        for mover in (first, b if first == a else a):
+            own = [p for p in pairs if mover in p]
+            failing = [p for p in own if not passes_check(checks[p], c)]
+            for group in (failing, own) if len(failing) < len(own) else (own,):
+                neighbours = [current[x if y == mover else y] for x, y in group]
+                try:
+                    vertices, _ = settle_against(*current[mover], neighbours, c, deadline)
+                except TimeLimitExceeded as exc:
+                    raise BonegraphError(
+                        f"pair {a}|{b}, settling {mover}: {exc} (time_limit_s); try a larger time_limit_s"
+                    ) from None
+                moved = {**current, mover: (vertices, current[mover][1])}
+                after = {p: pair_check(*moved[p[0]], *moved[p[1]], c) for p in own}
+                fixed = [p for p in failing if passes_check(after[p], c)]
+                if fixed and all(passes_check(after[p], c) for p in own if p not in failing):
+                    current[mover] = moved[mover]
+                    checks.update(after)
+                    settled.add(mover)
+                    break
+            if passes_check(checks[(a, b)], c):
+                break
+    return settled
+
+
+def _trimmed(trims: dict, current: dict, original: dict, params: RemoveParams, deadline) -> None:
+    """Cut off the lips the removal left thinner than ``min_wall_mm`` where the input (``original``:
+    the fragments to trim) was thicker (``thin_trim.trim_new_thin``), in ``current`` in place; adds
+    the regions and mm³ cut to ``trims`` (name -> (regions, mm³)). A trim that would leave a
+    fragment less than ``min_volume_share`` of its input (a fragment the removal crushed, not a lip)
+    is not made: its thin walls stay, reported and warned."""
     from bonegraph.geometry.mesh.topology import signed_volume
     from bonegraph.geometry.removal.thin_trim import trim_new_thin
     from bonegraph.geometry.removal.time_limit import TimeLimitExceeded
 
-    trims = {}
     for n in original:
         least = params.min_volume_share * signed_volume(*original[n])
         try:
@@ -389,92 +454,20 @@ def _trimmed(current: dict, original: dict, params: RemoveParams, deadline) -> d
                 f"{n}: {exc} (time_limit_s); try a larger time_limit_s, or trim_thin false and mesh.thicken"
             ) from None
         if trimmed.regions:
-            current[n], trims[n] = (trimmed.vertices, trimmed.faces), trimmed
-    return trims
+            current[n] = (trimmed.vertices, trimmed.faces)
+            regions, volume = trims.get(n, (0, 0.0))
+            trims[n] = (regions + trimmed.regions, volume + trimmed.volume_mm3)
 
 
-def _new_thin_area(before: tuple, after: tuple, min_wall_mm: float) -> float:
-    """mm² of the walls of ``after`` (V, F) thinner than ``min_wall_mm`` where ``before`` (V, F), the
-    same fragment earlier, was thicker (``wall_thickness.thin_regions``; one ray batch each)."""
-    from bonegraph.geometry.measure.wall_thickness import thin_regions
+def _proof(proofs: dict, current: dict, a: str, b: str, clearance_mm: float) -> dict:
+    """``pair_check`` of the pair's current meshes: the one taken with its last result when no
+    later pair has changed either fragment since, else taken now."""
+    from bonegraph.geometry.removal.overlap_check import pair_check
 
-    return float(sum(r.area_mm2 for r in thin_regions(*after, min_wall_mm, before) if r.new))
-
-
-def _keeping_walls(
-    method: PairMethod,
-    a: tuple,
-    b: tuple,
-    share_a: float,
-    names: tuple,
-    deadline,
-    params: RemoveParams,
-    input_a: tuple,
-    input_b: tuple,
-    fallback: PairMethod | None = None,
-    fallback_when_thin: bool = True,
-):
-    """``method(*a, *b, share_a, names, deadline)``; where that makes a fragment newly thinner than
-    ``min_wall_mm`` (a small fragment sunk deeper than half its thickness) or leaves it less than
-    ``min_volume_share`` of its input volume (``input_a``, ``input_b``: sunk deeper than a third),
-    a pair with a split between 0 and 1 is redone with the whole overlap given to the thicker side
-    (median wall; the thinner keeps its shape; a split of 0 or 1 already names the fragment that
-    does), and the redo is kept when it leaves less newly thin area or more of the crushed
-    fragment, and passes the check (``pair_check``), or, when neither passes, leaves no more
-    overlap volume; ``split_used`` in the details says which split it was. Where the kept result
-    still leaves a fragment newly thin (with ``fallback_when_thin``), below ``min_volume_share`` or
-    failing the check, the pair is done again by ``fallback`` (the same way), whose result is kept
-    when it passes, keeps the volumes and leaves less newly thin area (or the kept result was crushed
-    or unclean)."""
-    from bonegraph.geometry.removal.overlap_check import pair_check, passes_check
-
-    min_wall_mm, clearance_mm = params.min_wall_mm, params.clearance_mm
-    result = method(*a, *b, share_a, names, deadline)
-    thinned = [_new_thin_area(a, result[:2], min_wall_mm), _new_thin_area(b, result[2:4], min_wall_mm)]
-    kept = _least_volume_share(result, input_a, input_b)
-    split = 1.0 - share_a
-    crushed = kept < params.min_volume_share
-    if (sum(thinned) > 0 or crushed) and 0.0 < share_a < 1.0:  # a split of 0 or 1 already names who keeps its shape
-        moved = 1.0 if _median_wall(a) >= _median_wall(b) else 0.0  # the thicker side takes the whole overlap
-        retry = method(*a, *b, moved, names, deadline)
-        again = [_new_thin_area(a, retry[:2], min_wall_mm), _new_thin_area(b, retry[2:4], min_wall_mm)]
-        checks = [pair_check(*r[:4], clearance_mm) for r in (result, retry)]
-        clean = [passes_check(check, clearance_mm) for check in checks]
-        no_worse = clean[1] or (
-            not clean[0] and checks[1]["overlap_volume_mm3"] <= checks[0]["overlap_volume_mm3"] + 1e-3
-        )
-        better = sum(again) < sum(thinned) or (crushed and _least_volume_share(retry, input_a, input_b) > kept)
-        if better and no_worse:
-            result, split, thinned = retry, 1.0 - moved, again
-    if fallback is not None:
-        crushed = _least_volume_share(result, input_a, input_b) < params.min_volume_share
-        unclean = not passes_check(pair_check(*result[:4], clearance_mm), clearance_mm)
-        if (fallback_when_thin and sum(thinned) > 0) or crushed or unclean:
-            other = _keeping_walls(fallback, a, b, share_a, names, deadline, params, input_a, input_b)
-            thinner = _new_thin_area(a, other[:2], min_wall_mm) + _new_thin_area(b, other[2:4], min_wall_mm)
-            if (
-                (crushed or unclean or thinner < sum(thinned))
-                and _least_volume_share(other, input_a, input_b) >= params.min_volume_share
-                and passes_check(pair_check(*other[:4], clearance_mm), clearance_mm)
-            ):
-                return other
-    return (*result[:4], {**result[4], "split_used": split})
-
-
-def _least_volume_share(result: tuple, input_a: tuple, input_b: tuple) -> float:
-    """The smaller of the shares of their input volumes (mm³) that the pair ``result`` keeps."""
-    from bonegraph.geometry.mesh.topology import signed_volume
-
-    share_a = signed_volume(*result[:2]) / signed_volume(*input_a)
-    return min(share_a, signed_volume(*result[2:4]) / signed_volume(*input_b))
-
-
-def _median_wall(mesh: tuple) -> float:
-    """Median wall thickness (mm) of a fragment (V, F): which side of a pair is the thicker."""
-    from bonegraph.geometry.measure.wall_thickness import vertex_thickness
-
-    thickness = vertex_thickness(*mesh)
-    return float(np.median(thickness[np.isfinite(thickness)])) if np.isfinite(thickness).any() else 0.0
+    mesh_a, mesh_b, check = proofs.get((a, b), (None, None, None))
+    if mesh_a is current[a] and mesh_b is current[b]:
+        return check
+    return pair_check(*current[a], *current[b], clearance_mm)
 
 
 def _split_kept(previous: dict, details: dict, split: float) -> dict:
@@ -619,7 +612,7 @@ def _same_faces(result, fa: np.ndarray, fb: np.ndarray) -> tuple:
 
 @node(
     "overlap.remove.laplacian",
-    version=7,
+    version=8,
     interface="overlap.remove",
     inputs=INPUTS,
     outputs=OUTPUTS,
@@ -653,7 +646,7 @@ def remove_laplacian(*, fragments: Fragments, overlap: OverlapMap | None, params
 
 @node(
     "overlap.remove.project",
-    version=8,
+    version=9,
     interface="overlap.remove",
     inputs=INPUTS,
     outputs=OUTPUTS,
@@ -662,7 +655,8 @@ def remove_laplacian(*, fragments: Fragments, overlap: OverlapMap | None, params
 )
 def remove_project(*, fragments: Fragments, overlap: OverlapMap | None, params: ProjectParams) -> dict:
     """Clearance projection: penetrating vertices pushed to the clearance, relaxed, re-projected; a
-    pair it leaves crushed or unclean is cut by the Boolean instead (column ``fallback`` = "boolean")."""
+    pair it leaves crushed, unclean or newly thin is cut by the Boolean instead where that is clean and
+    leaves less newly thin area (column ``fallback`` = "boolean")."""
     from bonegraph.geometry.removal.clearance_projection import project_pair
     from bonegraph.geometry.removal.pair_setup import RemovalPair
 
@@ -681,13 +675,13 @@ def remove_project(*, fragments: Fragments, overlap: OverlapMap | None, params: 
         return _cut(va, fa, vb, fb, share_a, names, params.clearance_mm, deadline)
 
     return _remove(
-        fragments, overlap, params, method, True, "overlap.remove.boolean", "overlap.remove.project", cut, False
+        fragments, overlap, params, method, True, "overlap.remove.boolean", "overlap.remove.project", cut, True, True
     )
 
 
 @node(
     "overlap.remove.boolean",
-    version=9,
+    version=10,
     interface="overlap.remove",
     inputs=INPUTS,
     outputs=OUTPUTS,

@@ -243,13 +243,16 @@ PROOF_SLACK_MM = 0.01  # the surface gap may fall this far short of the clearanc
 
 
 def passes_check(check: dict[str, float], clearance_mm: float) -> bool:
-    """The done-when test of one ``pair_check``: no volume (< 0.001 mm³), no vertex inside,
-    surface gap within ``PROOF_SLACK_MM`` of ``clearance_mm``."""
+    """The done-when test of one ``pair_check``: no volume (< 0.001 mm³; a negative one is an
+    inside-out fragment), surface gap within ``PROOF_SLACK_MM`` of ``clearance_mm``, and no vertex
+    inside the other unless the surfaces are apart (exact gap > 0, no volume: a vertex inside would
+    need a whole part nested in the other, which the volume sees; the ray-parity inside test then
+    misreads a fold or a sliver)."""
+    no_inside = check["inside_vertices_a"] == 0 and check["inside_vertices_b"] == 0
     return bool(
-        check["overlap_volume_mm3"] < 1e-3
-        and check["inside_vertices_a"] == 0
-        and check["inside_vertices_b"] == 0
+        abs(check["overlap_volume_mm3"]) < 1e-3
         and check["min_surface_gap_mm"] >= clearance_mm - PROOF_SLACK_MM
+        and (no_inside or check["min_surface_gap_mm"] > 0.0)
     )
 
 

@@ -1,0 +1,132 @@
+"""geometry/removal/split_choice.py — which split of a pair's overlap, and which method, keeps both parts printable.
+
+A pair method (``method(va, fa, vb, fb, share_a, names, deadline)`` → ``(va, fa, vb, fb, details)``)
+gives up ``share_a`` of the overlap on A and the rest on B. Where the asked split leaves a fragment
+*crushed* (less than ``min_volume_share`` of its input volume, or inside out), *unclean* (the pair
+fails ``pair_check``) or *newly thin* (walls below ``min_wall_mm`` where the pair's input was
+thicker), the whole overlap goes to one side instead: the thicker side first (median wall), then
+the other. The first result that is none of the three is kept; else the best by, in turn, not
+crushed, clean, least newly thin area, least overlap volume. A ``fallback`` method is chosen the
+same way where the kept result is still crushed, unclean or (``fallback_when_thin``) newly thin,
+and kept when it is neither crushed nor unclean and leaves less newly thin area (or the kept
+result was crushed or unclean).
+
+The walls of the pair's inputs are measured once, and only when some result has thin vertices
+(``PairWalls``); each candidate's proof is kept with it, so the caller need not take it again.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+from bonegraph.geometry.measure.wall_thickness import Walls, measure_walls, thin_regions
+from bonegraph.geometry.mesh.topology import signed_volume
+from bonegraph.geometry.removal.overlap_check import pair_check, passes_check
+
+PairMethod = Callable[..., tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]]
+
+
+@dataclass(frozen=True)
+class SplitRules:
+    """What a pair's result must keep: walls (mm), clearance (mm), the share of each input volume."""
+
+    min_wall_mm: float
+    clearance_mm: float
+    min_volume_share: float
+
+
+class PairWalls:
+    """The pair's two current meshes (V, F) before the method, their walls measured on first use,
+    and the volumes (mm³) of the fragments' removal inputs (``input_a``, ``input_b``)."""
+
+    def __init__(self, a: tuple, b: tuple, input_a: tuple, input_b: tuple) -> None:
+        self.meshes = (a, b)
+        self.input_volumes = (signed_volume(*input_a), signed_volume(*input_b))
+
+    @cached_property
+    def walls(self) -> tuple[Walls, Walls]:
+        return measure_walls(*self.meshes[0]), measure_walls(*self.meshes[1])
+
+    def median_wall(self, side: int) -> float:
+        """Median wall thickness (mm) of one side's mesh: which side of the pair is the thicker."""
+        thickness = self.walls[side].thickness
+        finite = np.isfinite(thickness)
+        return float(np.median(thickness[finite])) if finite.any() else 0.0
+
+    def new_thin_area(self, side: int, mesh: tuple, min_wall_mm: float) -> float:
+        """mm² of the walls of ``mesh`` (V, F) thinner than ``min_wall_mm`` where this side's mesh
+        was thicker (``wall_thickness.thin_regions``)."""
+        walls = measure_walls(*mesh)
+        if not (walls.thickness < min_wall_mm).any():
+            return 0.0
+        regions = thin_regions(
+            *mesh, min_wall_mm, self.meshes[side], walls=walls, reference_walls=self.walls[side]
+        )
+        return float(sum(r.area_mm2 for r in regions if r.new))
+
+
+@dataclass(frozen=True)
+class Judged:
+    """One candidate result of a pair, with what it keeps."""
+
+    result: tuple  # (va, fa, vb, fb, details)
+    split: float  # share of the overlap the later fragment (B) gave up
+    thin_mm2: float  # newly thin area (mm²), both sides
+    kept_share: float  # the smaller share of its input volume either fragment kept
+    check: dict  # pair_check of the result
+    rules: SplitRules
+
+    @property
+    def crushed(self) -> bool:
+        return self.kept_share < self.rules.min_volume_share
+
+    @property
+    def clean(self) -> bool:
+        return passes_check(self.check, self.rules.clearance_mm)
+
+    def good(self, thin_matters: bool = True) -> bool:
+        return self.clean and not self.crushed and not (thin_matters and self.thin_mm2 > 0)
+
+    def rank(self) -> tuple:
+        return (not self.crushed, self.clean, -self.thin_mm2, -abs(self.check["overlap_volume_mm3"]))
+
+
+def judge(result: tuple, split: float, walls: PairWalls, rules: SplitRules) -> Judged:
+    """A pair method's ``result`` measured against the pair's inputs (``walls``)."""
+    meshes = (result[:2], result[2:4])
+    thin = sum(walls.new_thin_area(side, mesh, rules.min_wall_mm) for side, mesh in enumerate(meshes))
+    kept = min(signed_volume(*mesh) / volume for mesh, volume in zip(meshes, walls.input_volumes, strict=True))
+    return Judged(result, split, thin, kept, pair_check(*result[:4], rules.clearance_mm), rules)
+
+
+def choose_split(
+    method: PairMethod,
+    walls: PairWalls,
+    share_a: float,
+    names: tuple,
+    deadline,
+    rules: SplitRules,
+    fallback: PairMethod | None = None,
+    fallback_when_thin: bool = True,
+) -> Judged:
+    """The kept result of ``method`` (and ``fallback``) on the pair (module docstring)."""
+    a, b = walls.meshes
+    shares = [share_a]
+    if 0.0 < share_a < 1.0:  # a split of 0 or 1 already names the fragment that keeps its shape
+        thicker_a = walls.median_wall(0) >= walls.median_wall(1)
+        shares += [1.0, 0.0] if thicker_a else [0.0, 1.0]
+    tried = []
+    for share in shares:
+        tried.append(judge(method(*a, *b, share, names, deadline), 1.0 - share, walls, rules))
+        if tried[-1].good():
+            break
+    best = max(tried, key=Judged.rank)
+    if fallback is not None and not best.good(fallback_when_thin):
+        other = choose_split(fallback, walls, share_a, names, deadline, rules)
+        if other.clean and not other.crushed and (best.crushed or not best.clean or other.thin_mm2 < best.thin_mm2):
+            return other
+    return best
