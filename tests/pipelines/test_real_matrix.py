@@ -17,6 +17,7 @@ from real_matrix import real_cases, run_case, write_variants  # noqa: E402
 
 GRAPHS = {
     "fi_462844": ("stl_fix+project", "stl_fix+boolean", "stl_fix+laplacian", "tibial_pcl_avulsion"),
+    "fi_466654": ("stl_fix+project", "stl_fix+boolean"),  # eight fragments: a host pushed clear of one towards another
     "sunk_104375": ("stl_fix+project", "stl_fix+boolean", "stl_fix+laplacian"),
     "lhdl_patella_r": ("stl_fix+project", "stl_fix+boolean", "stl_fix+laplacian"),
     "fsn_004_SA": ("labels_to_print+project", "labels_to_print+boolean", "labels_to_print+laplacian"),

@@ -175,3 +175,29 @@ def test_moving_surface_piece_answers_like_the_whole_surface():
     farther = np.isinf(sd[beyond])
     assert farther.sum() > 100 and np.all(face[beyond][farther] == -1)
     assert np.allclose(sd[beyond][~farther], exact[beyond][~farther], atol=1e-4)
+
+
+def _check(volume: float, gap: float, inside: int) -> dict:
+    return {
+        "overlap_volume_mm3": volume,
+        "inside_vertices_a": inside,
+        "inside_vertices_b": 0,
+        "max_depth_mm": 0.0,
+        "min_vertex_clearance_mm": 0.0,
+        "min_surface_gap_mm": gap,
+    }
+
+
+def test_the_proof_trusts_the_exact_gap_and_volume_over_a_misread_inside_vertex():
+    """A vertex read inside while the surfaces are exactly 0.2 mm apart with no shared volume is a
+    ray-parity misreading (it would need a whole nested part, which the volume sees); where the
+    surfaces cross (gap 0) an inside vertex fails the pair, as does a negative volume (an inside-out
+    fragment)."""
+    from bonegraph.geometry.removal.overlap_check import passes_check
+
+    assert passes_check(_check(0.0, 0.2, 1), 0.2)
+    assert not passes_check(_check(0.0, 0.0, 1), 0.0)
+    assert passes_check(_check(0.0, 0.0, 0), 0.0)
+    assert not passes_check(_check(-5.0, 0.2, 0), 0.2)
+    assert not passes_check(_check(0.002, 0.2, 0), 0.2)
+    assert not passes_check(_check(0.0, 0.18, 0), 0.2)
