@@ -31,8 +31,8 @@ is left (never a silent success).
 Walls: where a pair makes a fragment newly thinner than ``min_wall_mm`` (``geometry.measure.wall_thickness``:
 a thin region of the output where its input was thicker; a small fragment sunk deeper than half its
 thickness), keeps less than ``min_volume_share`` of its volume or is left unclean, a pair with a split
-between 0 and 1 is redone with the whole overlap given to the thicker side (median wall), then to the
-other (``geometry.removal.split_choice``; column ``split_used``); per
+between 0 and 1 is redone with the whole overlap given to the thicker side (median wall), then, where both leave
+it crushed or unclean, to the other (``geometry.removal.split_choice``; column ``split_used``); per
 fragment the report has ``min_wall_before_mm`` / ``min_wall_after_mm`` and the area, count and
 thinnest of the regions left newly thin (``new_thin_*``), and the row warns in one line naming a
 fragment left so. With ``trim_thin`` (the default) the lips left newly thin after all passes are cut
@@ -246,7 +246,7 @@ def _remove(
     instead: str,
     variant: str,
     fallback: PairMethod | None = None,
-    fallback_when_thin: bool = True,
+    thin_fallback: float | None = 1.0,
     projects: bool = False,
 ) -> dict:
     """Run ``method(va, fa, vb, fb, share_a, names, deadline)`` over the pairs in order, check,
@@ -291,7 +291,7 @@ def _remove(
                 deadline.check("the removal")
                 walls = PairWalls(current[a], current[b], original[a], original[b])
                 kept = choose_split(
-                    method, walls, 1.0 - params.split, (a, b), deadline, rules, fallback, fallback_when_thin
+                    method, walls, 1.0 - params.split, (a, b), deadline, rules, fallback, thin_fallback
                 )
             except TimeLimitExceeded as exc:
                 raise BonegraphError(
@@ -675,7 +675,7 @@ def remove_project(*, fragments: Fragments, overlap: OverlapMap | None, params: 
         return _cut(va, fa, vb, fb, share_a, names, params.clearance_mm, deadline)
 
     return _remove(
-        fragments, overlap, params, method, True, "overlap.remove.boolean", "overlap.remove.project", cut, True, True
+        fragments, overlap, params, method, True, "overlap.remove.boolean", "overlap.remove.project", cut, 0.0, True
     )
 
 

@@ -4,12 +4,14 @@ A pair method (``method(va, fa, vb, fb, share_a, names, deadline)`` → ``(va, f
 gives up ``share_a`` of the overlap on A and the rest on B. Where the asked split leaves a fragment
 *crushed* (less than ``min_volume_share`` of its input volume, or inside out), *unclean* (the pair
 fails ``pair_check``) or *newly thin* (walls below ``min_wall_mm`` where the pair's input was
-thicker), the whole overlap goes to one side instead: the thicker side first (median wall), then
-the other. The first result that is none of the three is kept; else the best by, in turn, not
-crushed, clean, least newly thin area, least overlap volume. A ``fallback`` method is chosen the
-same way where the kept result is still crushed, unclean or (``fallback_when_thin``) newly thin,
-and kept when it is neither crushed nor unclean and leaves less newly thin area (or the kept
-result was crushed or unclean).
+thicker), the whole overlap goes to one side instead: the thicker side first (median wall), then,
+where both are still crushed or unclean, the other. The first result that is none of the three is
+kept; else the best by, in turn, not crushed, clean, least newly thin area, least overlap volume
+(a newly thin lip is mostly trimmed afterwards, ``thin_trim``, so the other extreme is not tried
+for thin walls alone: on the LHDL pelvis it was less thin before the trim and more after). A
+``fallback`` method is chosen the same way where the kept result is still crushed, unclean or
+newly thin (``thin_fallback``), and kept when it is neither crushed nor unclean and, for a result
+that was only thin, leaves less newly thin area.
 
 The walls of the pair's inputs are measured once, and only when some result has thin vertices
 (``PairWalls``); each candidate's proof is kept with it, so the caller need not take it again.
@@ -111,22 +113,29 @@ def choose_split(
     deadline,
     rules: SplitRules,
     fallback: PairMethod | None = None,
-    fallback_when_thin: bool = True,
+    thin_fallback: float | None = 1.0,
 ) -> Judged:
-    """The kept result of ``method`` (and ``fallback``) on the pair (module docstring)."""
+    """The kept result of ``method`` (and ``fallback``) on the pair (module docstring).
+    ``thin_fallback``: the share of the kept result's newly thin area the fallback may leave at most
+    to replace a result that is only newly thin (1: any less, 0: none; None: thin walls alone never
+    call the fallback)."""
     a, b = walls.meshes
     shares = [share_a]
     if 0.0 < share_a < 1.0:  # a split of 0 or 1 already names the fragment that keeps its shape
         thicker_a = walls.median_wall(0) >= walls.median_wall(1)
         shares += [1.0, 0.0] if thicker_a else [0.0, 1.0]
-    tried = []
-    for share in shares:
+    tried = [judge(method(*a, *b, shares[0], names, deadline), 1.0 - shares[0], walls, rules)]
+    for share in shares[1:]:
+        best = max(tried, key=Judged.rank)
+        if best.good() or (best.clean and not best.crushed and len(tried) > 1):
+            break  # the other extreme is for a pair both earlier splits left crushed or unclean
         tried.append(judge(method(*a, *b, share, names, deadline), 1.0 - share, walls, rules))
-        if tried[-1].good():
-            break
     best = max(tried, key=Judged.rank)
-    if fallback is not None and not best.good(fallback_when_thin):
-        other = choose_split(fallback, walls, share_a, names, deadline, rules)
-        if other.clean and not other.crushed and (best.crushed or not best.clean or other.thin_mm2 < best.thin_mm2):
-            return other
-    return best
+    if fallback is None or best.good(thin_fallback is not None):
+        return best
+    other = choose_split(fallback, walls, share_a, names, deadline, rules)
+    if not other.clean or other.crushed:
+        return best
+    if best.crushed or not best.clean:
+        return other
+    return other if other.thin_mm2 < best.thin_mm2 and other.thin_mm2 <= thin_fallback * best.thin_mm2 else best
