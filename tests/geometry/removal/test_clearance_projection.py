@@ -92,6 +92,8 @@ def test_helical_cut_meets_the_guarantee():
 
 
 def test_the_snug_stage_brings_the_former_overlap_closer_without_losing_the_clearance():
+    """The former overlap's mean gap: 0.273 mm loose, 0.260 snugged alone, 0.266 with the pumped
+    vertices brought back too (``unpumped``, which bounds the worst vertex: measured)."""
     va, fa, vb, fb = cut_cylinder_pair()
     loose = project_pair(RemovalPair(va, fa, vb, fb, C, 0.5), snug=False)
     snug = project_pair(RemovalPair(va, fa, vb, fb, C, 0.5))
@@ -100,7 +102,7 @@ def test_the_snug_stage_brings_the_former_overlap_closer_without_losing_the_clea
     assert np.abs(snug.va - va)[~snug.free_a].max() < 1e-6
     assert np.abs(snug.vb - vb)[~snug.free_b].max() < 1e-6
     gaps = [former_gap(va, fa, vb, fb, r.va, r.vb) for r in (loose, snug)]
-    assert gaps[1] < gaps[0] - 0.01
+    assert gaps[1] < gaps[0] - 0.005
     assert rms(va, snug.va) <= rms(va, loose.va) and rms(vb, snug.vb) <= rms(vb, loose.vb)
 
 
@@ -197,3 +199,22 @@ def test_stalled_needs_a_tenth_fewer_too_near_vertices_over_two_rounds():
     assert not stalled([100, 95])
     assert stalled([100, 95, 91])
     assert not stalled([100, 95, 89])
+
+
+@pytest.mark.shared_data
+def test_a_shallow_overlap_on_a_real_femur_moves_no_vertex_farther_than_a_millimetre(shared_data):
+    """The LHDL femur cut and mis-reduced by 0.3 mm and 0.5° (0.62 mm deep, as the real-data matrix's
+    shallow case): the overlap halved, no input vertex ends more than 1.0 mm from the output surface.
+    Before the pumped vertices were brought back (``unpumped``) the worst ended 1.14 / 1.19 mm off."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[3] / "bench"))
+    from bench_detect import fractured_bone_pair
+
+    va, fa, vb, fb = fractured_bone_pair(shared_data / "staple_lhdl_ct_bones" / "femur_r.stl", None, 0.3, tilt_deg=0.5)
+    result = project_pair(RemovalPair(va, fa, vb, fb, C, 0.5))
+    assert result.converged
+    assert_no_overlap(result.va, fa, result.vb, fb)
+    for v0, v1, f in ((va, result.va, fa), (vb, result.vb, fb)):
+        assert np.abs(SurfaceQuery(v1, f).signed_distance(v0)).max() <= 1.0

@@ -14,6 +14,13 @@ is kept, only the push is evened out so neighbours pushed along diverging normal
 over each other), and the vertices nearer than ``c`` to the other fragment's *current*
 surface are projected again, round after round, until none is left or the round cap is hit.
 Vertices outside the region (``sd < c``) + one ring are never written: they move by exactly 0.
+Once clear, every vertex that moved farther than its side's share of the thickest overlap lens
+(twice the deepest vertex) + the clearance is brought back to that cap and the pair settled by a
+few pushes, or left as it was where they do not settle (``unpumped``): a too-near vertex is pushed
+again each round while the relaxation hands part of its push to its neighbours, and over the rounds
+that pumps neighbours far beyond what the overlap asks (fsn_004_SA, 0.17 mm deep, split 0.5: max
+deviation 1.80 → 0.64 mm, RMS 0.071 → 0.049 mm; the shallow LHDL femur 1.19 → 0.97 mm). Clipping
+inside the rounds instead stopped the helical test cut from converging.
 Once clear, former-overlap vertices the relaxation left well beyond the clearance are pulled
 part of the way back and the pulls settled by a few pushes (``snugged``: on the femur bench pair the
 former-overlap mean gap drops from 0.42 to 0.32 mm).
@@ -134,6 +141,31 @@ def relax_displacement(operator: UmbrellaOperator, vertices: np.ndarray, start: 
     vertices[operator.free] = start[operator.free] + displacement[operator.free]
 
 
+def capped(vertices: np.ndarray, start: np.ndarray, cap_mm: float) -> None:
+    """Scale back, in place, every displacement from ``start`` longer than ``cap_mm``."""
+    length = np.linalg.norm(vertices - start, axis=1)
+    over = length > cap_mm
+    vertices[over] = start[over] + (vertices[over] - start[over]) * (cap_mm / length[over])[:, None]
+
+
+def unpumped(va, fa, vb, fb, setup, samples, shares, clearance_mm, target_mm, bounds, starts, caps) -> int:
+    """Bring every vertex of a clear pair that moved farther than its side's cap back to the cap
+    (``capped``; the former overlap's too: leaving them to ``snugged`` kept the shallow femur's
+    worst at 1.17 mm), then settle with up to ``SNUG_ROUNDS`` push rounds, in place; undone when
+    they do not settle. Returns the rounds run."""
+    before = va.copy(), vb.copy()
+    for vertices, start, cap in zip((va, vb), starts, caps, strict=True):
+        capped(vertices, start, cap)
+    for done in range(1, SNUG_ROUNDS + 1):
+        near = clearance_round(va, fa, vb, fb, setup, samples, shares, clearance_mm, target_mm, bounds)
+        if not (near[0].any() or near[1].any()):
+            return done
+    near = clearance_round(va, fa, vb, fb, setup, samples, (0.0, 0.0), clearance_mm, target_mm, bounds)
+    if near[0].any() or near[1].any():
+        va[:], vb[:] = before
+    return SNUG_ROUNDS
+
+
 def stalled(counts: list[int], rounds: int = 2, drop: float = 0.1) -> bool:
     """True when the too-near vertex count has not dropped by ``drop`` (share) over ``rounds``."""
     return len(counts) > rounds and counts[-1] > (1.0 - drop) * counts[-1 - rounds]
@@ -212,8 +244,10 @@ def project_pair(
     stopped 0.04-0.11 mm short). If the relaxed rounds end too near, up to ``PUSH_ROUNDS``
     rounds push alone: each relaxation had pulled back part of the pushes before it (the femur
     benchmark pair with the whole overlap on one side ended 0.17 mm apart, with 12 of its
-    vertices too near after the last push). A clear pair is then made to fit more snugly (``snugged``)
-    unless ``snug`` is False, and settled against the exact face gaps (``settled_exactly``).
+    vertices too near after the last push). Unless ``snug`` is False (a surface the Boolean is to
+    offset: both leave it rougher), a clear pair is then made to fit more snugly (``snugged``)
+    and has its pumped vertices brought back (``unpumped``); last it is settled against the exact
+    face gaps (``settled_exactly``).
     Every round checks ``deadline`` (``TimeLimitExceeded``).
     """
     va, fa, vb, fb, clearance_mm, share_a = pair
@@ -229,6 +263,8 @@ def project_pair(
     full, bounds = free_samples(setup)
     held = min(shares) == 0.0  # one fragment keeps its shape: the other must wrap its edges exactly
     starts = (va.copy(), vb.copy())
+    deepest = max(0.0, -float(min(setup.sd_a.min(initial=0.0), setup.sd_b.min(initial=0.0))))
+    caps = tuple(share * 2.0 * deepest + target for share in shares)  # a side's share of the thickest lens + c
     # first projection: the region vertices of both against the input surfaces at once
     near = clearance_round(va, fa, vb, fb, setup, region, shares, target, target)
     done, detail_rounds, rings = 0, rounds, RELAX_RINGS
@@ -266,6 +302,7 @@ def project_pair(
     if not (near[0].any() or near[1].any()):
         if snug:
             done += snugged(va, fa, vb, fb, setup, full, shares, clearance_mm, target, bounds)
+            done += unpumped(va, fa, vb, fb, setup, full, shares, clearance_mm, target, bounds, starts, caps)
         near, rounds = settled_exactly(va, fa, vb, fb, setup, full, shares, clearance_mm, target, bounds)
         done += rounds
     return setup.removal(va, vb, near[0], near[1], done)
