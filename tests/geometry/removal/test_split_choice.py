@@ -64,3 +64,21 @@ def test_a_fallback_replaces_a_crushing_method_only_where_it_keeps_both_parts():
     assert alone.crushed
     kept = choose_split(halving, walls, 0.5, ("host", "small"), NO_DEADLINE, rules, fallback=projected)
     assert not kept.crushed and kept.clean and kept.split == 0.0
+
+
+def test_another_split_must_leave_clearly_less_thin_area_to_move_the_whole_overlap():
+    """Clean, uncrushed results: 8.6 mm² newly thin does not beat 9.1 (the shallow femur: moving the
+    whole overlap for that cost deviation), 17.1 beats 22.1; an unclean one never beats a clean one."""
+    from bonegraph.geometry.removal.split_choice import Judged
+
+    rules = SplitRules(min_wall_mm=0.8, clearance_mm=C, min_volume_share=0.5)
+    clean = {"overlap_volume_mm3": 0.0, "inside_vertices_a": 0, "inside_vertices_b": 0, "min_surface_gap_mm": C}
+    unclean = {**clean, "overlap_volume_mm3": 0.5, "min_surface_gap_mm": 0.0}
+
+    def judged(thin, check=clean):
+        return Judged((), 0.5, thin, 0.9, check, rules)
+
+    assert not judged(9.06).beaten_by(judged(8.64))
+    assert judged(22.1).beaten_by(judged(17.07))
+    assert not judged(22.1).beaten_by(judged(0.0, unclean))
+    assert judged(1.0, unclean).beaten_by(judged(30.0))

@@ -6,9 +6,10 @@ gives up ``share_a`` of the overlap on A and the rest on B. Where the asked spli
 fails ``pair_check``) or *newly thin* (walls below ``min_wall_mm`` where the pair's input was
 thicker), the whole overlap goes to one side instead: the thicker side first (median wall), then,
 where both are still crushed or unclean, the other. The first result that is none of the three is
-kept; else the best by, in turn, not crushed, clean, least newly thin area, least overlap volume
-(a newly thin lip is mostly trimmed afterwards, ``thin_trim``, so the other extreme is not tried
-for thin walls alone: on the LHDL pelvis it was less thin before the trim and more after). A
+kept; else the best by, in turn, not crushed, clean, least newly thin area (another split must
+leave a tenth less, ``Judged.beaten_by``), least overlap volume. A newly thin lip is mostly trimmed
+afterwards (``thin_trim``), so the other extreme is not tried for thin walls alone: on the LHDL
+pelvis it was less thin before the trim and more after. A
 ``fallback`` method is chosen the same way where the kept result is still crushed, unclean or
 newly thin (``thin_fallback``), and kept when it is neither crushed nor unclean and, for a result
 that was only thin, leaves less newly thin area.
@@ -96,6 +97,28 @@ class Judged:
     def rank(self) -> tuple:
         return (not self.crushed, self.clean, -self.thin_mm2, -abs(self.check["overlap_volume_mm3"]))
 
+    def beaten_by(self, other: Judged) -> bool:
+        """``other`` is kept instead: it is less crushed or unclean, or as good on those and leaves at
+        most ``THIN_GAIN`` of this one's newly thin area (about as much is no reason to move the
+        whole overlap to one side, which costs deviation: on the shallow LHDL femur 9.1 → 8.6 mm²
+        newly thin took the max deviation from 1.80 to 2.28 mm; avulsion 491142's fragments,
+        22.1 → 17.1 mm², keep the move)."""
+        if other.rank()[:2] != self.rank()[:2]:
+            return other.rank() > self.rank()
+        return other.thin_mm2 < self.thin_mm2 and other.thin_mm2 <= THIN_GAIN * self.thin_mm2
+
+
+THIN_GAIN = 0.9  # another split replaces a newly thin one only where it leaves a tenth less thin area
+
+
+def _kept(tried: list[Judged]) -> Judged:
+    """The first of ``tried`` (the asked split first) that no later one beats."""
+    best = tried[0]
+    for other in tried[1:]:
+        if best.beaten_by(other):
+            best = other
+    return best
+
 
 def judge(result: tuple, split: float, walls: PairWalls, rules: SplitRules) -> Judged:
     """A pair method's ``result`` measured against the pair's inputs (``walls``)."""
@@ -126,11 +149,11 @@ def choose_split(
         shares += [1.0, 0.0] if thicker_a else [0.0, 1.0]
     tried = [judge(method(*a, *b, shares[0], names, deadline), 1.0 - shares[0], walls, rules)]
     for share in shares[1:]:
-        best = max(tried, key=Judged.rank)
+        best = _kept(tried)
         if best.good() or (best.clean and not best.crushed and len(tried) > 1):
             break  # the other extreme is for a pair both earlier splits left crushed or unclean
         tried.append(judge(method(*a, *b, share, names, deadline), 1.0 - share, walls, rules))
-    best = max(tried, key=Judged.rank)
+    best = _kept(tried)
     if fallback is None or best.good(thin_fallback is not None):
         return best
     other = choose_split(fallback, walls, share_a, names, deadline, rules)
