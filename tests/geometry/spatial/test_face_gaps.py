@@ -11,6 +11,7 @@ from bonegraph.geometry.removal.clearance_projection import project_pair
 from bonegraph.geometry.removal.overlap_check import pair_check
 from bonegraph.geometry.removal.pair_setup import RemovalPair
 from bonegraph.geometry.spatial.face_gaps import _pair_gaps, face_gaps, segment_segment
+from bonegraph.geometry.spatial.kernel_arrays import coords, indices
 from bonegraph.geometry.spatial.signed_distance import SurfaceQuery
 from overlap_cases import arrays
 
@@ -38,8 +39,9 @@ def test_segment_distance_is_the_dense_minimum():
 def test_triangle_pair_distance_is_the_dense_minimum_and_says_where():
     rng = np.random.default_rng(11)
     vertices_a, vertices_b = rng.normal(size=(3 * 80, 3)), rng.normal(size=(3 * 80, 3)) + [0.5, 0.0, 0.0]
-    faces = np.arange(3 * 80).reshape(-1, 3)
-    pairs = np.column_stack([np.arange(80), np.arange(80)])
+    faces = indices(np.arange(3 * 80).reshape(-1, 3))
+    vertices_a, vertices_b = coords(vertices_a), coords(vertices_b)
+    pairs = np.column_stack([np.arange(80), np.arange(80)])  # int64, as face_gaps passes them
     gap, direction, corners_a, corners_b = _pair_gaps(vertices_a, faces, vertices_b, faces, pairs, np.inf)
     crossing = 0
     for row in range(80):

@@ -37,7 +37,8 @@ from bonegraph.geometry.mesh.validation import checked_mesh
 from bonegraph.geometry.overlap.fracture_zone import fracture_zone_labels
 from bonegraph.geometry.overlap.intersections import Intersections, intersecting_faces
 from bonegraph.geometry.spatial.broadphase import boxes_touching, vertex_bounds
-from bonegraph.geometry.spatial.kernel_arrays import coords, indices
+from bonegraph.geometry.spatial.kernel_arrays import B1, COORDS, F8, FACES, I1, I8, IDS, array_type, coords, indices
+from bonegraph.geometry.spatial.kernels import kernel
 from bonegraph.geometry.spatial.signed_distance import SurfaceQuery, all_faces_distances, bounded_distances
 from bonegraph.geometry.spatial.tri_tri import orient3d
 
@@ -128,7 +129,7 @@ def _root(parent, v):
     return v
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel(I8, IDS, IDS)
 def _component_labels(n, i, j):
     """Union-find whose every root is its component's lowest node, then labels in node order."""
     parent = np.arange(n)
@@ -189,7 +190,13 @@ def _crossing_params(u, w, v_other, f_other, other_ids, params):
             if n < len(params):
                 params[n] = du / (du - dw)
                 n += 1
-    params[:n].sort()
+    for i in range(1, n):  # insertion sort of a few crossings (numba's quicksort takes seconds to compile)
+        value = params[i]
+        j = i - 1
+        while j >= 0 and params[j] > value:
+            params[j + 1] = params[j]
+            j -= 1
+        params[j + 1] = value
     distinct = 0
     for i in range(n):
         if i == 0 or params[i] - params[distinct - 1] > 1e-12:
@@ -198,7 +205,10 @@ def _crossing_params(u, w, v_other, f_other, other_ids, params):
     return distinct
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel(
+    COORDS, FACES, COORDS, FACES, FACES, array_type(F8, 3), array_type(B1, 1), array_type(F8, 1),
+    array_type(F8, 1, False),
+)
 def _clipped_volumes(v_own, f_own, v_other, f_other, pairs, segments, inside, origin, out):
     """Add to ``out[face]`` the divergence-theorem volume of the part of each intersecting own
     face inside the other solid. ``pairs`` (k, 2) (own face, other face) sorted by own face,
@@ -269,7 +279,7 @@ def _tetra_volumes(vertices: np.ndarray, faces: np.ndarray, origin: np.ndarray) 
     return np.einsum("ij,ij->i", p[:, 0], np.cross(p[:, 1], p[:, 2])) / 6.0
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel(COORDS, FACES, COORDS, FACES, array_type(I8, 2), IDS, array_type(I8, 1), IDS)
 def _edge_parity(v_own, f_own, v_other, f_other, edges, owner, pair_start, pair_other):
     """(E,) int8 parity of the number of times each edge (u, w) crosses the other surface.
 
@@ -290,7 +300,7 @@ def _edge_parity(v_own, f_own, v_other, f_other, edges, owner, pair_start, pair_
     return parity
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel(array_type(I1, 1, False), array_type(I8, 1), array_type(I8, 1), array_type(I1, 1), array_type(I8, 1))
 def _propagate(state, indptr, indices, flip, seeds):
     """Spread vertex ``state`` (n,) int8 (0 outside, 1 inside, -1 unknown) from ``seeds`` along
     edges by breadth-first walk, flipping where an edge crosses the other surface (in place)."""
@@ -360,7 +370,7 @@ def _inside_vertices(
         # test per connected piece, then the same walk from there
         piece = _components(n, both[:, 0], both[:, 1])[lost]
         _, first = np.unique(piece, return_index=True)
-        seeds = lost[first]
+        seeds = lost[first].astype(np.int64)
         state[seeds] = full_query().occupancy(vertices[seeds], rays=5)
         _propagate(state, indptr, neighbours, flips, seeds)
     inside = state == 1

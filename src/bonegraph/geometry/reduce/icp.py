@@ -16,7 +16,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-import numba
 import numpy as np
 
 from bonegraph.errors import InputDataError
@@ -28,6 +27,8 @@ from bonegraph.geometry.reduce.rigid_transform import (
     rotation_angle_deg,
     snapped,
 )
+from bonegraph.geometry.spatial.kernel_arrays import COORDS, F8, FACES, array_type, coords, indices
+from bonegraph.geometry.spatial.kernels import kernel
 from bonegraph.geometry.spatial.signed_distance import SurfaceQuery
 
 Method = Literal["point_to_plane", "point_to_point"]
@@ -85,7 +86,7 @@ def zone_samples(
     faces = np.asarray(faces)
     other_vertices = np.asarray(counterpart[0], dtype=np.float64)
     other_faces = np.asarray(counterpart[1])
-    ids = np.flatnonzero(faces_meeting_box(vertices, faces, other_vertices.min(axis=0) - zone_mm,
+    ids = np.flatnonzero(faces_meeting_box(coords(vertices), indices(faces), other_vertices.min(axis=0) - zone_mm,
                                            other_vertices.max(axis=0) + zone_mm))
     centroids, normals, valid = face_samples(vertices, faces[ids])
     keep = np.flatnonzero(valid)
@@ -93,7 +94,7 @@ def zone_samples(
         # only counterpart faces whose box meets the candidates' box grown by zone_mm can hold a
         # closest point within zone_mm: the surface BVH is built on those alone
         low, high = centroids[keep].min(axis=0) - zone_mm, centroids[keep].max(axis=0) + zone_mm
-        nearby = faces_meeting_box(other_vertices, other_faces, low, high)
+        nearby = faces_meeting_box(coords(other_vertices), indices(other_faces), low, high)
         if not nearby.any():
             return ZoneSamples(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, dtype=np.intp))
         query = SurfaceQuery(other_vertices, other_faces[nearby])
@@ -104,7 +105,7 @@ def zone_samples(
     return ZoneSamples(centroids[keep], normals[keep], ids[keep])
 
 
-@numba.njit(cache=True)
+@kernel(COORDS, FACES, array_type(F8, 1), array_type(F8, 1))
 def faces_meeting_box(vertices, faces, low, high):
     """(m,) bool: the bounding box of face i of (``vertices`` (n, 3), ``faces`` (m, 3)) meets [low, high]."""
     out = np.empty(len(faces), dtype=np.bool_)

@@ -12,11 +12,12 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
 from bonegraph.errors import InputDataError
 from bonegraph.geometry.reduce.rigid_transform import from_rotation_translation
+from bonegraph.geometry.spatial.kernel_arrays import COORDS, F8, array_type
+from bonegraph.geometry.spatial.kernels import kernel
 
 # Point sets whose second principal extent is below this fraction of the first are collinear.
 COLLINEAR_RATIO = 1e-3
@@ -79,7 +80,7 @@ def fit_rigid(
     return RigidFit(matrix, fre, float(np.sqrt(np.mean(fre**2))), bool(np.linalg.det(rotation) < 0))
 
 
-@numba.njit(cache=True)
+@kernel(COORDS, COORDS, array_type(F8, 1))
 def _weighted_moments(moving, fixed, w):
     """Weighted centres (3,) of both sets and their cross-covariance (3, 3), in two passes."""
     total = w.sum()
@@ -120,7 +121,7 @@ def _flat_side(moving: np.ndarray, fixed: np.ndarray, w: np.ndarray) -> str:
     return " and ".join(flat) or "moving and fixed (uncorrelated)"
 
 
-@numba.njit(cache=True)
+@kernel(COORDS, COORDS, COORDS)
 def _residuals(matrix, moving, fixed):
     """(k,) distance |matrix · moving_i - fixed_i| mm."""
     out = np.empty(len(moving))

@@ -18,12 +18,12 @@ between their iterations.
 
 from __future__ import annotations
 
-import numba as nb
 import numpy as np
 
 from bonegraph.geometry.mesh.topology import face_cross
 from bonegraph.geometry.spatial.broadphase import vertex_bounds
-from bonegraph.geometry.spatial.kernel_arrays import coords, indices
+from bonegraph.geometry.spatial.kernel_arrays import COORDS, FACES, coords, indices
+from bonegraph.geometry.spatial.kernels import kernel
 from bonegraph.geometry.spatial.signed_distance import FEATURE_EDGE, FEATURE_INSIDE, FaceGrid, SurfaceQuery
 
 
@@ -81,7 +81,7 @@ def longest_edge(vertices: np.ndarray, faces: np.ndarray) -> float:
     return _longest_edge(coords(vertices), indices(faces))
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel(COORDS, FACES)
 def _longest_edge(vertices, faces):
     longest = 0.0
     for f in range(len(faces)):

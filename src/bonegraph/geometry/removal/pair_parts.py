@@ -16,7 +16,6 @@ farther from it than the edge is long.
 
 from __future__ import annotations
 
-import numba as nb
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
@@ -30,7 +29,8 @@ from bonegraph.geometry.removal.overlap_check import (
     outward_direction,
 )
 from bonegraph.geometry.spatial.broadphase import vertex_bounds
-from bonegraph.geometry.spatial.kernel_arrays import coords, indices
+from bonegraph.geometry.spatial.kernel_arrays import COORDS, F8, FACES, array_type, coords, indices
+from bonegraph.geometry.spatial.kernels import kernel
 from bonegraph.geometry.spatial.signed_distance import SurfaceQuery
 
 
@@ -51,7 +51,7 @@ def box_gap(points: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return np.linalg.norm(np.maximum(np.maximum(lo - points, points - hi), 0.0), axis=1)
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel(COORDS, FACES, array_type(F8, 1), array_type(F8, 1))
 def window_faces(vertices, faces, lo, hi):
     """``(inside (n,) bool, face_ids (f,) int64)``: the ``vertices`` (n, 3) mm inside the box
     [lo, hi] and the ``faces`` (m, 3) with a corner among them, in one pass over each."""

@@ -33,6 +33,8 @@ import numba as nb
 import numpy as np
 
 from bonegraph.geometry.mesh.topology import edge_topology, nonmanifold_vertices
+from bonegraph.geometry.spatial.kernel_arrays import B1, F8, I8, array_type
+from bonegraph.geometry.spatial.kernels import kernel
 
 NEIGHBOUR_CAP = 96  # faces / vertices gathered around one vertex; an operation beyond it is skipped
 COS_TURN = 0.5  # cos 60°: the most a face may turn in one operation
@@ -181,7 +183,8 @@ def _try_collapse(u, v, vertices, faces, alive, keep, complete, touched, lists, 
                     new[k] = target
             if not _acceptable(old, (new[0], new[1], new[2]), reference, min_angle):
                 return False
-    vertices[u] = target
+    for d in range(3):  # element by element: array-to-array assignment compiles numba's shape-check error path
+        vertices[u, d] = target[d]
     touched[u] = True
     complete[v] = False  # v is gone: no face has it any more
     for i in range(nv):
@@ -265,7 +268,10 @@ def _try_flip(f, o, vertices, faces, alive, complete, touched, lists, min_angle,
     return True
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel(
+    array_type(F8, 2, False), array_type(I8, 2, False), array_type(B1, 1, False), array_type(B1, 1),
+    array_type(B1, 1, False), F8, F8, I8,
+)
 def _repair(vertices, faces, candidate, keep, complete, min_angle, max_collapse, passes):
     """Kernel of ``repaired_seam``: ``vertices`` / ``faces`` / ``candidate`` / ``complete``
     modified in place. Only the faces of ``complete`` (n,) bool vertices are listed, and only

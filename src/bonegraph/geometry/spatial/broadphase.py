@@ -18,7 +18,8 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-from bonegraph.geometry.spatial.kernel_arrays import coords, indices
+from bonegraph.geometry.spatial.kernel_arrays import COORDS, F8, FACES, I8, IDS, array_type, coords, indices
+from bonegraph.geometry.spatial.kernels import kernel
 
 MAX_CELLS = 1 << 23  # grid size cap (~8M cells, 32 MB of int32 offsets)
 
@@ -45,7 +46,7 @@ def vertex_bounds(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.array([c.min() for c in columns]), np.array([c.max() for c in columns])
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel(COORDS, FACES, array_type(F8, 1), array_type(F8, 1), F8)
 def boxes_touching(vertices, faces, lo, hi, margin):
     """Faces whose boxes (grown by ``margin`` mm) touch the box [lo, hi], in one pass.
 
@@ -73,7 +74,7 @@ def boxes_touching(vertices, faces, lo, hi, margin):
     return ids[:n].copy(), boxes[:n].copy()
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel(COORDS, FACES, IDS)
 def face_boxes(vertices, faces, ids):
     """(k, 6) float64 boxes [min xyz, max xyz] of the faces ``ids`` (k,) of (V, F), in one pass."""
     boxes = np.empty((len(ids), 6))
@@ -105,7 +106,7 @@ def cell_span(box, origin, inverse, nx, ny, nz):
     )
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel(COORDS, array_type(F8, 1), F8, array_type(I8, 1))
 def bucket_boxes(boxes, origin, inverse, dims):
     """Counting sort of ``boxes`` (k, 6) into the cells they cover: (start, members)."""
     nx, ny, nz = dims[0], dims[1], dims[2]
@@ -166,7 +167,7 @@ def _visit(boxes_a, boxes_b, fb, start, members, origin, inverse, dims, out, off
     return n
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel(COORDS, IDS, COORDS, IDS, array_type(I8, 1), IDS, array_type(F8, 1), F8, array_type(I8, 1))
 def _pairs(boxes_a, ids_a, boxes_b, ids_b, start, members, origin, inverse, dims):
     """All overlapping (A, B) box pairs as (k, 2) int32 global face ids."""
     counts = np.zeros(len(boxes_b) + 1, dtype=np.int64)
@@ -185,7 +186,7 @@ def _pairs(boxes_a, ids_a, boxes_b, ids_b, start, members, origin, inverse, dims
     return out
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel(COORDS, FACES, IDS)
 def mean_edge_length(vertices, faces, ids):
     """Mean edge length (mm) of the faces ``ids`` (k,) of (V, F)."""
     total = 0.0

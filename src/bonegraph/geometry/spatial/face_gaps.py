@@ -19,7 +19,8 @@ import numba as nb
 import numpy as np
 
 from bonegraph.geometry.spatial.broadphase import candidate_pairs
-from bonegraph.geometry.spatial.kernel_arrays import coords, indices
+from bonegraph.geometry.spatial.kernel_arrays import COORDS, F8, FACES, I8, array_type, coords, indices
+from bonegraph.geometry.spatial.kernels import kernel
 from bonegraph.geometry.spatial.signed_distance import FEATURE_EDGE, FEATURE_INSIDE, closest_on_triangle
 from bonegraph.geometry.spatial.tri_tri import triangle_pair_intersects
 
@@ -94,7 +95,7 @@ def _beyond_plane(v, t, w, u, limit):
     return low > limit or high < -limit
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel(COORDS, FACES, COORDS, FACES, array_type(I8, 2), F8)
 def _pair_gaps(va, fa, vb, fb, pairs, limit):
     """Per face pair (k, 2): distance mm (``inf`` where a plane of one shows it is farther than
     ``limit``, 0 where they cross or touch), unit direction from B's closest point to A's

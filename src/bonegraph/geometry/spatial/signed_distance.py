@@ -26,7 +26,8 @@ from bonegraph.geometry.spatial.broadphase import (
     mean_edge_length,
     vertex_bounds,
 )
-from bonegraph.geometry.spatial.kernel_arrays import coords, indices
+from bonegraph.geometry.spatial.kernel_arrays import COORDS, F8, FACES, I8, IDS, array_type, coords, indices
+from bonegraph.geometry.spatial.kernels import kernel
 from bonegraph.geometry.spatial.raycast_scene import centred_scene
 
 # Open3D's default (all hardware threads) oversubscribes a shared machine: a 5k-point query
@@ -191,7 +192,10 @@ def _box_distance2(p, box):
     return total
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel(
+    COORDS, COORDS, FACES, IDS, COORDS, array_type(I8, 1), IDS, array_type(F8, 1), F8, array_type(I8, 1), F8,
+    array_type(F8, 1),
+)
 def grid_nearest(points, vertices, faces, ids, boxes, start, members, origin, inverse, dims, cell, radius):
     """Nearest of the faces ``ids`` (boxes (f, 6), bucketed: ``start``/``members`` over the grid) to each point:
     ``(distance (k,) mm, face (k,) int64, feature (k,) int8, closest (k, 3) mm)``; distance inf and
@@ -233,7 +237,7 @@ def grid_nearest(points, vertices, faces, ids, boxes, start, members, origin, in
     return out, nearest_face, nearest_feature, closest
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel(COORDS, COORDS, FACES)
 def all_faces_distances(points, vertices, faces):
     """(k,) float64 exact distance (mm) of ``points`` (k, 3) to the closed surface (V, F) by
     testing every face: for a handful of points, cheaper than building any search structure."""

@@ -20,6 +20,9 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
+from bonegraph.geometry.spatial.kernel_arrays import B1, COORDS, F8, FACES, array_type
+from bonegraph.geometry.spatial.kernels import kernel
+
 
 @nb.njit(cache=True)
 def _orient(ax, ay, az, bx, by, bz, cx, cy, cz, dx, dy, dz):
@@ -211,7 +214,7 @@ def _sq_len(a, b):
     return (a[0] - b[0]) ** 2 + (a[1] - b[1]) ** 2 + (a[2] - b[2]) ** 2
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel(COORDS, FACES, COORDS, FACES, FACES, F8, array_type(B1, 1, False), array_type(B1, 1, False))
 def _test_pairs(va, fa, vb, fb, pairs, tolerance, hit, coplanar):
     t1 = np.empty((3, 3))
     t2 = np.empty((3, 3))
@@ -288,7 +291,7 @@ def _plane_crossing(t, d, direction, ends):
     return tmin, tmax
 
 
-@nb.njit(cache=True, nogil=True)
+@kernel(COORDS, FACES, COORDS, FACES, FACES, array_type(F8, 3, False))
 def _segments(va, fa, vb, fb, pairs, segments):
     t1 = np.empty((3, 3))
     t2 = np.empty((3, 3))

@@ -1,0 +1,98 @@
+"""geometry/spatial/kernels.py — numba kernels declared with the argument types they are called with.
+
+``@kernel(argtypes)`` makes a lazy ``numba.njit(cache=True, nogil=True)`` dispatcher that knows
+its one signature (``argtypes``: numba types, ``kernel_arrays``' contract: float64 coordinates,
+int32 face and vertex ids). The first call in a process compiles that signature, or loads it
+from numba's on-disk cache, and no other: a call with writable instead of read-only arrays runs
+the same machine code (numba converts safely), a call that breaks the contract (int64 faces
+where int32 are declared) is a ``TypeError`` naming the types, never a silent second compile.
+
+Because the types are declared, a kernel can compile before any data exists: ``compile_ahead``
+(run by ``bonegraph.compile_ahead`` in a spare worker process while a run's early nodes work)
+writes numba's cache, and the node that calls the kernel later only loads it. A kernel compiles
+under a per-kernel file lock, so a process that calls it while another process compiles it waits
+for that compile and loads the result instead of compiling it a second time.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import hashlib
+import importlib
+import os
+import tempfile
+import threading
+import time
+from collections.abc import Callable, Iterator
+
+import numba as nb
+
+_DECLARED: dict[str, dict[str, Kernel]] = {}
+
+
+class Kernel:
+    """A numba dispatcher plus its declared argument types; call it like the function."""
+
+    def __init__(self, function: Callable, argtypes: tuple, options: dict) -> None:
+        self.dispatcher = nb.njit(cache=True, nogil=True, **options)(function)
+        self.argtypes = tuple(argtypes)
+        self.__name__ = function.__name__
+        self.__doc__ = function.__doc__
+        self._ready = False
+        self._lock = threading.Lock()
+
+    def compile_ahead(self) -> None:
+        """Compile the declared signature (or load it from numba's cache) into this process."""
+        with self._lock:
+            if not self._ready:
+                with _compile_lock(f"{self.dispatcher.py_func.__module__}.{self.__name__}"):
+                    self.dispatcher.compile(self.argtypes)
+                # no second signature: numba now converts the arguments safely (a writable array to
+                # the declared read-only one) instead of compiling one for their exact types
+                self.dispatcher.disable_compile()
+                self._ready = True
+
+    def __call__(self, *args):
+        if not self._ready:
+            self.compile_ahead()
+        return self.dispatcher(*args)
+
+
+@contextlib.contextmanager
+def _compile_lock(name: str) -> Iterator[None]:
+    """Exclusive lock on kernel ``name`` for every process of this user and numba cache dir."""
+    folder = os.path.join(tempfile.gettempdir(), f"bonegraph-kernel-locks-{os.getuid()}")
+    os.makedirs(folder, exist_ok=True)
+    cache = os.environ.get("NUMBA_CACHE_DIR", "")
+    digest = hashlib.sha256(f"{cache}\0{name}".encode()).hexdigest()[:24]
+    fd = os.open(os.path.join(folder, f"{digest}.lock"), os.O_RDWR | os.O_CREAT, 0o600)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)   # closing releases the lock
+
+
+def kernel(*argtypes, **options) -> Callable[[Callable], Kernel]:
+    """Decorator: ``function`` as a ``Kernel`` for ``argtypes`` (numba types, one per argument)."""
+
+    def wrap(function: Callable) -> Kernel:
+        declared = Kernel(function, argtypes, options)
+        _DECLARED.setdefault(function.__module__, {})[function.__name__] = declared
+        return declared
+
+    return wrap
+
+
+def declared_kernel(module: str, name: str) -> Kernel:
+    """The ``Kernel`` ``name`` of module ``module`` (imported here)."""
+    importlib.import_module(module)
+    return _DECLARED[module][name]
+
+
+def compile_ahead(module: str, name: str) -> float:
+    """Compile (or load from numba's cache) kernel ``module.name``; returns the seconds it took."""
+    started = time.perf_counter()
+    declared_kernel(module, name).compile_ahead()
+    return time.perf_counter() - started
