@@ -21,6 +21,7 @@ from bonegraph import compile_progress, worker_process
 from bonegraph.artifacts.base import Artifact
 from bonegraph.artifacts.paths import InputPath
 from bonegraph.cache import Cache, CorruptEntry
+from bonegraph.compile_ahead import compile_kernel, kernel_label
 from bonegraph.errors import BonegraphError
 from bonegraph.registry import discover, get_node
 
@@ -102,6 +103,7 @@ class SerialExecutor:
     """Runs each task in this process at submission (for debugging: tracebacks are local)."""
 
     name = "serial"
+    compiles_ahead = False   # the kernels compile in this process at their first call
 
     def submit(self, task: dict) -> cf.Future:
         future: cf.Future = cf.Future()
@@ -126,23 +128,54 @@ class PoolExecutor:
 
     Its workers die with this process (see ``worker_process``) and never run the main script;
     their compile lines (``compile_progress``) come back through a queue and are shown by this
-    process, so they reach the run's progress display instead of garbling it."""
+    process, so they reach the run's progress display instead of garbling it. ``compile_ahead``
+    starts one more worker that compiles the run's kernels while the nodes run
+    (``bonegraph.compile_ahead``)."""
 
     name = "pool"
+    compiles_ahead = True
 
     def __init__(self, jobs: int | None = None) -> None:
         self.jobs = max(1, jobs or os.cpu_count() or 1)
         self._pool: cf.ProcessPoolExecutor | None = None
         self._lines = None
         self._relay: threading.Thread | None = None
+        self._compiler: cf.ProcessPoolExecutor | None = None
+        self._compiles: dict[cf.Future, tuple[str, str]] = {}
+        self.kernels_ahead_s: dict[str, float] = {}
+
+    def _ensure_relay(self, context) -> None:
+        if self._lines is None:
+            self._lines = context.SimpleQueue()
+            self._relay = threading.Thread(target=_relay_lines, args=(self._lines,), daemon=True)
+            self._relay.start()
+
+    def compile_ahead(self, kernels: list[tuple[str, str]]) -> None:
+        """Compile ``kernels`` (module, function), one after another, in one extra worker process."""
+        if self._compiler is not None or not kernels:
+            return
+        context = worker_process.WorkerContext()
+        self._ensure_relay(context)
+        self._compiler = cf.ProcessPoolExecutor(
+            max_workers=1, mp_context=context, initializer=_start_compiler, initargs=(os.getpid(), self._lines.put)
+        )
+        self._compiles = {self._compiler.submit(compile_kernel, kernel): kernel for kernel in kernels}
+
+    def _stop_compiler(self) -> None:
+        """Keep the seconds of the kernels compiled ahead; stop the compiler, abandon the rest."""
+        if self._compiler is None:
+            return
+        for future, kernel in self._compiles.items():
+            if future.done() and not future.cancelled() and future.exception() is None:
+                self.kernels_ahead_s[kernel_label(kernel)] = round(future.result(), 3)
+        worker_process.kill_workers(self._compiler)
+        self._compiler.shutdown(wait=True, cancel_futures=True)
+        self._compiler, self._compiles = None, {}
 
     def _ensure_pool(self) -> cf.ProcessPoolExecutor:
         if self._pool is None:
             context = worker_process.WorkerContext()
-            if self._lines is None:
-                self._lines = context.SimpleQueue()
-                self._relay = threading.Thread(target=_relay_lines, args=(self._lines,), daemon=True)
-                self._relay.start()
+            self._ensure_relay(context)
             self._pool = cf.ProcessPoolExecutor(
                 max_workers=self.jobs,
                 mp_context=context,
@@ -166,6 +199,7 @@ class PoolExecutor:
             return failure_result("the worker process died (a native library crashed on this input)")
 
     def shutdown(self) -> None:
+        self._stop_compiler()
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
@@ -178,6 +212,7 @@ class PoolExecutor:
         """Stop now (the run was interrupted): kill the workers, drop queued and running tasks."""
         if self._pool is not None:
             worker_process.kill_workers(self._pool)
+        self._stop_compiler()
         self.shutdown()
 
 
@@ -185,6 +220,12 @@ def _start_worker(parent_pid: int, report) -> None:
     """Pool initializer: die with the process ``parent_pid``, send compile lines to ``report``."""
     worker_process.exit_with_parent(parent_pid)
     compile_progress.set_report(report)
+
+
+def _start_compiler(parent_pid: int, report) -> None:
+    """Initializer of the compile-ahead worker: a pool worker that yields the CPU to the nodes."""
+    _start_worker(parent_pid, report)
+    os.nice(10)
 
 
 def _relay_lines(lines) -> None:
@@ -197,6 +238,7 @@ class DaskExecutor:
     """Tasks on a ``dask.distributed`` cluster; workers must reach the cache directory."""
 
     name = "dask"
+    compiles_ahead = False   # each worker compiles (or loads) a kernel at its first call
 
     def __init__(self, client) -> None:
         self.client = client

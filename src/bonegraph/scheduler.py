@@ -29,6 +29,7 @@ from bonegraph import compile_progress
 from bonegraph.artifacts.base import Artifact
 from bonegraph.artifacts.paths import InputPath
 from bonegraph.cache import Cache, CorruptEntry, default_cache_root, process_alive
+from bonegraph.compile_ahead import kernels_in_order
 from bonegraph.errors import BonegraphError, InputFileError, NodeExecutionError, UserError
 from bonegraph.executors import make_executor
 from bonegraph.filehash import FileHashMemo, hash_input
@@ -131,6 +132,7 @@ class Scheduler:
         self.cache = cache
         self.executor = make_executor(executor, jobs, client)
         self.progress_enabled = progress
+        self._compiling_ahead = False   # started at the run's first miss
 
     # --- inputs -----------------------------------------------------------------------
     def resolve_inputs(self, given: dict[str, str], nodes: list[str] | None = None) -> dict[str, InputPath]:
@@ -237,6 +239,12 @@ class Scheduler:
                 refs[port] = {"hash": hashes[port]}
         return hashes, refs
 
+    def _compile_ahead(self, nodes: list[str]) -> None:
+        """Start compiling the numba kernels of ``nodes`` (run order) beside them (``compile_ahead``)."""
+        if self.executor.compiles_ahead:
+            specs = [self.graph.nodes[node_id].spec for node_id in nodes]
+            self.executor.compile_ahead(kernels_in_order([(spec.module, spec.function.__name__) for spec in specs]))
+
     def _execute(self, selected, forced, inputs, states, progress) -> None:
         running: dict = {}
         waiting = list(selected)
@@ -265,6 +273,9 @@ class Scheduler:
                 task = self._task(node_id, state, refs, node_id in forced)
                 progress.update(node_id, "running")
                 running[self.executor.submit(task)] = node_id
+                if not self._compiling_ahead:   # the run's first miss: its kernels and those to come
+                    self._compiling_ahead = True
+                    self._compile_ahead([node_id, *waiting])
             if not running:
                 if len(waiting) == before:
                     raise BonegraphError(f"scheduler stalled with {waiting} waiting (a bug: please report)")
@@ -423,6 +434,7 @@ class Scheduler:
             "python": platform.python_version(),
             "seconds": round(seconds, 4),
             "executor": self.executor.name,
+            "kernels_ahead_s": getattr(self.executor, "kernels_ahead_s", {}),
         }
 
 

@@ -1,0 +1,145 @@
+"""Kernels compiled ahead (bonegraph.compile_ahead): the kernels a node type can call, found in the
+source; compiled without data in one process, loaded without compiling in the next; a graph
+compiles no kernel it cannot call."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from bonegraph.compile_ahead import kernels_in_order, node_kernels
+from bonegraph.registry import get_node
+from conftest import chain_graph, cli, write_graph
+
+ROOT = Path(__file__).resolve().parents[2]
+OVERLAP_CHECK = "bonegraph.geometry.removal.overlap_check"
+
+
+def kernels_of(node_type: str) -> set[str]:
+    spec = get_node(node_type)
+    return {f"{module.rpartition('.')[2]}.{name}" for module, name in node_kernels(spec.module, spec.function.__name__)}
+
+
+def test_a_node_reaches_the_kernels_its_code_calls_and_no_others():
+    detect = kernels_of("overlap.detect")
+    assert {"tri_tri._test_pairs", "tri_tri._segments", "broadphase._pairs", "overlap_regions._edge_parity"} <= detect
+    assert "seam_repair._repair" not in detect and "face_gaps._pair_gaps" not in detect
+    assert {"face_gaps._pair_gaps", "seam_repair._repair"} <= kernels_of("overlap.remove.boolean")
+    assert kernels_of("reduce.paired_points") == {"rigid_fit._weighted_moments", "rigid_fit._residuals"}
+    assert kernels_of("test.longest_edge") == {"overlap_check._longest_edge"}   # through `import ... as kernel`
+    assert kernels_of("mesh.clean") == set() and kernels_of("test.const") == set()
+
+
+def test_kernels_come_in_order_of_first_use_each_once():
+    functions = [(get_node(t).module, get_node(t).function.__name__) for t in ("reduce.paired_points", "overlap.detect",
+                                                                               "overlap.remove.project")]
+    order = kernels_in_order(functions)
+    assert len(order) == len(set(order))
+    assert order[:2] == list(node_kernels(*functions[0]))
+    assert order.index(("bonegraph.geometry.spatial.tri_tri", "_test_pairs")) < order.index(
+        ("bonegraph.geometry.spatial.face_gaps", "_pair_gaps")
+    )
+
+
+def run_python(code: str, numba_cache: Path) -> str:
+    env = {**__import__("os").environ, "NUMBA_CACHE_DIR": str(numba_cache)}
+    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    return done.stdout
+
+
+LOAD_AND_COUNT = """
+import json, sys
+from numba.core import event
+compiled = []
+class Count(event.Listener):
+    def on_start(self, ev):
+        compiled.append(ev.data["dispatcher"].py_func.__qualname__)
+    def on_end(self, ev):
+        pass
+event.register("numba:compile", Count())
+import bonegraph
+from bonegraph.compile_ahead import kernel_label, node_kernels
+from bonegraph.geometry.spatial.kernels import declared_kernel
+result = bonegraph.run(sys.argv[1], inputs={"fragments": sys.argv[2]}, cache_dir=sys.argv[3], executor="serial")
+loaded = sorted(
+    kernel_label(k) for k in node_kernels(sys.argv[4], sys.argv[5])
+    if sum(declared_kernel(*k).dispatcher.stats.cache_hits.values()) > 0
+)
+regions = result.artifact("detect.overlap").pairs[0].stats["regions"]
+print(json.dumps({"compiled": compiled, "loaded": loaded, "regions": regions}))
+"""
+
+
+@pytest.mark.slow
+def test_detect_kernels_compiled_ahead_load_in_the_node_without_a_compile(tmp_path):
+    """Compiled from their declared types alone, in one process; the detect node in a fresh
+    process then loads every kernel it calls from numba's cache and compiles nothing."""
+    from bonegraph.artifacts.stl import write_binary_stl
+    from overlap_cases import sphere_pair
+
+    numba_cache = tmp_path / "numba"
+    spec = get_node("overlap.detect")
+    ahead = f"""
+from bonegraph.compile_ahead import compile_kernel, node_kernels
+for kernel in node_kernels({spec.module!r}, {spec.function.__name__!r}):
+    compile_kernel(kernel)
+"""
+    run_python(ahead, numba_cache)
+    assert list(numba_cache.rglob("tri_tri._test_pairs-*.nbi")) and list(numba_cache.rglob("*_edge_parity-*.nbi"))
+    assert not list(numba_cache.rglob("*_pair_gaps*")) and not list(numba_cache.rglob("*seam_repair*"))
+
+    va, fa, vb, fb = sphere_pair(push=0.5)
+    folder = tmp_path / "pair"
+    folder.mkdir()
+    (folder / "a.stl").write_bytes(write_binary_stl(va, fa))
+    (folder / "b.stl").write_bytes(write_binary_stl(vb, fb))
+    script = LOAD_AND_COUNT
+    graph = ROOT / "graphs" / "detect_overlap.json"
+    env_args = [str(graph), str(folder), str(tmp_path / "cache"), spec.module, spec.function.__name__]
+    done = subprocess.run(
+        [sys.executable, "-c", script, *env_args],
+        env={**__import__("os").environ, "NUMBA_CACHE_DIR": str(numba_cache)},
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert done.returncode == 0, done.stderr
+    report = json.loads(done.stdout.splitlines()[-1])
+    assert report["compiled"] == []
+    assert {"tri_tri._test_pairs", "tri_tri._segments", "broadphase._pairs", "overlap_regions._edge_parity"} <= set(
+        report["loaded"]
+    )
+    assert report["regions"] == 1   # two overlapping spheres: one lens
+
+
+def test_a_pool_run_compiles_only_the_kernels_its_graph_can_call(tmp_path, monkeypatch):
+    numba_cache = tmp_path / "numba"
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(numba_cache))
+    plain = write_graph(tmp_path, chain_graph(), "plain.json")
+    done = cli("run", str(plain), "--out", str(tmp_path / "plain"), "--cache-dir", str(tmp_path / "c1"))
+    assert done.returncode == 0, done.stderr
+    assert "compil" not in done.stderr
+    assert json.loads((tmp_path / "plain" / "manifest.json").read_text())["kernels_ahead_s"] == {}
+    assert not numba_cache.exists() or not any(numba_cache.rglob("*.nbi"))
+
+    graph = {
+        "bonegraph": 1,
+        "name": "kernel",
+        "nodes": {"edge": {"type": "test.longest_edge", "params": {"size": 3.0}}},
+        "outputs": {"edge": "edge.out"},
+    }
+    edge = write_graph(tmp_path, graph, "edge.json")
+    done = cli("run", str(edge), "--out", str(tmp_path / "edge"), "--cache-dir", str(tmp_path / "c2"))
+    assert done.returncode == 0, done.stderr
+    assert done.stderr.count("compiled  overlap_check._longest_edge in ") == 1   # by the node or ahead, once
+    assert set(json.loads((tmp_path / "edge" / "manifest.json").read_text())["kernels_ahead_s"]) <= {
+        "overlap_check._longest_edge"
+    }
+    indexed = {path.name.split("-")[0] for path in numba_cache.rglob("*.nbi")}
+    assert "overlap_check._longest_edge" in indexed
+    assert not {name for name in indexed if not name.startswith("overlap_check.")}
