@@ -4,7 +4,10 @@ Each run is a fresh ``bonegraph`` CLI process (the default pool executor, as ``m
 
 - cold demo run: ``graphs/demo.json`` with an empty numba cache (``NUMBA_CACHE_DIR``) and an
   empty result cache; the compile seconds per kernel are read from the console lines the run
-  prints (``compiled <kernel> in N s``, ``bonegraph.compile_progress``);
+  prints (``compiled <kernel> in N s``, ``bonegraph.compile_progress``), whether a node's worker
+  or the compile-ahead worker compiled it; the manifest's ``kernels_ahead_s`` names those the
+  compile-ahead worker finished (``bonegraph.compile_ahead``) and the 1-minute load average
+  before each run is kept beside it (the machine is shared);
 - warm demo run: empty result cache, the kernels cached (the cold run's numba cache);
 - cached rerun: everything cached (all hits);
 - the ``overlap.detect`` node in a fresh process (``graphs/detect_overlap.json`` on the 250k
@@ -43,10 +46,12 @@ sys.path.insert(0, str(HERE))
 from bench_detect import fractured_femur_pair, median_time  # noqa: E402
 
 COMPILED = re.compile(r"compiled\s+(\S+) in ([0-9.]+) s")
+LOADS: list[float] = []  # 1-minute load average before each CLI run
 
 
 def bonegraph_run(graph: Path, out: Path, cache: Path, numba_cache: Path, *extra: str) -> tuple[float, str, dict]:
     """(wall s, console text, manifest) of one ``bonegraph run`` in a fresh process."""
+    LOADS.append(round(os.getloadavg()[0], 2))
     env = {**os.environ, "NUMBA_CACHE_DIR": str(numba_cache)}
     command = [sys.executable, "-m", "bonegraph.cli", "run", str(graph), "--out", str(out), "--cache-dir", str(cache)]
     start = time.perf_counter()
@@ -86,6 +91,8 @@ def demo_runs(tmp: Path) -> dict:
         "compile_s_total": sum(kernels.values()),
         "compile_s_per_kernel": kernels,
         "kernels_compiled": len(kernels),
+        "kernels_ahead_s": cold.get("kernels_ahead_s", {}),
+        "load_before_cold_warm_cached": LOADS[-3:],
         "cold_node_s": {node["id"]: node["seconds"] for node in cold["nodes"]},
         "warm_node_s": {node["id"]: node["seconds"] for node in warm["nodes"]},
     }
@@ -142,6 +149,7 @@ def detect_run(tmp: Path, faces: int, repeat: int) -> dict:
         "igl_over_search": igl_s / search_s,
         "igl_over_search_loaded": igl_s / warm_s,
         "identical_face_sets": bool(same),
+        "load_before_runs": LOADS[-repeat:],
     }
 
 

@@ -45,13 +45,13 @@ class Kernel:
     def compile_ahead(self) -> None:
         """Compile the declared signature (or load it from numba's cache) into this process."""
         with self._lock:
-            if not self._ready:
+            if not self._ready and hasattr(self.dispatcher, "disable_compile"):  # not with NUMBA_DISABLE_JIT
                 with _compile_lock(f"{self.dispatcher.py_func.__module__}.{self.__name__}"):
                     self.dispatcher.compile(self.argtypes)
                 # no second signature: numba now converts the arguments safely (a writable array to
                 # the declared read-only one) instead of compiling one for their exact types
                 self.dispatcher.disable_compile()
-                self._ready = True
+            self._ready = True
 
     def __call__(self, *args):
         if not self._ready:
