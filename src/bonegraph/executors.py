@@ -157,7 +157,7 @@ class PoolExecutor:
         context = worker_process.WorkerContext()
         self._ensure_relay(context)
         self._compiler = cf.ProcessPoolExecutor(
-            max_workers=1, mp_context=context, initializer=_start_compiler, initargs=(os.getpid(), self._lines.put)
+            max_workers=1, mp_context=context, initializer=_start_worker, initargs=(os.getpid(), self._lines.put)
         )
         self._compiles = {self._compiler.submit(compile_kernel, kernel): kernel for kernel in kernels}
 
@@ -220,12 +220,6 @@ def _start_worker(parent_pid: int, report) -> None:
     """Pool initializer: die with the process ``parent_pid``, send compile lines to ``report``."""
     worker_process.exit_with_parent(parent_pid)
     compile_progress.set_report(report)
-
-
-def _start_compiler(parent_pid: int, report) -> None:
-    """Initializer of the compile-ahead worker: a pool worker that yields the CPU to the nodes."""
-    _start_worker(parent_pid, report)
-    os.nice(10)
 
 
 def _relay_lines(lines) -> None:
