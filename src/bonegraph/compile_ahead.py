@@ -3,12 +3,13 @@
 On a fresh clone the first call of each ``@kernel`` (``geometry.spatial.kernels``) compiles it:
 ~20 s for the demo, most of it in ``overlap.detect`` and ``overlap.remove.*``, while the nodes
 before them (phantom, meshing, cleaning, ICP) keep one of the machine's cores busy and leave the
-other idle. So when a run first has work to do, the pool executor hands the kernels of the nodes
-still to come, first use first, to one extra worker process that compiles them one after another
-(into numba's on-disk cache). A node that calls a kernel while it compiles there waits for that
-compile (the kernel's file lock) and then only loads it: a node waits for its own kernels only,
-and compiles itself a kernel that nobody started yet. When the run ends, the extra worker is
-stopped, whatever it has not compiled yet is left for a later run's nodes.
+other idle. So when a run first has work to do, the pool executor gives an ``AheadCompiler`` the
+kernels of the nodes still to come: one extra worker process compiles them one after another,
+first use first, into numba's on-disk cache, each only while a node that can call it has not
+started (a started node compiles what it calls itself, so a kernel only a fallback calls is not
+compiled for nothing). A node that calls a kernel while it compiles there waits for that compile
+(the kernel's file lock) and then only loads it: a node waits for its own kernels only. When
+the run ends the extra worker is stopped; what it did not compile is left to later runs.
 
 Which kernels a node type uses is read from the source with ``ast``, nothing imported: from its
 node function, every name it uses is followed to the function or class it names, in its module
@@ -21,9 +22,12 @@ from __future__ import annotations
 
 import ast
 import collections
+import concurrent.futures as cf
 import functools
 import importlib.util
 import os
+import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 
 IN_PACKAGE = ("bonegraph", "bonegraph_nodes")
@@ -135,11 +139,6 @@ def node_kernels(module: str, function: str) -> tuple[Kernel, ...]:
     return tuple(kernel for _, kernel in sorted(found))
 
 
-def kernels_in_order(functions: list[tuple[str, str]]) -> list[Kernel]:
-    """The kernels of the node functions ``(module, name)`` (in run order), first use first, each once."""
-    return list(dict.fromkeys(k for function in functions for k in node_kernels(*function)))
-
-
 def kernel_label(kernel: Kernel) -> str:
     """``tri_tri._test_pairs`` for ``("bonegraph.geometry.spatial.tri_tri", "_test_pairs")``."""
     return f"{kernel[0].rpartition('.')[2]}.{kernel[1]}"
@@ -150,3 +149,57 @@ def compile_kernel(kernel: Kernel) -> float:
     from bonegraph.geometry.spatial.kernels import compile_ahead
 
     return compile_ahead(*kernel)
+
+
+class AheadQueue:
+    """Which kernel to compile ahead next: first use first, each once, and only kernels that a
+    node not started yet can call."""
+
+    def __init__(self, needs: dict[str, tuple[Kernel, ...]]) -> None:
+        self.needs = dict(needs)   # node id -> kernels, in run order; a node leaves when it starts
+        self.taken: set[Kernel] = set()
+        self._lock = threading.Lock()   # the scheduler starts nodes while the feeder takes kernels
+
+    def node_started(self, node_id: str) -> None:
+        with self._lock:
+            self.needs.pop(node_id, None)
+
+    def next(self) -> Kernel | None:
+        with self._lock:
+            for kernels in self.needs.values():
+                for kernel in kernels:
+                    if kernel not in self.taken:
+                        self.taken.add(kernel)
+                        return kernel
+        return None
+
+
+class AheadCompiler:
+    """One extra worker process that compiles the ``AheadQueue``'s kernels (see the module doc).
+
+    ``pool`` makes the single-worker process pool (the executor's worker context and
+    initializer); a feeder thread here hands it one kernel at a time."""
+
+    def __init__(self, pool: Callable[[], cf.ProcessPoolExecutor], needs: dict[str, tuple[Kernel, ...]]) -> None:
+        self.queue = AheadQueue(needs)
+        self.seconds: dict[str, float] = {}   # kernel label -> s, compiled (or loaded) ahead
+        self._stopping = False
+        self._pool = pool()
+        self._feeder = threading.Thread(target=self._feed, daemon=True)
+        self._feeder.start()
+
+    def _feed(self) -> None:
+        while not self._stopping and (kernel := self.queue.next()) is not None:
+            try:
+                seconds = self._pool.submit(compile_kernel, kernel).result()
+            except Exception:  # stopped, or a kernel that does not compile: its node will say so
+                continue
+            self.seconds[kernel_label(kernel)] = round(seconds, 3)
+
+    def stop(self, kill: Callable[[cf.ProcessPoolExecutor], None]) -> None:
+        """Stop now: ``kill`` the worker (its compile is abandoned; numba writes its cache files
+        whole or not at all), wait for the feeder."""
+        self._stopping = True
+        kill(self._pool)
+        self._pool.shutdown(wait=True, cancel_futures=True)
+        self._feeder.join()

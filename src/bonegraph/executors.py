@@ -21,7 +21,7 @@ from bonegraph import compile_progress, worker_process
 from bonegraph.artifacts.base import Artifact
 from bonegraph.artifacts.paths import InputPath
 from bonegraph.cache import Cache, CorruptEntry
-from bonegraph.compile_ahead import compile_kernel, kernel_label
+from bonegraph.compile_ahead import AheadCompiler
 from bonegraph.errors import BonegraphError
 from bonegraph.registry import discover, get_node
 
@@ -140,8 +140,7 @@ class PoolExecutor:
         self._pool: cf.ProcessPoolExecutor | None = None
         self._lines = None
         self._relay: threading.Thread | None = None
-        self._compiler: cf.ProcessPoolExecutor | None = None
-        self._compiles: dict[cf.Future, tuple[str, str]] = {}
+        self._compiler: AheadCompiler | None = None
         self.kernels_ahead_s: dict[str, float] = {}
 
     def _ensure_relay(self, context) -> None:
@@ -150,27 +149,29 @@ class PoolExecutor:
             self._relay = threading.Thread(target=_relay_lines, args=(self._lines,), daemon=True)
             self._relay.start()
 
-    def compile_ahead(self, kernels: list[tuple[str, str]]) -> None:
-        """Compile ``kernels`` (module, function), one after another, in one extra worker process."""
-        if self._compiler is not None or not kernels:
+    def compile_ahead(self, needs: dict[str, tuple[tuple[str, str], ...]]) -> None:
+        """Compile the kernels of the nodes to come (node id -> kernels, run order) in one extra
+        worker process while they wait (``compile_ahead.AheadCompiler``); once per run."""
+        if self._compiler is not None or not any(needs.values()):
             return
         context = worker_process.WorkerContext()
         self._ensure_relay(context)
-        self._compiler = cf.ProcessPoolExecutor(
-            max_workers=1, mp_context=context, initializer=_start_worker, initargs=(os.getpid(), self._lines.put)
+        initargs = (os.getpid(), self._lines.put)
+        self._compiler = AheadCompiler(
+            lambda: cf.ProcessPoolExecutor(1, mp_context=context, initializer=_start_worker, initargs=initargs), needs
         )
-        self._compiles = {self._compiler.submit(compile_kernel, kernel): kernel for kernel in kernels}
+
+    def node_started(self, node_id: str) -> None:
+        """``node_id`` runs now: the kernels only it can call are no longer compiled ahead."""
+        if self._compiler is not None:
+            self._compiler.queue.node_started(node_id)
 
     def _stop_compiler(self) -> None:
-        """Keep the seconds of the kernels compiled ahead; stop the compiler, abandon the rest."""
-        if self._compiler is None:
-            return
-        for future, kernel in self._compiles.items():
-            if future.done() and not future.cancelled() and future.exception() is None:
-                self.kernels_ahead_s[kernel_label(kernel)] = round(future.result(), 3)
-        worker_process.kill_workers(self._compiler)
-        self._compiler.shutdown(wait=True, cancel_futures=True)
-        self._compiler, self._compiles = None, {}
+        """Stop the compile-ahead worker, keeping the seconds of the kernels it finished."""
+        if self._compiler is not None:
+            self._compiler.stop(worker_process.kill_workers)
+            self.kernels_ahead_s.update(self._compiler.seconds)
+            self._compiler = None
 
     def _ensure_pool(self) -> cf.ProcessPoolExecutor:
         if self._pool is None:

@@ -29,7 +29,7 @@ from bonegraph import compile_progress
 from bonegraph.artifacts.base import Artifact
 from bonegraph.artifacts.paths import InputPath
 from bonegraph.cache import Cache, CorruptEntry, default_cache_root, process_alive
-from bonegraph.compile_ahead import kernels_in_order
+from bonegraph.compile_ahead import node_kernels
 from bonegraph.errors import BonegraphError, InputFileError, NodeExecutionError, UserError
 from bonegraph.executors import make_executor
 from bonegraph.filehash import FileHashMemo, hash_input
@@ -241,9 +241,8 @@ class Scheduler:
 
     def _compile_ahead(self, nodes: list[str]) -> None:
         """Start compiling the numba kernels of ``nodes`` (run order) beside them (``compile_ahead``)."""
-        if self.executor.compiles_ahead:
-            specs = [self.graph.nodes[node_id].spec for node_id in nodes]
-            self.executor.compile_ahead(kernels_in_order([(spec.module, spec.function.__name__) for spec in specs]))
+        specs = {node_id: self.graph.nodes[node_id].spec for node_id in nodes}
+        self.executor.compile_ahead({n: node_kernels(spec.module, spec.function.__name__) for n, spec in specs.items()})
 
     def _execute(self, selected, forced, inputs, states, progress) -> None:
         running: dict = {}
@@ -273,9 +272,11 @@ class Scheduler:
                 task = self._task(node_id, state, refs, node_id in forced)
                 progress.update(node_id, "running")
                 running[self.executor.submit(task)] = node_id
-                if not self._compiling_ahead:   # the run's first miss: its kernels and those to come
-                    self._compiling_ahead = True
-                    self._compile_ahead([node_id, *waiting])
+                if self.executor.compiles_ahead:
+                    if not self._compiling_ahead:   # the run's first miss: its kernels and those to come
+                        self._compiling_ahead = True
+                        self._compile_ahead([node_id, *waiting])
+                    self.executor.node_started(node_id)
             if not running:
                 if len(waiting) == before:
                     raise BonegraphError(f"scheduler stalled with {waiting} waiting (a bug: please report)")

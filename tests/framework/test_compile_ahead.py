@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from bonegraph.compile_ahead import kernels_in_order, node_kernels
+from bonegraph.compile_ahead import AheadQueue, node_kernels
 from bonegraph.registry import get_node
 from conftest import chain_graph, cli, write_graph
 
@@ -34,15 +34,20 @@ def test_a_node_reaches_the_kernels_its_code_calls_and_no_others():
     assert kernels_of("mesh.clean") == set() and kernels_of("test.const") == set()
 
 
-def test_kernels_come_in_order_of_first_use_each_once():
-    functions = [(get_node(t).module, get_node(t).function.__name__) for t in ("reduce.paired_points", "overlap.detect",
-                                                                               "overlap.remove.project")]
-    order = kernels_in_order(functions)
-    assert len(order) == len(set(order))
-    assert order[:2] == list(node_kernels(*functions[0]))
-    assert order.index(("bonegraph.geometry.spatial.tri_tri", "_test_pairs")) < order.index(
-        ("bonegraph.geometry.spatial.face_gaps", "_pair_gaps")
-    )
+def test_the_queue_gives_kernels_first_use_first_once_and_only_for_nodes_not_started():
+    needs = {n: node_kernels(get_node(t).module, get_node(t).function.__name__) for n, t in (
+        ("fit", "reduce.paired_points"), ("detect", "overlap.detect"), ("remove", "overlap.remove.boolean"))}
+    queue = AheadQueue(needs)
+    first = [queue.next() for _ in range(3)]
+    assert first == [*needs["fit"], needs["detect"][0]]
+    queue.node_started("detect")   # detect compiles its own; remove still needs what it shares with detect
+    rest = list(iter(queue.next, None))
+    assert set(rest) == set(needs["remove"]) - set(first)
+    assert len(rest) == len(set(rest)) and ("bonegraph.geometry.spatial.tri_tri", "_test_pairs") not in rest
+    assert ("bonegraph.geometry.removal.seam_repair", "_repair") in rest
+    queue = AheadQueue(needs)
+    queue.node_started("remove")
+    assert ("bonegraph.geometry.removal.seam_repair", "_repair") not in set(iter(queue.next, None))
 
 
 def run_python(code: str, numba_cache: Path) -> str:
