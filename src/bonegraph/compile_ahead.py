@@ -144,11 +144,12 @@ def kernel_label(kernel: Kernel) -> str:
     return f"{kernel[0].rpartition('.')[2]}.{kernel[1]}"
 
 
-def compile_kernel(kernel: Kernel) -> float:
-    """Worker task: compile ``kernel`` (or load it from numba's cache); returns the seconds."""
+def compile_kernel(kernel: Kernel) -> float | None:
+    """Worker task: compile ``kernel`` (or load it from numba's cache); the seconds, or None when
+    another process (a node) is compiling it now."""
     from bonegraph.geometry.spatial.kernels import compile_ahead
 
-    return compile_ahead(*kernel)
+    return compile_ahead(*kernel, wait=False)
 
 
 class AheadQueue:
@@ -194,7 +195,8 @@ class AheadCompiler:
                 seconds = self._pool.submit(compile_kernel, kernel).result()
             except Exception:  # stopped, or a kernel that does not compile: its node will say so
                 continue
-            self.seconds[kernel_label(kernel)] = round(seconds, 3)
+            if seconds is not None:
+                self.seconds[kernel_label(kernel)] = round(seconds, 3)
 
     def stop(self, kill: Callable[[cf.ProcessPoolExecutor], None]) -> None:
         """Stop now: ``kill`` the worker (its compile is abandoned; numba writes its cache files

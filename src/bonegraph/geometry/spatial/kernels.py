@@ -11,7 +11,8 @@ Because the types are declared, a kernel can compile before any data exists: ``c
 (run by ``bonegraph.compile_ahead`` in a spare worker process while a run's early nodes work)
 writes numba's cache, and the node that calls the kernel later only loads it. A kernel compiles
 under a per-kernel file lock, so a process that calls it while another process compiles it waits
-for that compile and loads the result instead of compiling it a second time.
+for that compile and loads the result instead of compiling it a second time (the compile-ahead
+worker skips a kernel a node is compiling).
 """
 
 from __future__ import annotations
@@ -42,16 +43,20 @@ class Kernel:
         self._ready = False
         self._lock = threading.Lock()
 
-    def compile_ahead(self) -> None:
-        """Compile the declared signature (or load it from numba's cache) into this process."""
+    def compile_ahead(self, wait: bool = True) -> bool:
+        """Compile the declared signature (or load it from numba's cache) into this process.
+        With ``wait`` False, a kernel another process is compiling now is skipped (False)."""
         with self._lock:
             if not self._ready and hasattr(self.dispatcher, "disable_compile"):  # not with NUMBA_DISABLE_JIT
-                with _compile_lock(f"{self.dispatcher.py_func.__module__}.{self.__name__}"):
+                with _compile_lock(f"{self.dispatcher.py_func.__module__}.{self.__name__}", wait) as locked:
+                    if not locked:
+                        return False
                     self.dispatcher.compile(self.argtypes)
                 # no second signature: numba now converts the arguments safely (a writable array to
                 # the declared read-only one) instead of compiling one for their exact types
                 self.dispatcher.disable_compile()
             self._ready = True
+            return True
 
     def __call__(self, *args):
         if not self._ready:
@@ -60,16 +65,21 @@ class Kernel:
 
 
 @contextlib.contextmanager
-def _compile_lock(name: str) -> Iterator[None]:
-    """Exclusive lock on kernel ``name`` for every process of this user and numba cache dir."""
+def _compile_lock(name: str, wait: bool = True) -> Iterator[bool]:
+    """Exclusive lock on kernel ``name`` for every process of this user and numba cache dir;
+    yields whether it is held (always, when ``wait``)."""
     folder = os.path.join(tempfile.gettempdir(), f"bonegraph-kernel-locks-{os.getuid()}")
     os.makedirs(folder, exist_ok=True)
     cache = os.environ.get("NUMBA_CACHE_DIR", "")
     digest = hashlib.sha256(f"{cache}\0{name}".encode()).hexdigest()[:24]
     fd = os.open(os.path.join(folder, f"{digest}.lock"), os.O_RDWR | os.O_CREAT, 0o600)
     try:
-        fcntl.flock(fd, fcntl.LOCK_EX)
-        yield
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX if wait else fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            yield False
+            return
+        yield True
     finally:
         os.close(fd)   # closing releases the lock
 
@@ -91,8 +101,9 @@ def declared_kernel(module: str, name: str) -> Kernel:
     return _DECLARED[module][name]
 
 
-def compile_ahead(module: str, name: str) -> float:
-    """Compile (or load from numba's cache) kernel ``module.name``; returns the seconds it took."""
+def compile_ahead(module: str, name: str, wait: bool = True) -> float | None:
+    """Compile (or load from numba's cache) kernel ``module.name``; the seconds it took, or None
+    when ``wait`` is False and another process is compiling it now."""
     started = time.perf_counter()
-    declared_kernel(module, name).compile_ahead()
-    return time.perf_counter() - started
+    done = declared_kernel(module, name).compile_ahead(wait)
+    return time.perf_counter() - started if done else None
