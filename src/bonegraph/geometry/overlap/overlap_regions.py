@@ -206,13 +206,14 @@ def _crossing_params(u, w, v_other, f_other, other_ids, params):
 
 
 @kernel(
-    COORDS, FACES, COORDS, FACES, FACES, array_type(F8, 3), array_type(B1, 1), array_type(F8, 1),
+    COORDS, FACES, COORDS, FACES, FACES, IDS, array_type(F8, 3), array_type(B1, 1), array_type(F8, 1),
     array_type(F8, 1, False),
 )
-def _clipped_volumes(v_own, f_own, v_other, f_other, pairs, segments, inside, origin, out):
+def _clipped_volumes(v_own, f_own, v_other, f_other, pairs, other_ids, segments, inside, origin, out):
     """Add to ``out[face]`` the divergence-theorem volume of the part of each intersecting own
     face inside the other solid. ``pairs`` (k, 2) (own face, other face) sorted by own face,
-    ``segments`` (k, 2, 3) their intersection segments, ``inside`` (n_own,) vertex states."""
+    ``other_ids`` (k,) its second column (contiguous: ``_crossing_params`` then compiles for one
+    layout), ``segments`` (k, 2, 3) their intersection segments, ``inside`` (n_own,) vertex states."""
     k = 0
     params = np.empty(len(pairs) + 1)
     while k < len(pairs):
@@ -253,7 +254,7 @@ def _clipped_volumes(v_own, f_own, v_other, f_other, pairs, segments, inside, or
                 v_own[f_own[face, (e + 1) % 3]],
                 v_other,
                 f_other,
-                pairs[k:end, 1],
+                other_ids[k:end],
                 params,
             )
             state = inside[f_own[face, e]]
@@ -599,7 +600,9 @@ def _face_volumes(v_own, f_own, v_other, f_other, pairs, segments, info, face_re
     volume[whole] = _tetra_volumes(v_own, f_own[whole], origin)
     if len(pairs):
         own, other = (coords(v_own), indices(f_own)), (coords(v_other), indices(f_other))
-        _clipped_volumes(*own, *other, indices(pairs), coords(segments), info["inside"], origin, volume)
+        _clipped_volumes(
+            *own, *other, indices(pairs), indices(pairs[:, 1]), coords(segments), info["inside"], origin, volume
+        )
     return volume
 
 
