@@ -6,10 +6,11 @@ before them (phantom, meshing, cleaning, ICP) keep one of the machine's cores bu
 other idle. So when a run first has work to do, the pool executor gives an ``AheadCompiler`` the
 kernels of the nodes still to come: one extra worker process compiles them one after another,
 first use first, into numba's on-disk cache, each only while a node that can call it has not
-started (a started node compiles what it calls itself, so a kernel only a fallback calls is not
-compiled for nothing). A node that calls a kernel while it compiles there waits for that compile
-(the kernel's file lock) and then only loads it: a node waits for its own kernels only. When
-the run ends the extra worker is stopped; what it did not compile is left to later runs.
+finished (a kernel only a fallback calls is dropped once its node is done). A node that calls a
+kernel while it compiles there waits for that compile (the kernel's file lock) and then only
+loads it: a node waits for its own kernels only; the extra worker skips a kernel a node is
+compiling, so both compile side by side. When the run ends the extra worker is stopped; what it
+did not compile is left to later runs.
 
 Which kernels a node type uses is read from the source with ``ast``, nothing imported: from its
 node function, every name it uses is followed to the function or class it names, in its module
@@ -154,14 +155,14 @@ def compile_kernel(kernel: Kernel) -> float | None:
 
 class AheadQueue:
     """Which kernel to compile ahead next: first use first, each once, and only kernels that a
-    node not started yet can call."""
+    node not finished yet can call."""
 
     def __init__(self, needs: dict[str, tuple[Kernel, ...]]) -> None:
-        self.needs = dict(needs)   # node id -> kernels, in run order; a node leaves when it starts
+        self.needs = dict(needs)   # node id -> kernels, in run order; a node leaves when it is done
         self.taken: set[Kernel] = set()
-        self._lock = threading.Lock()   # the scheduler starts nodes while the feeder takes kernels
+        self._lock = threading.Lock()   # the scheduler finishes nodes while the feeder takes kernels
 
-    def node_started(self, node_id: str) -> None:
+    def node_finished(self, node_id: str) -> None:
         with self._lock:
             self.needs.pop(node_id, None)
 

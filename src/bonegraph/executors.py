@@ -161,10 +161,10 @@ class PoolExecutor:
             lambda: cf.ProcessPoolExecutor(1, mp_context=context, initializer=_start_worker, initargs=initargs), needs
         )
 
-    def node_started(self, node_id: str) -> None:
-        """``node_id`` runs now: the kernels only it can call are no longer compiled ahead."""
+    def node_finished(self, node_id: str) -> None:
+        """``node_id`` is done: the kernels only it could call are no longer compiled ahead."""
         if self._compiler is not None:
-            self._compiler.queue.node_started(node_id)
+            self._compiler.queue.node_finished(node_id)
 
     def _stop_compiler(self) -> None:
         """Stop the compile-ahead worker, keeping the seconds of the kernels it finished."""

@@ -272,11 +272,9 @@ class Scheduler:
                 task = self._task(node_id, state, refs, node_id in forced)
                 progress.update(node_id, "running")
                 running[self.executor.submit(task)] = node_id
-                if self.executor.compiles_ahead:
-                    if not self._compiling_ahead:   # the run's first miss: its kernels and those to come
-                        self._compiling_ahead = True
-                        self._compile_ahead([node_id, *waiting])
-                    self.executor.node_started(node_id)
+                if self.executor.compiles_ahead and not self._compiling_ahead:
+                    self._compiling_ahead = True   # the run's first miss: its kernels and those to come
+                    self._compile_ahead([node_id, *waiting])
             if not running:
                 if len(waiting) == before:
                     raise BonegraphError(f"scheduler stalled with {waiting} waiting (a bug: please report)")
@@ -284,6 +282,8 @@ class Scheduler:
             for handle in self.executor.wait(list(running)):
                 node_id = running.pop(handle)
                 result = self.executor.result(handle)
+                if self.executor.compiles_ahead:
+                    self.executor.node_finished(node_id)
                 self._finish(node_id, result, states, waiting, progress)
 
     def _task(self, node_id: str, state: NodeState, refs: dict, force: bool) -> dict:

@@ -34,19 +34,19 @@ def test_a_node_reaches_the_kernels_its_code_calls_and_no_others():
     assert kernels_of("mesh.clean") == set() and kernels_of("test.const") == set()
 
 
-def test_the_queue_gives_kernels_first_use_first_once_and_only_for_nodes_not_started():
+def test_the_queue_gives_kernels_first_use_first_once_and_only_for_nodes_not_done():
     needs = {n: node_kernels(get_node(t).module, get_node(t).function.__name__) for n, t in (
         ("fit", "reduce.paired_points"), ("detect", "overlap.detect"), ("remove", "overlap.remove.boolean"))}
     queue = AheadQueue(needs)
     first = [queue.next() for _ in range(3)]
     assert first == [*needs["fit"], needs["detect"][0]]
-    queue.node_started("detect")   # detect compiles its own; remove still needs what it shares with detect
+    queue.node_finished("detect")   # done: its own kernels are dropped, those remove shares are not
     rest = list(iter(queue.next, None))
     assert set(rest) == set(needs["remove"]) - set(first)
     assert len(rest) == len(set(rest)) and ("bonegraph.geometry.spatial.tri_tri", "_test_pairs") not in rest
     assert ("bonegraph.geometry.removal.seam_repair", "_repair") in rest
     queue = AheadQueue(needs)
-    queue.node_started("remove")
+    queue.node_finished("remove")
     assert ("bonegraph.geometry.removal.seam_repair", "_repair") not in set(iter(queue.next, None))
 
 
