@@ -130,7 +130,7 @@ class PoolExecutor:
     their compile lines (``compile_progress``) come back through a queue and are shown by this
     process, so they reach the run's progress display instead of garbling it. ``compile_ahead``
     starts one more worker that compiles the run's kernels while the nodes run
-    (``bonegraph.compile_ahead``)."""
+    (``bonegraph.compile_ahead``), when the machine has a spare core."""
 
     name = "pool"
     compiles_ahead = True
@@ -152,7 +152,7 @@ class PoolExecutor:
     def compile_ahead(self, needs: dict[str, tuple[tuple[str, str], ...]]) -> None:
         """Compile the kernels of the nodes to come (node id -> kernels, run order) in one extra
         worker process while they wait (``compile_ahead.AheadCompiler``); once per run."""
-        if self._compiler is not None or not any(needs.values()):
+        if self._compiler is not None or not any(needs.values()) or not spare_core():
             return
         context = worker_process.WorkerContext()
         self._ensure_relay(context)
@@ -215,6 +215,14 @@ class PoolExecutor:
             worker_process.kill_workers(self._pool)
         self._stop_compiler()
         self.shutdown()
+
+
+def spare_core() -> bool:
+    """Whether the machine has a core nobody uses (1-minute load average at most cores - 1): only
+    then does compiling ahead gain; on a busy machine its extra process and the kernels a run
+    ends up not calling cost more than the overlap saves (cold demo at load 3-4.6: 56-58 s with
+    it, 44-52 s without)."""
+    return os.getloadavg()[0] <= (os.cpu_count() or 1) - 1
 
 
 def _start_worker(parent_pid: int, report) -> None:

@@ -5,8 +5,10 @@ compiles no kernel it cannot call."""
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -51,7 +53,7 @@ def test_the_queue_gives_kernels_first_use_first_once_and_only_for_nodes_not_don
 
 
 def run_python(code: str, numba_cache: Path) -> str:
-    env = {**__import__("os").environ, "NUMBA_CACHE_DIR": str(numba_cache)}
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(numba_cache)}
     done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr
     return done.stdout
@@ -108,7 +110,7 @@ for kernel in node_kernels({spec.module!r}, {spec.function.__name__!r}):
     env_args = [str(graph), str(folder), str(tmp_path / "cache"), spec.module, spec.function.__name__]
     done = subprocess.run(
         [sys.executable, "-c", script, *env_args],
-        env={**__import__("os").environ, "NUMBA_CACHE_DIR": str(numba_cache)},
+        env={**os.environ, "NUMBA_CACHE_DIR": str(numba_cache)},
         capture_output=True,
         text=True,
         timeout=600,
@@ -148,3 +150,20 @@ def test_a_pool_run_compiles_only_the_kernels_its_graph_can_call(tmp_path, monke
     indexed = {path.name.split("-")[0] for path in numba_cache.rglob("*.nbi")}
     assert "overlap_check._longest_edge" in indexed
     assert not {name for name in indexed if not name.startswith("overlap_check.")}
+
+
+def test_the_pool_compiles_a_kernel_ahead_into_numbas_cache(tmp_path, monkeypatch):
+    from bonegraph import executors
+
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "numba"))   # the spawned worker inherits it
+    monkeypatch.setattr(executors, "spare_core", lambda: True)
+    pool = executors.PoolExecutor(1)
+    try:
+        pool.compile_ahead({"edge": ((OVERLAP_CHECK, "_longest_edge"),)})
+        deadline = time.monotonic() + 300
+        while "overlap_check._longest_edge" not in pool._compiler.seconds and time.monotonic() < deadline:
+            time.sleep(0.1)
+    finally:
+        pool.shutdown()
+    assert "overlap_check._longest_edge" in pool.kernels_ahead_s
+    assert list((tmp_path / "numba").rglob("overlap_check._longest_edge-*.nbi"))
