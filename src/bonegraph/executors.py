@@ -21,6 +21,7 @@ from bonegraph import compile_progress, worker_process
 from bonegraph.artifacts.base import Artifact
 from bonegraph.artifacts.paths import InputPath
 from bonegraph.cache import Cache, CorruptEntry
+from bonegraph.compile_ahead import AheadCompiler
 from bonegraph.errors import BonegraphError
 from bonegraph.registry import discover, get_node
 
@@ -102,6 +103,7 @@ class SerialExecutor:
     """Runs each task in this process at submission (for debugging: tracebacks are local)."""
 
     name = "serial"
+    compiles_ahead = False   # the kernels compile in this process at their first call
 
     def submit(self, task: dict) -> cf.Future:
         future: cf.Future = cf.Future()
@@ -126,23 +128,55 @@ class PoolExecutor:
 
     Its workers die with this process (see ``worker_process``) and never run the main script;
     their compile lines (``compile_progress``) come back through a queue and are shown by this
-    process, so they reach the run's progress display instead of garbling it."""
+    process, so they reach the run's progress display instead of garbling it. ``compile_ahead``
+    starts one more worker that compiles the run's kernels while the nodes run
+    (``bonegraph.compile_ahead``), when the machine has a spare core."""
 
     name = "pool"
+    compiles_ahead = True
 
     def __init__(self, jobs: int | None = None) -> None:
         self.jobs = max(1, jobs or os.cpu_count() or 1)
         self._pool: cf.ProcessPoolExecutor | None = None
         self._lines = None
         self._relay: threading.Thread | None = None
+        self._compiler: AheadCompiler | None = None
+        self.kernels_ahead_s: dict[str, float] = {}
+
+    def _ensure_relay(self, context) -> None:
+        if self._lines is None:
+            self._lines = context.SimpleQueue()
+            self._relay = threading.Thread(target=_relay_lines, args=(self._lines,), daemon=True)
+            self._relay.start()
+
+    def compile_ahead(self, needs: dict[str, tuple[tuple[str, str], ...]]) -> None:
+        """Compile the kernels of the nodes to come (node id -> kernels, run order) in one extra
+        worker process while they wait (``compile_ahead.AheadCompiler``); once per run."""
+        if self._compiler is not None or not any(needs.values()) or not spare_core():
+            return
+        context = worker_process.WorkerContext()
+        self._ensure_relay(context)
+        initargs = (os.getpid(), self._lines.put)
+        self._compiler = AheadCompiler(
+            lambda: cf.ProcessPoolExecutor(1, mp_context=context, initializer=_start_worker, initargs=initargs), needs
+        )
+
+    def node_finished(self, node_id: str) -> None:
+        """``node_id`` is done: the kernels only it could call are no longer compiled ahead."""
+        if self._compiler is not None:
+            self._compiler.queue.node_finished(node_id)
+
+    def _stop_compiler(self) -> None:
+        """Stop the compile-ahead worker, keeping the seconds of the kernels it finished."""
+        if self._compiler is not None:
+            self._compiler.stop(worker_process.kill_workers)
+            self.kernels_ahead_s.update(self._compiler.seconds)
+            self._compiler = None
 
     def _ensure_pool(self) -> cf.ProcessPoolExecutor:
         if self._pool is None:
             context = worker_process.WorkerContext()
-            if self._lines is None:
-                self._lines = context.SimpleQueue()
-                self._relay = threading.Thread(target=_relay_lines, args=(self._lines,), daemon=True)
-                self._relay.start()
+            self._ensure_relay(context)
             self._pool = cf.ProcessPoolExecutor(
                 max_workers=self.jobs,
                 mp_context=context,
@@ -166,6 +200,7 @@ class PoolExecutor:
             return failure_result("the worker process died (a native library crashed on this input)")
 
     def shutdown(self) -> None:
+        self._stop_compiler()
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
@@ -178,7 +213,16 @@ class PoolExecutor:
         """Stop now (the run was interrupted): kill the workers, drop queued and running tasks."""
         if self._pool is not None:
             worker_process.kill_workers(self._pool)
+        self._stop_compiler()
         self.shutdown()
+
+
+def spare_core() -> bool:
+    """Whether the machine has a core nobody uses (1-minute load average at most cores - 1): only
+    then does compiling ahead gain; on a busy machine its extra process and the kernels a run
+    ends up not calling cost more than the overlap saves (cold demo at load 3-4.6: 56-58 s with
+    it, 44-52 s without)."""
+    return os.getloadavg()[0] <= (os.cpu_count() or 1) - 1
 
 
 def _start_worker(parent_pid: int, report) -> None:
@@ -197,6 +241,7 @@ class DaskExecutor:
     """Tasks on a ``dask.distributed`` cluster; workers must reach the cache directory."""
 
     name = "dask"
+    compiles_ahead = False   # each worker compiles (or loads) a kernel at its first call
 
     def __init__(self, client) -> None:
         self.client = client

@@ -1,0 +1,209 @@
+"""compile_ahead.py — a run's numba kernels, compiled in a spare pool worker before their nodes run.
+
+On a fresh clone the first call of each ``@kernel`` (``geometry.spatial.kernels``) compiles it:
+~20 s for the demo, most of it in ``overlap.detect`` and ``overlap.remove.*``, while the nodes
+before them (phantom, meshing, cleaning, ICP) keep one of the machine's cores busy and leave the
+other idle. So when a run first has work to do and the machine has a spare core (its load
+average leaves one: ``executors.spare_core``), the pool executor gives an ``AheadCompiler`` the
+kernels of the nodes still to come: one extra worker process compiles them one after another,
+first use first, into numba's on-disk cache, each only while a node that can call it has not
+finished (a kernel only a fallback calls is dropped once its node is done). A node that calls a
+kernel while it compiles there waits for that compile (the kernel's file lock) and then only
+loads it: a node waits for its own kernels only; the extra worker skips a kernel a node is
+compiling, so both compile side by side. When the run ends the extra worker is stopped; what it
+did not compile is left to later runs.
+
+Which kernels a node type uses is read from the source with ``ast``, nothing imported: from its
+node function, every name it uses is followed to the function or class it names, in its module
+or, through an import, in another in-package module, and on from there; the kernels are the
+functions decorated ``@kernel(...)`` met on the way. A graph compiles only the kernels its node
+types can call (a node calls some of them only for some params or inputs).
+"""
+
+from __future__ import annotations
+
+import ast
+import collections
+import concurrent.futures as cf
+import functools
+import importlib.util
+import os
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass
+
+IN_PACKAGE = ("bonegraph", "bonegraph_nodes")
+Kernel = tuple[str, str]  # (module, function name)
+
+
+@dataclass(frozen=True)
+class _Module:
+    """What the reach walk needs of one module's source."""
+
+    uses: dict[str, frozenset[Kernel]]    # top-level function or class -> the names it uses
+    kernels: frozenset[str]               # its ``@kernel(...)`` functions
+    imported: dict[str, tuple[str, str]]  # local name -> (module, name); name "" for a module
+
+
+def _is_kernel(item: ast.AST) -> bool:
+    return isinstance(item, ast.FunctionDef) and any(
+        isinstance(d, ast.Call) and isinstance(d.func, ast.Name) and d.func.id == "kernel" for d in item.decorator_list
+    )
+
+
+@functools.cache
+def _spec(name: str):
+    try:
+        return importlib.util.find_spec(name)
+    except (ImportError, ValueError):
+        return None
+
+
+def _is_module(name: str) -> bool:
+    """Whether ``name`` is a module, decided from the files: ``find_spec`` of a name inside a
+    module would import that module (numba and all) just to plan."""
+    parent, _, leaf = name.rpartition(".")
+    spec = _spec(parent)
+    folders = (spec.submodule_search_locations or []) if spec is not None else []
+    return any(os.path.isfile(os.path.join(f, f"{leaf}.py")) or os.path.isdir(os.path.join(f, leaf)) for f in folders)
+
+
+def _record_import(item: ast.AST, package: str, imported: dict[str, tuple[str, str]]) -> None:
+    if isinstance(item, ast.Import):
+        for alias in item.names:
+            if alias.name.split(".")[0] in IN_PACKAGE:
+                imported[alias.asname or alias.name] = (alias.name, "")
+    elif isinstance(item, ast.ImportFrom):
+        base = item.module or ""
+        if item.level:
+            parent = package.rsplit(".", item.level - 1)[0] if item.level > 1 else package
+            base = f"{parent}.{base}" if base else parent
+        if base.split(".")[0] in IN_PACKAGE:
+            for alias in item.names:
+                full = f"{base}.{alias.name}"
+                imported[alias.asname or alias.name] = (full, "") if _is_module(full) else (base, alias.name)
+
+
+@functools.cache
+def _module(name: str) -> _Module | None:
+    """``name``'s definitions with the names each uses, its kernels and its in-package imports
+    (anywhere in it), or None when it has no Python source."""
+    spec = _spec(name)
+    if spec is None or spec.origin is None or not spec.origin.endswith(".py"):
+        return None
+    with open(spec.origin, encoding="utf-8") as handle:
+        tree = ast.parse(handle.read())
+    package = name if spec.submodule_search_locations else name.rpartition(".")[0]
+    uses: dict[str, frozenset[Kernel]] = {}
+    imported: dict[str, tuple[str, str]] = {}
+    for statement in tree.body:
+        names: set[Kernel] = set()
+        for item in ast.walk(statement):
+            if isinstance(item, ast.Name):
+                names.add((item.id, ""))
+            elif isinstance(item, ast.Attribute) and isinstance(item.value, ast.Name):
+                names.add((item.value.id, item.attr))
+            else:
+                _record_import(item, package, imported)
+        if isinstance(statement, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef):
+            uses[statement.name] = frozenset(names)
+    kernels = frozenset(item.name for item in tree.body if _is_kernel(item))
+    return _Module(uses, kernels, imported)
+
+
+@functools.cache
+def node_kernels(module: str, function: str) -> tuple[Kernel, ...]:
+    """The kernels the node function ``module.function`` can reach, nearest first (fewest steps
+    from the function, then by name): the names its body uses, followed breadth first through
+    the module's own definitions and in-package imports (a module used as ``module.name``
+    reaches that name). Nearest first puts a step's main kernels before those of its fallbacks."""
+    found: list[tuple[int, Kernel]] = []
+    depth: dict[Kernel, int] = {(module, function): 0}
+    queue = collections.deque([(module, function)])
+    while queue:
+        current = queue.popleft()
+        name, member = current
+        source = _module(name)
+        if source is None or member not in source.uses:
+            continue
+        if member in source.kernels:
+            found.append((depth[current], current))
+        for used, attribute in sorted(source.uses[member]):
+            reached = None
+            if used in source.uses:
+                reached = (name, used)
+            elif used in source.imported:
+                target, imported_member = source.imported[used]
+                reached = (target, imported_member or attribute) if imported_member or attribute else None
+            if reached is not None and reached not in depth:
+                depth[reached] = depth[current] + 1
+                queue.append(reached)
+    return tuple(kernel for _, kernel in sorted(found))
+
+
+def kernel_label(kernel: Kernel) -> str:
+    """``tri_tri._test_pairs`` for ``("bonegraph.geometry.spatial.tri_tri", "_test_pairs")``."""
+    return f"{kernel[0].rpartition('.')[2]}.{kernel[1]}"
+
+
+def compile_kernel(kernel: Kernel) -> float | None:
+    """Worker task: compile ``kernel`` (or load it from numba's cache); the seconds, or None when
+    another process (a node) is compiling it now."""
+    from bonegraph.geometry.spatial.kernels import compile_ahead
+
+    return compile_ahead(*kernel, wait=False)
+
+
+class AheadQueue:
+    """Which kernel to compile ahead next: first use first, each once, and only kernels that a
+    node not finished yet can call."""
+
+    def __init__(self, needs: dict[str, tuple[Kernel, ...]]) -> None:
+        self.needs = dict(needs)   # node id -> kernels, in run order; a node leaves when it is done
+        self.taken: set[Kernel] = set()
+        self._lock = threading.Lock()   # the scheduler finishes nodes while the feeder takes kernels
+
+    def node_finished(self, node_id: str) -> None:
+        with self._lock:
+            self.needs.pop(node_id, None)
+
+    def next(self) -> Kernel | None:
+        with self._lock:
+            for kernels in self.needs.values():
+                for kernel in kernels:
+                    if kernel not in self.taken:
+                        self.taken.add(kernel)
+                        return kernel
+        return None
+
+
+class AheadCompiler:
+    """One extra worker process that compiles the ``AheadQueue``'s kernels (see the module doc).
+
+    ``pool`` makes the single-worker process pool (the executor's worker context and
+    initializer); a feeder thread here hands it one kernel at a time."""
+
+    def __init__(self, pool: Callable[[], cf.ProcessPoolExecutor], needs: dict[str, tuple[Kernel, ...]]) -> None:
+        self.queue = AheadQueue(needs)
+        self.seconds: dict[str, float] = {}   # kernel label -> s, compiled (or loaded) ahead
+        self._stopping = False
+        self._pool = pool()
+        self._feeder = threading.Thread(target=self._feed, daemon=True)
+        self._feeder.start()
+
+    def _feed(self) -> None:
+        while not self._stopping and (kernel := self.queue.next()) is not None:
+            try:
+                seconds = self._pool.submit(compile_kernel, kernel).result()
+            except Exception:  # stopped, or a kernel that does not compile: its node will say so
+                continue
+            if seconds is not None:
+                self.seconds[kernel_label(kernel)] = round(seconds, 3)
+
+    def stop(self, kill: Callable[[cf.ProcessPoolExecutor], None]) -> None:
+        """Stop now: ``kill`` the worker (its compile is abandoned; numba writes its cache files
+        whole or not at all), wait for the feeder."""
+        self._stopping = True
+        kill(self._pool)
+        self._pool.shutdown(wait=True, cancel_futures=True)
+        self._feeder.join()
