@@ -26,11 +26,12 @@ import ast
 import collections
 import concurrent.futures as cf
 import functools
-import importlib.util
 import os
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
+
+from bonegraph.fingerprint import module_spec
 
 IN_PACKAGE = ("bonegraph", "bonegraph_nodes")
 Kernel = tuple[str, str]  # (module, function name)
@@ -51,19 +52,11 @@ def _is_kernel(item: ast.AST) -> bool:
     )
 
 
-@functools.cache
-def _spec(name: str):
-    try:
-        return importlib.util.find_spec(name)
-    except (ImportError, ValueError):
-        return None
-
-
 def _is_module(name: str) -> bool:
     """Whether ``name`` is a module, decided from the files: ``find_spec`` of a name inside a
     module would import that module (numba and all) just to plan."""
     parent, _, leaf = name.rpartition(".")
-    spec = _spec(parent)
+    spec = module_spec(parent)
     folders = (spec.submodule_search_locations or []) if spec is not None else []
     return any(os.path.isfile(os.path.join(f, f"{leaf}.py")) or os.path.isdir(os.path.join(f, leaf)) for f in folders)
 
@@ -88,7 +81,7 @@ def _record_import(item: ast.AST, package: str, imported: dict[str, tuple[str, s
 def _module(name: str) -> _Module | None:
     """``name``'s definitions with the names each uses, its kernels and its in-package imports
     (anywhere in it), or None when it has no Python source."""
-    spec = _spec(name)
+    spec = module_spec(name)
     if spec is None or spec.origin is None or not spec.origin.endswith(".py"):
         return None
     with open(spec.origin, encoding="utf-8") as handle:

@@ -80,16 +80,17 @@ def _is_module(name: str) -> bool:
     parent = name.rpartition(".")[0]
     if parent and not _is_package(parent):
         return False
-    return _spec(name) is not None
+    return module_spec(name) is not None
 
 
 def _is_package(name: str) -> bool:
-    spec = _spec(name)
+    spec = module_spec(name)
     return spec is not None and spec.submodule_search_locations is not None
 
 
 @functools.cache
-def _spec(name: str):
+def module_spec(name: str):
+    """``importlib.util.find_spec(name)``, cached; None where ``name`` is no module."""
     try:
         return importlib.util.find_spec(name)
     except (ImportError, ValueError):

@@ -148,14 +148,9 @@ def capped(vertices: np.ndarray, start: np.ndarray, cap_mm: float) -> None:
     vertices[over] = start[over] + (vertices[over] - start[over]) * (cap_mm / length[over])[:, None]
 
 
-def unpumped(va, fa, vb, fb, setup, samples, shares, clearance_mm, target_mm, bounds, starts, caps) -> int:
-    """Bring every vertex of a clear pair that moved farther than its side's cap back to the cap
-    (``capped``; the former overlap's too: leaving them to ``snugged`` kept the shallow femur's
-    worst at 1.17 mm), then settle with up to ``SNUG_ROUNDS`` push rounds, in place; undone when
-    they do not settle. Returns the rounds run."""
-    before = va.copy(), vb.copy()
-    for vertices, start, cap in zip((va, vb), starts, caps, strict=True):
-        capped(vertices, start, cap)
+def settled_or_undone(va, fa, vb, fb, setup, samples, shares, clearance_mm, target_mm, bounds, before) -> int:
+    """Settle the small moves just made to a clear pair with up to ``SNUG_ROUNDS`` push rounds (in
+    place), or put the vertices back to ``before`` (va, vb) where they do not settle; the rounds run."""
     for done in range(1, SNUG_ROUNDS + 1):
         near = clearance_round(va, fa, vb, fb, setup, samples, shares, clearance_mm, target_mm, bounds)
         if not (near[0].any() or near[1].any()):
@@ -164,6 +159,17 @@ def unpumped(va, fa, vb, fb, setup, samples, shares, clearance_mm, target_mm, bo
     if near[0].any() or near[1].any():
         va[:], vb[:] = before
     return SNUG_ROUNDS
+
+
+def unpumped(va, fa, vb, fb, setup, samples, shares, clearance_mm, target_mm, bounds, starts, caps) -> int:
+    """Bring every vertex of a clear pair that moved farther than its side's cap back to the cap
+    (``capped``; the former overlap's too: leaving them to ``snugged`` kept the shallow femur's
+    worst at 1.17 mm), then settle with up to ``SNUG_ROUNDS`` push rounds, in place; undone when
+    they do not settle. Returns the rounds run."""
+    before = va.copy(), vb.copy()
+    for vertices, start, cap in zip((va, vb), starts, caps, strict=True):
+        capped(vertices, start, cap)
+    return settled_or_undone(va, fa, vb, fb, setup, samples, shares, clearance_mm, target_mm, bounds, before)
 
 
 def stalled(counts: list[int], rounds: int = 2, drop: float = 0.1) -> bool:
@@ -202,14 +208,7 @@ def snugged(
         excess = sd - target_mm
         pull = np.flatnonzero(np.isfinite(excess) & (excess > SNUG_SLACK_MM))
         vertices[ids[pull]] -= (SNUG_SHARE * share * excess[pull])[:, None] * outward[pull]
-    for done in range(1, SNUG_ROUNDS + 1):
-        near = clearance_round(va, fa, vb, fb, setup, samples, shares, clearance_mm, target_mm, bounds)
-        if not (near[0].any() or near[1].any()):
-            return done
-    near = clearance_round(va, fa, vb, fb, setup, samples, (0.0, 0.0), clearance_mm, target_mm, bounds)
-    if near[0].any() or near[1].any():
-        va[:], vb[:] = before
-    return SNUG_ROUNDS
+    return settled_or_undone(va, fa, vb, fb, setup, samples, shares, clearance_mm, target_mm, bounds, before)
 
 
 SNUG_SLACK_MM = 0.1  # vertices this much farther than the target from the other are pulled back
