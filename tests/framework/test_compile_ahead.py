@@ -167,3 +167,12 @@ def test_the_pool_compiles_a_kernel_ahead_into_numbas_cache(tmp_path, monkeypatc
         pool.shutdown()
     assert "overlap_check._longest_edge" in pool.kernels_ahead_s
     assert list((tmp_path / "numba").rglob("overlap_check._longest_edge-*.nbi"))
+
+
+def test_a_kernel_outside_bonegraph_is_refused_not_imported():
+    from bonegraph.geometry.spatial.kernels import declared_kernel
+
+    assert "this" not in sys.modules  # the stdlib module that prints on import: never imported here
+    with pytest.raises(ValueError, match="bonegraph modules only"):
+        declared_kernel("this", "s")
+    assert "this" not in sys.modules

@@ -124,6 +124,8 @@ ALLOWED = {
         'importlib.import_module(entry.value.split(":")[0])',
     ),
     ("src/bonegraph/registry.py", r"\bimport_module\s*\(", "importlib.import_module(name.strip())"),
+    # compile ahead: a bonegraph module whose kernels a node's source reaches (checked before the import)
+    ("src/bonegraph/geometry/spatial/kernels.py", r"\bimport_module\s*\(", "importlib.import_module(module)"),
     (
         "src/bonegraph/artifacts/base.py",
         PICKLE,

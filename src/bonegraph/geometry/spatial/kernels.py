@@ -96,7 +96,10 @@ def kernel(*argtypes, **options) -> Callable[[Callable], Kernel]:
 
 
 def declared_kernel(module: str, name: str) -> Kernel:
-    """The ``Kernel`` ``name`` of module ``module`` (imported here)."""
+    """The ``Kernel`` ``name`` of module ``module`` (imported here: a ``bonegraph`` module, as
+    ``compile_ahead`` finds them in the source; any other name is refused, never imported)."""
+    if module.split(".")[0] != "bonegraph":
+        raise ValueError(f"{module}: kernels live in bonegraph modules only")
     importlib.import_module(module)
     return _DECLARED[module][name]
 
