@@ -46,6 +46,7 @@ penetration they need against the current meshes (they change them pair after pa
 
 from __future__ import annotations
 
+import collections
 import time
 from typing import TYPE_CHECKING
 
@@ -256,7 +257,7 @@ def _remove(
     ``fallback`` param."""
     from bonegraph.geometry.mesh.topology import is_watertight, nonmanifold_vertices, signed_volume
     from bonegraph.geometry.removal.boolean_ops import FragmentConsumed
-    from bonegraph.geometry.removal.overlap_check import deviation, pair_check, passes_check
+    from bonegraph.geometry.removal.overlap_check import deviation, passes_check
     from bonegraph.geometry.removal.split_choice import PairWalls, SplitRules, choose_split
     from bonegraph.geometry.removal.time_limit import Deadline, TimeLimitExceeded
     from bonegraph.geometry.spatial.signed_distance import SurfaceQuery
@@ -320,13 +321,13 @@ def _remove(
     trims: dict = {}  # name -> (thin regions cut, mm3 cut)
     if params.trim_thin:
         _trimmed(trims, current, original, params, deadline)
-        checks.update({(a, b): pair_check(*current[a], *current[b], c) for a, b in pairs if {a, b} & trims.keys()})
+        _recheck(checks, current, pairs, trims.keys(), c)
     settled = set()
     if (projects or params.fallback) and not all(passes_check(checks[p], c) for p in pairs):
         settled = _settled(current, pairs, checks, info, params, deadline)
         if settled and params.trim_thin:
             _trimmed(trims, current, {n: original[n] for n in settled}, params, deadline)
-            checks.update({(a, b): pair_check(*current[a], *current[b], c) for a, b in pairs if {a, b} & settled})
+            _recheck(checks, current, pairs, settled, c)
     _check_volumes(original, current, params, variant)
 
     distances = _input_distances(original, pairs, max(c, params.zone_mm))
@@ -392,6 +393,13 @@ def _remove(
     return {"fragments": out, "report": Table(tuple(rows + specks), f"overlap removal, clearance {c} mm")}
 
 
+def _recheck(checks: dict, current: dict, pairs: list, changed, clearance_mm: float) -> None:
+    """Take ``pair_check`` again, into ``checks``, of every pair with a fragment in ``changed``."""
+    from bonegraph.geometry.removal.overlap_check import pair_check
+
+    checks.update({(a, b): pair_check(*current[a], *current[b], clearance_mm) for a, b in pairs if {a, b} & changed})
+
+
 def _settled(current: dict, pairs: list, checks: dict, info: dict, params: RemoveParams, deadline) -> set:
     """After the passes, a pair still failing gets one fragment projected clear of its neighbours
     with the whole deficit on it (``neighbour_settle``): first the fragment that gave up the larger
@@ -404,7 +412,7 @@ def _settled(current: dict, pairs: list, checks: dict, info: dict, params: Remov
     from bonegraph.geometry.removal.time_limit import TimeLimitExceeded
 
     c = params.clearance_mm
-    degree = {n: sum(n in p for p in pairs) for p in pairs for n in p}
+    degree = collections.Counter(n for pair in pairs for n in pair)  # neighbours per fragment
     settled = set()
     for a, b in pairs:
         if passes_check(checks[(a, b)], c):
