@@ -249,10 +249,12 @@ def _remove(
     fallback: PairMethod | None = None,
     thin_fallback: float | None = 1.0,
     projects: bool = False,
+    local_split: bool = False,
 ) -> dict:
-    """Run ``method(va, fa, vb, fb, share_a, names, deadline)`` over the pairs in order, check,
+    """Run ``method(va, fa, vb, fb, share_a, names, deadline, local)`` over the pairs in order, check,
     repeat; the whole removal within ``time_limit_s``; ``fallback`` (same call) for a pair that
-    ``method`` leaves crushed or unclean (``split_choice.choose_split``). Pairs still unclean after
+    ``method`` leaves crushed or unclean, and ``local`` (where ``method`` has a ``local_split``) for
+    one its even split leaves newly thin (``split_choice.choose_split``). Pairs still unclean after
     the passes are settled by projection (``_settled``) when ``method`` ``projects`` or with the
     ``fallback`` param."""
     from bonegraph.geometry.mesh.topology import is_watertight, nonmanifold_vertices, signed_volume
@@ -292,7 +294,7 @@ def _remove(
                 deadline.check("the removal")
                 walls = PairWalls(current[a], current[b], original[a], original[b])
                 kept = choose_split(
-                    method, walls, 1.0 - params.split, (a, b), deadline, rules, fallback, thin_fallback
+                    method, walls, 1.0 - params.split, (a, b), deadline, rules, fallback, thin_fallback, local_split
                 )
             except TimeLimitExceeded as exc:
                 raise BonegraphError(
@@ -573,29 +575,34 @@ def _former_gap(current, meshes, distances: dict, a: str, b: str, kept_faces: se
     return float(values.mean()) if len(values) else float("nan")
 
 
-def _projected(va, fa, vb, fb, share_a: float, clearance_mm: float, deadline, details: dict) -> tuple:
+def _pair(va, fa, vb, fb, share_a: float, params: RemoveParams, local: bool):
+    """The ``RemovalPair`` with ``params``' clearance, split locally off thin walls when ``local``."""
+    from bonegraph.geometry.removal.pair_setup import RemovalPair
+
+    return RemovalPair(va, fa, vb, fb, params.clearance_mm, share_a, params.min_wall_mm if local else 0.0)
+
+
+def _projected(va, fa, vb, fb, share_a: float, params: RemoveParams, deadline, details: dict, local: bool) -> tuple:
     """The clearance projection (default rounds) of a pair another variant could not clear, as a
     pair method's result: (va, fa, vb, fb, details with ``fallback`` "project")."""
     from bonegraph.geometry.removal.clearance_projection import project_pair
-    from bonegraph.geometry.removal.pair_setup import RemovalPair
 
-    result = project_pair(RemovalPair(va, fa, vb, fb, clearance_mm, share_a), deadline=deadline)
+    result = project_pair(_pair(va, fa, vb, fb, share_a, params, local), deadline=deadline)
     va, fa, vb, fb, own = _same_faces(result, fa, fb)
-    return va, fa, vb, fb, {**details, **own, "fallback": "project"}
+    return va, fa, vb, fb, {**details, **own, "fallback": "project", "split_local": local}
 
 
-def _cut(va, fa, vb, fb, share_a: float, names: tuple, clearance_mm: float, deadline) -> tuple:
+def _cut(va, fa, vb, fb, share_a: float, names: tuple, params: RemoveParams, deadline, local: bool) -> tuple:
     """The Boolean removal (default slivers and seam repair) of a pair the projection could not
     clear, as a pair method's result (``fallback`` "boolean"); the pair as it came where the cut
     would consume a fragment (the caller then keeps its own result)."""
     from bonegraph.geometry.removal.boolean_ops import FragmentConsumed, boolean_pair
     from bonegraph.geometry.removal.clearance_projection import project_pair
-    from bonegraph.geometry.removal.pair_setup import RemovalPair
 
     defaults = BooleanParams()
     try:
         result = boolean_pair(
-            RemovalPair(va, fa, vb, fb, clearance_mm, share_a),
+            _pair(va, fa, vb, fb, share_a, params, local),
             defaults.min_volume_mm3,
             defaults.seam_min_angle_deg,
             names,
@@ -604,7 +611,8 @@ def _cut(va, fa, vb, fb, share_a: float, names: tuple, clearance_mm: float, dead
         )
     except FragmentConsumed:
         return va, fa, vb, fb, {"fallback": "boolean"}
-    return result.va, result.fa, result.vb, result.fb, {"fallback": "boolean" if not result.fallback else "project"}
+    details = {"fallback": "boolean" if not result.fallback else "project", "split_local": local}
+    return result.va, result.fa, result.vb, result.fb, details
 
 
 def _same_faces(result, fa: np.ndarray, fb: np.ndarray) -> tuple:
@@ -620,7 +628,7 @@ def _same_faces(result, fa: np.ndarray, fb: np.ndarray) -> tuple:
 
 @node(
     "overlap.remove.laplacian",
-    version=8,
+    version=9,
     interface="overlap.remove",
     inputs=INPUTS,
     outputs=OUTPUTS,
@@ -634,7 +642,7 @@ def remove_laplacian(*, fragments: Fragments, overlap: OverlapMap | None, params
     from bonegraph.geometry.removal.laplacian_flatten import laplacian_flatten_pair
     from bonegraph.geometry.removal.pair_setup import RemovalPair
 
-    def method(va, fa, vb, fb, share_a, names, deadline):
+    def method(va, fa, vb, fb, share_a, names, deadline, local):  # flattening has no local split
         result = laplacian_flatten_pair(
             RemovalPair(va, fa, vb, fb, params.clearance_mm, share_a),
             params.iterations,
@@ -643,10 +651,10 @@ def remove_laplacian(*, fragments: Fragments, overlap: OverlapMap | None, params
             deadline,
         )
         va, fa, vb, fb, details = _same_faces(result, fa, fb)
-        return va, fa, vb, fb, {**details, "fallback": ""}
+        return va, fa, vb, fb, {**details, "fallback": "", "split_local": False}
 
-    def projection(va, fa, vb, fb, share_a, names, deadline):
-        return _projected(va, fa, vb, fb, share_a, params.clearance_mm, deadline, {})
+    def projection(va, fa, vb, fb, share_a, names, deadline, local):
+        return _projected(va, fa, vb, fb, share_a, params, deadline, {}, local)
 
     instead = "overlap.remove.project or overlap.remove.boolean"
     return _remove(fragments, overlap, params, method, True, instead, "overlap.remove.laplacian", projection)
@@ -654,7 +662,7 @@ def remove_laplacian(*, fragments: Fragments, overlap: OverlapMap | None, params
 
 @node(
     "overlap.remove.project",
-    version=9,
+    version=10,
     interface="overlap.remove",
     inputs=INPUTS,
     outputs=OUTPUTS,
@@ -666,30 +674,30 @@ def remove_project(*, fragments: Fragments, overlap: OverlapMap | None, params: 
     pair it leaves crushed, unclean or newly thin is cut by the Boolean instead where that is clean and
     leaves less newly thin area (column ``fallback`` = "boolean")."""
     from bonegraph.geometry.removal.clearance_projection import project_pair
-    from bonegraph.geometry.removal.pair_setup import RemovalPair
 
-    def method(va, fa, vb, fb, share_a, names, deadline):
+    def method(va, fa, vb, fb, share_a, names, deadline, local):
         result = project_pair(
-            RemovalPair(va, fa, vb, fb, params.clearance_mm, share_a),
+            _pair(va, fa, vb, fb, share_a, params, local),
             params.rounds,
             params.relax_iterations,
             params.tolerance_mm,
             deadline=deadline,
         )
         va, fa, vb, fb, details = _same_faces(result, fa, fb)
-        return va, fa, vb, fb, {**details, "fallback": ""}
+        return va, fa, vb, fb, {**details, "fallback": "", "split_local": local}
 
-    def cut(va, fa, vb, fb, share_a, names, deadline):
-        return _cut(va, fa, vb, fb, share_a, names, params.clearance_mm, deadline)
+    def cut(va, fa, vb, fb, share_a, names, deadline, local):
+        return _cut(va, fa, vb, fb, share_a, names, params, deadline, local)
 
     return _remove(
-        fragments, overlap, params, method, True, "overlap.remove.boolean", "overlap.remove.project", cut, 0.0, True
+        fragments, overlap, params, method, True, "overlap.remove.boolean", "overlap.remove.project", cut, 0.0, True,
+        local_split=True,
     )
 
 
 @node(
     "overlap.remove.boolean",
-    version=10,
+    version=11,
     interface="overlap.remove",
     inputs=INPUTS,
     outputs=OUTPUTS,
@@ -703,12 +711,11 @@ def remove_boolean(*, fragments: Fragments, overlap: OverlapMap | None, params: 
     from bonegraph.geometry.mesh.topology import signed_volume
     from bonegraph.geometry.removal.boolean_ops import FragmentConsumed, boolean_pair
     from bonegraph.geometry.removal.clearance_projection import project_pair
-    from bonegraph.geometry.removal.pair_setup import RemovalPair
 
-    def method(va, fa, vb, fb, share_a, names, deadline):
+    def method(va, fa, vb, fb, share_a, names, deadline, local):
         try:
             result = boolean_pair(
-                RemovalPair(va, fa, vb, fb, params.clearance_mm, share_a),
+                _pair(va, fa, vb, fb, share_a, params, local),
                 params.min_volume_mm3,
                 params.seam_min_angle_deg,
                 names,
@@ -720,7 +727,7 @@ def remove_boolean(*, fragments: Fragments, overlap: OverlapMap | None, params: 
             if volume < params.speck_mm3 or not params.fallback:
                 raise  # a speck (as input): dropped by the removal, with its warning row
             cut_columns = {"slivers_dropped": 0, "seam_repairs": 0, "seam_degenerate_faces": 0}
-            projected = _projected(va, fa, vb, fb, share_a, params.clearance_mm, deadline, cut_columns)
+            projected = _projected(va, fa, vb, fb, share_a, params, deadline, cut_columns, local)
             kept = projected[:2] if exc.name == names[0] else projected[2:4]
             if signed_volume(*kept) < params.min_volume_share * volume:
                 raise  # the projection cannot keep it either: the cut's reason stands
@@ -730,7 +737,10 @@ def remove_boolean(*, fragments: Fragments, overlap: OverlapMap | None, params: 
             "seam_repairs": result.seam_repairs,
             "seam_degenerate_faces": result.seam_degenerate_faces,
             "fallback": result.fallback,
+            "split_local": local,
         }
         return result.va, result.fa, result.vb, result.fb, details
 
-    return _remove(fragments, overlap, params, method, False, "overlap.remove.project", "overlap.remove.boolean")
+    return _remove(
+        fragments, overlap, params, method, False, "overlap.remove.project", "overlap.remove.boolean", local_split=True
+    )

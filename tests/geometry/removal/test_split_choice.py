@@ -23,8 +23,8 @@ def sunk_sphere():
     return host, small
 
 
-def projected(va, fa, vb, fb, share_a, names, deadline):
-    result = project_pair(RemovalPair(va, fa, vb, fb, C, share_a), deadline=deadline)
+def projected(va, fa, vb, fb, share_a, names, deadline, local=False):
+    result = project_pair(RemovalPair(va, fa, vb, fb, C, share_a, 0.8 if local else 0.0), deadline=deadline)
     return result.va, fa, result.vb, fb, {"converged": result.converged}
 
 
@@ -56,7 +56,7 @@ def test_a_fallback_replaces_a_crushing_method_only_where_it_keeps_both_parts():
     host, small = sunk_sphere()
     rules = SplitRules(min_wall_mm=0.0, clearance_mm=C, min_volume_share=0.9)
 
-    def halving(va, fa, vb, fb, share_a, names, deadline):
+    def halving(va, fa, vb, fb, share_a, names, deadline, local):
         return projected(va, fa, vb, fb, 0.5, names, deadline)
 
     walls = PairWalls(host, small, host, small)

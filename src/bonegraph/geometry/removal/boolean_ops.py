@@ -298,7 +298,7 @@ def boolean_pair(
     ``BooleanPair.fallback == "project"``). The projections and the touch-up check ``deadline``.
     ``project`` is the clearance projection (``clearance_projection.project_pair``, given by the
     caller: one removal method does not import another)."""
-    va, fa, vb, fb, clearance_mm, share_a = pair
+    va, fa, vb, fb, clearance_mm, share_a = pair[:6]
     projected = None
     cut_a = share_a >= 1.0
     if cut_a:

@@ -32,6 +32,7 @@ import numpy as np
 
 from bonegraph.geometry.mesh.neighbourhood import UmbrellaOperator, grow
 from bonegraph.geometry.mesh.topology import face_cross
+from bonegraph.geometry.removal.local_shares import local_shares
 from bonegraph.geometry.removal.pair_setup import PairRemoval, RemovalPair, pair_setup
 from bonegraph.geometry.removal.pushes import Pushes, SampleBounds, clearance_round, free_samples
 from bonegraph.geometry.removal.time_limit import NO_DEADLINE, Deadline
@@ -44,7 +45,7 @@ def face_gap_round(
     vb: np.ndarray,
     fb: np.ndarray,
     setup,
-    shares: tuple[float, float],
+    shares: tuple[np.ndarray, np.ndarray],
     clearance_mm: float,
     target_mm: float,
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -106,7 +107,7 @@ def settled_exactly(
     fb: np.ndarray,
     setup,
     samples: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
-    shares: tuple[float, float],
+    shares: tuple[np.ndarray, np.ndarray],
     clearance_mm: float,
     target_mm: float,
     bounds: SampleBounds,
@@ -141,11 +142,11 @@ def relax_displacement(operator: UmbrellaOperator, vertices: np.ndarray, start: 
     vertices[operator.free] = start[operator.free] + displacement[operator.free]
 
 
-def capped(vertices: np.ndarray, start: np.ndarray, cap_mm: float) -> None:
-    """Scale back, in place, every displacement from ``start`` longer than ``cap_mm``."""
+def capped(vertices: np.ndarray, start: np.ndarray, cap_mm: np.ndarray) -> None:
+    """Scale back, in place, every displacement from ``start`` longer than its vertex's ``cap_mm`` (n,)."""
     length = np.linalg.norm(vertices - start, axis=1)
     over = length > cap_mm
-    vertices[over] = start[over] + (vertices[over] - start[over]) * (cap_mm / length[over])[:, None]
+    vertices[over] = start[over] + (vertices[over] - start[over]) * (cap_mm[over] / length[over])[:, None]
 
 
 def settled_or_undone(va, fa, vb, fb, setup, samples, shares, clearance_mm, target_mm, bounds, before) -> int:
@@ -184,7 +185,7 @@ def snugged(
     fb: np.ndarray,
     setup,
     samples: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
-    shares: tuple[float, float],
+    shares: tuple[np.ndarray, np.ndarray],
     clearance_mm: float,
     target_mm: float,
     bounds: SampleBounds,
@@ -201,13 +202,13 @@ def snugged(
     before = va.copy(), vb.copy()
     sides = ((va, setup.sd_a, setup.surface_b, vb), (vb, setup.sd_b, setup.surface_a, va))
     for (vertices, input_sd, other, other_now), share in zip(sides, shares, strict=True):
-        ids = np.flatnonzero(input_sd < 0.0)  # the former overlap only, not the near rim
-        if share == 0 or len(ids) == 0:
+        ids = np.flatnonzero((input_sd < 0.0) & (share > 0))  # the former overlap only, not the near rim
+        if len(ids) == 0:
             continue
         sd, outward, _ = other.signed_distance(vertices[ids], other_now)
         excess = sd - target_mm
         pull = np.flatnonzero(np.isfinite(excess) & (excess > SNUG_SLACK_MM))
-        vertices[ids[pull]] -= (SNUG_SHARE * share * excess[pull])[:, None] * outward[pull]
+        vertices[ids[pull]] -= (SNUG_SHARE * share[ids[pull]] * excess[pull])[:, None] * outward[pull]
     return settled_or_undone(va, fa, vb, fb, setup, samples, shares, clearance_mm, target_mm, bounds, before)
 
 
@@ -216,6 +217,15 @@ SNUG_SHARE = 0.6  # by this share of their excess (times their side's share of t
 SNUG_ROUNDS = 4  # push rounds that settle the pulls
 RELAX_RINGS = 3  # first reach (edge rings) of the position relaxation around the too-near vertices
 DETAIL_DROP = 0.25  # the displacement relaxation goes on while each 2 rounds remove this share of the too-near
+
+
+def pair_shares(setup, share_a: float, min_wall_mm: float, target_mm: float) -> tuple[np.ndarray, np.ndarray]:
+    """((pa,), (pb,)) the share of its deficit each part vertex gives up: ``share_a`` and its rest
+    everywhere, or per vertex off the thin walls (``local_shares``) for a split strictly between 0
+    and 1 and ``min_wall_mm`` > 0 (a split of 0 or 1 names the fragment that keeps its shape)."""
+    if min_wall_mm > 0 and 0.0 < share_a < 1.0:
+        return local_shares(setup, share_a, min_wall_mm, target_mm)
+    return np.full(len(setup.sd_a), share_a), np.full(len(setup.sd_b), 1.0 - share_a)
 
 
 def project_pair(
@@ -249,18 +259,20 @@ def project_pair(
     face gaps (``settled_exactly``).
     Every round checks ``deadline`` (``TimeLimitExceeded``).
     """
-    va, fa, vb, fb, clearance_mm, share_a = pair
+    va, fa, vb, fb, clearance_mm, share_a, min_wall_mm = pair
     setup = pair_setup(va, fa, vb, fb, clearance_mm + tolerance_mm)
     va, vb = setup.part_a.vertices.copy(), setup.part_b.vertices.copy()
     fa, fb = setup.part_a.faces, setup.part_b.faces
     target = clearance_mm + tolerance_mm
-    shares = (share_a, 1.0 - share_a)
+    shares = pair_shares(setup, share_a, min_wall_mm, target)
     adjacency = (setup.adj_a, setup.adj_b)
-    relax = [UmbrellaOperator(adj, free) for adj, free in zip(adjacency, (setup.free_a, setup.free_b), strict=True)]
+    movable = (setup.free_a & (shares[0] > 0), setup.free_b & (shares[1] > 0))
+    relax = [UmbrellaOperator(adj, free) for adj, free in zip(adjacency, movable, strict=True)]
     no_edges = np.zeros((0, 2), dtype=np.int64)
     region = (np.flatnonzero(setup.region_a), no_edges, np.flatnonzero(setup.region_b), no_edges)
     full, bounds = free_samples(setup)
-    held = min(shares) == 0.0  # one fragment keeps its shape: the other must wrap its edges exactly
+    # a fragment keeping its shape (here or all over): the other must wrap its edges exactly
+    held = min(float(share.min(initial=1.0)) for share in shares) == 0.0
     starts = (va.copy(), vb.copy())
     deepest = max(0.0, -float(min(setup.sd_a.min(initial=0.0), setup.sd_b.min(initial=0.0))))
     caps = tuple(share * 2.0 * deepest + target for share in shares)  # a side's share of the thickest lens + c
@@ -273,9 +285,9 @@ def project_pair(
         for operator, adj, vertices, start, share, too_near in zip(
             relax, adjacency, (va, vb), starts, shares, near, strict=True
         ):
-            if share > 0 and done < detail_rounds:
+            if share.any() and done < detail_rounds:
                 relax_displacement(operator, vertices, start, relax_iterations)
-            elif share > 0 and too_near.any():
+            elif share.any() and too_near.any():
                 operator.step(vertices, relax_iterations, 0.5, only=grow(too_near, adj, rings))
         near = clearance_round(va, fa, vb, fb, setup, full, shares, clearance_mm, target, bounds)
         if held:

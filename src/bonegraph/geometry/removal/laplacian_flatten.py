@@ -36,7 +36,7 @@ def laplacian_flatten_pair(
     vertex is ≥ ``clearance_mm`` outside the other or ``iterations`` is hit. The method has no
     proportional split: ``share_a`` 0 keeps A fixed, 1 keeps B fixed, anything between frees both.
     Every batch checks ``deadline``."""
-    va, fa, vb, fb, clearance_mm, share_a = pair
+    va, fa, vb, fb, clearance_mm, share_a = pair[:6]
     setup = pair_setup(va, fa, vb, fb, clearance_mm, midpoints=False)
     va, vb = setup.part_a.vertices.copy(), setup.part_b.vertices.copy()
     free_a = setup.free_a & (share_a > 0.0)

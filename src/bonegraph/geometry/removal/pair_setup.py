@@ -27,7 +27,9 @@ from bonegraph.geometry.spatial.face_gaps import face_gaps
 class RemovalPair(NamedTuple):
     """What every removal method is given: fragments A (``va`` (na, 3) mm, ``fa`` (ma, 3) int) and
     B (``vb``, ``fb``), the ``clearance_mm`` to leave between them and ``share_a``, the part of
-    the overlap A gives up (B gives up the rest: 0 keeps A as it is, 1 keeps B)."""
+    the overlap A gives up (B gives up the rest: 0 keeps A as it is, 1 keeps B); ``min_wall_mm``
+    > 0 moves a split between 0 and 1 off the walls it would shave thinner than that, vertex by
+    vertex (``local_shares``; the clearance projection and the Boolean's projected share)."""
 
     va: np.ndarray
     fa: np.ndarray
@@ -35,6 +37,7 @@ class RemovalPair(NamedTuple):
     fb: np.ndarray
     clearance_mm: float = 0.2
     share_a: float = 0.5
+    min_wall_mm: float = 0.0
 
 
 @dataclass(frozen=True)

@@ -37,15 +37,17 @@ class Pushes:
         np.maximum.at(self.deficit, vertices, deficit)
         np.add.at(self.direction, vertices, direction)
 
-    def apply(self, vertices: np.ndarray, movable: np.ndarray, share: float) -> np.ndarray:
-        """Move the ``movable`` (n,) bool requested vertices by ``share ×`` their deficit (in place);
-        return (n,) bool of every vertex with a request."""
+    def apply(self, vertices: np.ndarray, movable: np.ndarray, share: float | np.ndarray) -> np.ndarray:
+        """Move the ``movable`` (n,) bool requested vertices by ``share ×`` their deficit (in place;
+        ``share`` one for all or (n,) per vertex, ``local_shares``); return (n,) bool of every
+        vertex with a request."""
         requested = self.deficit > 0
-        hit = np.flatnonzero(requested & movable)
-        if share > 0 and len(hit):
+        share = np.broadcast_to(np.asarray(share, dtype=np.float64), requested.shape)
+        hit = np.flatnonzero(requested & movable & (share > 0))
+        if len(hit):
             d = self.direction[hit]
             unit = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-300)
-            vertices[hit] += (share * self.deficit[hit])[:, None] * unit
+            vertices[hit] += (share[hit] * self.deficit[hit])[:, None] * unit
         return requested
 
 

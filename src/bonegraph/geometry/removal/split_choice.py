@@ -1,10 +1,15 @@
 """geometry/removal/split_choice.py — which split of a pair's overlap, and which method, keeps both parts printable.
 
-A pair method (``method(va, fa, vb, fb, share_a, names, deadline)`` → ``(va, fa, vb, fb, details)``)
-gives up ``share_a`` of the overlap on A and the rest on B. Where the asked split leaves a fragment
-*crushed* (less than ``min_volume_share`` of its input volume, or inside out), *unclean* (the pair
-fails ``pair_check``) or *newly thin* (walls below ``min_wall_mm`` where the pair's input was
-thicker), the whole overlap goes to one side instead: the thicker side first (median wall), then,
+A pair method (``method(va, fa, vb, fb, share_a, names, deadline, local)`` → ``(va, fa, vb, fb, details)``)
+gives up ``share_a`` of the overlap on A and the rest on B, with ``local`` vertex by vertex off the
+walls it would shave thin (``local_shares``; the methods that project). Where the asked split leaves
+a result *newly thin* (walls below ``min_wall_mm`` where the pair's input was thicker) the local
+split is tried, and kept where it halves the newly thin area (``LOCAL_GAIN``; it is not the default
+because its one-sided zones fold more on a wedge-shaped rim: the shallow LHDL femur's max deviation
+1.81 → 1.86 mm, RMS 0.109 → 0.128 mm, thin area 9.1 → 6.5 mm²; FracSegNet 004 LI 2.8 → 0 mm² and
+max 1.88 → 0.54 mm). Where the split kept leaves a fragment *crushed* (less than
+``min_volume_share`` of its input volume, or inside out), *unclean* (the pair fails ``pair_check``)
+or newly thin, the whole overlap goes to one side instead: the thicker side first (median wall), then,
 where both are still crushed or unclean, the other. The first result that is none of the three is
 kept; else the best by, in turn, not crushed, clean, least newly thin area (another split must
 leave a tenth less, ``Judged.beaten_by``), least overlap volume. A newly thin lip is mostly trimmed
@@ -109,6 +114,7 @@ class Judged:
 
 
 THIN_GAIN = 0.9  # another split replaces a newly thin one only where it leaves a tenth less thin area
+LOCAL_GAIN = 0.5  # the local split replaces the even one where it leaves at most half its newly thin area
 
 
 def _kept(tried: list[Judged]) -> Judged:
@@ -137,26 +143,32 @@ def choose_split(
     rules: SplitRules,
     fallback: PairMethod | None = None,
     thin_fallback: float | None = 1.0,
+    local_split: bool = False,
 ) -> Judged:
     """The kept result of ``method`` (and ``fallback``) on the pair (module docstring).
     ``thin_fallback``: the share of the kept result's newly thin area the fallback may leave at most
     to replace a result that is only newly thin (1: any less, 0: none; None: thin walls alone never
-    call the fallback)."""
+    call the fallback). ``local_split``: ``method`` splits locally when asked (the fallbacks, which
+    project, always do)."""
     a, b = walls.meshes
     shares = [share_a]
     if 0.0 < share_a < 1.0:  # a split of 0 or 1 already names the fragment that keeps its shape
         thicker_a = walls.median_wall(0) >= walls.median_wall(1)
         shares += [1.0, 0.0] if thicker_a else [0.0, 1.0]
-    tried = [judge(method(*a, *b, shares[0], names, deadline), 1.0 - shares[0], walls, rules)]
+    tried = [judge(method(*a, *b, shares[0], names, deadline, False), 1.0 - shares[0], walls, rules)]
+    if local_split and rules.min_wall_mm > 0 and len(shares) > 1 and tried[0].thin_mm2 > 0:
+        local = judge(method(*a, *b, share_a, names, deadline, True), 1.0 - share_a, walls, rules)
+        if local.rank()[:2] >= tried[0].rank()[:2] and local.thin_mm2 <= LOCAL_GAIN * tried[0].thin_mm2:
+            tried = [local]
     for share in shares[1:]:
         best = _kept(tried)
         if best.good() or (best.clean and not best.crushed and len(tried) > 1):
             break  # the other extreme is for a pair both earlier splits left crushed or unclean
-        tried.append(judge(method(*a, *b, share, names, deadline), 1.0 - share, walls, rules))
+        tried.append(judge(method(*a, *b, share, names, deadline, False), 1.0 - share, walls, rules))
     best = _kept(tried)
     if fallback is None or best.good(thin_fallback is not None):
         return best
-    other = choose_split(fallback, walls, share_a, names, deadline, rules)
+    other = choose_split(fallback, walls, share_a, names, deadline, rules, local_split=True)
     if not other.clean or other.crushed:
         return best
     if best.crushed or not best.clean:

@@ -1,0 +1,65 @@
+"""Local shares: a 0.9 mm plate pressed 0.17 mm into a block keeps its wall; the block gives up the overlap."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from bonegraph.geometry.measure.wall_thickness import thin_regions
+from bonegraph.geometry.removal.clearance_projection import project_pair
+from bonegraph.geometry.removal.local_shares import local_shares
+from bonegraph.geometry.removal.overlap_check import pair_check, passes_check
+from bonegraph.geometry.removal.pair_setup import RemovalPair, pair_setup
+from bonegraph.geometry.removal.split_choice import PairWalls, SplitRules, choose_split
+from bonegraph.geometry.removal.time_limit import NO_DEADLINE
+from overlap_cases import arrays
+
+C, WALL = 0.2, 0.8
+
+
+def plate_and_block():
+    """A 0.9 mm plate (12 × 12 mm) and a 6 mm block pressed 0.17 mm into its face, both at 0.3 mm edges."""
+    import manifold3d
+
+    plate = manifold3d.Manifold.cube([0.9, 12.0, 12.0]).refine_to_length(0.3)
+    block = manifold3d.Manifold.cube([6.0, 6.0, 6.0]).translate([0.9 - 0.17, 3.0, 3.0]).refine_to_length(0.3)
+    return arrays(plate), arrays(block)
+
+
+def new_thin_mm2(after: np.ndarray, mesh: tuple) -> float:
+    return sum(r.area_mm2 for r in thin_regions(after, mesh[1], WALL, mesh) if r.new)
+
+
+def test_the_plate_gives_up_nothing_where_its_wall_has_no_room_and_the_block_the_whole_overlap():
+    plate, block = plate_and_block()
+    setup = pair_setup(*plate, *block, C)
+    share_plate, share_block = local_shares(setup, 0.5, WALL, C)
+    assert np.all(share_plate[setup.region_a] == 0.0)  # 0.9 - 0.8 - SAFETY_MM leaves no room
+    assert np.all(share_block[setup.region_b] == 1.0)
+    even = project_pair(RemovalPair(*plate, *block, C, 0.5))
+    local = project_pair(RemovalPair(*plate, *block, C, 0.5, WALL))
+    assert new_thin_mm2(even.va, plate) > 50.0  # the even split shaves 0.185 mm off the 0.9 mm plate
+    assert new_thin_mm2(local.va, plate) == 0.0 and np.array_equal(local.va, plate[0])
+    assert local.converged and passes_check(pair_check(local.va, plate[1], local.vb, block[1], C), C)
+    assert new_thin_mm2(local.vb, block) == 0.0
+
+
+def test_a_split_of_zero_or_one_is_not_made_local():
+    """A split of 0 or 1 names the fragment that keeps its shape: the walls do not change it."""
+    plate, block = plate_and_block()
+    held = project_pair(RemovalPair(*plate, *block, C, 1.0, WALL))
+    assert np.array_equal(held.vb, block[0])
+
+
+def test_choose_split_keeps_the_local_split_where_the_even_one_leaves_thin_walls():
+    plate, block = plate_and_block()
+
+    def projected(va, fa, vb, fb, share_a, names, deadline, local):
+        result = project_pair(RemovalPair(va, fa, vb, fb, C, share_a, WALL if local else 0.0), deadline=deadline)
+        return result.va, fa, result.vb, fb, {"split_local": local}
+
+    rules = SplitRules(min_wall_mm=WALL, clearance_mm=C, min_volume_share=0.5)
+    walls = PairWalls(plate, block, plate, block)
+    kept = choose_split(projected, walls, 0.5, ("plate", "block"), NO_DEADLINE, rules, local_split=True)
+    assert kept.result[4]["split_local"] and kept.split == 0.5 and kept.good()
+    even = choose_split(projected, walls, 0.5, ("plate", "block"), NO_DEADLINE, rules)
+    assert not even.result[4]["split_local"] and even.split != 0.5  # without it the whole overlap moves
