@@ -3,18 +3,20 @@
 A pair method (``method(va, fa, vb, fb, share_a, names, deadline, local)`` → ``(va, fa, vb, fb, details)``)
 gives up ``share_a`` of the overlap on A and the rest on B, with ``local`` vertex by vertex off the
 walls it would shave thin (``local_shares``; the methods that project). Where the asked split leaves
-a result *newly thin* (walls below ``min_wall_mm`` where the pair's input was thicker) the local
-split is tried, and kept where it halves the newly thin area (``LOCAL_GAIN``; it is not the default
-because its one-sided zones fold more on a wedge-shaped rim: the shallow LHDL femur's max deviation
-1.81 → 1.86 mm, RMS 0.109 → 0.128 mm, thin area 9.1 → 6.5 mm²; FracSegNet 004 LI 2.8 → 0 mm² and
-max 1.88 → 0.54 mm). Where the split kept leaves a fragment *crushed* (less than
-``min_volume_share`` of its input volume, or inside out), *unclean* (the pair fails ``pair_check``)
-or newly thin, the whole overlap goes to one side instead: the thicker side first (median wall), then,
+a fragment *crushed* (less than ``min_volume_share`` of its input volume, or inside out), *unclean*
+(the pair fails ``pair_check``) or *newly thin* (walls below ``min_wall_mm`` where the pair's input
+was thicker), the whole overlap goes to one side instead: the thicker side first (median wall), then,
 where both are still crushed or unclean, the other. The first result that is none of the three is
 kept; else the best by, in turn, not crushed, clean, least newly thin area (another split must
-leave a tenth less, ``Judged.beaten_by``), least overlap volume. A newly thin lip is mostly trimmed
-afterwards (``thin_trim``), so the other extreme is not tried for thin walls alone: on the LHDL
-pelvis it was less thin before the trim and more after. A
+leave a tenth less, ``Judged.beaten_by``), least overlap volume. Where that is still newly thin the
+asked split is tried once more, local, and kept where it is as clean and uncrushed and leaves at
+most half the newly thin area (``LOCAL_GAIN``). The local split comes last because its one-sided
+zones fold more on a wedge-shaped rim (the shallow LHDL femur: max deviation 1.81 → 1.86 mm, RMS
+0.109 → 0.128 mm for 9.1 → 6.5 mm² thin), and because tried first on avulsion 466654 it changed which
+fragment later pairs took volume from, until one was left with an untrimmable lip; on FracSegNet
+004 LI it leaves no thin wall where the others leave 2.8–6.2 mm² (max deviation 1.88 → 0.54 mm).
+A newly thin lip is mostly trimmed afterwards (``thin_trim``), so the other extreme is not tried for
+thin walls alone: on the LHDL pelvis it was less thin before the trim and more after. A
 ``fallback`` method is chosen the same way where the kept result is still crushed, unclean or
 newly thin (``thin_fallback``), and kept when it is neither crushed nor unclean and, for a result
 that was only thin, leaves less newly thin area.
@@ -156,16 +158,16 @@ def choose_split(
         thicker_a = walls.median_wall(0) >= walls.median_wall(1)
         shares += [1.0, 0.0] if thicker_a else [0.0, 1.0]
     tried = [judge(method(*a, *b, shares[0], names, deadline, False), 1.0 - shares[0], walls, rules)]
-    if local_split and rules.min_wall_mm > 0 and len(shares) > 1 and tried[0].thin_mm2 > 0:
-        local = judge(method(*a, *b, share_a, names, deadline, True), 1.0 - share_a, walls, rules)
-        if local.rank()[:2] >= tried[0].rank()[:2] and local.thin_mm2 <= LOCAL_GAIN * tried[0].thin_mm2:
-            tried = [local]
     for share in shares[1:]:
         best = _kept(tried)
         if best.good() or (best.clean and not best.crushed and len(tried) > 1):
             break  # the other extreme is for a pair both earlier splits left crushed or unclean
         tried.append(judge(method(*a, *b, share, names, deadline, False), 1.0 - share, walls, rules))
     best = _kept(tried)
+    if local_split and rules.min_wall_mm > 0 and len(shares) > 1 and best.thin_mm2 > 0:
+        local = judge(method(*a, *b, share_a, names, deadline, True), 1.0 - share_a, walls, rules)
+        if local.rank()[:2] >= best.rank()[:2] and local.thin_mm2 <= LOCAL_GAIN * best.thin_mm2:
+            best = local
     if fallback is None or best.good(thin_fallback is not None):
         return best
     other = choose_split(fallback, walls, share_a, names, deadline, rules, local_split=True)
