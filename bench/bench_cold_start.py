@@ -20,7 +20,9 @@ Each run is a fresh ``bonegraph`` CLI process (the default pool executor, as ``m
 Goals (issue 18): cold − warm ≤ 10 s; detect node ≤ 0.6 s with the search ≥ 2× faster than
 libigl; cached rerun < 3 s. Writes bench/results/cold_start.json.
 
-Run: ``.venv/bin/python bench/bench_cold_start.py [--repeat 3] [--faces 250000]``
+Run: ``.venv/bin/python bench/bench_cold_start.py [--repeat 3] [--faces 250000] [--only demo|detect]``
+(``--only detect`` compiles the detect graph's kernels in its first, untimed run instead of
+taking them from the cold demo run, and keeps the demo's rows of the results file).
 """
 
 from __future__ import annotations
@@ -157,35 +159,42 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--faces", type=int, default=250_000, help="faces per fragment of the detect pair")
+    parser.add_argument("--only", choices=("demo", "detect"), help="run one section (the file keeps the other's rows)")
     args = parser.parse_args()
+    path = RESULTS / "cold_start.json"
+    out = json.loads(path.read_text()) if args.only and path.exists() else {}
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        demo = demo_runs(tmp)
-        print(
-            f"demo: cold {demo['cold_demo_s']:.1f} s, warm {demo['warm_demo_s']:.1f} s"
-            f" (cold - warm {demo['cold_minus_warm_s']:.1f} s), cached rerun {demo['cached_rerun_s']:.2f} s;"
-            f" {demo['kernels_compiled']} kernels compiled in {demo['compile_s_total']:.1f} s",
-            flush=True,
-        )
-        for name, seconds in demo["compile_s_per_kernel"].items():
-            print(f"  {name:<40} {seconds:6.1f} s")
-        detect = detect_run(tmp, args.faces, args.repeat)
-        print(
-            f"detect node in a fresh process, {detect['faces_a']}+{detect['faces_b']} faces:"
-            f" {detect['detect_node_s']:.2f} s (process {detect['detect_process_s']:.2f} s),"
-            f" search {detect['search_s']:.3f} s (kernels loaded: {detect['search_loaded_s']:.3f} s),"
-            f" igl {detect['igl_find_intersections_s']:.3f} s ({detect['igl_over_search']:.1f}x,"
-            f" {detect['igl_over_search_loaded']:.1f}x), identical faces {detect['identical_face_sets']}"
-        )
+        if args.only != "detect":
+            out["demo"] = report_demo(demo_runs(tmp))
+        if args.only != "demo":
+            out["detect"] = report_detect(detect_run(tmp, args.faces, args.repeat))
     RESULTS.mkdir(parents=True, exist_ok=True)
-    out = {
-        "python": sys.version.split()[0],
-        "cpus": os.cpu_count(),
-        "load_average_1min": os.getloadavg()[0],
-        "demo": demo,
-        "detect": detect,
-    }
-    (RESULTS / "cold_start.json").write_text(json.dumps(out, indent=2, default=float) + "\n")
+    out.update({"python": sys.version.split()[0], "cpus": os.cpu_count(), "load_average_1min": os.getloadavg()[0]})
+    path.write_text(json.dumps(out, indent=2, default=float) + "\n")
+
+
+def report_demo(demo: dict) -> dict:
+    print(
+        f"demo: cold {demo['cold_demo_s']:.1f} s, warm {demo['warm_demo_s']:.1f} s"
+        f" (cold - warm {demo['cold_minus_warm_s']:.1f} s), cached rerun {demo['cached_rerun_s']:.2f} s;"
+        f" {demo['kernels_compiled']} kernels compiled in {demo['compile_s_total']:.1f} s",
+        flush=True,
+    )
+    for name, seconds in demo["compile_s_per_kernel"].items():
+        print(f"  {name:<40} {seconds:6.1f} s")
+    return demo
+
+
+def report_detect(detect: dict) -> dict:
+    print(
+        f"detect node in a fresh process, {detect['faces_a']}+{detect['faces_b']} faces:"
+        f" {detect['detect_node_s']:.2f} s (process {detect['detect_process_s']:.2f} s),"
+        f" search {detect['search_s']:.3f} s (kernels loaded: {detect['search_loaded_s']:.3f} s),"
+        f" igl {detect['igl_find_intersections_s']:.3f} s ({detect['igl_over_search']:.1f}x,"
+        f" {detect['igl_over_search_loaded']:.1f}x), identical faces {detect['identical_face_sets']}"
+    )
+    return detect
 
 
 if __name__ == "__main__":
