@@ -13,6 +13,11 @@ writes numba's cache, and the node that calls the kernel later only loads it. A 
 under a per-kernel file lock, so a process that calls it while another process compiles it waits
 for that compile and loads the result instead of compiling it a second time (the compile-ahead
 worker skips a kernel a node is compiling).
+
+A kernel found in numba's cache is loaded without numba's compiler set-up: ``Dispatcher.compile``
+first refreshes the target context, i.e. imports and installs numba's whole typing and lowering
+library (and scipy.linalg, for its BLAS check), ~0.5 s in a fresh process although machine code
+loaded from the cache needs only numba's runtime (NRT). Only a compile (a cache miss) pays it.
 """
 
 from __future__ import annotations
@@ -28,6 +33,8 @@ import time
 from collections.abc import Callable, Iterator
 
 import numba as nb
+from numba.core.compiler_lock import global_compiler_lock
+from numba.core.runtime import rtsys
 
 _DECLARED: dict[str, dict[str, Kernel]] = {}
 
@@ -51,12 +58,28 @@ class Kernel:
                 with _compile_lock(f"{self.dispatcher.py_func.__module__}.{self.__name__}", wait) as locked:
                     if not locked:
                         return False
-                    self.dispatcher.compile(self.argtypes)
+                    if not self._load_cached():
+                        self.dispatcher.compile(self.argtypes)
                 # no second signature: numba now converts the arguments safely (a writable array to
                 # the declared read-only one) instead of compiling one for their exact types
                 self.dispatcher.disable_compile()
             self._ready = True
             return True
+
+    def _load_cached(self) -> bool:
+        """Add the declared signature's machine code from numba's on-disk cache to the dispatcher,
+        as ``Dispatcher.compile`` does on a cache hit but without its target-context refresh (see
+        the module doc); False when the cache has none for the current source."""
+        dispatcher, context = self.dispatcher, self.dispatcher.targetctx
+        with global_compiler_lock:
+            rtsys.initialize(context)   # the cached code allocates through numba's runtime
+            result = dispatcher._cache._load_overload(self.argtypes, context)
+            if result is None:
+                return False
+            dispatcher._cache_hits[self.argtypes] += 1
+            context.insert_user_function(result.entry_point, result.fndesc, [result.library])
+            dispatcher.add_overload(result)
+        return True
 
     def __call__(self, *args):
         if not self._ready:
