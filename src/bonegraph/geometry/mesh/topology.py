@@ -15,8 +15,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components as _csgraph_components
 
 
 @dataclass(frozen=True)
@@ -114,6 +112,17 @@ def is_watertight(faces: np.ndarray) -> bool:
     return bool(np.all(edge_topology(faces).face_count == 2))
 
 
+def graph_components(n: int, rows: np.ndarray, cols: np.ndarray) -> tuple[int, np.ndarray]:
+    """``(count, labels (n,))`` connected components of the undirected graph on nodes 0..n-1 with
+    edges (``rows``, ``cols``) (scipy's ``connected_components``; scipy.sparse is imported here, on
+    first use: ~0.25 s in a fresh process, which ``face_areas`` and the like need not pay)."""
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components as csgraph_components
+
+    graph = sp.coo_matrix((np.ones(len(rows), dtype=np.int8), (rows, cols)), shape=(n, n))
+    return csgraph_components(graph, directed=False)
+
+
 def connected_components(faces: np.ndarray, n_vertices: int | None = None) -> tuple[int, np.ndarray]:
     """Components of faces connected through shared vertices.
 
@@ -125,8 +134,7 @@ def connected_components(faces: np.ndarray, n_vertices: int | None = None) -> tu
         return 0, np.zeros(0, dtype=np.int64)
     n = max(int(faces.max()) + 1, n_vertices or 0)
     half = directed_edges(faces)
-    graph = sp.coo_matrix((np.ones(len(half), dtype=np.int8), (half[:, 0], half[:, 1])), shape=(n, n))
-    _, vertex_labels = _csgraph_components(graph, directed=False)
+    _, vertex_labels = graph_components(n, half[:, 0], half[:, 1])
     raw = vertex_labels[faces[:, 0]]
     _, raw = np.unique(raw, return_inverse=True)
     sizes = np.bincount(raw)
@@ -164,8 +172,7 @@ def nonmanifold_vertices(
     b_corners[swap] = b_corners[swap][:, ::-1]
     rows = np.concatenate([a_corners[:, 0], a_corners[:, 1]])
     cols = np.concatenate([b_corners[:, 0], b_corners[:, 1]])
-    graph = sp.coo_matrix((np.ones(len(rows), dtype=np.int8), (rows, cols)), shape=(3 * m, 3 * m))
-    fan_count, corner_labels = _csgraph_components(graph, directed=False)
+    fan_count, corner_labels = graph_components(3 * m, rows, cols)
     # a fan's corners all sit on one vertex, so fans per vertex = fans whose vertex it is
     fan_vertex = np.empty(fan_count, dtype=np.int64)
     fan_vertex[corner_labels] = start_vertex
@@ -195,8 +202,7 @@ def orientation_flips(faces: np.ndarray, topo: EdgeTopology | None = None) -> tu
     agree = half[first, 0] != half[second, 0]  # opposite traversal = consistent
     rows = np.concatenate([f, f + m])
     cols = np.concatenate([np.where(agree, g, g + m), np.where(agree, g + m, g)])
-    graph = sp.coo_matrix((np.ones(len(rows), dtype=np.int8), (rows, cols)), shape=(2 * m, 2 * m))
-    _, labels = _csgraph_components(graph, directed=False)
+    _, labels = graph_components(2 * m, rows, cols)
     plus, minus = labels[:m], labels[m:]
     orientable = bool(np.all(plus != minus))
     return plus > minus, orientable
@@ -322,9 +328,6 @@ def boundary_loops(faces: np.ndarray, topo: EdgeTopology | None = None) -> tuple
         return 0, np.zeros(0, dtype=np.int64)
     used, pairs = np.unique(rim, return_inverse=True)
     pairs = pairs.reshape(-1, 2)
-    graph = sp.coo_matrix(
-        (np.ones(len(pairs), dtype=np.int8), (pairs[:, 0], pairs[:, 1])), shape=(len(used),) * 2
-    )
-    count, labels = _csgraph_components(graph, directed=False)
+    count, labels = graph_components(len(used), pairs[:, 0], pairs[:, 1])
     sizes = np.sort(np.bincount(labels[pairs[:, 0]], minlength=count))[::-1]
     return count, sizes.astype(np.int64)
