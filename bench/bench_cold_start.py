@@ -116,11 +116,13 @@ def detect_run(tmp: Path, faces: int, repeat: int) -> dict:
     cache, numba_cache = tmp / "cache_detect", tmp / "numba"
     args = ("--input", f"fragments={folder}", "--executor", "serial")
     bonegraph_run(graph, tmp / "detect", cache, numba_cache, *args)  # kernels (and the loaded pair) cached
-    runs = [bonegraph_run(graph, tmp / "detect", cache, numba_cache, *args, "--force", "detect") for _ in range(repeat)]
+    runs, search_runs = [], []
+    for _ in range(repeat):
+        runs.append(bonegraph_run(graph, tmp / "detect", cache, numba_cache, *args, "--force", "detect"))
+        search_runs.append(json.loads((tmp / "detect" / "metrics.json").read_text())["timing"]["search_s"])
     node_s = [node_seconds(manifest, "detect") for _, _, manifest in runs]
     process_s = [seconds for seconds, _, _ in runs]
-    metrics = json.loads((tmp / "detect" / "metrics.json").read_text())
-    search_s = metrics["timing"]["search_s"]
+    search_s = statistics.median(search_runs)
 
     result = bonegraph.run(graph, inputs={"fragments": str(folder)}, cache_dir=cache, executor="serial")
     pair = result.artifact("detect.overlap").pairs[0]
@@ -146,6 +148,7 @@ def detect_run(tmp: Path, faces: int, repeat: int) -> dict:
         "detect_node_s_runs": node_s,
         "detect_process_s": statistics.median(process_s),
         "search_s": search_s,
+        "search_s_runs": search_runs,
         "search_loaded_s": warm_s,
         "igl_find_intersections_s": igl_s,
         "igl_over_search": igl_s / search_s,
