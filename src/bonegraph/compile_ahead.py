@@ -7,17 +7,27 @@ other idle. So when a run first has work to do and the machine has a spare core 
 average leaves one: ``executors.spare_core``), the pool executor gives an ``AheadCompiler`` the
 kernels of the nodes still to come: one extra worker process compiles them one after another,
 first use first, into numba's on-disk cache, each only while a node that can call it has not
-finished (a kernel only a fallback calls is dropped once its node is done). A node that calls a
-kernel while it compiles there waits for that compile (the kernel's file lock) and then only
-loads it: a node waits for its own kernels only; the extra worker skips a kernel a node is
-compiling, so both compile side by side. When the run ends the extra worker is stopped; what it
-did not compile is left to later runs.
+finished. A node that calls a kernel while it compiles there waits for that compile (the
+kernel's file lock) and then only loads it: a node waits for its own kernels only; the extra
+worker skips a kernel a node is compiling, so both compile side by side. When the run ends the
+extra worker is stopped; what it did not compile is left to later runs.
 
 Which kernels a node type uses is read from the source with ``ast``, nothing imported: from its
 node function, every name it uses is followed to the function or class it names, in its module
 or, through an import, in another in-package module, and on from there; the kernels are the
 functions decorated ``@kernel(...)`` met on the way. A graph compiles only the kernels its node
-types can call (a node calls some of them only for some params or inputs).
+types can call on their normal path; two kinds of kernel are left to compile at their first call
+(the console names each, with its seconds, as it compiles), because most runs never call them:
+
+- kernels only a *fallback* reaches: a function passed as the argument of a parameter named
+  ``fallback`` (by keyword, or by position where the called function's source is in the
+  package) is not followed, nor a function defined in the node for nothing but that argument
+  (``overlap.remove.project`` hands its Boolean cut to ``_remove(..., fallback)``: the cut's
+  seam repair, 5.8 s of compile, runs only for a pair the projection leaves unclean);
+- kernels declared ``@kernel(..., ahead=False)`` (``geometry.spatial.kernels``): a kernel that
+  only a rarely taken branch calls, whoever calls it.
+
+A fallback's kernel that the normal path reaches too is compiled ahead as any other.
 """
 
 from __future__ import annotations
@@ -34,7 +44,9 @@ from dataclasses import dataclass
 from bonegraph.fingerprint import module_spec
 
 IN_PACKAGE = ("bonegraph", "bonegraph_nodes")
+FALLBACK = "fallback"   # the parameter name that marks a function as a fallback (module doc)
 Kernel = tuple[str, str]  # (module, function name)
+Function = ast.FunctionDef | ast.AsyncFunctionDef
 
 
 @dataclass(frozen=True)
@@ -47,8 +59,15 @@ class _Module:
 
 
 def _is_kernel(item: ast.AST) -> bool:
+    """``item`` is a function decorated ``@kernel(...)`` and not declared ``ahead=False``."""
+
+    def later(keyword: ast.keyword) -> bool:
+        return keyword.arg == "ahead" and isinstance(keyword.value, ast.Constant) and keyword.value.value is False
+
     return isinstance(item, ast.FunctionDef) and any(
-        isinstance(d, ast.Call) and isinstance(d.func, ast.Name) and d.func.id == "kernel" for d in item.decorator_list
+        isinstance(d, ast.Call) and isinstance(d.func, ast.Name) and d.func.id == "kernel"
+        and not any(map(later, d.keywords))
+        for d in item.decorator_list
     )
 
 
@@ -78,28 +97,89 @@ def _record_import(item: ast.AST, package: str, imported: dict[str, tuple[str, s
 
 
 @functools.cache
-def _module(name: str) -> _Module | None:
-    """``name``'s definitions with the names each uses, its kernels and its in-package imports
-    (anywhere in it), or None when it has no Python source."""
+def _tree(name: str) -> tuple[ast.Module, str] | None:
+    """``name``'s parsed source and its package, or None when it has no Python source."""
     spec = module_spec(name)
     if spec is None or spec.origin is None or not spec.origin.endswith(".py"):
         return None
     with open(spec.origin, encoding="utf-8") as handle:
         tree = ast.parse(handle.read())
-    package = name if spec.submodule_search_locations else name.rpartition(".")[0]
-    uses: dict[str, frozenset[Kernel]] = {}
-    imported: dict[str, tuple[str, str]] = {}
-    for statement in tree.body:
-        names: set[Kernel] = set()
-        for item in ast.walk(statement):
+    return tree, name if spec.submodule_search_locations else name.rpartition(".")[0]
+
+
+def _definition(module: str, name: str) -> ast.FunctionDef | None:
+    """The top-level function ``name`` of in-package module ``module``, or None."""
+    parsed = _tree(module)
+    functions = [s for s in parsed[0].body if isinstance(s, Function) and s.name == name] if parsed else []
+    return functions[0] if functions else None
+
+
+def _callee(function: ast.expr, defined: dict[str, ast.FunctionDef], imported: dict) -> ast.FunctionDef | None:
+    """The in-package function definition a call of ``function`` (a name or ``module.name``) runs."""
+    if isinstance(function, ast.Name) and function.id in defined:
+        return defined[function.id]
+    if isinstance(function, ast.Name) and function.id in imported and imported[function.id][1]:
+        return _definition(*imported[function.id])
+    if isinstance(function, ast.Attribute) and isinstance(function.value, ast.Name):
+        module, member = imported.get(function.value.id, ("", ""))
+        return _definition(module, function.attr) if module and not member else None
+    return None
+
+
+def _used_name(item: ast.AST) -> Kernel | None:
+    """(``name``, "") for a name, (``name``, ``attribute``) for ``name.attribute``, else None."""
+    if isinstance(item, ast.Name):
+        return item.id, ""
+    if isinstance(item, ast.Attribute) and isinstance(item.value, ast.Name):
+        return item.value.id, item.attr
+    return None
+
+
+def _uses(statement: ast.AST, items: list[ast.AST], defined: dict, imported: dict) -> frozenset[Kernel]:
+    """The names ``statement`` (its nodes: ``items``) uses, except in what the reach walk does not
+    follow: an argument bound to a parameter named ``fallback`` (by keyword, or by position where
+    the called function is in-package source), and a function defined in ``statement`` that is used
+    only as such an argument."""
+    skipped: set[int] = set()
+    for call in (item for item in items if isinstance(item, ast.Call)):
+        callee = _callee(call.func, defined, imported)
+        positional = [a.arg for a in callee.args.posonlyargs + callee.args.args] if callee is not None else []
+        skipped |= {id(value) for value, parameter in zip(call.args, positional, strict=False) if parameter == FALLBACK}
+        skipped |= {id(keyword.value) for keyword in call.keywords if keyword.arg == FALLBACK}
+    if skipped:
+        loads = collections.defaultdict(list)
+        for item in items:
             if isinstance(item, ast.Name):
-                names.add((item.id, ""))
-            elif isinstance(item, ast.Attribute) and isinstance(item.value, ast.Name):
-                names.add((item.value.id, item.attr))
-            else:
-                _record_import(item, package, imported)
-        if isinstance(statement, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef):
-            uses[statement.name] = frozenset(names)
+                loads[item.id].append(id(item))
+        nested = (item for item in items if isinstance(item, Function) and item is not statement)
+        skipped |= {id(f) for f in nested if loads[f.name] and all(i in skipped for i in loads[f.name])}
+        items, todo = [], [statement]
+        while todo:   # the walk again, around the skipped subtrees
+            item = todo.pop()
+            if id(item) not in skipped:
+                items.append(item)
+                todo.extend(ast.iter_child_nodes(item))
+    return frozenset(name for name in map(_used_name, items) if name is not None)
+
+
+@functools.cache
+def _module(name: str) -> _Module | None:
+    """``name``'s definitions with the names each uses (fallback arguments left out), its kernels
+    and its in-package imports (anywhere in it), or None when it has no Python source."""
+    parsed = _tree(name)
+    if parsed is None:
+        return None
+    tree, package = parsed
+    imported: dict[str, tuple[str, str]] = {}
+    walked: dict[str, tuple[ast.AST, list[ast.AST]]] = {}
+    for statement in tree.body:
+        items = list(ast.walk(statement))
+        for item in items:
+            _record_import(item, package, imported)
+        if isinstance(statement, Function | ast.ClassDef):
+            walked[statement.name] = (statement, items)
+    defined = {statement.name: statement for statement in tree.body if isinstance(statement, Function)}
+    uses = {member: _uses(statement, items, defined, imported) for member, (statement, items) in walked.items()}
     kernels = frozenset(item.name for item in tree.body if _is_kernel(item))
     return _Module(uses, kernels, imported)
 
@@ -109,7 +189,8 @@ def node_kernels(module: str, function: str) -> tuple[Kernel, ...]:
     """The kernels the node function ``module.function`` can reach, nearest first (fewest steps
     from the function, then by name): the names its body uses, followed breadth first through
     the module's own definitions and in-package imports (a module used as ``module.name``
-    reaches that name). Nearest first puts a step's main kernels before those of its fallbacks."""
+    reaches that name); a fallback's and ``ahead=False`` kernels left out (module doc). Nearest
+    first stands in for first use (``AheadQueue``)."""
     found: list[tuple[int, Kernel]] = []
     depth: dict[Kernel, int] = {(module, function): 0}
     queue = collections.deque([(module, function)])

@@ -36,6 +36,90 @@ def test_a_node_reaches_the_kernels_its_code_calls_and_no_others():
     assert kernels_of("mesh.clean") == set() and kernels_of("test.const") == set()
 
 
+FALLBACKS = '''
+from bonegraph.geometry.spatial.kernels import kernel
+from bonegraph.geometry.spatial import signed_distance
+
+
+@kernel()
+def main_kernel(): ...
+
+
+@kernel()
+def rescue_kernel(): ...
+
+
+@kernel()
+def shared_kernel(): ...
+
+
+@kernel(ahead=False)
+def rare_kernel(): ...
+
+
+def run_pairs(method, checked, fallback=None):
+    return method() or (fallback is not None and fallback())
+
+
+def rescue():
+    rescue_kernel()
+    shared_kernel()
+
+
+def by_position():
+    def method():
+        main_kernel()
+        shared_kernel()
+
+    def cut():
+        rescue()
+
+    return run_pairs(method, True, cut)
+
+
+def by_keyword():
+    return run_pairs(main_kernel, True, fallback=lambda: signed_distance.grid_nearest())
+
+
+def module_function_as_fallback():
+    return run_pairs(main_kernel, True, rescue)
+
+
+def called_on_the_normal_path_too():
+    def cut():
+        rescue_kernel()
+
+    cut()
+    return run_pairs(main_kernel, True, fallback=cut)
+
+
+def rare_branch(points):
+    main_kernel()
+    if len(points) < 3:
+        rare_kernel()
+'''
+
+
+def test_kernels_only_a_fallback_or_a_rare_branch_reaches_are_left_out(tmp_path, monkeypatch):
+    (tmp_path / "fallback_source.py").write_text(FALLBACKS)   # read as source, never imported
+    monkeypatch.syspath_prepend(str(tmp_path))
+
+    def reached(function: str) -> set[str]:
+        return {name for _, name in node_kernels("fallback_source", function)}
+
+    assert reached("by_position") == {"main_kernel", "shared_kernel"}
+    assert reached("by_keyword") == {"main_kernel"}   # grid_nearest only through the fallback lambda
+    assert reached("module_function_as_fallback") == {"main_kernel"}
+    assert reached("called_on_the_normal_path_too") == {"main_kernel", "rescue_kernel"}
+    assert reached("rare_branch") == {"main_kernel"}
+    # the shipped nodes: the projection's Boolean fallback (seam repair) and the deep-point branch
+    # of the detection are compiled when they run, the Boolean node's own seam repair ahead
+    assert "seam_repair._repair" not in kernels_of("overlap.remove.project")
+    assert {"face_gaps._pair_gaps", "signed_distance.grid_nearest"} <= kernels_of("overlap.remove.project")
+    assert "seam_repair._repair" in kernels_of("overlap.remove.boolean")
+    assert "signed_distance.all_faces_distances" not in kernels_of("overlap.detect")
+
+
 def test_the_queue_gives_kernels_first_use_first_once_and_only_for_nodes_not_done():
     needs = {n: node_kernels(get_node(t).module, get_node(t).function.__name__) for n, t in (
         ("fit", "reduce.paired_points"), ("detect", "overlap.detect"), ("remove", "overlap.remove.boolean"))}

@@ -107,8 +107,12 @@ def _compile_lock(name: str, wait: bool = True) -> Iterator[bool]:
         os.close(fd)   # closing releases the lock
 
 
-def kernel(*argtypes, **options) -> Callable[[Callable], Kernel]:
-    """Decorator: ``function`` as a ``Kernel`` for ``argtypes`` (numba types, one per argument)."""
+def kernel(*argtypes, ahead: bool = True, **options) -> Callable[[Callable], Kernel]:
+    """Decorator: ``function`` as a ``Kernel`` for ``argtypes`` (numba types, one per argument).
+
+    ``ahead=False`` declares a kernel that only a rarely taken branch calls: ``compile_ahead``
+    (which reads this declaration from the source) leaves it to compile at its first call.
+    ``options`` go to ``numba.njit``."""
 
     def wrap(function: Callable) -> Kernel:
         declared = Kernel(function, argtypes, options)

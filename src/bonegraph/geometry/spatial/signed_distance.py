@@ -237,10 +237,11 @@ def grid_nearest(points, vertices, faces, ids, boxes, start, members, origin, in
     return out, nearest_face, nearest_feature, closest
 
 
-@kernel(COORDS, COORDS, FACES)
+@kernel(COORDS, COORDS, FACES, ahead=False)
 def all_faces_distances(points, vertices, faces):
     """(k,) float64 exact distance (mm) of ``points`` (k, 3) to the closed surface (V, F) by
-    testing every face: for a handful of points, cheaper than building any search structure."""
+    testing every face: for a handful of points, cheaper than building any search structure
+    (a rare case: compiled at its first call, not ahead)."""
     out = np.full(len(points), np.inf)
     for i in range(len(points)):
         for f in range(len(faces)):
