@@ -59,3 +59,38 @@ def test_a_cached_kernel_loads_without_the_compiler_set_up_and_a_missing_one_sti
     # loaded, not compiled; numba's typing and lowering library (and scipy.linalg) left unloaded
     assert second["hits"] == 1 and second["same"] and not second["scipy_linalg_before_a_compile"]
     assert second["compiled"] == ["face_boxes"]   # not in the cache: compiled in the same process
+
+
+COMPILE = """
+import sys
+from bonegraph.geometry.spatial.kernels import compile_ahead
+print(compile_ahead("bonegraph.geometry.spatial.broadphase", "face_boxes", wait=False))
+"""
+
+
+def compile_face_boxes(numba_cache: Path, tmp: Path) -> str:
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(numba_cache), "TMPDIR": str(tmp)}
+    done = subprocess.run(
+        [sys.executable, "-c", COMPILE], env=env, capture_output=True, text=True, timeout=600, check=False
+    )
+    assert done.returncode == 0, done.stderr
+    return done.stdout.split()[-1]
+
+
+def test_the_compile_lock_lives_in_the_kernels_numba_cache_folder_and_goes_with_it(tmp_path):
+    import fcntl
+    import shutil
+
+    numba_cache, tmp = tmp_path / "numba", tmp_path / "tmp"
+    tmp.mkdir()
+    assert compile_face_boxes(numba_cache, tmp) != "None"   # compiled: seconds
+    (index,) = numba_cache.rglob("broadphase.face_boxes-*.nbi")
+    lock = index.parent / "broadphase.face_boxes.lock"
+    assert lock.is_file() and list(numba_cache.rglob("*.lock")) == [lock]
+    assert list(tmp.iterdir()) == []   # nothing left in the temp folder
+    with open(lock, "rb") as held:
+        fcntl.flock(held, fcntl.LOCK_EX)   # another process holds the kernel: skipped, not waited for
+        assert compile_face_boxes(numba_cache, tmp) == "None"
+    assert compile_face_boxes(numba_cache, tmp) != "None"   # released: loaded from the cache
+    shutil.rmtree(numba_cache)   # clearing the cache clears its locks
+    assert not any(tmp_path.rglob("*.lock"))

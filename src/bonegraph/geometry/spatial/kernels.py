@@ -10,9 +10,9 @@ where int32 are declared) is a ``TypeError`` naming the types, never a silent se
 Because the types are declared, a kernel can compile before any data exists: ``compile_ahead``
 (run by ``bonegraph.compile_ahead`` in a spare worker process while a run's early nodes work)
 writes numba's cache, and the node that calls the kernel later only loads it. A kernel compiles
-under a per-kernel file lock, so a process that calls it while another process compiles it waits
-for that compile and loads the result instead of compiling it a second time (the compile-ahead
-worker skips a kernel a node is compiling).
+under a per-kernel file lock (in its numba cache folder), so a process that calls it while
+another process compiles it waits for that compile and loads the result instead of compiling it
+a second time (the compile-ahead worker skips a kernel a node is compiling).
 
 A kernel found in numba's cache is loaded without numba's compiler set-up: ``Dispatcher.compile``
 first refreshes the target context, i.e. imports and installs numba's whole typing and lowering
@@ -24,10 +24,8 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
-import hashlib
 import importlib
 import os
-import tempfile
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -55,7 +53,7 @@ class Kernel:
         With ``wait`` False, a kernel another process is compiling now is skipped (False)."""
         with self._lock:
             if not self._ready and hasattr(self.dispatcher, "disable_compile"):  # not with NUMBA_DISABLE_JIT
-                with _compile_lock(f"{self.dispatcher.py_func.__module__}.{self.__name__}", wait) as locked:
+                with _compile_lock(self.dispatcher, wait) as locked:
                     if not locked:
                         return False
                     if not self._load_cached():
@@ -88,14 +86,16 @@ class Kernel:
 
 
 @contextlib.contextmanager
-def _compile_lock(name: str, wait: bool = True) -> Iterator[bool]:
-    """Exclusive lock on kernel ``name`` for every process of this user and numba cache dir;
-    yields whether it is held (always, when ``wait``)."""
-    folder = os.path.join(tempfile.gettempdir(), f"bonegraph-kernel-locks-{os.getuid()}")
+def _compile_lock(dispatcher, wait: bool = True) -> Iterator[bool]:
+    """Exclusive lock on ``dispatcher``'s kernel for every process that uses its numba cache
+    folder; yields whether it is held (always, when ``wait``). The lock file sits in that folder
+    beside numba's own files for the kernel (``broadphase._pairs.lock`` by
+    ``broadphase._pairs-170.py311.nbi``): one per kernel and cache, removed with the cache."""
+    folder = dispatcher._cache.cache_path
     os.makedirs(folder, exist_ok=True)
-    cache = os.environ.get("NUMBA_CACHE_DIR", "")
-    digest = hashlib.sha256(f"{cache}\0{name}".encode()).hexdigest()[:24]
-    fd = os.open(os.path.join(folder, f"{digest}.lock"), os.O_RDWR | os.O_CREAT, 0o600)
+    function = dispatcher.py_func
+    name = f"{function.__module__.rpartition('.')[2]}.{function.__qualname__}.lock"
+    fd = os.open(os.path.join(folder, name), os.O_RDWR | os.O_CREAT, 0o600)
     try:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX if wait else fcntl.LOCK_EX | fcntl.LOCK_NB)
