@@ -29,7 +29,7 @@ vertices = rng.normal(size=(40, 3)) * 5.0           # writable arrays: numba con
 faces = rng.integers(0, 40, size=(30, 3), dtype=np.int32)   # declared read-only ones
 ids = np.arange(0, 30, 2, dtype=np.int32)
 edge = mean_edge_length(vertices, faces, ids)
-before_second = "scipy.linalg" in sys.modules
+scipy_linalg = "scipy.linalg" in sys.modules   # imported by numba's compiler set-up
 if sys.argv[1] == "both":
     boxes = face_boxes(vertices, faces, ids)
     assert np.array_equal(boxes, face_boxes.dispatcher.py_func(vertices, faces, ids))
@@ -37,7 +37,7 @@ print(json.dumps({
     "compiled": compiled,
     "same": bool(edge == mean_edge_length.dispatcher.py_func(vertices, faces, ids)),
     "hits": sum(mean_edge_length.dispatcher.stats.cache_hits.values()),
-    "scipy_linalg_before_a_compile": before_second,
+    "scipy_linalg_before_a_compile": scipy_linalg,
 }))
 """
 

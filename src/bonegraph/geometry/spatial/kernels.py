@@ -67,7 +67,8 @@ class Kernel:
     def _load_cached(self) -> bool:
         """Add the declared signature's machine code from numba's on-disk cache to the dispatcher,
         as ``Dispatcher.compile`` does on a cache hit but without its target-context refresh (see
-        the module doc); False when the cache has none for the current source."""
+        the module doc; numba's own steps, not its public API: tests/geometry/spatial/test_kernels.py
+        checks them on the pinned numba); False when the cache has none for the current source."""
         dispatcher, context = self.dispatcher, self.dispatcher.targetctx
         with global_compiler_lock:
             rtsys.initialize(context)   # the cached code allocates through numba's runtime
