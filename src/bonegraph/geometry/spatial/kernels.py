@@ -68,11 +68,15 @@ class Kernel:
         """Add the declared signature's machine code from numba's on-disk cache to the dispatcher,
         as ``Dispatcher.compile`` does on a cache hit but without its target-context refresh (see
         the module doc; numba's own steps, not its public API: tests/geometry/spatial/test_kernels.py
-        checks them on the pinned numba); False when the cache has none for the current source."""
+        checks them on the pinned numba); False when the cache has none for the current source, or
+        this numba has no such step (then ``Dispatcher.compile`` loads it, refresh and all)."""
         dispatcher, context = self.dispatcher, self.dispatcher.targetctx
+        load = getattr(getattr(dispatcher, "_cache", None), "_load_overload", None)
+        if load is None or not hasattr(dispatcher, "_cache_hits"):
+            return False
         with global_compiler_lock:
             rtsys.initialize(context)   # the cached code allocates through numba's runtime
-            result = dispatcher._cache._load_overload(self.argtypes, context)
+            result = load(self.argtypes, context)
             if result is None:
                 return False
             dispatcher._cache_hits[self.argtypes] += 1
