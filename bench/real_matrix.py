@@ -24,8 +24,10 @@ intersection of the exported STLs), the least vertex-to-surface clearance (mm), 
 wall before / after (mm, ``wall_thickness.thinnest_wall``, as io.export_print counts it),
 the area newly thinner than 0.8 mm (mm², ``wall_thickness.thin_regions`` against the removal's input),
 the deviation of the input vertices from the output surface away from pin holes (RMS, max mm),
-the far-field movement (input vertices > 3 mm + one edge ring outside every other fragment and
-from every pin), the deepest overlap before removal (mm, metrics.json),
+the far-field movement (input vertices of no face that comes within 3 mm of another fragment, nor
+one edge ring around those, and away from every pin: a face is judged by its corners, edge midpoints
+and centroid, since on a coarse host, 3–5 mm edges, the corners of a face that passes within the
+clearance lie 7 mm away and must move with it), the deepest overlap before removal (mm, metrics.json),
 the largest volume loss (%), pins placed / skipped. Writes bench/results/real_matrix.json and
 prints a Markdown table.
 
@@ -178,6 +180,21 @@ def _removal_input(out: Path, cache_root: Path):
     return Cache(cache_root).get(node["outputs"][port])
 
 
+def _near_faces(vertices: np.ndarray, faces: np.ndarray, others: list) -> np.ndarray:
+    """(m,) bool faces with a corner, an edge midpoint or the centroid within ``FAR_MM`` of (or
+    inside) one of the ``others`` (meshes with ``vertices`` / ``faces``)."""
+    from bonegraph.geometry.spatial.signed_distance import SurfaceQuery
+
+    corners = vertices[faces]
+    midpoints = 0.5 * (corners + np.roll(corners, -1, axis=1))
+    samples = np.concatenate([corners, midpoints, corners.mean(axis=1, keepdims=True)], axis=1)
+    near = np.zeros(len(faces), dtype=bool)
+    for other in others:
+        sd = SurfaceQuery(other.vertices, other.faces).signed_distance(samples.reshape(-1, 3))
+        near |= (sd.reshape(len(faces), -1) <= FAR_MM).any(axis=1)
+    return near
+
+
 def measure(out: Path, cache_root: Path) -> dict:
     """Residual overlap, clearance, walls, deviation, far field, volume, pins (see module doc)."""
     import manifold3d
@@ -218,12 +235,11 @@ def measure(out: Path, cache_root: Path) -> dict:
         away_from_pins = np.ones(len(v0), dtype=bool)
         for q in pin_queries:
             away_from_pins &= q.distance(v0) > PIN_MARGIN_MM
-        near_other = np.zeros(len(v0), dtype=bool)
-        for m in names:
-            if m != n:
-                near_other |= SurfaceQuery(before[m].vertices, before[m].faces).signed_distance(v0) <= FAR_MM
+        near_faces = _near_faces(v0, f0, [before[m] for m in names if m != n])
+        near = np.zeros(len(v0), dtype=bool)
+        near[f0[near_faces].ravel()] = True
         ring = np.zeros(len(v0), dtype=bool)
-        ring[f0[near_other[f0].any(axis=1)].ravel()] = True  # the near vertices and one ring around them
+        ring[f0[near[f0].any(axis=1)].ravel()] = True  # the near faces' corners and one ring around them
         deviation.append(moved[away_from_pins])
         far.append(moved[away_from_pins & ~ring])
         v0_volume = signed_volume(v0, f0)
