@@ -50,32 +50,50 @@ def test_a_split_of_zero_or_one_is_not_made_local():
     assert np.array_equal(held.vb, block[0])
 
 
-def facing_steps():
-    """Two stepped slabs pressed 0.17 mm into each other, face to face: A is 0.9 mm thick where B
-    is 6 mm, and 6.9 mm where B is 0.9 mm (0.4 mm edges)."""
+def facing_steps(b_thick_to: float = 10.0):
+    """Two stepped slabs pressed 0.17 mm into each other, face to face (0.4 mm edges): A is 0.9 mm
+    thick where B is 6 mm (y < 7) and 6.9 mm where B is 0.9 mm (y > ``b_thick_to``)."""
     import manifold3d
 
     def box(lo, hi):
         return manifold3d.Manifold.cube(list(np.subtract(hi, lo))).translate(list(lo))
 
-    a = box([0, 0, 0], [0.9, 16, 8]) + box([-6, 8, 0], [0.9, 16, 8])
-    b = box([0.73, 1.5, 1.5], [1.63, 14.5, 6.5]) + box([0.73, 1.5, 1.5], [6.73, 8, 6.5])
+    a = box([0, 0, 0], [0.9, 16, 8]) + box([-6, 7, 0], [0.9, 16, 8])
+    b = box([0.73, 1.5, 1.5], [1.63, 14.5, 6.5]) + box([0.73, 1.5, 1.5], [6.73, b_thick_to, 6.5])
     return arrays(a.refine_to_length(0.4)), arrays(b.refine_to_length(0.4))
 
 
+def projected(va, fa, vb, fb, share_a, names, deadline, local):
+    """A pair method: the clearance projection, split locally off walls below ``WALL`` when ``local``."""
+    result = project_pair(RemovalPair(va, fa, vb, fb, C, share_a, WALL if local else 0.0), deadline=deadline)
+    return result.va, fa, result.vb, fb, {"split_local": local}
+
+
 def test_choose_split_keeps_the_local_split_where_every_other_split_leaves_thin_walls():
-    """The even split and the whole overlap on the thicker side (A) each shave a 0.9 mm step; the
-    local split gives each side's overlap to the other where its own step is thin."""
+    """The thin steps 3 mm apart: the even split and the whole overlap on the thicker side (A) each
+    shave a 0.9 mm step; the local split gives each side's overlap to the other where its own step
+    is thin, and leaves no thin wall."""
     a, b = facing_steps()
     thin = {}
 
-    def projected(va, fa, vb, fb, share_a, names, deadline, local):
-        result = project_pair(RemovalPair(va, fa, vb, fb, C, share_a, WALL if local else 0.0), deadline=deadline)
-        thin[(share_a, local)] = new_thin_mm2(result.va, a) + new_thin_mm2(result.vb, b)
-        return result.va, fa, result.vb, fb, {"split_local": local}
+    def measured(va, fa, vb, fb, share_a, names, deadline, local):
+        result = projected(va, fa, vb, fb, share_a, names, deadline, local)
+        thin[(share_a, local)] = new_thin_mm2(result[0], a) + new_thin_mm2(result[2], b)
+        return result
 
     rules = SplitRules(min_wall_mm=WALL, clearance_mm=C, min_volume_share=0.5)
-    kept = choose_split(projected, PairWalls(a, b, a, b), 0.5, ("a", "b"), NO_DEADLINE, rules, local_split=True)
+    kept = choose_split(measured, PairWalls(a, b, a, b), 0.5, ("a", "b"), NO_DEADLINE, rules, local_split=True)
     assert set(thin) == {(0.5, False), (1.0, False), (0.5, True)}
-    assert kept.result[4]["split_local"] and kept.split == 0.5 and kept.clean
-    assert all(thin[(0.5, True)] <= 0.5 * area for key, area in thin.items() if not key[1])
+    assert thin[(0.5, False)] > 0 and thin[(1.0, False)] > 0 and thin[(0.5, True)] == 0
+    assert kept.result[4]["split_local"] and kept.split == 0.5 and kept.good()
+
+
+def test_a_local_split_that_still_leaves_thin_walls_is_not_kept():
+    """The thin steps 0.5 mm apart: within a wall's radius of both neither side has the room, and
+    the local split too leaves thin walls there; the best of the others is kept."""
+    a, b = facing_steps(b_thick_to=7.5)
+    rules = SplitRules(min_wall_mm=WALL, clearance_mm=C, min_volume_share=0.5)
+    kept = choose_split(projected, PairWalls(a, b, a, b), 0.5, ("a", "b"), NO_DEADLINE, rules, local_split=True)
+    local = projected(*a, *b, 0.5, ("a", "b"), NO_DEADLINE, True)
+    assert new_thin_mm2(local[0], a) + new_thin_mm2(local[2], b) > 0
+    assert not kept.result[4]["split_local"] and kept.thin_mm2 > 0

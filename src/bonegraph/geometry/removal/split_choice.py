@@ -9,12 +9,13 @@ was thicker), the whole overlap goes to one side instead: the thicker side first
 where both are still crushed or unclean, the other. The first result that is none of the three is
 kept; else the best by, in turn, not crushed, clean, least newly thin area (another split must
 leave a tenth less, ``Judged.beaten_by``), least overlap volume. Where that is still newly thin the
-asked split is tried once more, local, and kept where it is as clean and uncrushed and leaves at
-most half the newly thin area (``LOCAL_GAIN``). The local split comes last because its one-sided
-zones fold more on a wedge-shaped rim (the shallow LHDL femur: max deviation 1.81 → 1.86 mm, RMS
-0.109 → 0.128 mm for 9.1 → 6.5 mm² thin), and because tried first on avulsion 466654 it changed which
-fragment later pairs took volume from, until one was left with an untrimmable lip; on FracSegNet
-004 LI it leaves no thin wall where the others leave 2.8–6.2 mm² (max deviation 1.88 → 0.54 mm).
+asked split is tried once more, local, and kept only where it is clean, uncrushed and leaves no
+newly thin wall at all (FracSegNet 004 LI: none where the others leave 2.8–6.2 mm², max deviation
+1.88 → 0.54 mm, no lip trimmed). Less is not enough: where the local split leaves some thin area it
+is a sliver of its one-sided zones folding on a wedge-shaped rim, which the lip trim cannot cut
+(the LHDL tibia and pelvis, 1.6 / 3.1 mm² down to 0.05 mm, stopped the export), while the even
+split's larger lips are trimmed; and it comes last because, tried first, it changed which fragment
+later pairs of avulsion 466654 took volume from until one was left too small to trim.
 A newly thin lip is mostly trimmed afterwards (``thin_trim``), so the other extreme is not tried for
 thin walls alone: on the LHDL pelvis it was less thin before the trim and more after. A
 ``fallback`` method is chosen the same way where the kept result is still crushed, unclean or
@@ -116,7 +117,6 @@ class Judged:
 
 
 THIN_GAIN = 0.9  # another split replaces a newly thin one only where it leaves a tenth less thin area
-LOCAL_GAIN = 0.5  # the local split replaces the even one where it leaves at most half its newly thin area
 
 
 def _kept(tried: list[Judged]) -> Judged:
@@ -166,8 +166,7 @@ def choose_split(
     best = _kept(tried)
     if local_split and rules.min_wall_mm > 0 and len(shares) > 1 and best.thin_mm2 > 0:
         local = judge(method(*a, *b, share_a, names, deadline, True), 1.0 - share_a, walls, rules)
-        if local.rank()[:2] >= best.rank()[:2] and local.thin_mm2 <= LOCAL_GAIN * best.thin_mm2:
-            best = local
+        best = local if local.good() else best
     if fallback is None or best.good(thin_fallback is not None):
         return best
     other = choose_split(fallback, walls, share_a, names, deadline, rules, local_split=True)
