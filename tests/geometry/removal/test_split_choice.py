@@ -82,3 +82,16 @@ def test_another_split_must_leave_clearly_less_thin_area_to_move_the_whole_overl
     assert judged(22.1).beaten_by(judged(17.07))
     assert not judged(22.1).beaten_by(judged(0.0, unclean))
     assert judged(1.0, unclean).beaten_by(judged(30.0))
+
+
+def test_a_local_split_is_kept_only_without_thin_walls_and_without_taking_more_volume():
+    """sunk_104375 by the Boolean: the local split left no thin wall but kept 50.8 % of the sunk
+    fragment, where the best other split kept 96 % and left a lip the trim takes: not kept."""
+    from bonegraph.geometry.removal.split_choice import Judged
+
+    rules = SplitRules(min_wall_mm=0.8, clearance_mm=C, min_volume_share=0.5)
+    clean = {"overlap_volume_mm3": 0.0, "inside_vertices_a": 0, "inside_vertices_b": 0, "min_surface_gap_mm": C}
+    best = Judged((), 1.0, 3.3, 0.96, clean, rules)
+    assert not Judged((), 0.5, 0.0, 0.508, clean, rules).replaces(best)
+    assert Judged((), 0.5, 0.0, 0.955, clean, rules).replaces(best)
+    assert not Judged((), 0.5, 0.1, 0.99, clean, rules).replaces(best)

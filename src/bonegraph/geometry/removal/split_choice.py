@@ -9,13 +9,17 @@ was thicker), the whole overlap goes to one side instead: the thicker side first
 where both are still crushed or unclean, the other. The first result that is none of the three is
 kept; else the best by, in turn, not crushed, clean, least newly thin area (another split must
 leave a tenth less, ``Judged.beaten_by``), least overlap volume. Where that is still newly thin the
-asked split is tried once more, local, and kept only where it is clean, uncrushed and leaves no
-newly thin wall at all (FracSegNet 004 LI: none where the others leave 2.8–6.2 mm², max deviation
-1.88 → 0.54 mm, no lip trimmed). Less is not enough: where the local split leaves some thin area it
-is a sliver of its one-sided zones folding on a wedge-shaped rim, which the lip trim cannot cut
-(the LHDL tibia and pelvis, 1.6 / 3.1 mm² down to 0.05 mm, stopped the export), while the even
-split's larger lips are trimmed; and it comes last because, tried first, it changed which fragment
-later pairs of avulsion 466654 took volume from until one was left too small to trim.
+asked split is tried once more, local, and kept only where it is clean, uncrushed, leaves no newly
+thin wall at all and keeps as much of the smaller share of volume (within ``LOCAL_VOLUME_SLACK``;
+``Judged.replaces``). FracSegNet 004 LI: no thin wall where the others leave 2.8–6.2 mm², max
+deviation 1.88 → 0.54 mm, no lip trimmed. The volume rule: a fragment sunk into a host with thin
+walls around it otherwise takes the whole overlap (sunk_104375's fragment lost 49 % by the Boolean,
+where the best other split left a lip the trim took, 3.9 %; avulsion 469456 36 % instead of 22 %).
+Less thin area is not enough: where the local split leaves some, it is a sliver of its one-sided
+zones folding on a wedge-shaped rim, which the lip trim cannot cut (the LHDL tibia and pelvis, 1.6 /
+3.1 mm² down to 0.05 mm, stopped the export), while the even split's larger lips are trimmed. It
+comes last because, tried first, it changed which fragment later pairs of avulsion 466654 took
+volume from until one was left too small to trim.
 A newly thin lip is mostly trimmed afterwards (``thin_trim``), so the other extreme is not tried for
 thin walls alone: on the LHDL pelvis it was less thin before the trim and more after. A
 ``fallback`` method is chosen the same way where the kept result is still crushed, unclean or
@@ -116,7 +120,15 @@ class Judged:
         return other.thin_mm2 < self.thin_mm2 and other.thin_mm2 <= THIN_GAIN * self.thin_mm2
 
 
+    def replaces(self, best: Judged) -> bool:
+        """This local split is kept instead of ``best`` (the other splits' kept result): it leaves no
+        newly thin wall, is clean and uncrushed, and keeps as much of the smaller volume share, within
+        ``LOCAL_VOLUME_SLACK`` (module docstring)."""
+        return self.good() and self.kept_share >= best.kept_share - LOCAL_VOLUME_SLACK
+
+
 THIN_GAIN = 0.9  # another split replaces a newly thin one only where it leaves a tenth less thin area
+LOCAL_VOLUME_SLACK = 0.01  # the local split may keep at most this share of a fragment's volume less
 
 
 def _kept(tried: list[Judged]) -> Judged:
@@ -166,7 +178,7 @@ def choose_split(
     best = _kept(tried)
     if local_split and rules.min_wall_mm > 0 and len(shares) > 1 and best.thin_mm2 > 0:
         local = judge(method(*a, *b, share_a, names, deadline, True), 1.0 - share_a, walls, rules)
-        best = local if local.good() else best
+        best = local if local.replaces(best) else best
     if fallback is None or best.good(thin_fallback is not None):
         return best
     other = choose_split(fallback, walls, share_a, names, deadline, rules, local_split=True)
