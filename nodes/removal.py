@@ -662,7 +662,7 @@ def remove_laplacian(*, fragments: Fragments, overlap: OverlapMap | None, params
 
 @node(
     "overlap.remove.project",
-    version=11,
+    version=10,
     interface="overlap.remove",
     inputs=INPUTS,
     outputs=OUTPUTS,
@@ -697,7 +697,7 @@ def remove_project(*, fragments: Fragments, overlap: OverlapMap | None, params: 
 
 @node(
     "overlap.remove.boolean",
-    version=12,
+    version=11,
     interface="overlap.remove",
     inputs=INPUTS,
     outputs=OUTPUTS,

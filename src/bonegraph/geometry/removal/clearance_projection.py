@@ -235,7 +235,6 @@ def project_pair(
     tolerance_mm: float = 0.005,
     snug: bool = True,
     deadline: Deadline = NO_DEADLINE,
-    unpump: bool = True,
 ) -> PairRemoval:
     """Clearance projection of the ``pair``'s fragments A (``va`` (na, 3) mm, ``fa`` (ma, 3)) and B.
 
@@ -255,11 +254,9 @@ def project_pair(
     rounds push alone: each relaxation had pulled back part of the pushes before it (the femur
     benchmark pair with the whole overlap on one side ended 0.17 mm apart, with 12 of its
     vertices too near after the last push). Unless ``snug`` is False (a surface the Boolean is to
-    offset: the pulls leave it rougher), a clear pair is then made to fit more snugly (``snugged``);
-    unless ``unpump`` is False it has its pumped vertices brought back (``unpumped``), and last it
-    is settled against the exact face gaps (``settled_exactly``). Each side's share is one for all
-    its vertices or, with ``min_wall_mm`` > 0 and a split strictly between 0 and 1, its own per
-    vertex (``pair_shares``).
+    offset: both leave it rougher), a clear pair is then made to fit more snugly (``snugged``)
+    and has its pumped vertices brought back (``unpumped``); last it is settled against the exact
+    face gaps (``settled_exactly``).
     Every round checks ``deadline`` (``TimeLimitExceeded``).
     """
     va, fa, vb, fb, clearance_mm, share_a, min_wall_mm = pair
@@ -316,7 +313,6 @@ def project_pair(
     if not (near[0].any() or near[1].any()):
         if snug:
             done += snugged(va, fa, vb, fb, setup, full, shares, clearance_mm, target, bounds)
-        if unpump:
             done += unpumped(va, fa, vb, fb, setup, full, shares, clearance_mm, target, bounds, starts, caps)
         near, rounds = settled_exactly(va, fa, vb, fb, setup, full, shares, clearance_mm, target, bounds)
         done += rounds
