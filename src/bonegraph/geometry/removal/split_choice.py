@@ -119,7 +119,6 @@ class Judged:
             return other.rank() > self.rank()
         return other.thin_mm2 < self.thin_mm2 and other.thin_mm2 <= THIN_GAIN * self.thin_mm2
 
-
     def replaces(self, best: Judged) -> bool:
         """This local split is kept instead of ``best`` (the other splits' kept result): it leaves no
         newly thin wall, is clean and uncrushed, and keeps as much of the smaller volume share, within
