@@ -111,11 +111,18 @@ def settled_exactly(
     clearance_mm: float,
     target_mm: float,
     bounds: SampleBounds,
+    relax: tuple[UmbrellaOperator, UmbrellaOperator],
+    deadline: Deadline = NO_DEADLINE,
 ) -> tuple[tuple[np.ndarray, np.ndarray], int]:
     """Settle a pair the samples found clear against the exact face gaps (in place): up to
     ``EXACT_ROUNDS`` face-gap rounds, each followed by up to two sample rounds for what its
-    pushes moved. Returns the (n,) bool masks of vertices still too near by either test (the
-    last tests move nothing) and the rounds run."""
+    pushes moved; where those leave vertices too near, up to ``EXACT_RELAXED_ROUNDS`` rounds that
+    first relax the positions (``relax``, the pair's umbrella operators) within ``RELAX_RINGS`` edge
+    rings of the too-near vertices, the reach doubling whenever the count stalls, then push by the
+    samples and the face gaps. Pushes alone can spiral where long sliver faces carry them: on the
+    helical test cut (26-30 mm edges on its step wall) 2 + 2 too-near vertices became 21 + 51
+    over the six rounds, and the relaxed rounds clear them in three. Returns the (n,) bool masks
+    of vertices still too near by either test (the last tests move nothing) and the rounds run."""
     for done in range(1, EXACT_ROUNDS + 1):
         near = face_gap_round(va, fa, vb, fb, setup, shares, clearance_mm, target_mm)
         if not (near[0].any() or near[1].any()):
@@ -124,12 +131,34 @@ def settled_exactly(
             near = clearance_round(va, fa, vb, fb, setup, samples, shares, clearance_mm, target_mm, bounds)
             if not (near[0].any() or near[1].any()):
                 break
+    near = _exact_test(va, fa, vb, fb, setup, samples, clearance_mm, target_mm, bounds)
+    counts, rings = [], RELAX_RINGS
+    while (near[0].any() or near[1].any()) and len(counts) < EXACT_RELAXED_ROUNDS:
+        deadline.check("the clearance projection")
+        adjacency = (setup.adj_a, setup.adj_b)
+        for operator, adj, vertices, too_near in zip(relax, adjacency, (va, vb), near, strict=True):
+            if too_near.any():
+                operator.step(vertices, 3, 0.5, only=grow(too_near, adj, rings))
+        sampled = clearance_round(va, fa, vb, fb, setup, samples, shares, clearance_mm, target_mm, bounds)
+        exact = face_gap_round(va, fa, vb, fb, setup, shares, clearance_mm, target_mm)
+        near = (sampled[0] | exact[0], sampled[1] | exact[1])
+        counts.append(int(np.count_nonzero(near[0]) + np.count_nonzero(near[1])))
+        if stalled(counts):
+            rings *= 2
+    if counts:
+        near = _exact_test(va, fa, vb, fb, setup, samples, clearance_mm, target_mm, bounds)
+    return near, EXACT_ROUNDS + len(counts)
+
+
+def _exact_test(va, fa, vb, fb, setup, samples, clearance_mm, target_mm, bounds) -> tuple[np.ndarray, np.ndarray]:
+    """(n,) bool masks of the vertices of A and B too near by the face gaps or the samples (moves nothing)."""
     still = face_gap_round(va, fa, vb, fb, setup, (0.0, 0.0), clearance_mm, target_mm)
     sampled = clearance_round(va, fa, vb, fb, setup, samples, (0.0, 0.0), clearance_mm, target_mm, bounds)
-    return (still[0] | sampled[0], still[1] | sampled[1]), EXACT_ROUNDS
+    return still[0] | sampled[0], still[1] | sampled[1]
 
 
 EXACT_ROUNDS = 6  # face-gap rounds that settle the approaches between samples
+EXACT_RELAXED_ROUNDS = 24  # relaxed rounds after them, where the pushes alone did not settle
 PUSH_ROUNDS = 4  # rounds of pushes alone after the relaxed ones, when those left the pair too near
 
 
@@ -314,6 +343,8 @@ def project_pair(
         if snug:
             done += snugged(va, fa, vb, fb, setup, full, shares, clearance_mm, target, bounds)
             done += unpumped(va, fa, vb, fb, setup, full, shares, clearance_mm, target, bounds, starts, caps)
-        near, rounds = settled_exactly(va, fa, vb, fb, setup, full, shares, clearance_mm, target, bounds)
+        near, rounds = settled_exactly(
+            va, fa, vb, fb, setup, full, shares, clearance_mm, target, bounds, tuple(relax), deadline
+        )
         done += rounds
     return setup.removal(va, vb, near[0], near[1], done)
