@@ -3,6 +3,8 @@ PYTHON ?= python3
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
+# three.js for report.html's 3D viewer, pinned by package-lock.json (npm ci writes this file)
+JS     := node_modules/.package-lock.json
 
 .PHONY: demo test bench matrix setup browser lint
 
@@ -12,7 +14,12 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install -q -e ".[test,bench]"
 	@touch $(STAMP)
 
-setup: $(STAMP)
+$(JS): package-lock.json
+	@if command -v npm >/dev/null 2>&1; then npm ci --no-audit --no-fund --loglevel=error || \
+	  echo "npm ci failed: report.html is written without its 3D viewer (make setup retries)"; \
+	  else echo "npm not found: report.html is written without its 3D viewer (install Node.js and npm, then make setup)"; fi
+
+setup: $(STAMP) $(JS)
 
 # Headless Chromium for the report's browser test (Debian package; needs root, else the test skips).
 browser:
@@ -20,13 +27,13 @@ browser:
 	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null) || \
 	  echo "chromium not installed: the browser test will be skipped"; }
 
-demo: $(STAMP)
+demo: $(STAMP) $(JS)
 	$(VENV)/bin/bonegraph run graphs/demo.json --out out/demo
 
-test: $(STAMP) browser
+test: $(STAMP) $(JS) browser
 	$(VENV)/bin/pytest -q
 
-bench: $(STAMP)
+bench: $(STAMP) $(JS)
 	@mkdir -p bench/results
 	@for script in bench/bench_*.py; do echo "== $$script"; $(PY) $$script || exit 1; done
 

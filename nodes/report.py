@@ -1,34 +1,41 @@
-"""Report node: one self-contained HTML file with tables, pictures and warnings of a run."""
+"""Report node: one self-contained HTML file with tables, a 3D view, pictures and warnings of a run."""
 
 from __future__ import annotations
 
 from bonegraph.artifacts import Files, Fragments, Record, Table
+from bonegraph.artifacts.overlap import OverlapMap
 from bonegraph.params import Params, param
 from bonegraph.registry import node
 
 
 class ReportParams(Params):
     title: str = param("bonegraph report", "Heading of the report (put no patient identifier here)")
-    limit_mm: float = param(1.0, "Colour scale of the signed-gap pictures: ± this value", unit="mm", gt=0)
+    limit_mm: float = param(1.0, "Colour scale of the signed-gap pictures and view: ± this value", unit="mm", gt=0)
     deviation_warn_mm: float = param(
         0.5, "Warn when a fragment moved more than this outside its fracture zone", unit="mm", gt=0
+    )
+    viewer: bool = param(True, "Embed the interactive 3D view (false: tables and pictures only, for very large cases)")
+    viewer_faces: int = param(
+        60_000, "Faces per mesh in the 3D view at most (quadric decimation; the STL keeps all)", ge=500, le=1_000_000
     )
 
 
 @node(
     "report.html",
-    version=1,
+    version=2,
     inputs={
         "fragments": Fragments,
         "reference": Fragments | None,
+        "overlap": OverlapMap | None,
         "gap": Record | None,
         "gap_before": Record | None,
         "deviation": Record | None,
         "pins": Table | None,
+        "pin_meshes": Fragments | None,
     },
     outputs={"files": Files},
     params=ReportParams,
-    libraries=("matplotlib",),
+    libraries=("matplotlib", "pymeshlab", "npm:three"),
 )
 def report_html(
     *,
@@ -39,15 +46,20 @@ def report_html(
     deviation: Record | None,
     pins: Table | None,
     params: ReportParams,
+    overlap: OverlapMap | None = None,
+    pin_meshes: Fragments | None = None,
 ) -> dict:
-    """report.html: per-fragment and per-pair tables, pictures coloured by signed gap, histograms, warnings.
+    """report.html: tables per fragment and pair, a 3D view, pictures coloured by signed gap, histograms, warnings.
 
-    Wire ``fragments`` from evaluate.gap_overlap (its ``gap_mm`` scalars colour the pictures),
-    ``gap`` / ``gap_before`` from evaluate.gap_overlap after / before overlap removal,
-    ``reference`` with the input fragments (faces before). The per-node timings are added
-    after the run with ``bonegraph.report.html.add_run_section(text, manifest)``.
+    Wire ``fragments`` from evaluate.deviation run on evaluate.gap_overlap's fragments (their
+    ``gap_mm`` and ``deviation_mm`` scalars colour the pictures and the view), ``gap`` /
+    ``gap_before`` from evaluate.gap_overlap after / before overlap removal, ``reference`` with
+    the input fragments (faces before; the view's before state, coloured by their ``gap_mm`` when
+    they come from evaluate.gap_overlap), ``overlap`` from overlap.detect on them (the overlap
+    regions the view highlights), ``pin_meshes`` from connect.pins. The per-node timings are
+    added after the run with ``bonegraph.report.html.add_run_section(text, manifest)``.
     """
-    from bonegraph.report.figures import report_figures
+    from bonegraph.report.figures import deviation_scale_mm, report_figures
     from bonegraph.report.html import build_report
     from bonegraph.report.metrics import collect_metrics, metric_warnings
 
@@ -65,5 +77,18 @@ def report_html(
     figures = report_figures(
         fragments, list(metrics["pairs"]), deviation.data if deviation else None, params.limit_mm
     )
-    text = build_report(metrics, figures, warnings, params.title)
+    section = ""
+    if params.viewer:
+        from bonegraph.report.viewer import ViewerUnavailable, viewer_section
+        from bonegraph.report.viewer_scene import viewer_scene
+
+        try:
+            meta, packed = viewer_scene(
+                fragments, reference, overlap, pin_meshes, list(pins.rows) if pins else [],
+                list(metrics["pairs"]), params.viewer_faces,
+            )
+            section = viewer_section(meta, packed, params.limit_mm, deviation_scale_mm(fragments))
+        except ViewerUnavailable as missing:
+            warnings.append(str(missing))
+    text = build_report(metrics, figures, warnings, params.title, section)
     return {"files": Files({"report.html": text.encode("utf-8")})}

@@ -21,11 +21,16 @@ def box(lo, hi, edge_mm: float = 1.25) -> Mesh:
     return Mesh(mesh.vertices, mesh.faces)
 
 
-def report_files(reference: Fragments, gap_before: dict, gap_after: dict, dev: dict) -> dict[str, bytes]:
+def report_files(
+    reference: Fragments, gap_before: dict, gap_after: dict, dev: dict, overlap=None, **params
+) -> dict[str, bytes]:
     """The files of report.html on the outputs of evaluate.gap_overlap (before and after removal)
-    and evaluate.deviation, without pins."""
+    and evaluate.deviation, without pins; ``params`` as for ReportParams."""
     measured = {"gap": gap_after["metrics"], "gap_before": gap_before["metrics"], "deviation": dev["metrics"]}
-    files = report_html(fragments=dev["fragments"], reference=reference, pins=None, params=ReportParams(), **measured)
+    files = report_html(
+        fragments=dev["fragments"], reference=reference, pins=None, overlap=overlap, params=ReportParams(**params),
+        **measured,
+    )
     return files["files"].files
 
 

@@ -5,6 +5,8 @@ removed (``ast`` round trip), plus, transitively, every in-package module it
 imports (``bonegraph.*`` algorithms and artefacts, ``bonegraph_nodes.*``). The
 framework modules that cannot change a node's result (registry, params, errors,
 the scheduler...) are left out, so editing the scheduler keeps the cache warm.
+A module that reads files of its own folder at run time (the report viewer's script) lists
+them in a module-level ``ASSET_FILES = ("name", ...)``; their bytes enter its hash.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ import functools
 import hashlib
 import importlib.util
 import threading
+from pathlib import Path
 
 IN_PACKAGE = ("bonegraph", "bonegraph_nodes")
 FRAMEWORK_MODULES = frozenset(
@@ -67,8 +70,23 @@ def _module_info(name: str) -> tuple[str, tuple[str, ...]]:
             imported.add(base)
             imported.update(f"{base}.{alias.name}" for alias in item.names)
     own = tuple(sorted(m for m in imported if m.split(".")[0] in IN_PACKAGE and _is_module(m)))
-    digest = hashlib.sha256(ast.unparse(_strip_docstrings(tree)).encode()).hexdigest()
-    return digest, own
+    digest = hashlib.sha256(ast.unparse(_strip_docstrings(tree)).encode())
+    folder = Path(spec.origin).parent
+    for asset in _asset_files(tree):
+        digest.update(asset.encode() + b"\0" + (folder / asset).read_bytes())
+    return digest.hexdigest(), own
+
+
+def _asset_files(tree: ast.Module) -> tuple[str, ...]:
+    """The names in a module-level ``ASSET_FILES = ("a", ...)`` (string literals), else ()."""
+    for item in tree.body:
+        if (
+            isinstance(item, ast.Assign)
+            and any(isinstance(t, ast.Name) and t.id == "ASSET_FILES" for t in item.targets)
+            and isinstance(item.value, ast.Tuple)
+        ):
+            return tuple(e.value for e in item.value.elts if isinstance(e, ast.Constant) and isinstance(e.value, str))
+    return ()
 
 
 @functools.cache

@@ -21,6 +21,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from importlib import metadata
 
+from bonegraph import js_libraries
 from bonegraph.artifacts.base import Artifact
 from bonegraph.params import NoParams, Params
 
@@ -67,9 +68,13 @@ class NodeSpec:
     tags: tuple[str, ...] = field(default_factory=tuple)
 
     def library_versions(self) -> dict[str, str]:
-        """Installed versions of the declared libraries (``"missing"`` when absent)."""
+        """Installed versions of the declared libraries (``"missing"`` when absent); an
+        ``npm:`` name is a JavaScript library (``bonegraph.js_libraries``)."""
         out = {}
         for name in self.libraries:
+            if name.startswith("npm:"):
+                out[name] = js_libraries.library_version(name[4:]) or "missing"
+                continue
             try:
                 out[name] = metadata.version(name)
             except metadata.PackageNotFoundError:

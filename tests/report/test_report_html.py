@@ -126,7 +126,8 @@ def test_report_is_self_contained_with_tables_and_pictures(evaluated):
     assert len(images) >= 4  # two assembled views, a fracture zone, histograms
     assert all(base64.b64decode(i).startswith(PNG_SIGNATURE) for i in images)
     assert not re.search(r"(src|href)=\"(https?:|//|file:)", text)  # nothing fetched from outside
-    assert "<script" not in text
+    scripts = re.findall(r"<script([^>]*)>", text)
+    assert len(scripts) == 5 and not any("src=" in s for s in scripts)  # the 3D view's, all inline
     assert "lower|upper" in text and "160.000" in text  # pair row with the overlap volume before
     assert "Deviation map: distance of each output vertex" in text
     assert '<section id="warnings"><h2>Warnings</h2>\n<p class="ok">None.</p>' in text

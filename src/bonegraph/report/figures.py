@@ -28,6 +28,7 @@ from bonegraph.report.render import (
 GAP = "gap_mm"
 DEVIATION = "deviation_mm"
 PARTNER = "gap_partner"
+DEVIATION_CMAP = "magma_r"
 
 
 def assembled_figures(fragments: Fragments, limit_mm: float) -> list[tuple[str, bytes]]:
@@ -111,26 +112,35 @@ def deviation_histogram(deviation: dict | None) -> list[tuple[str, bytes]]:
     return [("Deviation of each output fragment from its input (last bin holds everything beyond)", png)]
 
 
+def deviation_scale_mm(fragments: Fragments) -> float:
+    """Top of the deviation colour scale (mm): the highest 99th percentile of |``deviation_mm``|
+    over the fragments, at least 0.05 mm."""
+    highest = 0.0
+    for mesh in fragments.meshes:
+        values = mesh.vertex_scalars.get(DEVIATION)
+        if values is not None and len(values):
+            highest = max(highest, float(np.percentile(np.abs(values), 99)))
+    return max(highest, 0.05)
+
+
 def deviation_figures(fragments: Fragments) -> list[tuple[str, bytes]]:
     """Deviation map: every fragment coloured by |``deviation_mm``| (set by evaluate.deviation)."""
     if not any(DEVIATION in mesh.vertex_scalars for mesh in fragments.meshes):
         return []
     budget = max(2_000, DEFAULT_DISPLAY_FACES // max(1, len(fragments.meshes)))
-    layers, highest = [], 0.0
+    layers = []
     for i, mesh in enumerate(fragments.meshes):
         values = mesh.vertex_scalars.get(DEVIATION)
         magnitude = None if values is None else np.abs(values)
         v, f, s = cluster_decimate(mesh.vertices, mesh.faces, magnitude, budget)
         layers.append(Layer(v, f, s, GREYS[i % len(GREYS)]))
-        if magnitude is not None and len(magnitude):
-            highest = max(highest, float(np.percentile(magnitude, 99)))
-    top = max(highest, 0.05)
+    top = deviation_scale_mm(fragments)
     caption = "Deviation map"
     png = render_layers(
         layers,
         rotation=view_rotation(-60.0, 20.0),
         title=caption,
-        cmap_name="magma_r",
+        cmap_name=DEVIATION_CMAP,
         scalar_range=(0.0, top),
         scalar_label="distance to the input (mm)",
     )

@@ -1,7 +1,8 @@
 """report/html.py — one self-contained HTML report (opens offline: inline CSS, base64 PNGs).
 
 ``build_report(metrics, figures, warnings)`` writes the summary tables per fragment and per
-pair, the pins, the pictures and the warnings. It holds no patient identifier: only fragment
+pair, the pins, the interactive 3D view when given (``report/viewer.py``), the pictures and the
+warnings. It holds no patient identifier: only fragment
 names and numbers go in.
 
 The run manifest (per-node timings, cache hits) exists only after the scheduler has run
@@ -107,9 +108,14 @@ SKIPPED_PIN_COLUMNS = [
 
 
 def build_report(
-    metrics: dict, figures: list[tuple[str, bytes]], warnings: list[str], title: str = "bonegraph report"
+    metrics: dict,
+    figures: list[tuple[str, bytes]],
+    warnings: list[str],
+    title: str = "bonegraph report",
+    viewer: str = "",
 ) -> str:
-    """The report as one HTML string (see module doc)."""
+    """The report as one HTML string (see module doc); ``viewer`` is the 3D viewer's section
+    (``report.viewer.viewer_section``), put before the pictures, or empty."""
     pins, skipped = placed_pins(metrics), metrics["pins"]["skipped"]
     fragment_rows = [
         {"name": name, **entry, **metrics["deviation"].get(name, {})}
@@ -150,6 +156,7 @@ def build_report(
             "</section>",
         ]
     parts += [
+        viewer,
         '<section id="pictures"><h2>Pictures</h2>',
         "".join(image_html(c, p) for c, p in figures),
         "</section>",

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 DEFAULT_DISPLAY_FACES = 40_000
+GAP_CMAP = "RdBu"  # signed gap: red = overlap, blue = gap
 GREYS = ((0.80, 0.78, 0.72), (0.68, 0.74, 0.80), (0.78, 0.70, 0.76), (0.72, 0.80, 0.70), (0.82, 0.74, 0.64))
 
 
@@ -138,7 +139,7 @@ def render_layers(
     scalar_label: str = "signed gap (mm)",
     limit_mm: float = 1.0,
     scalar_range: tuple[float, float] | None = None,
-    cmap_name: str = "RdBu",
+    cmap_name: str = GAP_CMAP,
     size_px: tuple[int, int] = (640, 520),
     max_faces: int = DEFAULT_DISPLAY_FACES,
 ) -> bytes:
