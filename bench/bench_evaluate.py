@@ -81,7 +81,7 @@ def main() -> None:
             gap_before=None,
             deviation=dev["metrics"],
             pins=None,
-            params=ReportParams(),
+            params=ReportParams(viewer=False),  # the pictures; the 3D view: bench_report_viewer.py
         )
     )
     pin_params = PinParams(diameter_mm=1.5, length_mm=4.0, min_wall_mm=0.5)

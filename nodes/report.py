@@ -33,7 +33,7 @@ class ReportParams(Params):
         "pins": Table | None,
         "pin_meshes": Fragments | None,
     },
-    outputs={"files": Files},
+    outputs={"files": Files, "viewer": Table},
     params=ReportParams,
     libraries=("matplotlib", "pymeshlab", "npm:three"),
 )
@@ -56,7 +56,9 @@ def report_html(
     ``gap_before`` from evaluate.gap_overlap after / before overlap removal, ``reference`` with
     the input fragments (faces before; the view's before state, coloured by their ``gap_mm`` when
     they come from evaluate.gap_overlap), ``overlap`` from overlap.detect on them (the overlap
-    regions the view highlights), ``pin_meshes`` from connect.pins. The per-node timings are
+    regions the view highlights), ``pin_meshes`` from connect.pins. The ``viewer`` table says
+    whether the view is embedded and how many faces it shows (its warning, printed after the
+    run, says why not when three.js is not installed). The per-node timings are
     added after the run with ``bonegraph.report.html.add_run_section(text, manifest)``.
     """
     from bonegraph.report.figures import deviation_scale_mm, report_figures
@@ -77,7 +79,7 @@ def report_html(
     figures = report_figures(
         fragments, list(metrics["pairs"]), deviation.data if deviation else None, params.limit_mm
     )
-    section = ""
+    section, row = "", {"viewer": "left out (viewer: false)"}
     if params.viewer:
         from bonegraph.report.viewer import ViewerUnavailable, viewer_section
         from bonegraph.report.viewer_scene import viewer_scene
@@ -88,7 +90,13 @@ def report_html(
                 list(metrics["pairs"]), params.viewer_faces,
             )
             section = viewer_section(meta, packed, params.limit_mm, deviation_scale_mm(fragments))
+            row = {
+                "viewer": "embedded",
+                "faces_input": sum(m["faces_input"] for m in meta["meshes"]),
+                "faces_shown": sum(m["faces_shown"] for m in meta["meshes"]),
+            }
         except ViewerUnavailable as missing:
             warnings.append(str(missing))
+            row = {"viewer": "unavailable", "warning": str(missing)}
     text = build_report(metrics, figures, warnings, params.title, section)
-    return {"files": Files({"report.html": text.encode("utf-8")})}
+    return {"files": Files({"report.html": text.encode("utf-8")}), "viewer": Table([row], title="3D viewer")}

@@ -90,8 +90,8 @@ def decimation_note(meta: dict) -> str:
         return f"The view shows every face ({total:,} in all): nothing was decimated."
     reduced = [m for m in meta["meshes"] if m["faces_shown"] < m["faces_input"]]
     return (
-        f"Decimated for viewing (quadric edge collapse, at most {max(m['faces_shown'] for m in reduced):,} faces "
-        f"per mesh): {shown:,} faces shown of {total:,} ({100.0 * shown / total:.1f} %); "
+        f"Decimated for viewing (quadric edge collapse to at most {meta['max_faces']:,} faces per mesh): "
+        f"{shown:,} faces shown of {total:,} ({100.0 * shown / total:.1f} %); "
         f"{len(reduced)} of {len(meta['meshes'])} meshes reduced. The exported STL files keep full resolution."
     )
 

@@ -79,7 +79,7 @@ def camera_presets(fragments: Fragments, pairs: list[str], centre: np.ndarray, r
     presets = []
     for name, azimuth in VIEWS:
         rotation = view_rotation(azimuth, ELEVATION_DEG)
-        presets.append(_preset(name, centre, rotation[2], rotation[1], 3.0 * radius))
+        presets.append(_preset(name, centre, rotation[2], rotation[1], 4.0 * radius))
     for pair in pairs:
         a, b = pair.split("|")
         found = zone_layer(fragments, a, b) if a in fragments.names and b in fragments.names else None
@@ -171,6 +171,7 @@ def viewer_scene(
     centre, radius = (low + high) / 2, float(np.linalg.norm(high - low) / 2)
     meta = {
         "meshes": meshes,
+        "max_faces": int(max_faces),
         "centre": np.round(centre, 4).tolist(),
         "radius": round(radius, 4),
         "explode_mm": round(0.6 * radius, 3),
