@@ -61,15 +61,20 @@ def zone_layer(fragments: Fragments, a: str, b: str) -> tuple[Layer, np.ndarray]
     return Layer(mesh.vertices, faces, mesh.vertex_scalars[GAP]), normal / np.linalg.norm(normal)
 
 
-def zone_figures(fragments: Fragments, pairs: list[str], limit_mm: float) -> list[tuple[str, bytes]]:
-    """Face-on view of each pair's fracture zone (on its first fragment)."""
-    out = []
+def pair_zones(fragments: Fragments, pairs: list[str]):
+    """For each ``"a|b"`` of ``pairs`` whose fragments are here and whose zone faces exist:
+    ``(pair, a, b, layer, normal)`` (``zone_layer`` of A facing B)."""
     for pair in pairs:
         a, b = pair.split("|")
         found = zone_layer(fragments, a, b) if a in fragments.names and b in fragments.names else None
-        if found is None:
-            continue
-        layer, normal = found
+        if found is not None:
+            yield pair, a, b, *found
+
+
+def zone_figures(fragments: Fragments, pairs: list[str], limit_mm: float) -> list[tuple[str, bytes]]:
+    """Face-on view of each pair's fracture zone (on its first fragment)."""
+    out = []
+    for _, a, b, layer, normal in pair_zones(fragments, pairs):
         caption = f"Fracture zone of {a} facing {b}"
         png = render_layers(
             [layer], rotation=rotation_looking_along(-normal), title=caption, limit_mm=limit_mm

@@ -25,7 +25,7 @@ from scipy.spatial import cKDTree
 from bonegraph.artifacts import Fragments, Mesh
 from bonegraph.artifacts.overlap import OverlapMap
 from bonegraph.geometry.mesh.decimation import decimate
-from bonegraph.report.figures import DEVIATION, GAP, zone_layer
+from bonegraph.report.figures import DEVIATION, GAP, pair_zones, zone_layer
 from bonegraph.report.render import GREYS, view_rotation
 
 PIN_COLOR = (0.45, 0.47, 0.52)
@@ -80,12 +80,7 @@ def camera_presets(fragments: Fragments, pairs: list[str], centre: np.ndarray, r
     for name, azimuth in VIEWS:
         rotation = view_rotation(azimuth, ELEVATION_DEG)
         presets.append(_preset(name, centre, rotation[2], rotation[1], 4.0 * radius))
-    for pair in pairs:
-        a, b = pair.split("|")
-        found = zone_layer(fragments, a, b) if a in fragments.names and b in fragments.names else None
-        if found is None:
-            continue
-        layer, normal = found
+    for pair, _, b, layer, normal in pair_zones(fragments, pairs):
         target = layer.vertices[np.unique(layer.faces)].mean(axis=0)
         helper = np.array([0.0, 0.0, 1.0]) if abs(normal[2]) < 0.9 else np.array([0.0, 1.0, 0.0])
         up = helper - normal * (helper @ normal)
