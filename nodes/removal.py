@@ -311,7 +311,9 @@ def _remove(
             va, fa, vb, fb, details = kept.result
             current[a], current[b] = (va, fa), (vb, fb)
             proofs[(a, b)] = (current[a], current[b], kept.check)
-            info[(a, b)] = _split_kept(info[(a, b)], {**details, "split_used": kept.split}, params.split)
+            info[(a, b)] = _split_kept(
+                info[(a, b)], {**details, "split_used": kept.split, "split_local": kept.local}, params.split
+            )
         names = [n for n in names if n not in consumed]
         pairs = [p for p in pairs if not set(p) & consumed.keys()]
         checks = {(a, b): _proof(proofs, current, a, b, c) for a, b in pairs}
@@ -589,7 +591,7 @@ def _projected(va, fa, vb, fb, share_a: float, params: RemoveParams, deadline, d
 
     result = project_pair(_pair(va, fa, vb, fb, share_a, params, local), deadline=deadline)
     va, fa, vb, fb, own = _same_faces(result, fa, fb)
-    return va, fa, vb, fb, {**details, **own, "fallback": "project", "split_local": local}
+    return va, fa, vb, fb, {**details, **own, "fallback": "project"}
 
 
 def _cut(va, fa, vb, fb, share_a: float, names: tuple, params: RemoveParams, deadline, local: bool) -> tuple:
@@ -611,7 +613,7 @@ def _cut(va, fa, vb, fb, share_a: float, names: tuple, params: RemoveParams, dea
         )
     except FragmentConsumed:
         return va, fa, vb, fb, {"fallback": "boolean"}
-    details = {"fallback": "boolean" if not result.fallback else "project", "split_local": local}
+    details = {"fallback": "boolean" if not result.fallback else "project"}
     return result.va, result.fa, result.vb, result.fb, details
 
 
@@ -651,7 +653,7 @@ def remove_laplacian(*, fragments: Fragments, overlap: OverlapMap | None, params
             deadline,
         )
         va, fa, vb, fb, details = _same_faces(result, fa, fb)
-        return va, fa, vb, fb, {**details, "fallback": "", "split_local": False}
+        return va, fa, vb, fb, {**details, "fallback": ""}
 
     def projection(va, fa, vb, fb, share_a, names, deadline, local):
         return _projected(va, fa, vb, fb, share_a, params, deadline, {}, local)
@@ -684,7 +686,7 @@ def remove_project(*, fragments: Fragments, overlap: OverlapMap | None, params: 
             deadline=deadline,
         )
         va, fa, vb, fb, details = _same_faces(result, fa, fb)
-        return va, fa, vb, fb, {**details, "fallback": "", "split_local": local}
+        return va, fa, vb, fb, {**details, "fallback": ""}
 
     def cut(va, fa, vb, fb, share_a, names, deadline, local):
         return _cut(va, fa, vb, fb, share_a, names, params, deadline, local)
@@ -737,7 +739,6 @@ def remove_boolean(*, fragments: Fragments, overlap: OverlapMap | None, params: 
             "seam_repairs": result.seam_repairs,
             "seam_degenerate_faces": result.seam_degenerate_faces,
             "fallback": result.fallback,
-            "split_local": local,
         }
         return result.va, result.fa, result.vb, result.fb, details
 

@@ -66,7 +66,7 @@ def facing_steps(b_thick_to: float = 10.0):
 def projected(va, fa, vb, fb, share_a, names, deadline, local):
     """A pair method: the clearance projection, split locally off walls below ``WALL`` when ``local``."""
     result = project_pair(RemovalPair(va, fa, vb, fb, C, share_a, WALL if local else 0.0), deadline=deadline)
-    return result.va, fa, result.vb, fb, {"split_local": local}
+    return result.va, fa, result.vb, fb, {}
 
 
 def test_choose_split_keeps_the_local_split_where_every_other_split_leaves_thin_walls():
@@ -85,7 +85,7 @@ def test_choose_split_keeps_the_local_split_where_every_other_split_leaves_thin_
     kept = choose_split(measured, PairWalls(a, b, a, b), 0.5, ("a", "b"), NO_DEADLINE, rules, local_split=True)
     assert set(thin) == {(0.5, False), (1.0, False), (0.5, True)}
     assert thin[(0.5, False)] > 0 and thin[(1.0, False)] > 0 and thin[(0.5, True)] == 0
-    assert kept.result[4]["split_local"] and kept.split == 0.5 and kept.good()
+    assert kept.local and kept.split == 0.5 and kept.good()
 
 
 def test_a_local_split_that_still_leaves_thin_walls_is_not_kept():
@@ -96,4 +96,4 @@ def test_a_local_split_that_still_leaves_thin_walls_is_not_kept():
     kept = choose_split(projected, PairWalls(a, b, a, b), 0.5, ("a", "b"), NO_DEADLINE, rules, local_split=True)
     local = projected(*a, *b, 0.5, ("a", "b"), NO_DEADLINE, True)
     assert new_thin_mm2(local[0], a) + new_thin_mm2(local[2], b) > 0
-    assert not kept.result[4]["split_local"] and kept.thin_mm2 > 0
+    assert not kept.local and kept.thin_mm2 > 0

@@ -94,6 +94,7 @@ class Judged:
     kept_share: float  # the smaller share of its input volume either fragment kept
     check: dict  # pair_check of the result
     rules: SplitRules
+    local: bool = False  # split vertex by vertex off the thin walls (``local_shares``; column split_local)
 
     @property
     def crushed(self) -> bool:
@@ -139,12 +140,12 @@ def _kept(tried: list[Judged]) -> Judged:
     return best
 
 
-def judge(result: tuple, split: float, walls: PairWalls, rules: SplitRules) -> Judged:
-    """A pair method's ``result`` measured against the pair's inputs (``walls``)."""
+def judge(result: tuple, split: float, walls: PairWalls, rules: SplitRules, local: bool = False) -> Judged:
+    """A pair method's ``result`` (split ``local``ly or not) measured against the pair's inputs (``walls``)."""
     meshes = (result[:2], result[2:4])
     thin = sum(walls.new_thin_area(side, mesh, rules.min_wall_mm) for side, mesh in enumerate(meshes))
     kept = min(signed_volume(*mesh) / volume for mesh, volume in zip(meshes, walls.input_volumes, strict=True))
-    return Judged(result, split, thin, kept, pair_check(*result[:4], rules.clearance_mm), rules)
+    return Judged(result, split, thin, kept, pair_check(*result[:4], rules.clearance_mm), rules, local)
 
 
 def choose_split(
@@ -176,7 +177,7 @@ def choose_split(
         tried.append(judge(method(*a, *b, share, names, deadline, False), 1.0 - share, walls, rules))
     best = _kept(tried)
     if local_split and rules.min_wall_mm > 0 and len(shares) > 1 and best.thin_mm2 > 0:
-        local = judge(method(*a, *b, share_a, names, deadline, True), 1.0 - share_a, walls, rules)
+        local = judge(method(*a, *b, share_a, names, deadline, True), 1.0 - share_a, walls, rules, local=True)
         best = local if local.replaces(best) else best
     if fallback is None or best.good(thin_fallback is not None):
         return best
