@@ -207,6 +207,71 @@ def unfitted_warning(name: str, onto: str, source, target, params: IcpParams) ->
             "again")
 
 
+class MatchFractureSurfacesParams(Params):
+    reference: str = param("", "Fragment that stays in place (empty: the largest by volume)")
+    radius_mm: float = param(3.0, "Fracture surface: neighbourhood radius of the local quadric fit", unit="mm",
+                             gt=0, le=20)
+    roughness_mm: float = param(0.12, "Fracture surface: faces whose quadric-fit residual (RMS) is at least this",
+                                unit="mm", gt=0, le=5)
+    min_area_mm2: float = param(20.0, "Fracture surface: drop rough patches smaller than this", unit="mm2",
+                                ge=0, le=10000)
+    voxel_mm: float = param(1.5, "Global match: fracture samples thinned to one per voxel of this size",
+                            unit="mm", gt=0, le=20)
+    seeds: tuple[int, ...] = param((0, 1, 2, 3), "Global match: one RANSAC run per seed (numpy generator)")
+    draws: int = param(20000, "Global match: RANSAC triples drawn per seed", ge=100, le=1000000)
+    fgr: bool = param(False, "Global match: add an Open3D fast global registration candidate (its pose "
+                      "varies from run to run: on, two runs may differ)")
+    penetration_weight: float = param(1.0, "Refinement: weight of a probe inside the other fragment, "
+                                      "relative to a contact sample", ge=0, le=1000)
+    contact_mm: float = param(0.5, "Score: a fracture sample within this of the other fracture surface is in "
+                              "contact; a probe deeper than this inside it penetrates", unit="mm", gt=0, le=10)
+    min_score: float = param(0.5, "Flag a match scoring below this (contact fraction minus penetration fraction)",
+                             ge=-1, le=1)
+    margin: float = param(0.1, "Flag a match when a pose more than distinct_mm away scores within this of it",
+                          ge=0, le=2)
+    distinct_mm: float = param(2.0, "Poses further apart than this (RMS over the fracture samples) are distinct",
+                               unit="mm", gt=0, le=100)
+
+
+@node("reduce.match_fracture_surfaces", version=1, inputs={"fragments": Fragments},
+      outputs={"transforms": Transforms, "report": Table}, params=MatchFractureSurfacesParams,
+      libraries=("open3d-cpu", "scipy"))
+def match_fracture_surfaces(*, fragments: Fragments, params: MatchFractureSurfacesParams) -> dict:
+    """Poses from the fracture surfaces alone (no landmarks): rough faces found per fragment, matched by
+    FPFH + seeded RANSAC, refined by ICP that penalises interpenetration; best-scoring match first."""
+    from bonegraph.geometry.reduce.assembly import FractureOptions, reduce_by_fracture_surfaces
+    from bonegraph.geometry.reduce.surface_match import MatchOptions
+
+    if len(fragments) < 2:
+        raise InputDataError(f"reduce.match_fracture_surfaces: {len(fragments)} fragment(s); matching needs two "
+                             "or more, check the fragments input")
+    if not params.seeds:
+        raise ParamError("reduce.match_fracture_surfaces.seeds: empty; give at least one seed, e.g. [0, 1, 2, 3]")
+    reference = params.reference or largest_fragment(fragments)
+    if reference not in fragments.names:
+        raise ParamError(f"reduce.match_fracture_surfaces.reference: no fragment {reference!r}; "
+                         f"have {list(fragments.names)}")
+    fracture = FractureOptions(radius_mm=params.radius_mm, roughness_mm=params.roughness_mm,
+                               min_area_mm2=params.min_area_mm2)
+    options = MatchOptions(voxel_mm=params.voxel_mm, seeds=tuple(params.seeds), draws=params.draws,
+                           fgr=params.fgr, penetration_weight=params.penetration_weight,
+                           contact_mm=params.contact_mm, min_score=params.min_score, margin=params.margin,
+                           distinct_mm=params.distinct_mm)
+    meshes = {name: (mesh.vertices, mesh.faces) for name, mesh in fragments.items()}
+    steps = reduce_by_fracture_surfaces(meshes, reference, fracture, options)
+    matrices = {reference: np.eye(4)} | {step.name: step.matrix for step in steps}
+    rows = [{"fragment": step.name, "onto": step.onto, "score": step.match.score,
+             "contact_fraction": step.match.contact_fraction,
+             "penetration_fraction": step.match.penetration_fraction, "rms_mm": step.match.rms_mm,
+             "second_score": step.match.second_score, "method": step.match.method,
+             "candidates": step.match.candidates, "fracture_faces": step.fracture_faces,
+             "ambiguous": step.match.ambiguous,
+             "warning": (f"fragment {step.name!r} onto {step.onto!r}: ambiguous pose, {step.match.reason}; check it, "
+                         "or reduce this fragment from landmarks (graphs/reduce.json)") if step.match.ambiguous else ""}
+            for step in steps]
+    return {"transforms": Transforms.from_dict(matrices), "report": Table(tuple(rows), "fracture-surface matching")}
+
+
 @node("reduce.apply", version=1, inputs={"fragments": Fragments, "transforms": Transforms},
       outputs={"fragments": Fragments})
 def apply(*, fragments: Fragments, transforms: Transforms, params) -> dict:

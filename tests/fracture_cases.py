@@ -33,6 +33,30 @@ def _arrays(manifold) -> tuple[np.ndarray, np.ndarray]:
         mesh.tri_verts, dtype=np.int32)
 
 
+def split_by_height_field(
+    vertices: np.ndarray, faces: np.ndarray, z_cut: float, height, *, refine: int = 60
+) -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
+    """(lower, upper) closed parts of the closed (V, F) cut by the surface ``z = z_cut + height(x, y)``
+    (``height`` maps (k,) x and y mm to (k,) mm; the cutting block's top is refined ``refine`` times)."""
+    import manifold3d
+
+    bone = manifold3d.Manifold(manifold3d.Mesh64(
+        vert_properties=np.ascontiguousarray(vertices, dtype=np.float64),
+        tri_verts=np.ascontiguousarray(faces, dtype=np.uint64)))
+    lo, hi = vertices.min(axis=0) - 5.0, vertices.max(axis=0) + 5.0
+    size = hi - lo
+
+    def warp(p: np.ndarray) -> np.ndarray:
+        p = p.copy()
+        top = p[:, 2] > z_cut - 1e-6
+        p[top, 2] += height(p[top, 0], p[top, 1])
+        return p
+
+    cutter = manifold3d.Manifold.cube([size[0], size[1], z_cut - lo[2]]).translate(
+        lo.tolist()).refine(refine).warp_batch(warp)
+    return _arrays(bone ^ cutter), _arrays(bone - cutter)
+
+
 def break_bone(
     vertices: np.ndarray,
     faces: np.ndarray,
@@ -45,27 +69,14 @@ def break_bone(
     refine: int = 60,
 ) -> BrokenBone:
     """Break (V (n, 3) mm, F (m, 3)) across the middle of its z extent; see the module doc."""
-    import manifold3d
-
-    bone = manifold3d.Manifold(manifold3d.Mesh64(
-        vert_properties=np.ascontiguousarray(vertices, dtype=np.float64),
-        tri_verts=np.ascontiguousarray(faces, dtype=np.uint64)))
     lo, hi = vertices.min(axis=0) - 5.0, vertices.max(axis=0) + 5.0
     z_cut = 0.5 * (lo[2] + hi[2])
-    size = hi - lo
 
-    def rough_top(p: np.ndarray) -> np.ndarray:
-        p = p.copy()
-        top = p[:, 2] > z_cut - 1e-6
-        x, y = p[top, 0] - lo[0], p[top, 1] - lo[1]
-        p[top, 2] += (3.0 * np.sin(x / 4.0) * np.cos(y / 5.0) + 1.5 * np.sin((x + y) / 2.5)
-                      + 0.06 * x)
-        return p
+    def rough(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        x, y = x - lo[0], y - lo[1]
+        return 3.0 * np.sin(x / 4.0) * np.cos(y / 5.0) + 1.5 * np.sin((x + y) / 2.5) + 0.06 * x
 
-    cutter = manifold3d.Manifold.cube([size[0], size[1], z_cut - lo[2]]).translate(
-        lo.tolist()).refine(refine).warp_batch(rough_top)
-    fixed = _arrays(bone ^ cutter)
-    upper = _arrays(bone - cutter)
+    fixed, upper = split_by_height_field(vertices, faces, z_cut, rough, refine=refine)
     on_fracture = np.abs(SurfaceQuery(*fixed).signed_distance(upper[0])) < 1e-4
     fracture = upper[0][on_fracture]
     centre = fracture.mean(axis=0)

@@ -1,0 +1,75 @@
+"""Reduction without landmarks: a cylinder cut by a rough surface, displaced by a known pose, put back."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from bonegraph.geometry.mesh.topology import face_areas
+from bonegraph.geometry.reduce.assembly import FractureOptions, reduce_by_fracture_surfaces
+from bonegraph.geometry.reduce.fracture_surface import fracture_faces
+from bonegraph.geometry.reduce.rigid_transform import apply_transform, from_rotation_translation, rotation_angle_deg
+from bonegraph.geometry.reduce.surface_match import MatchOptions
+from bonegraph.geometry.spatial.signed_distance import SurfaceQuery
+from fracture_cases import split_by_height_field
+
+DISPLACEMENT = from_rotation_translation(Rotation.from_rotvec([0.4, -0.5, 0.3]).as_matrix(), [20.0, -10.0, 8.0])
+
+
+def rough(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    return 1.2 * np.sin(x / 3.0) * np.cos(y / 4.0) + 0.8 * np.sin((x + y) / 2.0) + 0.4 * np.cos(x / 1.3 - y / 1.7)
+
+
+@pytest.fixture(scope="module")
+def cylinder():
+    import manifold3d
+
+    mesh = manifold3d.Manifold.cylinder(60.0, 12.0, 12.0, 96).refine_to_length(1.2).to_mesh64()
+    return np.asarray(mesh.vert_properties)[:, :3].astype(np.float64), np.asarray(mesh.tri_verts).astype(np.int32)
+
+
+def broken(cylinder, height):
+    lower, upper = split_by_height_field(*cylinder, 30.0, height, refine=80)
+    return lower, upper, (apply_transform(DISPLACEMENT, upper[0]), upper[1])
+
+
+def test_fracture_faces_are_the_cut_not_the_cortex(cylinder):
+    _, upper, _ = broken(cylinder, rough)
+    cut = SurfaceQuery(*cylinder).distance(upper[0][upper[1]].mean(axis=1)) > 1e-3
+    found = fracture_faces(*upper)
+    area = face_areas(*upper)
+    precision = area[found & cut].sum() / area[found].sum()
+    recall = area[found & cut].sum() / area[cut].sum()
+    assert precision > 0.9 and recall > 0.85, (precision, recall)
+
+
+def test_displaced_fragment_goes_back_within_0_05_mm(cylinder):
+    lower, upper, moved = broken(cylinder, rough)
+    (step,) = reduce_by_fracture_surfaces({"lower": lower, "upper": moved}, "lower", FractureOptions(),
+                                          MatchOptions())
+    error = apply_transform(step.matrix, moved[0]) - upper[0]
+    assert np.sqrt(np.mean(np.sum(error**2, axis=1))) < 0.05
+    assert rotation_angle_deg(step.matrix @ DISPLACEMENT) < 0.05
+    assert step.onto == "lower" and not step.match.ambiguous and step.match.score > 0.8
+    assert step.match.penetration_fraction < 0.01
+
+
+def test_two_runs_give_the_same_pose_bit_for_bit(cylinder):
+    lower, _, moved = broken(cylinder, rough)
+    runs = [reduce_by_fracture_surfaces({"lower": lower, "upper": moved}, "lower", FractureOptions(),
+                                        MatchOptions())[0] for _ in range(2)]
+    assert np.array_equal(runs[0].matrix, runs[1].matrix)
+    assert runs[0].match.score == runs[1].match.score
+
+
+@pytest.mark.parametrize(
+    ("height", "reason"),
+    [(lambda x, y: 0.0 * x, "too little fracture surface"),  # a smooth saw cut: nothing rough to match
+     (lambda x, y: 1.5 * np.sin(np.hypot(x, y) / 1.5), "poor match")],  # rings about the axis: no unique pose
+)
+def test_a_fragment_without_a_unique_fracture_match_is_flagged(cylinder, height, reason):
+    lower, _, moved = broken(cylinder, height)
+    (step,) = reduce_by_fracture_surfaces({"lower": lower, "upper": moved}, "lower", FractureOptions(),
+                                          MatchOptions())
+    assert step.match.ambiguous and reason in step.match.reason
