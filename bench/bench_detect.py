@@ -128,31 +128,10 @@ def fractured_femur_pair(
     return fractured_bone_pair(FEMUR, faces_per_fragment, push_mm, seed, angle_deg)
 
 
-def fractured_bone_pair(
-    bone: Path,
-    faces_per_fragment: int | None = None,
-    push_mm: float = 0.5,
-    seed: int = 0,
-    angle_deg: float = 35.0,
-    shell: int | None = None,
-    tilt_deg: float = 2.0,
-):
-    """Two closed parts of the bone surface in ``bone`` (STL), interpenetrating by ``push_mm``
-    across a rough cut; ``faces_per_fragment`` None keeps the bone's own triangles (the cut's
-    roughness then follows its median edge); ``shell`` k cuts only the file's k-th closed shell
-    (one hip bone of a pelvis), None all of them (a tibia with its fibula); ``tilt_deg`` the
-    reduction error's tilt about an in-cut axis.
-
-    Returns (va, fa, vb, fb) float64 mm / int32, cached as .npz under bench/results.
-    """
-    size = "native" if faces_per_fragment is None else str(faces_per_fragment)
-    tag = f"{size}_{push_mm}_{seed}" + ("" if angle_deg == 35.0 else f"_{angle_deg:g}deg")
-    tag += ("" if shell is None else f"_shell{shell}") + ("" if tilt_deg == 2.0 else f"_tilt{tilt_deg:g}")
-    stem = "femur" if bone == FEMUR else bone.stem
-    cache = RESULTS / "detect_inputs" / f"{stem}_{tag}.npz"
-    if cache.is_file():
-        with np.load(cache) as z:
-            return z["va"], z["fa"], z["vb"], z["fb"]
+def cut_bone(bone: Path, faces_per_fragment: int | None = None, seed: int = 0, angle_deg: float = 35.0,
+             shell: int | None = None):
+    """The bone in ``bone`` (STL) cut by the rough surface of ``fractured_bone_pair`` into two closed
+    parts, in place. Returns (va, fa, vb, fb, centre (3,) mm, normal (3,)) of the cut."""
     from bonegraph.geometry.mesh.hole_filling import median_edge_length
     from bonegraph.geometry.mesh.topology import surface_area
     from bonegraph.io.meshes import read_stl
@@ -179,6 +158,35 @@ def fractured_bone_pair(
     cutter = _cutter(centre, normal, edge, seed)
     va, fa = _arrays(bone_solid ^ cutter)
     vb, fb = _arrays(bone_solid - cutter)
+    return va, fa, vb, fb, centre, normal
+
+
+def fractured_bone_pair(
+    bone: Path,
+    faces_per_fragment: int | None = None,
+    push_mm: float = 0.5,
+    seed: int = 0,
+    angle_deg: float = 35.0,
+    shell: int | None = None,
+    tilt_deg: float = 2.0,
+):
+    """Two closed parts of the bone surface in ``bone`` (STL), interpenetrating by ``push_mm``
+    across a rough cut; ``faces_per_fragment`` None keeps the bone's own triangles (the cut's
+    roughness then follows its median edge); ``shell`` k cuts only the file's k-th closed shell
+    (one hip bone of a pelvis), None all of them (a tibia with its fibula); ``tilt_deg`` the
+    reduction error's tilt about an in-cut axis.
+
+    Returns (va, fa, vb, fb) float64 mm / int32, cached as .npz under bench/results.
+    """
+    size = "native" if faces_per_fragment is None else str(faces_per_fragment)
+    tag = f"{size}_{push_mm}_{seed}" + ("" if angle_deg == 35.0 else f"_{angle_deg:g}deg")
+    tag += ("" if shell is None else f"_shell{shell}") + ("" if tilt_deg == 2.0 else f"_tilt{tilt_deg:g}")
+    stem = "femur" if bone == FEMUR else bone.stem
+    cache = RESULTS / "detect_inputs" / f"{stem}_{tag}.npz"
+    if cache.is_file():
+        with np.load(cache) as z:
+            return z["va"], z["fa"], z["vb"], z["fb"]
+    va, fa, vb, fb, centre, normal = cut_bone(bone, faces_per_fragment, seed, angle_deg, shell)
     # reduction error: tilted about an in-cut axis, pushed in along the normal and slid
     # 0.5 mm along the cut, so the rough fracture surfaces cross each other, not only at the rim
     frame = _frame(normal)

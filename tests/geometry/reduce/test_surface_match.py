@@ -73,3 +73,47 @@ def test_a_fragment_without_a_unique_fracture_match_is_flagged(cylinder, height,
     (step,) = reduce_by_fracture_surfaces({"lower": lower, "upper": moved}, "lower", FractureOptions(),
                                           MatchOptions())
     assert step.match.ambiguous and reason in step.match.reason
+
+
+
+def fine_rough(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Roughness at 1-5 mm wavelengths, ~0.6 mm amplitude (what a fracture surface shows at the 3 mm scale)."""
+    return 0.6 * np.sin(x / 1.3) * np.cos(y / 1.7) + 0.4 * np.sin((x + 2.0 * y) / 1.1) + 0.3 * np.cos(x / 0.8 - y / 0.9)
+
+
+def displaced_reduction(fixed, upper, displacement):
+    (step,) = reduce_by_fracture_surfaces({"proximal": fixed, "distal": (apply_transform(displacement, upper[0]),
+                                                                          upper[1])},
+                                          "proximal", FractureOptions(), MatchOptions())
+    error = apply_transform(step.matrix @ displacement, upper[0]) - upper[0]
+    return step, float(np.sqrt(np.mean(np.sum(error**2, axis=1)))), rotation_angle_deg(step.matrix @ displacement)
+
+
+@pytest.fixture(scope="module")
+def lhdl_femur(shared_data):
+    from bonegraph.io.meshes import read_stl
+
+    return read_stl(shared_data / "staple_lhdl_ct_bones" / "femur_r.stl")
+
+
+LARGE = from_rotation_translation(Rotation.from_rotvec([0.45, -0.4, 0.35]).as_matrix(), [18.0, -15.0, 20.0])
+
+
+@pytest.mark.shared_data
+def test_lhdl_femur_cut_rough_and_displaced_goes_back_within_0_5_mm(lhdl_femur):
+    z_cut = 0.5 * (lhdl_femur[0][:, 2].min() + lhdl_femur[0][:, 2].max())
+    fixed, upper = split_by_height_field(*lhdl_femur, z_cut, fine_rough, refine=120)
+    step, tre, angle = displaced_reduction(fixed, upper, LARGE)
+    assert tre < 0.5 and angle < 0.5, (tre, angle)
+    assert not step.match.ambiguous and step.match.score > 0.7
+
+
+@pytest.mark.shared_data
+def test_lhdl_femur_cut_smooth_at_the_3_mm_scale_is_flagged_not_trusted(lhdl_femur):
+    from fracture_cases import break_bone
+
+    # break_bone's cut: 3 mm waves over 25 mm, smooth at the fit scale (median roughness 0.05 mm)
+    case = break_bone(*lhdl_femur)
+    upper = (apply_transform(np.linalg.inv(case.pose), case.moving[0]), case.moving[1])
+    step, tre, _ = displaced_reduction(case.fixed, upper, LARGE)
+    assert step.match.ambiguous, (tre, step.match.score)
