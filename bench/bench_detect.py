@@ -128,10 +128,9 @@ def fractured_femur_pair(
     return fractured_bone_pair(FEMUR, faces_per_fragment, push_mm, seed, angle_deg)
 
 
-def cut_bone(bone: Path, faces_per_fragment: int | None = None, seed: int = 0, angle_deg: float = 35.0,
-             shell: int | None = None):
-    """The bone in ``bone`` (STL) cut by the rough surface of ``fractured_bone_pair`` into two closed
-    parts, in place. Returns (va, fa, vb, fb, centre (3,) mm, normal (3,)) of the cut."""
+def _bone_solid(bone: Path, faces_per_fragment: int | None, shell: int | None):
+    """(vertices, faces, manifold, edge mm) of the bone in ``bone`` (STL), its ``shell``-th closed shell
+    alone unless None, refined to ~2 * ``faces_per_fragment`` faces unless None."""
     from bonegraph.geometry.mesh.hole_filling import median_edge_length
     from bonegraph.geometry.mesh.topology import surface_area
     from bonegraph.io.meshes import read_stl
@@ -143,22 +142,47 @@ def cut_bone(bone: Path, faces_per_fragment: int | None = None, seed: int = 0, a
 
         vertices, faces, _ = submesh(vertices, faces, connected_components(faces, len(vertices))[1] == shell)
     if faces_per_fragment is None:
-        bone_solid = _manifold(vertices, faces)
-        edge = median_edge_length(vertices, faces)
-    else:
-        edge = float(np.sqrt(surface_area(vertices, faces) / (2 * faces_per_fragment) * 4 / np.sqrt(3)))
-        for _ in range(4):  # refine_to_length overshoots: correct the length until within 5 %
-            bone_solid = _manifold(vertices, faces).refine_to_length(edge)
-            ratio = bone_solid.num_tri() / (2 * faces_per_fragment)
-            if abs(ratio - 1) < 0.05:
-                break
-            edge *= np.sqrt(ratio)
-    normal = np.array([np.sin(np.radians(angle_deg)), 0.0, np.cos(np.radians(angle_deg))])
+        return vertices, faces, _manifold(vertices, faces), median_edge_length(vertices, faces)
+    edge = float(np.sqrt(surface_area(vertices, faces) / (2 * faces_per_fragment) * 4 / np.sqrt(3)))
+    for _ in range(4):  # refine_to_length overshoots: correct the length until within 5 %
+        bone_solid = _manifold(vertices, faces).refine_to_length(edge)
+        ratio = bone_solid.num_tri() / (2 * faces_per_fragment)
+        if abs(ratio - 1) < 0.05:
+            break
+        edge *= np.sqrt(ratio)
+    return vertices, faces, bone_solid, edge
+
+
+def _cut_normal(angle_deg: float) -> np.ndarray:
+    return np.array([np.sin(np.radians(angle_deg)), 0.0, np.cos(np.radians(angle_deg))])
+
+
+def cut_bone(bone: Path, faces_per_fragment: int | None = None, seed: int = 0, angle_deg: float = 35.0,
+             shell: int | None = None):
+    """The bone in ``bone`` (STL) cut by the rough surface of ``fractured_bone_pair`` into two closed
+    parts, in place. Returns (va, fa, vb, fb, centre (3,) mm, normal (3,)) of the cut."""
+    vertices, faces, bone_solid, edge = _bone_solid(bone, faces_per_fragment, shell)
+    normal = _cut_normal(angle_deg)
     centre = _area_median_point(vertices, faces, normal)
     cutter = _cutter(centre, normal, edge, seed)
     va, fa = _arrays(bone_solid ^ cutter)
     vb, fb = _arrays(bone_solid - cutter)
     return va, fa, vb, fb, centre, normal
+
+
+def cut_bone_pieces(bone: Path, offsets_mm, angles_deg, seed: int = 0, shell: int | None = None):
+    """The bone in ``bone`` (STL, own resolution) cut by len(``offsets_mm``) rough surfaces into that many
+    plus one closed pieces, in place: cut k passes ``offsets_mm[k]`` (ascending) along the long axis from
+    the bone's area-median level, its normal tilted ``angles_deg[k]`` from it, roughness seeded
+    ``seed + k``. Returns the pieces [(V, F), ...] from the lowest up."""
+    vertices, faces, rest, edge = _bone_solid(bone, None, shell)
+    centre = _area_median_point(vertices, faces, _cut_normal(0.0))
+    pieces = []
+    for k, (offset, angle) in enumerate(zip(offsets_mm, angles_deg, strict=True)):
+        cutter = _cutter(centre + [0.0, 0.0, offset], _cut_normal(angle), edge, seed + k)
+        pieces.append(_arrays(rest ^ cutter))
+        rest = rest - cutter
+    return [*pieces, _arrays(rest)]
 
 
 def fractured_bone_pair(

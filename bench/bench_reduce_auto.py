@@ -1,20 +1,23 @@
 """bench_reduce_auto.py — reduction without landmarks (``reduce.match_fracture_surfaces``) on real bones.
 
 Cases, built in the run: the LHDL femur and the tibia (its shell 0, without the fibula) at their
-own resolution (~1.4 mm edges, ~35k / ~24k faces per part; no decimation), each cut in two by
-the rough oblique surface of ``bench_detect.cut_bone`` (seeded per case; the cut's normal tilted
-25–45° from the long axis). The larger part is the reference and stays; the other is displaced
-by a seeded random pose (rotation about its centroid, uniform angle up to 45° about a random
-axis, and a translation of up to 30 mm), then reduced by the node's algorithm with its defaults.
+own resolution (~1.4 mm edges; no decimation):
+- 2 fragments: cut by the rough oblique surface of ``bench_detect.cut_bone`` (~36k / ~25k faces
+  a part), the cut's normal tilted 25–45° from the long axis, seeded per case;
+- 3 and 4 fragments: cut by 2 or 3 such surfaces ``bench_detect.cut_bone_pieces``, 80 mm apart
+  (3) or 70 mm apart (4) along the long axis around the middle, each tilted 25–45°.
+The largest piece is the reference and stays; every other is displaced by a seeded random pose
+(rotation about its centroid, uniform angle up to 45° about a random axis, and a translation of
+up to 30 mm), then all are reduced together by the node's algorithm with its defaults.
 
-Per case: TRE (mm, RMS over all the moving part's vertices, against the true placement),
-rotation error (°), the match score and flag, the overlap volume of the two reduced parts
-(manifold3d A ∩ B, mm³, what the removal would have to take away), seconds (fracture
-surfaces of both parts + the match), and the fracture-surface precision / recall (area) of
-both parts against the cut faces (faces off the intact bone's surface). Writes
-bench/results/reduce_auto.json.
+Per case: TRE (mm, RMS over all the vertices of a moved piece against its true placement; the
+worst piece), rotation error (°, the worst piece), the lowest match score and any flag, the
+overlap volume left between the reduced pieces (manifold3d A ∩ B summed over all pairs, mm³:
+what the removal would take away), seconds per moved piece (fracture surfaces + matches), and
+the fracture-surface precision / recall (area, the worst piece) against the cut faces (faces
+off the intact bone's surface). Writes bench/results/reduce_auto.json.
 
-Run: ``.venv/bin/python bench/bench_reduce_auto.py [--cases 10]``
+Run: ``.venv/bin/python bench/bench_reduce_auto.py [--cases 8] [--multi-cases 3]``
 """
 
 from __future__ import annotations
@@ -35,7 +38,7 @@ RESULTS = ROOT / "bench" / "results"
 BONES = ROOT.parent / "shared" / "data" / "staple_lhdl_ct_bones"
 sys.path.insert(0, str(ROOT / "bench"))
 
-from bench_detect import cut_bone  # noqa: E402
+from bench_detect import cut_bone, cut_bone_pieces  # noqa: E402
 
 from bonegraph.geometry.mesh.solid import manifold_solid  # noqa: E402
 from bonegraph.geometry.mesh.topology import face_areas, signed_volume  # noqa: E402
@@ -68,41 +71,57 @@ def precision_recall(vertices, faces, found, intact: SurfaceQuery) -> tuple[floa
     return float(hit / max(area[found].sum(), 1e-12)), float(hit / max(area[cut].sum(), 1e-12))
 
 
-def run_case(bone: str, seed: int) -> dict:
-    path = BONES / f"{bone}_r.stl"
-    shell = 0 if bone == "tibia" else None
-    rng = np.random.default_rng(1000 + seed)
-    angle = float(rng.uniform(25.0, 45.0))
-    va, fa, vb, fb, _, _ = cut_bone(path, None, seed, angle, shell)
-    parts = {"a": (va, fa), "b": (vb, fb)}
-    reference, moving = sorted(parts, key=lambda n: -abs(signed_volume(*parts[n])))
-    true_v, faces = parts[moving]
-    displacement = random_pose(rng, true_v.mean(axis=0))
-    displaced = apply_transform(displacement, true_v)
-    meshes = {reference: parts[reference], moving: (displaced, faces)}
-    start = time.perf_counter()
-    (step,) = reduce_by_fracture_surfaces(meshes, reference, FractureOptions(), MatchOptions())
-    seconds = time.perf_counter() - start
-    error = apply_transform(step.matrix, displaced) - true_v
-    reduced = apply_transform(step.matrix, displaced)
-    overlap = (manifold_solid(*parts[reference]) ^ manifold_solid(reduced, faces)).volume()
-    vertices, full_faces = read_stl(path)
+def intact_surface(path: Path, shell: int | None) -> SurfaceQuery:
+    """Query on the uncut bone (its ``shell``-th closed shell alone unless None)."""
+    vertices, faces = read_stl(path)
     if shell is not None:
         from bonegraph.geometry.mesh.cleaning import submesh
         from bonegraph.geometry.mesh.topology import connected_components
 
-        vertices, full_faces, _ = submesh(vertices, full_faces, connected_components(full_faces)[1] == shell)
-    intact = SurfaceQuery(vertices, full_faces)
-    quality = [precision_recall(v, f, fracture_faces(v, f), intact) for v, f in (parts[reference], (true_v, faces))]
+        vertices, faces, _ = submesh(vertices, faces, connected_components(faces)[1] == shell)
+    return SurfaceQuery(vertices, faces)
+
+
+OFFSETS_MM = {3: (-40.0, 40.0), 4: (-70.0, 0.0, 70.0)}  # cut levels along the long axis, by piece count
+
+
+def run_case(bone: str, pieces: int, seed: int) -> dict:
+    path = BONES / f"{bone}_r.stl"
+    shell = 0 if bone == "tibia" else None
+    rng = np.random.default_rng(1000 * pieces + seed)
+    if pieces == 2:
+        angles = [float(rng.uniform(25.0, 45.0))]
+        va, fa, vb, fb, _, _ = cut_bone(path, None, seed, angles[0], shell)
+        parts = {"a": (va, fa), "b": (vb, fb)}
+    else:
+        angles = [float(a) for a in rng.uniform(25.0, 45.0, pieces - 1)]
+        parts = dict(zip("abcd", cut_bone_pieces(path, OFFSETS_MM[pieces], angles, seed, shell), strict=False))
+    reference = max(parts, key=lambda n: abs(signed_volume(*parts[n])))
+    displacements = {n: random_pose(rng, v.mean(axis=0)) for n, (v, _) in parts.items() if n != reference}
+    meshes = {n: (apply_transform(displacements[n], v), f) if n in displacements else (v, f)
+              for n, (v, f) in parts.items()}
+    start = time.perf_counter()
+    steps = reduce_by_fracture_surfaces(meshes, reference, FractureOptions(), MatchOptions())
+    seconds = time.perf_counter() - start
+    tre, rotation, reduced = {}, {}, {reference: parts[reference]}
+    for step in steps:
+        placed = apply_transform(step.matrix, meshes[step.name][0])
+        tre[step.name] = float(np.sqrt(np.mean(np.sum((placed - parts[step.name][0]) ** 2, axis=1))))
+        rotation[step.name] = rotation_angle_deg(step.matrix @ displacements[step.name])
+        reduced[step.name] = (placed, parts[step.name][1])
+    solids = {n: manifold_solid(*mesh) for n, mesh in reduced.items()}
+    names = sorted(solids)
+    overlap = sum((solids[a] ^ solids[b]).volume() for i, a in enumerate(names) for b in names[i + 1:])
+    intact = intact_surface(path, shell)
+    quality = [precision_recall(v, f, fracture_faces(v, f), intact) for v, f in parts.values()]
     return {
-        "bone": bone, "seed": seed, "cut_angle_deg": round(angle, 1),
-        "faces": [len(parts[reference][1]), len(faces)],
-        "displacement_mm": round(float(np.linalg.norm(np.mean(displaced - true_v, axis=0))), 1),
-        "displacement_deg": round(rotation_angle_deg(displacement), 1),
-        "tre_mm": float(np.sqrt(np.mean(np.sum(error**2, axis=1)))),
-        "rotation_deg": rotation_angle_deg(step.matrix @ displacement),
-        "score": step.match.score, "ambiguous": step.match.ambiguous, "reason": step.match.reason,
-        "overlap_mm3": float(overlap), "seconds": seconds,
+        "bone": bone, "pieces": pieces, "seed": seed, "cut_angles_deg": [round(a, 1) for a in angles],
+        "faces": [len(f) for _, f in parts.values()], "order": [reference] + [step.name for step in steps],
+        "tre_mm": max(tre.values()), "rotation_deg": max(rotation.values()),
+        "tre_per_fragment_mm": tre, "score": min(step.match.score for step in steps),
+        "ambiguous": any(step.match.ambiguous for step in steps),
+        "reasons": [step.match.reason for step in steps if step.match.reason],
+        "overlap_mm3": float(overlap), "seconds": seconds, "seconds_per_fragment": seconds / len(steps),
         "fracture_precision": min(q[0] for q in quality), "fracture_recall": min(q[1] for q in quality),
     }
 
@@ -117,8 +136,8 @@ def summary(rows: list[dict]) -> dict:
         "flagged": sum(r["ambiguous"] for r in rows),
         "flagged_within_3mm": sum(r["ambiguous"] and r["tre_mm"] <= 3.0 for r in rows),
         "median_overlap_mm3": statistics.median(r["overlap_mm3"] for r in rows),
-        "median_seconds": statistics.median(r["seconds"] for r in rows),
-        "max_seconds": max(r["seconds"] for r in rows),
+        "median_seconds_per_fragment": statistics.median(r["seconds_per_fragment"] for r in rows),
+        "max_seconds_per_fragment": max(r["seconds_per_fragment"] for r in rows),
         "min_fracture_precision": min(r["fracture_precision"] for r in rows),
         "min_fracture_recall": min(r["fracture_recall"] for r in rows),
     }
@@ -126,20 +145,25 @@ def summary(rows: list[dict]) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--cases", type=int, default=10, help="cases per bone")
+    parser.add_argument("--cases", type=int, default=8, help="2-fragment cases per bone")
+    parser.add_argument("--multi-cases", type=int, default=3, help="3- and 4-fragment cases per bone and count")
     args = parser.parse_args()
+    plan = [(bone, 2, seed) for bone in ("femur", "tibia") for seed in range(args.cases)]
+    plan += [(bone, pieces, seed) for pieces in (3, 4) for bone in ("femur", "tibia")
+             for seed in range(args.multi_cases)]
     rows = []
-    for bone in ("femur", "tibia"):
-        for seed in range(args.cases):
-            row = run_case(bone, seed)
-            rows.append(row)
-            print(f"{bone} {seed}: TRE {row['tre_mm']:.3f} mm, rot {row['rotation_deg']:.3f} deg, score "
-                  f"{row['score']:.2f}{' FLAGGED' if row['ambiguous'] else ''}, overlap {row['overlap_mm3']:.1f} mm3, "
-                  f"{row['seconds']:.1f} s, fracture P/R {row['fracture_precision']:.2f}/{row['fracture_recall']:.2f}",
-                  flush=True)
+    for bone, pieces, seed in plan:
+        row = run_case(bone, pieces, seed)
+        rows.append(row)
+        print(f"{bone} x{pieces} {seed}: TRE {row['tre_mm']:.3f} mm, rot {row['rotation_deg']:.3f} deg (worst), "
+              f"score {row['score']:.2f}{' FLAGGED ' + '; '.join(row['reasons']) if row['ambiguous'] else ''}, "
+              f"overlap {row['overlap_mm3']:.1f} mm3, {row['seconds_per_fragment']:.1f} s/fragment, "
+              f"fracture P/R {row['fracture_precision']:.2f}/{row['fracture_recall']:.2f}", flush=True)
+    groups = {f"{bone}_x{pieces}": [r for r in rows if r["bone"] == bone and r["pieces"] == pieces]
+              for pieces in (2, 3, 4) for bone in ("femur", "tibia")}
+    groups |= {f"all_x{pieces}": [r for r in rows if r["pieces"] == pieces] for pieces in (2, 3, 4)}
     result = {"load_average": os.getloadavg()[0], "cases": rows,
-              "summary": {bone: summary([r for r in rows if r["bone"] == bone]) for bone in ("femur", "tibia")}
-              | {"all": summary(rows)}}
+              "summary": {name: summary(group) for name, group in groups.items() if group}}
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / "reduce_auto.json").write_text(json.dumps(result, indent=2) + "\n")
     print(json.dumps(result["summary"], indent=2))

@@ -117,3 +117,19 @@ def test_lhdl_femur_cut_smooth_at_the_3_mm_scale_is_flagged_not_trusted(lhdl_fem
     upper = (apply_transform(np.linalg.inv(case.pose), case.moving[0]), case.moving[1])
     step, tre, _ = displaced_reduction(case.fixed, upper, LARGE)
     assert step.match.ambiguous, (tre, step.match.score)
+
+
+def test_three_pieces_go_back_largest_first_then_best_match(cylinder):
+    def other_rough(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        return 1.0 * np.cos(x / 2.3 + 1.0) * np.sin(y / 3.1) + 0.7 * np.sin((x - y) / 1.7) + 0.4 * np.sin(x / 1.1)
+
+    bottom, rest = split_by_height_field(*cylinder, 18.0, rough, refine=80)
+    middle, top = split_by_height_field(*rest, 38.0, other_rough, refine=80)
+    second = from_rotation_translation(Rotation.from_rotvec([-0.3, 0.2, 0.6]).as_matrix(), [-12.0, 18.0, 5.0])
+    moved = {"bottom": bottom, "middle": (apply_transform(DISPLACEMENT, middle[0]), middle[1]),
+             "top": (apply_transform(second, top[0]), top[1])}
+    steps = reduce_by_fracture_surfaces(moved, "bottom", FractureOptions(), MatchOptions())
+    assert [(s.name, s.onto) for s in steps] == [("middle", "bottom"), ("top", "middle")]
+    for step, truth in zip(steps, (middle, top), strict=True):
+        error = apply_transform(step.matrix, moved[step.name][0]) - truth[0]
+        assert np.sqrt(np.mean(np.sum(error**2, axis=1))) < 0.1 and not step.match.ambiguous

@@ -4,7 +4,8 @@ The reference stays where it is. Every other fragment is matched (``surface_matc
 fragment already placed; the pending fragment with the best-scoring match is placed next, by
 that match, onto that one fragment, and the matches onto it are computed for the others; the
 rest wait. Matches are computed once per (moving, placed) pair, so n fragments cost at most
-n (n − 1) / 2 matches. Fracture surfaces are found once per fragment in its own frame.
+n (n − 1) / 2 matches; before each choice they are rescored with their penetration into every
+fragment placed so far (``against_all_placed``). Fracture surfaces are found once per fragment in its own frame.
 """
 
 from __future__ import annotations
@@ -18,11 +19,13 @@ from bonegraph.geometry.reduce.rigid_transform import apply_transform
 from bonegraph.geometry.reduce.surface_match import (
     MatchOptions,
     SurfaceMatch,
+    against_all_placed,
     contact_target,
     fragment_samples,
     match_surfaces,
     unmatched,
 )
+from bonegraph.geometry.spatial.signed_distance import SurfaceQuery
 
 
 @dataclass(frozen=True)
@@ -45,6 +48,14 @@ class PlacedFragment:
     matrix: np.ndarray
     match: SurfaceMatch
     fracture_faces: int
+
+
+def placed_surface(meshes: dict[str, tuple[np.ndarray, np.ndarray]], poses: dict[str, np.ndarray]) -> SurfaceQuery:
+    """One query on the surfaces of all ``meshes`` (name -> (V, F)) moved by their ``poses`` (4, 4)."""
+    vertices = [apply_transform(poses[name], v) for name, (v, _) in meshes.items()]
+    offsets = np.cumsum([0] + [len(v) for v in vertices])
+    faces = [np.asarray(f, dtype=np.int64) + o for (_, f), o in zip(meshes.values(), offsets, strict=False)]
+    return SurfaceQuery(np.concatenate(vertices), np.concatenate(faces))
 
 
 def reduce_by_fracture_surfaces(
@@ -74,6 +85,10 @@ def reduce_by_fracture_surfaces(
             for name in pending:
                 matches[name, new] = match_surfaces(samples[name], fixed_samples, float(fixed.areas.sum()),
                                                     target, options)
+        if len(poses) > 1:
+            placed = placed_surface({n: meshes[n] for n in poses}, poses)
+            matches = {pair: against_all_placed(match, samples[pair[0]], placed, options)
+                       for pair, match in matches.items()}
         name, onto = max(((m, p) for m in pending for p in poses),
                          key=lambda pair: (matches[pair].score, -pending.index(pair[0])))
         match = matches[name, onto]
