@@ -630,7 +630,7 @@ def _same_faces(result, fa: np.ndarray, fb: np.ndarray) -> tuple:
 
 @node(
     "overlap.remove.laplacian",
-    version=9,
+    version=10,
     interface="overlap.remove",
     inputs=INPUTS,
     outputs=OUTPUTS,
@@ -664,7 +664,7 @@ def remove_laplacian(*, fragments: Fragments, overlap: OverlapMap | None, params
 
 @node(
     "overlap.remove.project",
-    version=10,
+    version=11,
     interface="overlap.remove",
     inputs=INPUTS,
     outputs=OUTPUTS,
@@ -699,7 +699,7 @@ def remove_project(*, fragments: Fragments, overlap: OverlapMap | None, params: 
 
 @node(
     "overlap.remove.boolean",
-    version=11,
+    version=12,
     interface="overlap.remove",
     inputs=INPUTS,
     outputs=OUTPUTS,

@@ -159,6 +159,52 @@ def test_the_rough_cut_real_femur_passes_at_every_split_without_the_fall_back(sh
     assert passes_check(pair_check(result.va, result.fa, result.vb, result.fb, C), C)
 
 
+def test_a_shallow_pair_is_cut_by_the_projected_share_with_its_pumped_vertices_brought_back():
+    """The cut cylinder at split 0.5 (0.5 mm deep): A' is the projection with its pumped vertices
+    brought back (its worst input vertex 0.70 mm off, 0.74 mm left pumped), and B's cut by it passes."""
+    va, fa, vb, fb = cut_cylinder_pair()
+    pair = RemovalPair(va, fa, vb, fb, C, 0.5)
+    unpumped = project_pair(pair, snug=False, unpump_shallower_mm=boolean_ops.UNPUMP_SHALLOWER_MM)
+    pumped = project_pair(pair, snug=False)
+    result = boolean_pair(pair)
+    assert unpumped.deepest_mm < boolean_ops.UNPUMP_SHALLOWER_MM
+    assert result.fallback == "" and np.array_equal(result.va, unpumped.va)
+
+    def worst(v1):
+        return np.abs(SurfaceQuery(v1, fa).signed_distance(va)).max()
+
+    assert worst(unpumped.va) < worst(pumped.va) - 0.01
+    assert passes_check(pair_check(result.va, result.fa, result.vb, result.fb, C), C)
+
+
+def test_a_deep_pair_is_cut_by_the_projected_share_as_the_rounds_left_it():
+    """The cut cylinder pushed 2.4 mm: deeper than ``UNPUMP_SHALLOWER_MM``, so A' is the rounds' own."""
+    va, fa, vb, fb = cut_cylinder_pair(push=2.4)
+    pair = RemovalPair(va, fa, vb, fb, C, 0.5)
+    pumped = project_pair(pair, snug=False)
+    assert pumped.deepest_mm > boolean_ops.UNPUMP_SHALLOWER_MM
+    assert np.array_equal(boolean_pair(pair).va, pumped.va)
+
+
+@pytest.mark.shared_data
+def test_where_the_cut_by_the_unpumped_share_fails_it_is_made_by_the_pumped_one(shared_data):
+    """The LHDL femur cut and mis-reduced by 0.3 mm and 0.5° (0.62 mm deep), split 0.5: B cut by the
+    unpumped A' does not pass its proof (the touch-up cannot reach a seam); cut by A' as the rounds
+    left it, the pair passes without the projection fallback."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[3] / "bench"))
+    from bench_detect import fractured_bone_pair
+
+    va, fa, vb, fb = fractured_bone_pair(shared_data / "staple_lhdl_ct_bones" / "femur_r.stl", None, 0.3, tilt_deg=0.5)
+    pair = RemovalPair(va, fa, vb, fb, C, 0.5)
+    unpumped = project_pair(pair, snug=False, unpump_shallower_mm=boolean_ops.UNPUMP_SHALLOWER_MM)
+    pumped = project_pair(pair, snug=False)
+    assert not np.array_equal(unpumped.va, pumped.va)
+    result = boolean_pair(pair)
+    assert result.fallback == ""
+    assert np.array_equal(result.va, pumped.va)
+    assert passes_check(pair_check(result.va, result.fa, result.vb, result.fb, C), C)
+
+
 def test_an_engulfed_fragment_is_an_input_error():
     import manifold3d
 

@@ -42,6 +42,7 @@ pass) falls back to the projection at once.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -297,15 +298,52 @@ def boolean_pair(
     ``fall_back`` runs the clearance projection on the input pair instead (faces kept,
     ``BooleanPair.fallback == "project"``). The projections and the touch-up check ``deadline``.
     ``project`` is the clearance projection (``clearance_projection.project_pair``, given by the
-    caller: one removal method does not import another)."""
+    caller: one removal method does not import another).
+
+    A's share is projected without the snug fit (B's cut follows A' anyway, and the pulls leave A'
+    rougher for its offset); where the overlap is shallower than ``UNPUMP_SHALLOWER_MM`` its pumped
+    vertices are brought back first (the shallow LHDL femur's A moved 1.26 mm for a 0.62 mm deep
+    overlap; FracSegNet 004 LI and SA 1.9 / 1.5 mm for 0.17 / 0.24 mm), and where B's cut by that
+    A' fails its proof the cut is made again by A' as the rounds left it. Deeper pairs keep the
+    rounds' A' at once: on avulsion 466654 (3.6 mm deep) the cuts by the unpumped A' failed on 9 of
+    41 pairs and their second cuts cost ~15 s."""
+    cut = functools.partial(
+        _cut_pair, pair, min_volume_mm3=min_volume_mm3, seam_min_angle_deg=seam_min_angle_deg, names=names,
+        touch_up_rounds=touch_up_rounds, fall_back=fall_back, deadline=deadline, project=project,
+    )
+    if not 0.0 < pair[5] < 1.0:
+        return cut(None)
+    projected = project(pair, snug=False, deadline=deadline, unpump_shallower_mm=UNPUMP_SHALLOWER_MM)
+    if projected.deepest_mm >= UNPUMP_SHALLOWER_MM:
+        return cut(projected)
+    first = cut(projected, last=False)
+    return first if first is not None else cut(project(pair, snug=False, deadline=deadline))
+
+
+UNPUMP_SHALLOWER_MM = 1.0  # A's projected share is unpumped before the cut where the overlap is this shallow
+
+
+def _cut_pair(
+    pair: RemovalPair,
+    projected: PairRemoval | None,
+    *,
+    min_volume_mm3: float,
+    seam_min_angle_deg: float,
+    names: tuple[str, str],
+    touch_up_rounds: int,
+    fall_back: bool,
+    deadline: Deadline,
+    project: Callable[..., PairRemoval],
+    last: bool = True,
+) -> BooleanPair | None:
+    """``boolean_pair``'s cut of B by A' (``projected``'s A, or A itself for a split of 0) grown by
+    the clearance, or of A by B for a split of 1; touched up and, where that fails its proof, the
+    projection of the inputs (``fall_back``) or, unless this is the ``last`` cut to try, None."""
     va, fa, vb, fb, clearance_mm, share_a = pair[:6]
-    projected = None
     cut_a = share_a >= 1.0
     if cut_a:
         kept, kept_faces, cut, cut_faces = vb, fb, va, fa
-    elif share_a > 0.0:
-        # not snugged: B's cut follows A' anyway, and the pulls leave A' rougher for its offset
-        projected = project(pair, snug=False, deadline=deadline)
+    elif projected is not None:
         kept, kept_faces, cut, cut_faces = projected.va, fa, vb, fb
     else:
         kept, kept_faces, cut, cut_faces = va, fa, vb, fb
@@ -329,11 +367,11 @@ def boolean_pair(
         va_new, vb_new, near_a, near_b = touched_up(
             va_new, fa_new, vb_new, fb_new, clearance_mm, cut_a, touch_up_rounds, deadline
         )
-    if (
-        fall_back
-        and (near_a.any() or near_b.any())
-        and not cut_passes(va_new, fa_new, vb_new, fb_new, near_a, near_b, clearance_mm)
-    ):
+    near = near_a.any() or near_b.any()
+    failed = near and not cut_passes(va_new, fa_new, vb_new, fb_new, near_a, near_b, clearance_mm)
+    if failed and not last:
+        return None
+    if failed and fall_back:
         # the offset fell short where the touch-up could not reach (folded kept faces, knife
         # edges): the projection of the inputs keeps both topologies and often settles those;
         # when it does not either, the cut stays (the caller's proof reports the pair)

@@ -67,7 +67,7 @@ def face_gap_round(
     push_a.add(ids_a, deficit[rows_a], gaps.direction[rows_a])
     push_b.add(ids_b, deficit[rows_b], -gaps.direction[rows_b])
     crossing = gaps.faces[gaps.gap == 0.0]
-    deepest = max(0.0, -float(min(setup.sd_a.min(initial=0.0), setup.sd_b.min(initial=0.0))))
+    deepest = setup.deepest_mm
     sides = ((va, fa, vb, fb, setup.surface_b, push_a), (vb, fb, va, fa, setup.surface_a, push_b))
     for side, (own, own_f, other, other_f, surface, pushes) in enumerate(sides):
         pairs = crossing if side == 0 else crossing[:, ::-1]
@@ -178,28 +178,32 @@ def capped(vertices: np.ndarray, start: np.ndarray, cap_mm: np.ndarray) -> None:
     vertices[over] = start[over] + (vertices[over] - start[over]) * (cap_mm[over] / length[over])[:, None]
 
 
-def settled_or_undone(va, fa, vb, fb, setup, samples, shares, clearance_mm, target_mm, bounds, before) -> int:
-    """Settle the small moves just made to a clear pair with up to ``SNUG_ROUNDS`` push rounds (in
+def settled_or_undone(
+    va, fa, vb, fb, setup, samples, shares, clearance_mm, target_mm, bounds, before, rounds: int = 4
+) -> int:
+    """Settle the small moves just made to a clear pair with up to ``rounds`` push rounds (in
     place), or put the vertices back to ``before`` (va, vb) where they do not settle; the rounds run."""
-    for done in range(1, SNUG_ROUNDS + 1):
+    for done in range(1, rounds + 1):
         near = clearance_round(va, fa, vb, fb, setup, samples, shares, clearance_mm, target_mm, bounds)
         if not (near[0].any() or near[1].any()):
             return done
     near = clearance_round(va, fa, vb, fb, setup, samples, (0.0, 0.0), clearance_mm, target_mm, bounds)
     if near[0].any() or near[1].any():
         va[:], vb[:] = before
-    return SNUG_ROUNDS
+    return rounds
 
 
 def unpumped(va, fa, vb, fb, setup, samples, shares, clearance_mm, target_mm, bounds, starts, caps) -> int:
     """Bring every vertex of a clear pair that moved farther than its side's cap back to the cap
     (``capped``; the former overlap's too: leaving them to ``snugged`` kept the shallow femur's
-    worst at 1.17 mm), then settle with up to ``SNUG_ROUNDS`` push rounds, in place; undone when
+    worst at 1.17 mm), then settle with up to ``UNPUMP_ROUNDS`` push rounds, in place; undone when
     they do not settle. Returns the rounds run."""
     before = va.copy(), vb.copy()
     for vertices, start, cap in zip((va, vb), starts, caps, strict=True):
         capped(vertices, start, cap)
-    return settled_or_undone(va, fa, vb, fb, setup, samples, shares, clearance_mm, target_mm, bounds, before)
+    return settled_or_undone(
+        va, fa, vb, fb, setup, samples, shares, clearance_mm, target_mm, bounds, before, UNPUMP_ROUNDS
+    )
 
 
 def stalled(counts: list[int], rounds: int = 2, drop: float = 0.1) -> bool:
@@ -238,12 +242,15 @@ def snugged(
         excess = sd - target_mm
         pull = np.flatnonzero(np.isfinite(excess) & (excess > SNUG_SLACK_MM))
         vertices[ids[pull]] -= (SNUG_SHARE * share[ids[pull]] * excess[pull])[:, None] * outward[pull]
-    return settled_or_undone(va, fa, vb, fb, setup, samples, shares, clearance_mm, target_mm, bounds, before)
+    return settled_or_undone(
+        va, fa, vb, fb, setup, samples, shares, clearance_mm, target_mm, bounds, before, SNUG_ROUNDS
+    )
 
 
 SNUG_SLACK_MM = 0.1  # vertices this much farther than the target from the other are pulled back
 SNUG_SHARE = 0.6  # by this share of their excess (times their side's share of the overlap)
 SNUG_ROUNDS = 4  # push rounds that settle the pulls
+UNPUMP_ROUNDS = 8  # push rounds that settle the capped moves (FracSegNet 004 SA's local split needs 5-8)
 RELAX_RINGS = 3  # first reach (edge rings) of the position relaxation around the too-near vertices
 DETAIL_DROP = 0.25  # the displacement relaxation goes on while each 2 rounds remove this share of the too-near
 
@@ -264,6 +271,7 @@ def project_pair(
     tolerance_mm: float = 0.005,
     snug: bool = True,
     deadline: Deadline = NO_DEADLINE,
+    unpump_shallower_mm: float = 0.0,
 ) -> PairRemoval:
     """Clearance projection of the ``pair``'s fragments A (``va`` (na, 3) mm, ``fa`` (ma, 3)) and B.
 
@@ -284,8 +292,9 @@ def project_pair(
     benchmark pair with the whole overlap on one side ended 0.17 mm apart, with 12 of its
     vertices too near after the last push). Unless ``snug`` is False (a surface the Boolean is to
     offset: both leave it rougher), a clear pair is then made to fit more snugly (``snugged``)
-    and has its pumped vertices brought back (``unpumped``); last it is settled against the exact
-    face gaps (``settled_exactly``).
+    and has its pumped vertices brought back (``unpumped``; with ``snug`` False only where the
+    pair's deepest overlap is shallower than ``unpump_shallower_mm``); last it is settled against
+    the exact face gaps (``settled_exactly``).
     Every round checks ``deadline`` (``TimeLimitExceeded``).
     """
     va, fa, vb, fb, clearance_mm, share_a, min_wall_mm = pair
@@ -303,7 +312,7 @@ def project_pair(
     # a fragment keeping its shape (here or all over): the other must wrap its edges exactly
     held = min(float(share.min(initial=1.0)) for share in shares) == 0.0
     starts = (va.copy(), vb.copy())
-    deepest = max(0.0, -float(min(setup.sd_a.min(initial=0.0), setup.sd_b.min(initial=0.0))))
+    deepest = setup.deepest_mm
     caps = tuple(share * 2.0 * deepest + target for share in shares)  # a side's share of the thickest lens + c
     # first projection: the region vertices of both against the input surfaces at once
     near = clearance_round(va, fa, vb, fb, setup, region, shares, target, target)
@@ -342,6 +351,7 @@ def project_pair(
     if not (near[0].any() or near[1].any()):
         if snug:
             done += snugged(va, fa, vb, fb, setup, full, shares, clearance_mm, target, bounds)
+        if snug or deepest < unpump_shallower_mm:
             done += unpumped(va, fa, vb, fb, setup, full, shares, clearance_mm, target, bounds, starts, caps)
         near, rounds = settled_exactly(
             va, fa, vb, fb, setup, full, shares, clearance_mm, target, bounds, tuple(relax), deadline

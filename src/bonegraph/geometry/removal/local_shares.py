@@ -60,7 +60,7 @@ def local_shares(setup, share_a: float, min_wall_mm: float, target_mm: float) ->
     """((pa,), (pb,)) the share of its deficit each vertex of the ``setup``'s parts gives up: A's
     share of the overlap per vertex of A, and one minus it per vertex of B (module docstring)."""
     a, b = setup.part_a, setup.part_b
-    deepest = max(0.0, -float(min(setup.sd_a.min(initial=0.0), setup.sd_b.min(initial=0.0))))
+    deepest = setup.deepest_mm
     most = 2.0 * deepest + target_mm  # the farthest a vertex moves with the whole overlap (the lens + c)
     rooms = wall_room(a, min_wall_mm, most), wall_room(b, min_wall_mm, most)
     radius = min(RADIUS_MM + deepest, 3.0)

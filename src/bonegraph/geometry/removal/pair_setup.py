@@ -48,7 +48,7 @@ class PairRemoval:
     vertices that had to change (inside or nearer than the clearance); ``free_a``/``_b`` (n,)
     bool vertices allowed to move (region + one ring); ``remaining_a``/``_b`` (n,) bool free
     vertices still nearer than the clearance when the method stopped; ``iterations`` done;
-    ``converged`` True only when nothing remains.
+    ``converged`` True only when nothing remains; ``deepest_mm`` the pair's deepest overlap before.
     """
 
     va: np.ndarray
@@ -61,6 +61,7 @@ class PairRemoval:
     remaining_b: np.ndarray
     iterations: int
     converged: bool
+    deepest_mm: float = 0.0
 
 
 @dataclass
@@ -88,6 +89,11 @@ class PairSetup:
     surface_a: MovingSurface
     surface_b: MovingSurface
 
+    @property
+    def deepest_mm(self) -> float:
+        """The deepest vertex of either part inside the other input fragment (mm, 0 when none is)."""
+        return max(0.0, -float(min(self.sd_a.min(initial=0.0), self.sd_b.min(initial=0.0))))
+
     def removal(
         self,
         va: np.ndarray,
@@ -114,6 +120,7 @@ class PairSetup:
             b.scatter(remaining_b, none_b),
             iterations,
             not (remaining_a.any() or remaining_b.any()),
+            self.deepest_mm,
         )
 
 
