@@ -119,6 +119,7 @@ def run_case(bone: str, pieces: int, seed: int) -> dict:
         "faces": [len(f) for _, f in parts.values()], "order": [reference] + [step.name for step in steps],
         "tre_mm": max(tre.values()), "rotation_deg": max(rotation.values()),
         "tre_per_fragment_mm": tre, "score": min(step.match.score for step in steps),
+        "final_score": min(step.final_score for step in steps), "onto": [step.onto for step in steps],
         "ambiguous": any(step.match.ambiguous for step in steps),
         "reasons": [step.match.reason for step in steps if step.match.reason],
         "overlap_mm3": float(overlap), "seconds": seconds, "seconds_per_fragment": seconds / len(steps),
@@ -147,16 +148,18 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cases", type=int, default=8, help="2-fragment cases per bone")
     parser.add_argument("--multi-cases", type=int, default=3, help="3- and 4-fragment cases per bone and count")
+    parser.add_argument("--pieces", type=int, nargs="+", default=[3, 4], help="multi-fragment piece counts to run")
     args = parser.parse_args()
     plan = [(bone, 2, seed) for bone in ("femur", "tibia") for seed in range(args.cases)]
-    plan += [(bone, pieces, seed) for pieces in (3, 4) for bone in ("femur", "tibia")
+    plan += [(bone, pieces, seed) for pieces in args.pieces for bone in ("femur", "tibia")
              for seed in range(args.multi_cases)]
     rows = []
     for bone, pieces, seed in plan:
         row = run_case(bone, pieces, seed)
         rows.append(row)
         print(f"{bone} x{pieces} {seed}: TRE {row['tre_mm']:.3f} mm, rot {row['rotation_deg']:.3f} deg (worst), "
-              f"score {row['score']:.2f}{' FLAGGED ' + '; '.join(row['reasons']) if row['ambiguous'] else ''}, "
+              f"score {row['score']:.2f} final {row['final_score']:.2f}, onto {row['onto']}"
+              f"{' FLAGGED ' + '; '.join(row['reasons']) if row['ambiguous'] else ''}, "
               f"overlap {row['overlap_mm3']:.1f} mm3, {row['seconds_per_fragment']:.1f} s/fragment, "
               f"fracture P/R {row['fracture_precision']:.2f}/{row['fracture_recall']:.2f}", flush=True)
     groups = {f"{bone}_x{pieces}": [r for r in rows if r["bone"] == bone and r["pieces"] == pieces]

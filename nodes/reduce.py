@@ -233,7 +233,7 @@ class MatchFractureSurfacesParams(Params):
                                unit="mm", gt=0, le=100)
 
 
-@node("reduce.match_fracture_surfaces", version=1, inputs={"fragments": Fragments},
+@node("reduce.match_fracture_surfaces", version=2, inputs={"fragments": Fragments},
       outputs={"transforms": Transforms, "report": Table}, params=MatchFractureSurfacesParams,
       libraries=("open3d-cpu", "scipy"))
 def match_fracture_surfaces(*, fragments: Fragments, params: MatchFractureSurfacesParams) -> dict:
@@ -260,7 +260,7 @@ def match_fracture_surfaces(*, fragments: Fragments, params: MatchFractureSurfac
     meshes = {name: (mesh.vertices, mesh.faces) for name, mesh in fragments.items()}
     steps = reduce_by_fracture_surfaces(meshes, reference, fracture, options)
     matrices = {reference: np.eye(4)} | {step.name: step.matrix for step in steps}
-    rows = [{"fragment": step.name, "onto": step.onto, "score": step.match.score,
+    rows = [{"fragment": step.name, "onto": step.onto, "score": step.match.score, "final_score": step.final_score,
              "contact_fraction": step.match.contact_fraction,
              "penetration_fraction": step.match.penetration_fraction, "rms_mm": step.match.rms_mm,
              "second_score": step.match.second_score, "method": step.match.method,

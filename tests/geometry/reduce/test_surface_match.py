@@ -133,3 +133,76 @@ def test_three_pieces_go_back_largest_first_then_best_match(cylinder):
     for step, truth in zip(steps, (middle, top), strict=True):
         error = apply_transform(step.matrix, moved[step.name][0]) - truth[0]
         assert np.sqrt(np.mean(np.sum(error**2, axis=1))) < 0.1 and not step.match.ambiguous
+
+
+def third_rough(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    return (0.9 * np.sin(y / 2.1 - 0.5) * np.cos(x / 3.7) + 0.6 * np.cos((x + 2.0 * y) / 1.9)
+            + 0.4 * np.sin(x / 1.2 + y / 1.5))
+
+
+@pytest.fixture(scope="module")
+def four_pieces(cylinder):
+    """Four pieces of the cylinder (two short middle ones, 14 mm) cut by three unlike rough surfaces."""
+    def other_rough(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        return 1.0 * np.cos(x / 2.3 + 1.0) * np.sin(y / 3.1) + 0.7 * np.sin((x - y) / 1.7) + 0.4 * np.sin(x / 1.1)
+
+    bottom, rest = split_by_height_field(*cylinder, 16.0, rough, refine=80)
+    lower, rest = split_by_height_field(*rest, 30.0, other_rough, refine=80)
+    upper, top = split_by_height_field(*rest, 44.0, third_rough, refine=80)
+    return {"bottom": bottom, "lower": lower, "upper": upper, "top": top}
+
+
+def test_four_pieces_each_go_onto_a_fracture_surface_still_free(four_pieces):
+    poses = {"lower": DISPLACEMENT,
+             "upper": from_rotation_translation(Rotation.from_rotvec([-0.3, 0.2, 0.6]).as_matrix(), [-12.0, 18.0, 5.0]),
+             "top": from_rotation_translation(Rotation.from_rotvec([0.5, 0.4, -0.2]).as_matrix(), [10.0, 14.0, -9.0])}
+    moved = {name: (apply_transform(poses[name], v), f) if name in poses else (v, f)
+             for name, (v, f) in four_pieces.items()}
+    steps = reduce_by_fracture_surfaces(moved, "bottom", FractureOptions(), MatchOptions())
+    assert {s.name: s.onto for s in steps} == {"lower": "bottom", "upper": "lower", "top": "upper"}
+    for step in steps:
+        error = apply_transform(step.matrix, moved[step.name][0]) - four_pieces[step.name][0]
+        assert np.sqrt(np.mean(np.sum(error**2, axis=1))) < 0.1, step.name
+        assert not step.match.ambiguous and step.final_score > 0.8, (step.name, step.final_score)
+
+
+def test_a_later_fragment_sunk_into_an_earlier_one_flags_both_at_the_final_check(four_pieces):
+    from bonegraph.geometry.reduce.assembly import PlacedFragment
+    from bonegraph.geometry.reduce.assembly_check import checked_steps
+    from bonegraph.geometry.reduce.surface_match import SurfaceMatch, fragment_samples
+
+    pieces = four_pieces
+    masks = {name: fracture_faces(*mesh) for name, mesh in pieces.items()}
+    samples = {name: fragment_samples(*pieces[name], masks[name]) for name in pieces}
+    sunk = from_rotation_translation(np.eye(3), [0.0, 0.0, -4.0])  # "top" 4 mm down into "upper"
+
+    def step(name, matrix, onto):  # each scored 0.9 at its match, nothing inside what was placed before it
+        match = SurfaceMatch(matrix, 0.9, 0.9, 0.0, 0.1, "ransac seed 0", float("nan"), 4, False, "")
+        return PlacedFragment(name, onto, matrix, match, int(masks[name].sum()), 0.9)
+
+    first = [step("lower", np.eye(4), "bottom"), step("upper", np.eye(4), "lower")]
+    right = checked_steps([*first, step("top", np.eye(4), "upper")], pieces, masks, samples, "bottom",
+                          MatchOptions())
+    assert [s.match.ambiguous for s in right] == [False, False, False]
+    assert min(s.final_score for s in right) > 0.8
+    wrong = checked_steps([*first, step("top", sunk, "upper")], pieces, masks, samples, "bottom", MatchOptions())
+    assert [s.match.ambiguous for s in wrong] == [False, True, True]
+    assert "inside the others" in wrong[1].match.reason and wrong[2].final_score < 0.5
+
+
+@pytest.mark.parametrize("first", ["top", "middle"])
+def test_two_pieces_with_alike_cuts_are_told_apart_by_the_whole_assembly(cylinder, first):
+    # both cuts are the same surface 20 mm apart: "top" fits the bottom's cut as well as "middle" does
+    bottom, rest = split_by_height_field(*cylinder, 18.0, rough, refine=80)
+    middle, top = split_by_height_field(*rest, 38.0, lambda x, y: rough(x, y), refine=80)
+    truth = {"middle": middle, "top": top}
+    poses = {"middle": DISPLACEMENT,
+             "top": from_rotation_translation(Rotation.from_rotvec([-0.3, 0.2, 0.6]).as_matrix(), [-12.0, 18.0, 5.0])}
+    order = [first, "top" if first == "middle" else "middle"]
+    moved = {"bottom": bottom} | {name: (apply_transform(poses[name], truth[name][0]), truth[name][1])
+                                  for name in order}
+    steps = reduce_by_fracture_surfaces(moved, "bottom", FractureOptions(), MatchOptions())
+    assert {s.name: s.onto for s in steps} == {"middle": "bottom", "top": "middle"}
+    for step in steps:
+        error = apply_transform(step.matrix, moved[step.name][0]) - truth[step.name][0]
+        assert np.sqrt(np.mean(np.sum(error**2, axis=1))) < 0.1 and not step.match.ambiguous

@@ -18,7 +18,7 @@ scores within ``margin`` of it (a symmetric fragment: two poses fit as well).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -65,24 +65,6 @@ class SurfaceMatch:
     candidates: int
     ambiguous: bool
     reason: str
-
-
-def against_all_placed(match: SurfaceMatch, samples: ContactSamples, placed: SurfaceQuery,
-                       options: MatchOptions) -> SurfaceMatch:
-    """``match`` rescored with its penetration fraction counted against every fragment ``placed`` so far
-    (one query on all their surfaces), not only the one it was matched onto: a pose that fits one
-    fracture surface while sinking into a third fragment loses."""
-    if match.method == "none":
-        return match
-    depth = placed.signed_distance(apply_transform(match.matrix, samples.probes))
-    penetration = max(float(np.mean(depth < -options.contact_mm)) if len(depth) else 0.0,
-                      match.penetration_fraction)
-    score = match.contact_fraction - penetration
-    reason = match.reason
-    if score < options.min_score and not reason:
-        reason = (f"poor match: score {score:.2f} < min_score {options.min_score} "
-                  f"({penetration:.0%} of the probes inside the fragments already placed)")
-    return replace(match, score=score, penetration_fraction=penetration, ambiguous=bool(reason), reason=reason)
 
 
 def unmatched() -> SurfaceMatch:
