@@ -15,7 +15,7 @@ from bonegraph.geometry.removal import boolean_ops
 from bonegraph.geometry.removal.boolean_ops import degenerate_faces, drop_slivers, suspects_gap
 from bonegraph.geometry.removal.clearance_projection import project_pair
 from bonegraph.geometry.removal.overlap_check import pair_check, passes_check
-from bonegraph.geometry.removal.pair_setup import RemovalPair
+from bonegraph.geometry.removal.pair_setup import SHALLOW_OVERLAP_MM, RemovalPair
 from bonegraph.geometry.spatial.signed_distance import SurfaceQuery
 from overlap_cases import cut_cylinder_pair, helical_pair, knife_edge_pair, sphere_pair
 
@@ -164,10 +164,10 @@ def test_a_shallow_pair_is_cut_by_the_projected_share_with_its_pumped_vertices_b
     brought back (its worst input vertex 0.70 mm off, 0.74 mm left pumped), and B's cut by it passes."""
     va, fa, vb, fb = cut_cylinder_pair()
     pair = RemovalPair(va, fa, vb, fb, C, 0.5)
-    unpumped = project_pair(pair, snug=False, unpump_shallower_mm=boolean_ops.UNPUMP_SHALLOWER_MM)
+    unpumped = project_pair(pair, snug=False, unpump_shallower_mm=SHALLOW_OVERLAP_MM)
     pumped = project_pair(pair, snug=False)
     result = boolean_pair(pair)
-    assert unpumped.deepest_mm < boolean_ops.UNPUMP_SHALLOWER_MM
+    assert unpumped.deepest_mm < SHALLOW_OVERLAP_MM
     assert result.fallback == "" and np.array_equal(result.va, unpumped.va)
 
     def worst(v1):
@@ -178,11 +178,11 @@ def test_a_shallow_pair_is_cut_by_the_projected_share_with_its_pumped_vertices_b
 
 
 def test_a_deep_pair_is_cut_by_the_projected_share_as_the_rounds_left_it():
-    """The cut cylinder pushed 2.4 mm: deeper than ``UNPUMP_SHALLOWER_MM``, so A' is the rounds' own."""
+    """The cut cylinder pushed 2.4 mm: deeper than ``SHALLOW_OVERLAP_MM``, so A' is the rounds' own."""
     va, fa, vb, fb = cut_cylinder_pair(push=2.4)
     pair = RemovalPair(va, fa, vb, fb, C, 0.5)
     pumped = project_pair(pair, snug=False)
-    assert pumped.deepest_mm > boolean_ops.UNPUMP_SHALLOWER_MM
+    assert pumped.deepest_mm > SHALLOW_OVERLAP_MM
     assert np.array_equal(boolean_pair(pair).va, pumped.va)
 
 
@@ -196,7 +196,7 @@ def test_where_the_cut_by_the_unpumped_share_fails_it_is_made_by_the_pumped_one(
 
     va, fa, vb, fb = fractured_bone_pair(shared_data / "staple_lhdl_ct_bones" / "femur_r.stl", None, 0.3, tilt_deg=0.5)
     pair = RemovalPair(va, fa, vb, fb, C, 0.5)
-    unpumped = project_pair(pair, snug=False, unpump_shallower_mm=boolean_ops.UNPUMP_SHALLOWER_MM)
+    unpumped = project_pair(pair, snug=False, unpump_shallower_mm=SHALLOW_OVERLAP_MM)
     pumped = project_pair(pair, snug=False)
     assert not np.array_equal(unpumped.va, pumped.va)
     result = boolean_pair(pair)

@@ -52,7 +52,7 @@ from bonegraph.errors import InputDataError
 from bonegraph.geometry.mesh.solid import manifold_solid, position_keys, solid_arrays
 from bonegraph.geometry.mesh.topology import face_cross
 from bonegraph.geometry.removal.overlap_check import near_surface
-from bonegraph.geometry.removal.pair_setup import PairRemoval, RemovalPair
+from bonegraph.geometry.removal.pair_setup import SHALLOW_OVERLAP_MM, PairRemoval, RemovalPair
 from bonegraph.geometry.removal.surface_offset import offset_vertices
 from bonegraph.geometry.removal.time_limit import NO_DEADLINE, Deadline
 
@@ -301,7 +301,7 @@ def boolean_pair(
     caller: one removal method does not import another).
 
     A's share is projected without the snug fit (B's cut follows A' anyway, and the pulls leave A'
-    rougher for its offset); where the overlap is shallower than ``UNPUMP_SHALLOWER_MM`` its pumped
+    rougher for its offset); where the overlap is shallower than ``SHALLOW_OVERLAP_MM`` its pumped
     vertices are brought back first (the shallow LHDL femur's A moved 1.26 mm for a 0.62 mm deep
     overlap; FracSegNet 004 LI and SA 1.9 / 1.5 mm for 0.17 / 0.24 mm), and where B's cut by that
     A' fails its proof the cut is made again by A' as the rounds left it. Deeper pairs keep the
@@ -313,14 +313,11 @@ def boolean_pair(
     )
     if not 0.0 < pair[5] < 1.0:
         return cut(None)
-    projected = project(pair, snug=False, deadline=deadline, unpump_shallower_mm=UNPUMP_SHALLOWER_MM)
-    if projected.deepest_mm >= UNPUMP_SHALLOWER_MM:
+    projected = project(pair, snug=False, deadline=deadline, unpump_shallower_mm=SHALLOW_OVERLAP_MM)
+    if projected.deepest_mm >= SHALLOW_OVERLAP_MM:
         return cut(projected)
     first = cut(projected, last=False)
     return first if first is not None else cut(project(pair, snug=False, deadline=deadline))
-
-
-UNPUMP_SHALLOWER_MM = 1.0  # A's projected share is unpumped before the cut where the overlap is this shallow
 
 
 def _cut_pair(

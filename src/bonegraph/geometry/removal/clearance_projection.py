@@ -33,7 +33,7 @@ import numpy as np
 from bonegraph.geometry.mesh.neighbourhood import UmbrellaOperator, grow
 from bonegraph.geometry.mesh.topology import face_cross
 from bonegraph.geometry.removal.local_shares import local_shares
-from bonegraph.geometry.removal.pair_setup import PairRemoval, RemovalPair, pair_setup
+from bonegraph.geometry.removal.pair_setup import SHALLOW_OVERLAP_MM, PairRemoval, RemovalPair, pair_setup
 from bonegraph.geometry.removal.pushes import Pushes, SampleBounds, clearance_round, free_samples
 from bonegraph.geometry.removal.time_limit import NO_DEADLINE, Deadline
 from bonegraph.geometry.spatial.face_gaps import face_gaps
@@ -193,16 +193,16 @@ def settled_or_undone(
     return rounds
 
 
-def unpumped(va, fa, vb, fb, setup, samples, shares, clearance_mm, target_mm, bounds, starts, caps) -> int:
+def unpumped(va, fa, vb, fb, setup, samples, shares, clearance_mm, target_mm, bounds, starts, caps, rounds) -> int:
     """Bring every vertex of a clear pair that moved farther than its side's cap back to the cap
     (``capped``; the former overlap's too: leaving them to ``snugged`` kept the shallow femur's
-    worst at 1.17 mm), then settle with up to ``UNPUMP_ROUNDS`` push rounds, in place; undone when
+    worst at 1.17 mm), then settle with up to ``rounds`` push rounds, in place; undone when
     they do not settle. Returns the rounds run."""
     before = va.copy(), vb.copy()
     for vertices, start, cap in zip((va, vb), starts, caps, strict=True):
         capped(vertices, start, cap)
     return settled_or_undone(
-        va, fa, vb, fb, setup, samples, shares, clearance_mm, target_mm, bounds, before, UNPUMP_ROUNDS
+        va, fa, vb, fb, setup, samples, shares, clearance_mm, target_mm, bounds, before, rounds
     )
 
 
@@ -250,7 +250,9 @@ def snugged(
 SNUG_SLACK_MM = 0.1  # vertices this much farther than the target from the other are pulled back
 SNUG_SHARE = 0.6  # by this share of their excess (times their side's share of the overlap)
 SNUG_ROUNDS = 4  # push rounds that settle the pulls
-UNPUMP_ROUNDS = 8  # push rounds that settle the capped moves (FracSegNet 004 SA's local split needs 5-8)
+UNPUMP_ROUNDS = 4  # push rounds that settle the capped moves
+UNPUMP_ROUNDS_SHALLOW = 8  # where the overlap is shallower than SHALLOW_OVERLAP_MM (FracSegNet 004 SA's local
+# split needs 5-8; given to deeper pairs too, avulsion 469456's fragment then lost 48 % instead of 22 %)
 RELAX_RINGS = 3  # first reach (edge rings) of the position relaxation around the too-near vertices
 DETAIL_DROP = 0.25  # the displacement relaxation goes on while each 2 rounds remove this share of the too-near
 
@@ -352,7 +354,8 @@ def project_pair(
         if snug:
             done += snugged(va, fa, vb, fb, setup, full, shares, clearance_mm, target, bounds)
         if snug or deepest < unpump_shallower_mm:
-            done += unpumped(va, fa, vb, fb, setup, full, shares, clearance_mm, target, bounds, starts, caps)
+            settle = UNPUMP_ROUNDS_SHALLOW if deepest < SHALLOW_OVERLAP_MM else UNPUMP_ROUNDS
+            done += unpumped(va, fa, vb, fb, setup, full, shares, clearance_mm, target, bounds, starts, caps, settle)
         near, rounds = settled_exactly(
             va, fa, vb, fb, setup, full, shares, clearance_mm, target, bounds, tuple(relax), deadline
         )

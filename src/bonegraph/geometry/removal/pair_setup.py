@@ -40,6 +40,9 @@ class RemovalPair(NamedTuple):
     min_wall_mm: float = 0.0
 
 
+SHALLOW_OVERLAP_MM = 1.0  # overlaps shallower than this (mm) are fitted closer: the deviation goal's scope
+
+
 @dataclass(frozen=True)
 class PairRemoval:
     """Outcome of one removal method on one fragment pair.
