@@ -133,9 +133,9 @@ def settled_exactly(
                 break
     near = _exact_test(va, fa, vb, fb, setup, samples, clearance_mm, target_mm, bounds)
     counts, rings = [], RELAX_RINGS
+    adjacency = (setup.adj_a, setup.adj_b)
     while (near[0].any() or near[1].any()) and len(counts) < EXACT_RELAXED_ROUNDS:
         deadline.check("the clearance projection")
-        adjacency = (setup.adj_a, setup.adj_b)
         for operator, adj, vertices, too_near in zip(relax, adjacency, (va, vb), near, strict=True):
             if too_near.any():
                 operator.step(vertices, 3, 0.5, only=grow(too_near, adj, rings))
@@ -179,7 +179,7 @@ def capped(vertices: np.ndarray, start: np.ndarray, cap_mm: np.ndarray) -> None:
 
 
 def settled_or_undone(
-    va, fa, vb, fb, setup, samples, shares, clearance_mm, target_mm, bounds, before, rounds: int = 4
+    va, fa, vb, fb, setup, samples, shares, clearance_mm, target_mm, bounds, before, rounds: int
 ) -> int:
     """Settle the small moves just made to a clear pair with up to ``rounds`` push rounds (in
     place), or put the vertices back to ``before`` (va, vb) where they do not settle; the rounds run."""
