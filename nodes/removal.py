@@ -59,7 +59,7 @@ from bonegraph.params import Params, param
 from bonegraph.registry import node
 
 if TYPE_CHECKING:
-    from bonegraph.geometry.removal.split_choice import PairMethod
+    from bonegraph.geometry.removal.split_choice import Fallback, PairMethod
 
 INPUTS = {"fragments": Fragments, "overlap": OverlapMap | None}
 OUTPUTS = {"fragments": Fragments, "report": Table}
@@ -246,17 +246,16 @@ def _remove(
     keeps_faces: bool,
     instead: str,
     variant: str,
-    fallback: PairMethod | None = None,
-    thin_fallback: float | None = 1.0,
+    fallbacks: tuple[Fallback, ...] = (),
     projects: bool = False,
     local_split: bool = False,
 ) -> dict:
     """Run ``method(va, fa, vb, fb, share_a, names, deadline, local)`` over the pairs in order, check,
-    repeat; the whole removal within ``time_limit_s``; ``fallback`` (same call) for a pair that
-    ``method`` leaves crushed or unclean, and ``local`` (where ``method`` has a ``local_split``) for
+    repeat; the whole removal within ``time_limit_s``; ``fallbacks`` (same call, in turn) for a pair
+    that ``method`` leaves crushed or unclean, and ``local`` (where ``method`` has a ``local_split``) for
     one its even split leaves newly thin (``split_choice.choose_split``). Pairs still unclean after
     the passes are settled by projection (``_settled``) when ``method`` ``projects`` or with the
-    ``fallback`` param."""
+    ``fallback`` param on; with it off, no ``fallbacks`` are tried."""
     from bonegraph.geometry.mesh.topology import is_watertight, nonmanifold_vertices, signed_volume
     from bonegraph.geometry.removal.boolean_ops import FragmentConsumed
     from bonegraph.geometry.removal.overlap_check import deviation, passes_check
@@ -265,7 +264,7 @@ def _remove(
     from bonegraph.geometry.spatial.signed_distance import SurfaceQuery
 
     deadline = Deadline.after(params.time_limit_s)
-    fallback = fallback if params.fallback else None
+    fallbacks = fallbacks if params.fallback else ()
     names = _ordered(fragments, params.order)
     specks = _specks(fragments, names, params)
     names = [n for n in names if n not in {row["dropped"] for row in specks}]
@@ -294,7 +293,7 @@ def _remove(
                 deadline.check("the removal")
                 walls = PairWalls(current[a], current[b], original[a], original[b])
                 kept = choose_split(
-                    method, walls, 1.0 - params.split, (a, b), deadline, rules, fallback, thin_fallback, local_split
+                    method, walls, 1.0 - params.split, (a, b), deadline, rules, fallbacks, local_split
                 )
             except TimeLimitExceeded as exc:
                 raise BonegraphError(
@@ -630,7 +629,7 @@ def _same_faces(result, fa: np.ndarray, fb: np.ndarray) -> tuple:
 
 @node(
     "overlap.remove.laplacian",
-    version=10,
+    version=11,
     interface="overlap.remove",
     inputs=INPUTS,
     outputs=OUTPUTS,
@@ -639,10 +638,12 @@ def _same_faces(result, fa: np.ndarray, fb: np.ndarray) -> tuple:
 )
 def remove_laplacian(*, fragments: Fragments, overlap: OverlapMap | None, params: LaplacianParams) -> dict:
     """Reference method: iterative umbrella-Laplacian flattening of each overlap region + one ring;
-    a pair the flattening leaves crushed or unclean (a fragment sunk deep: flattening cannot carve
-    a pocket) is done by the clearance projection instead (column ``fallback`` = "project")."""
+    a pair the flattening leaves crushed, unclean (a fragment sunk deep: flattening cannot carve a
+    pocket) or newly thin is done as ``overlap.remove.project`` does it instead: the clearance
+    projection (column ``fallback`` = "project"), and where that is newly thin the Boolean cut ("boolean")."""
     from bonegraph.geometry.removal.laplacian_flatten import laplacian_flatten_pair
     from bonegraph.geometry.removal.pair_setup import RemovalPair
+    from bonegraph.geometry.removal.split_choice import Fallback
 
     def method(va, fa, vb, fb, share_a, names, deadline, local):  # flattening has no local split
         result = laplacian_flatten_pair(
@@ -658,8 +659,12 @@ def remove_laplacian(*, fragments: Fragments, overlap: OverlapMap | None, params
     def projection(va, fa, vb, fb, share_a, names, deadline, local):
         return _projected(va, fa, vb, fb, share_a, params, deadline, {}, local)
 
+    def cut(va, fa, vb, fb, share_a, names, deadline, local):
+        return _cut(va, fa, vb, fb, share_a, names, params, deadline, local)
+
     instead = "overlap.remove.project or overlap.remove.boolean"
-    return _remove(fragments, overlap, params, method, True, instead, "overlap.remove.laplacian", projection)
+    fallbacks = (Fallback(projection), Fallback(cut, 0.0))
+    return _remove(fragments, overlap, params, method, True, instead, "overlap.remove.laplacian", fallbacks)
 
 
 @node(
@@ -676,6 +681,7 @@ def remove_project(*, fragments: Fragments, overlap: OverlapMap | None, params: 
     pair it leaves crushed, unclean or newly thin is cut by the Boolean instead where that is clean and
     leaves less newly thin area (column ``fallback`` = "boolean")."""
     from bonegraph.geometry.removal.clearance_projection import project_pair
+    from bonegraph.geometry.removal.split_choice import Fallback
 
     def method(va, fa, vb, fb, share_a, names, deadline, local):
         result = project_pair(
@@ -691,9 +697,9 @@ def remove_project(*, fragments: Fragments, overlap: OverlapMap | None, params: 
     def cut(va, fa, vb, fb, share_a, names, deadline, local):
         return _cut(va, fa, vb, fb, share_a, names, params, deadline, local)
 
+    instead, variant = "overlap.remove.boolean", "overlap.remove.project"
     return _remove(
-        fragments, overlap, params, method, True, "overlap.remove.boolean", "overlap.remove.project", cut, 0.0, True,
-        local_split=True,
+        fragments, overlap, params, method, True, instead, variant, (Fallback(cut, 0.0),), True, local_split=True
     )
 
 

@@ -7,7 +7,7 @@ import numpy as np
 from bonegraph.geometry.mesh.topology import signed_volume
 from bonegraph.geometry.removal.clearance_projection import project_pair
 from bonegraph.geometry.removal.pair_setup import RemovalPair
-from bonegraph.geometry.removal.split_choice import PairWalls, SplitRules, choose_split
+from bonegraph.geometry.removal.split_choice import Fallback, PairWalls, SplitRules, choose_split
 from bonegraph.geometry.removal.time_limit import NO_DEADLINE
 from overlap_cases import arrays
 
@@ -62,7 +62,7 @@ def test_a_fallback_replaces_a_crushing_method_only_where_it_keeps_both_parts():
     walls = PairWalls(host, small, host, small)
     alone = choose_split(halving, walls, 0.5, ("host", "small"), NO_DEADLINE, rules)
     assert alone.crushed
-    kept = choose_split(halving, walls, 0.5, ("host", "small"), NO_DEADLINE, rules, fallback=projected)
+    kept = choose_split(halving, walls, 0.5, ("host", "small"), NO_DEADLINE, rules, (Fallback(projected),))
     assert not kept.crushed and kept.clean and kept.split == 0.0
 
 

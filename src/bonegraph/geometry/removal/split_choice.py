@@ -22,9 +22,10 @@ comes last because, tried first, it changed which fragment later pairs of avulsi
 volume from until one was left too small to trim.
 A newly thin lip is mostly trimmed afterwards (``thin_trim``), so the other extreme is not tried for
 thin walls alone: on the LHDL pelvis it was less thin before the trim and more after. A
-``fallback`` method is chosen the same way where the kept result is still crushed, unclean or
-newly thin (``thin_fallback``), and kept when it is neither crushed nor unclean and, for a result
-that was only thin, leaves less newly thin area.
+``Fallback`` method is chosen the same way where the kept result is still crushed, unclean or
+newly thin (``thin_share``), and kept when it is neither crushed nor unclean and, for a result
+that was only thin, leaves less newly thin area; a chain of them (the Laplacian's: the projection,
+then the Boolean cut) falls back in turn.
 
 The walls of the pair's inputs are measured once, and only when some result has thin vertices
 (``PairWalls``); each candidate's proof is kept with it, so the caller need not take it again.
@@ -127,6 +128,16 @@ class Judged:
         return self.good() and self.kept_share >= best.kept_share - LOCAL_VOLUME_SLACK
 
 
+@dataclass(frozen=True)
+class Fallback:
+    """A pair method for a pair the one before it leaves crushed, unclean or newly thin.
+    ``thin_share``: the share of the earlier result's newly thin area it may leave at most to replace
+    a result that is only newly thin (1: any less, 0: none; None: thin walls alone never call it)."""
+
+    method: PairMethod
+    thin_share: float | None = 1.0
+
+
 THIN_GAIN = 0.9  # another split replaces a newly thin one only where it leaves a tenth less thin area
 LOCAL_VOLUME_SLACK = 0.01  # the local split may keep at most this share of a fragment's volume less
 
@@ -155,15 +166,12 @@ def choose_split(
     names: tuple,
     deadline,
     rules: SplitRules,
-    fallback: PairMethod | None = None,
-    thin_fallback: float | None = 1.0,
+    fallbacks: tuple[Fallback, ...] = (),
     local_split: bool = False,
 ) -> Judged:
-    """The kept result of ``method`` (and ``fallback``) on the pair (module docstring).
-    ``thin_fallback``: the share of the kept result's newly thin area the fallback may leave at most
-    to replace a result that is only newly thin (1: any less, 0: none; None: thin walls alone never
-    call the fallback). ``local_split``: ``method`` splits locally when asked (the fallbacks, which
-    project, always do)."""
+    """The kept result of ``method`` on the pair (module docstring), else of the first of ``fallbacks``,
+    chosen the same way with the rest of them as its own fallbacks. ``local_split``: ``method`` splits
+    locally when asked (the fallbacks, which project, always do)."""
     a, b = walls.meshes
     shares = [share_a]
     if 0.0 < share_a < 1.0:  # a split of 0 or 1 already names the fragment that keeps its shape
@@ -179,11 +187,12 @@ def choose_split(
     if local_split and rules.min_wall_mm > 0 and len(shares) > 1 and best.thin_mm2 > 0:
         local = judge(method(*a, *b, share_a, names, deadline, True), 1.0 - share_a, walls, rules, local=True)
         best = local if local.replaces(best) else best
-    if fallback is None or best.good(thin_fallback is not None):
+    if not fallbacks or best.good(fallbacks[0].thin_share is not None):
         return best
-    other = choose_split(fallback, walls, share_a, names, deadline, rules, local_split=True)
+    fallback = fallbacks[0]
+    other = choose_split(fallback.method, walls, share_a, names, deadline, rules, fallbacks[1:], local_split=True)
     if not other.clean or other.crushed:
         return best
     if best.crushed or not best.clean:
         return other
-    return other if other.thin_mm2 < best.thin_mm2 and other.thin_mm2 <= thin_fallback * best.thin_mm2 else best
+    return other if other.thin_mm2 < best.thin_mm2 and other.thin_mm2 <= fallback.thin_share * best.thin_mm2 else best
