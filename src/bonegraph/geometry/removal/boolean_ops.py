@@ -317,7 +317,7 @@ def boolean_pair(
     if projected.deepest_mm >= SHALLOW_OVERLAP_MM:
         return cut(projected)
     first = cut(projected, last=False)
-    return first if first is not None else cut(project(pair, snug=False, deadline=deadline))
+    return first if first is not None else cut(projected.rounds_left() if projected.rounds_left else projected)
 
 
 def _cut_pair(

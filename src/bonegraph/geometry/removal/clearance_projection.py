@@ -28,6 +28,9 @@ former-overlap mean gap drops from 0.42 to 0.32 mm).
 
 from __future__ import annotations
 
+import dataclasses
+import functools
+
 import numpy as np
 
 from bonegraph.geometry.mesh.neighbourhood import UmbrellaOperator, grow
@@ -295,8 +298,9 @@ def project_pair(
     vertices too near after the last push). Unless ``snug`` is False (a surface the Boolean is to
     offset: both leave it rougher), a clear pair is then made to fit more snugly (``snugged``)
     and has its pumped vertices brought back (``unpumped``; with ``snug`` False only where the
-    pair's deepest overlap is shallower than ``unpump_shallower_mm``); last it is settled against
-    the exact face gaps (``settled_exactly``).
+    pair's deepest overlap is shallower than ``unpump_shallower_mm``, the result then keeping the
+    pair as its rounds left it in ``rounds_left``); last it is settled against the exact face gaps
+    (``settled_exactly``).
     Every round checks ``deadline`` (``TimeLimitExceeded``).
     """
     va, fa, vb, fb, clearance_mm, share_a, min_wall_mm = pair
@@ -350,14 +354,20 @@ def project_pair(
         done += 1
     if near[0].any() or near[1].any():  # the last pushes moved vertices: test again, move nothing
         near = clearance_round(va, fa, vb, fb, setup, full, (0.0, 0.0), clearance_mm, target, bounds)
-    if not (near[0].any() or near[1].any()):
-        if snug:
-            done += snugged(va, fa, vb, fb, setup, full, shares, clearance_mm, target, bounds)
-        if snug or deepest < unpump_shallower_mm:
-            settle = UNPUMP_ROUNDS_SHALLOW if deepest < SHALLOW_OVERLAP_MM else UNPUMP_ROUNDS
-            done += unpumped(va, fa, vb, fb, setup, full, shares, clearance_mm, target, bounds, starts, caps, settle)
+    if near[0].any() or near[1].any():
+        return setup.removal(va, vb, near[0], near[1], done)
+
+    def settled(va: np.ndarray, vb: np.ndarray, done: int) -> PairRemoval:
         near, rounds = settled_exactly(
             va, fa, vb, fb, setup, full, shares, clearance_mm, target, bounds, tuple(relax), deadline
         )
-        done += rounds
-    return setup.removal(va, vb, near[0], near[1], done)
+        return setup.removal(va, vb, near[0], near[1], done + rounds)
+
+    if snug:
+        done += snugged(va, fa, vb, fb, setup, full, shares, clearance_mm, target, bounds)
+    if not (snug or deepest < unpump_shallower_mm):
+        return settled(va, vb, done)
+    rounds_left = None if snug else functools.partial(settled, va.copy(), vb.copy(), done)
+    settle = UNPUMP_ROUNDS_SHALLOW if deepest < SHALLOW_OVERLAP_MM else UNPUMP_ROUNDS
+    done += unpumped(va, fa, vb, fb, setup, full, shares, clearance_mm, target, bounds, starts, caps, settle)
+    return dataclasses.replace(settled(va, vb, done), rounds_left=rounds_left)

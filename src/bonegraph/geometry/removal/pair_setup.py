@@ -11,6 +11,7 @@ clearance is ``overlap_check``.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -51,7 +52,9 @@ class PairRemoval:
     vertices that had to change (inside or nearer than the clearance); ``free_a``/``_b`` (n,)
     bool vertices allowed to move (region + one ring); ``remaining_a``/``_b`` (n,) bool free
     vertices still nearer than the clearance when the method stopped; ``iterations`` done;
-    ``converged`` True only when nothing remains; ``deepest_mm`` the pair's deepest overlap before.
+    ``converged`` True only when nothing remains; ``deepest_mm`` the pair's deepest overlap before;
+    ``rounds_left``, where a projection brought its pumped vertices back: the same projection as its
+    rounds left it, settled when called (``clearance_projection.project_pair``).
     """
 
     va: np.ndarray
@@ -65,6 +68,7 @@ class PairRemoval:
     iterations: int
     converged: bool
     deepest_mm: float = 0.0
+    rounds_left: Callable[[], PairRemoval] | None = None
 
 
 @dataclass
