@@ -8,6 +8,7 @@ Layout under the cache root::
     locks/sweep.lock                                      commits share it, gc holds it alone
     tmp/                                                  staging for atomic commits
     memo/files.json                                       input-file digest memo
+    memo/sources.json                                     module-source digest memo (fingerprint.py)
     history/<graph id>.json                               last key components, for explain
 
 Commits write into ``tmp/`` on the same filesystem, fsync, then ``os.rename`` into
@@ -103,6 +104,10 @@ class Cache:
     @property
     def memo_file(self) -> Path:
         return self.root / "memo" / "files.json"
+
+    @property
+    def source_memo_file(self) -> Path:
+        return self.root / "memo" / "sources.json"
 
     def history_file(self, graph_id: str) -> Path:
         return self.root / "history" / f"{graph_id}.json"

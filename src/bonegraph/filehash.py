@@ -12,7 +12,9 @@ import hashlib
 import json
 import os
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from bonegraph.artifacts.paths import InputPath, relative_names, resolve_input_files
 from bonegraph.errors import InputFileError
@@ -31,7 +33,8 @@ def file_sha256(path: Path) -> str:
 
 
 class FileHashMemo:
-    """Memo of file digests stored as JSON at ``path`` (written atomically)."""
+    """Memo of file digests (or of any JSON value computed from a file's bytes) stored as JSON at
+    ``path`` (written atomically)."""
 
     def __init__(self, path: Path | None) -> None:
         self.path = path
@@ -45,6 +48,10 @@ class FileHashMemo:
 
     def digest(self, file: Path) -> str:
         """sha256 of ``file``, from the memo when size and mtime_ns still match."""
+        return self.value(file, file_sha256)
+
+    def value(self, file: Path, compute: Callable[[Path], Any]) -> Any:
+        """``compute(file)`` (JSON-serialisable), from the memo when size and mtime_ns still match."""
         try:
             stat = file.stat()
         except OSError as exc:
@@ -55,7 +62,7 @@ class FileHashMemo:
         if entry and not fresh and entry[0] == stat.st_size and entry[1] == stat.st_mtime_ns:
             return entry[2]
         try:
-            value = file_sha256(file)
+            value = compute(file)
         except OSError as exc:
             raise InputFileError(file, f"cannot read: {exc.strerror}") from None
         if not fresh:

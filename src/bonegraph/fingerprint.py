@@ -7,6 +7,8 @@ framework modules that cannot change a node's result (registry, params, errors,
 the scheduler...) are left out, so editing the scheduler keeps the cache warm.
 A module that reads files of its own folder at run time (the report viewer's script) lists
 them in a module-level ``ASSET_FILES = ("name", ...)``; their bytes enter its hash.
+Parsing ~100 modules cost a cached rerun ~0.7 s (1.5 s at load 6): each source's digest and
+imports are kept in the cache's memo by (path, size, mtime_ns), like the input files' digests.
 """
 
 from __future__ import annotations
@@ -17,6 +19,8 @@ import hashlib
 import importlib.util
 import threading
 from pathlib import Path
+
+from bonegraph.filehash import FileHashMemo
 
 IN_PACKAGE = ("bonegraph", "bonegraph_nodes")
 FRAMEWORK_MODULES = frozenset(
@@ -51,13 +55,26 @@ def _strip_docstrings(tree: ast.AST) -> ast.AST:
 
 @functools.cache
 def _module_info(name: str) -> tuple[str, tuple[str, ...]]:
-    """(sha256 of normalised source, in-package modules it imports) for module ``name``."""
+    """(sha256 of normalised source and assets, in-package modules it imports) for module ``name``."""
     spec = importlib.util.find_spec(name)
     if spec is None or spec.origin is None or not spec.origin.endswith(".py"):
         return "", ()
-    with open(spec.origin, encoding="utf-8") as handle:
-        tree = ast.parse(handle.read())
+    source = Path(spec.origin)
     package = name if spec.submodule_search_locations else name.rpartition(".")[0]
+    digest, imported, assets = _SOURCES.value(source, functools.partial(_source_info, package))
+    own = tuple(sorted(m for m in imported if m.split(".")[0] in IN_PACKAGE and _is_module(m)))
+    if not assets:
+        return digest, own
+    combined = hashlib.sha256(digest.encode())
+    for asset in assets:
+        combined.update(asset.encode() + b"\0" + (source.parent / asset).read_bytes())
+    return combined.hexdigest(), own
+
+
+def _source_info(package: str, source: Path) -> list:
+    """[sha256 of the module's source without comments and docstrings, the names it imports
+    (absolute), its ``ASSET_FILES``] for the module file ``source`` in ``package``."""
+    tree = ast.parse(source.read_text(encoding="utf-8"))
     imported = set()
     for item in ast.walk(tree):
         if isinstance(item, ast.Import):
@@ -69,12 +86,9 @@ def _module_info(name: str) -> tuple[str, tuple[str, ...]]:
                 base = f"{parent}.{base}" if base else parent
             imported.add(base)
             imported.update(f"{base}.{alias.name}" for alias in item.names)
-    own = tuple(sorted(m for m in imported if m.split(".")[0] in IN_PACKAGE and _is_module(m)))
-    digest = hashlib.sha256(ast.unparse(_strip_docstrings(tree)).encode())
-    folder = Path(spec.origin).parent
-    for asset in _asset_files(tree):
-        digest.update(asset.encode() + b"\0" + (folder / asset).read_bytes())
-    return digest.hexdigest(), own
+    assets = _asset_files(tree)
+    digest = hashlib.sha256(ast.unparse(_strip_docstrings(tree)).encode()).hexdigest()
+    return [digest, sorted(imported), list(assets)]
 
 
 def _asset_files(tree: ast.Module) -> tuple[str, ...]:
@@ -116,6 +130,24 @@ def module_spec(name: str):
 
 
 _PARSE_LOCK = threading.Lock()  # ast.parse is not thread-safe on CPython 3.11 (batch runs use threads)
+_SOURCES = FileHashMemo(None)  # parsed module sources by (path, size, mtime_ns); ``remember_sources`` keeps it
+
+
+def remember_sources(path: Path | None) -> None:
+    """Keep the parsed module sources across runs in the memo file ``path`` (the cache's), so a
+    cached rerun parses no source that did not change; call before the first fingerprint."""
+    global _SOURCES
+    with _PARSE_LOCK:
+        if path != _SOURCES.path:
+            _SOURCES = FileHashMemo(path)
+            _module_info.cache_clear()
+            _fingerprint.cache_clear()
+
+
+def save_sources() -> None:
+    """Write the source memo back (atomically; skipped when unchanged or unwritable)."""
+    with _PARSE_LOCK:
+        _SOURCES.save()
 
 
 def module_fingerprint(name: str) -> str:

@@ -33,7 +33,7 @@ from bonegraph.compile_ahead import node_kernels
 from bonegraph.errors import BonegraphError, InputFileError, NodeExecutionError, UserError
 from bonegraph.executors import make_executor
 from bonegraph.filehash import FileHashMemo, hash_input
-from bonegraph.fingerprint import module_fingerprint
+from bonegraph.fingerprint import module_fingerprint, remember_sources, save_sources
 from bonegraph.graph import Graph
 from bonegraph.hashing import canonical, canonical_json
 from bonegraph.progress import Progress
@@ -184,9 +184,11 @@ class Scheduler:
         progress = Progress({nid: self.graph.nodes[nid].type for nid in selected}, self.progress_enabled)
         written: list[str] = []
         output_error: BonegraphError | None = None
+        remember_sources(self.cache.source_memo_file if self.cache.root.exists() else None)
         try:
             with compile_progress.reporting(progress.message):
                 self._execute(selected, forced, resolved_inputs, states, progress)
+                save_sources()
                 if out_dir is not None and all(s.status in ("hit", "miss") for s in states.values()):
                     try:
                         written = self._materialise(out_dir, states, selected, forced, resolved_inputs, progress)

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import ast
 import importlib.util
+import os
+import time
 
 from bonegraph import fingerprint
 
@@ -31,3 +33,36 @@ def test_the_report_node_fingerprint_covers_viewer_js():
     source = importlib.util.find_spec("bonegraph.report.viewer").origin
     with open(source, encoding="utf-8") as handle:
         assert fingerprint._asset_files(ast.parse(handle.read())) == ("viewer.js",)
+
+
+def test_a_cached_rerun_parses_no_unchanged_source_and_an_edit_is_seen(tmp_path, monkeypatch):
+    """The source memo (``remember_sources``): a second process-like pass takes the unchanged module
+    from the memo file without parsing it; an edit (size or mtime) is parsed again."""
+    monkeypatch.syspath_prepend(str(tmp_path))
+    module = tmp_path / "memo_case.py"
+
+    def write(text: str, age_s: float) -> None:
+        module.write_text(text)
+        stamp = time.time() - age_s  # older than filehash.FRESH_SECONDS: the memo may trust it
+        os.utime(module, (stamp, stamp))
+
+    write("VALUE = 1\n", 60.0)
+    memo = tmp_path / "memo" / "sources.json"
+    fingerprint.remember_sources(memo)
+    try:
+        first = fresh_fingerprint("memo_case")
+        fingerprint.save_sources()
+        assert memo.is_file()
+        fingerprint.remember_sources(None)
+        fingerprint.remember_sources(memo)  # a new run reads the memo back
+
+        def no_parse(*args, **kwargs):
+            raise AssertionError("an unchanged source was parsed")
+
+        with monkeypatch.context() as patched:
+            patched.setattr(fingerprint.ast, "parse", no_parse)
+            assert fresh_fingerprint("memo_case") == first
+        write("VALUE = 22\n", 30.0)
+        assert fresh_fingerprint("memo_case") != first
+    finally:
+        fingerprint.remember_sources(None)
