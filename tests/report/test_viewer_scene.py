@@ -60,12 +60,34 @@ def test_a_big_mesh_is_decimated_to_the_budget_with_its_scalars():
     assert len(arrays["index"]) == 3 * entry["faces_shown"] and arrays["index"].max() < len(position)
     np.testing.assert_allclose(np.linalg.norm(position, axis=1), 10.0, atol=0.3)  # still the sphere
     edge = 2 * np.pi * 10 / np.sqrt(20_480)
-    np.testing.assert_allclose(arrays["gap"], position[:, 2], atol=edge)  # z carried from the nearest vertex
+    np.testing.assert_allclose(arrays["gap"], position[:, 2], atol=1e-5)  # kept vertices keep their own z
+    assert edge > 0.1
     assert decimation_note(meta) == (
         f"Decimated for viewing (quadric edge collapse to at most 2,000 faces per mesh): {entry['faces_shown']:,} "
         f"faces shown of 20,480 ({100 * entry['faces_shown'] / 20_480:.1f} %); 1 of 1 meshes reduced. "
         "The exported STL files keep full resolution."
     )
+
+
+def test_a_mesh_with_the_same_faces_reuses_the_reduction_on_its_own_positions():
+    """Before / after a removal that keeps faces: the after mesh is the before one with some vertices
+    moved; both show the same reduced faces, each at its own kept positions, scalars exact."""
+    sphere = trimesh.creation.icosphere(subdivisions=5, radius=10.0)
+    moved = sphere.vertices.copy()
+    moved[moved[:, 2] > 8.0] *= 0.97  # a cap pulled in, as a removal moves its region
+    after = Mesh(moved, sphere.faces, vertex_scalars={"gap_mm": moved[:, 2].copy()})
+    before = Mesh(sphere.vertices, sphere.faces.copy(), vertex_scalars={"gap_mm": sphere.vertices[:, 2].copy()})
+    meta, packed = viewer_scene(
+        Fragments.from_dict({"ball": after}), Fragments.from_dict({"ball": before}), None, None, [], [], max_faces=2_000
+    )
+    shown_after, shown_before = unpacked(meta, packed, 0), unpacked(meta, packed, 1)
+    np.testing.assert_array_equal(shown_after["index"], shown_before["index"])
+    p_after, p_before = shown_after["position"].reshape(-1, 3), shown_before["position"].reshape(-1, 3)
+    assert np.abs(p_after - p_before).max() > 0.2  # each at its own positions
+    np.testing.assert_allclose(shown_after["gap"], p_after[:, 2], atol=1e-5)
+    np.testing.assert_allclose(shown_before["gap"], p_before[:, 2], atol=1e-5)
+    kept_before = np.linalg.norm(p_before, axis=1)
+    np.testing.assert_allclose(kept_before, 10.0, atol=1e-4)  # input vertices, not new ones
 
 
 def test_scene_of_the_two_blocks(measured):

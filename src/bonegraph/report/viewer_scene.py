@@ -3,8 +3,9 @@ scalars, explode directions and camera presets, packed as one compressed binary 
 
 ``viewer_scene(fragments, reference, overlap, pin_meshes, pin_rows, pairs, max_faces)`` returns
 ``(meta, packed)``. Every mesh with more than ``max_faces`` faces is reduced by quadric edge
-collapse (``geometry.mesh.decimation``; the exported STL keeps full resolution) and its scalars
-are carried to the kept vertices from the nearest input vertex. ``packed`` is zlib (RFC 1950)
+collapse (``geometry.mesh.decimation``; the exported STL keeps full resolution), its vertices then
+put on input vertices, so its scalars are carried exactly and a mesh with the same faces (before /
+after a removal that keeps them) reuses the reduction (``ViewingMeshes``). ``packed`` is zlib (RFC 1950)
 over little-endian arrays, each starting on a 4-byte boundary: ``position`` (n, 3) float32 mm,
 ``index`` (m, 3) uint32, and per vertex float32 ``gap`` (signed gap mm, NaN off the fracture
 zones), ``deviation`` (mm, output only) and ``overlap`` (penetration depth mm of the input
@@ -33,16 +34,37 @@ VIEWS = (("front", -60.0), ("back", 120.0))  # azimuths of the report's assemble
 ELEVATION_DEG = 20.0
 
 
-def viewing_mesh(mesh: Mesh, scalars: dict[str, np.ndarray], max_faces: int, name: str):
-    """(vertices, faces, scalars) of ``mesh`` with at most ``max_faces`` faces (quadric collapse);
-    each (n,) scalar taken from the nearest input vertex."""
-    if mesh.n_faces <= max_faces:
-        return mesh.vertices, mesh.faces, scalars
-    vertices, faces = decimate(mesh.vertices, mesh.faces, max_faces, name=name)
-    if not scalars:
-        return vertices, faces, {}
-    nearest = cKDTree(mesh.vertices).query(vertices)[1]
-    return vertices, faces, {key: values[nearest] for key, values in scalars.items()}
+class ViewingMeshes:
+    """Meshes reduced to at most ``max_faces`` faces for the viewer: quadric collapse, each kept vertex
+    then put on its nearest input vertex (faces that fold onto one vertex dropped), so scalars are
+    carried exactly and a mesh with the same faces as one reduced before (a fragment before and after
+    a removal that keeps faces) reuses that reduction on its own positions: the before / after switch
+    changes only what the removal moved, and the 2 × 250k femur pair needs half the collapses
+    (viewer_scene 26.7 → ~14 s at load 6; a collapse that keeps input positions took twice as long)."""
+
+    def __init__(self, max_faces: int) -> None:
+        self.max_faces = max_faces
+        self.reductions: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # input faces, kept ids, faces
+
+    def reduced(self, mesh: Mesh, scalars: dict[str, np.ndarray], name: str):
+        """(vertices, faces, scalars) of ``mesh`` within the face budget; each (n,) scalar at the kept vertices."""
+        if mesh.n_faces <= self.max_faces:
+            return mesh.vertices, mesh.faces, scalars
+        kept, faces = self._reduction(mesh, name)
+        return mesh.vertices[kept], faces, {key: values[kept] for key, values in scalars.items()}
+
+    def _reduction(self, mesh: Mesh, name: str) -> tuple[np.ndarray, np.ndarray]:
+        for source_faces, kept, faces in self.reductions:
+            if source_faces.shape == mesh.faces.shape and np.array_equal(source_faces, mesh.faces):
+                return kept, faces
+        vertices, faces = decimate(mesh.vertices, mesh.faces, self.max_faces, name=name)
+        nearest = cKDTree(mesh.vertices).query(vertices)[1]
+        corners = nearest[faces]
+        whole = (corners[:, 0] != corners[:, 1]) & (corners[:, 1] != corners[:, 2]) & (corners[:, 0] != corners[:, 2])
+        kept, faces = np.unique(corners[whole], return_inverse=True)
+        faces = faces.reshape(-1, 3)
+        self.reductions.append((mesh.faces, kept, faces))
+        return kept, faces
 
 
 def overlap_depth(name: str, mesh: Mesh, overlap: OverlapMap | None) -> np.ndarray:
@@ -127,10 +149,10 @@ def viewer_scene(
 ) -> tuple[dict, bytes]:
     """The scene's description and its packed arrays (see module doc)."""
     directions = explode_directions(fragments, pairs)
-    packer, meshes = _Packer(), []
+    packer, meshes, viewing = _Packer(), [], ViewingMeshes(max_faces)
 
     def add(name: str, kind: str, state: str, mesh: Mesh, scalars: dict, color, direction) -> None:
-        v, f, s = viewing_mesh(mesh, scalars, max_faces, name)
+        v, f, s = viewing.reduced(mesh, scalars, name)
         arrays = {"position": packer.add(v, "<f4"), "index": packer.add(f, "<u4")}
         arrays.update({key: packer.add(values, "<f4") for key, values in s.items()})
         meshes.append(
