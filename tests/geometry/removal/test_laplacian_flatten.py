@@ -68,9 +68,10 @@ def test_spheres_are_flattened_clear_and_untouched_outside():
     assert np.abs(result.vb - vb)[~result.free_b].max() < 1e-6
 
 
-def test_rough_cut_reaches_clearance_but_leaves_a_wide_gap():
-    """As in the reference study: the overlap goes, the flattened faces end far apart (mean gap
-    over the former overlap ~1.5 mm measured, above clearance + 0.2) and the rough detail is lost."""
+def test_rough_cut_is_cleared_with_the_bone_already_clear_held():
+    """Only the vertices still too near move: the one ring around the overlap region (199 vertices
+    of A, all clear of B) stays put, and the former overlap ends 0.64 mm apart on average (measured;
+    flattening the whole free set moved all 199 and left 1.87 mm, RMS deviation 0.49 mm, not 0.24)."""
     va, fa, vb, fb = cut_cylinder_pair()
     result = laplacian_flatten_pair(RemovalPair(va, fa, vb, fb, C))
     assert result.converged
@@ -78,6 +79,10 @@ def test_rough_cut_reaches_clearance_but_leaves_a_wide_gap():
     assert check["overlap_volume_mm3"] < 1e-3
     assert check["min_surface_gap_mm"] >= C - 0.01
     assert np.abs(result.va - va)[~result.free_a].max() < 1e-6
+    ring = result.free_a & ~result.region_a
+    assert ring.sum() > 100 and np.abs(result.va - va)[ring].max() < 1e-6
+    gap = SurfaceQuery(result.vb, fb).signed_distance(result.va[result.region_a])
+    assert C <= gap.mean() < 1.0
 
 
 def test_helical_cut_clears_only_by_flattening_the_helix():
