@@ -10,7 +10,7 @@ from typing import Literal
 
 import numpy as np
 
-from bonegraph.artifacts import Files, Fragments, InputPath, Table
+from bonegraph.artifacts import Files, Fragments, InputPath, Mesh, Table
 from bonegraph.artifacts.landmarks import Landmarks
 from bonegraph.artifacts.transform import Transforms
 from bonegraph.errors import InputDataError, InputFileError, ParamError
@@ -207,7 +207,7 @@ def unfitted_warning(name: str, onto: str, source, target, params: IcpParams) ->
             "again")
 
 
-class MatchFractureSurfacesParams(Params):
+class FractureSurfaceParams(Params):
     reference: str = param("", "Fragment that stays in place (empty: the largest by volume)")
     radius_mm: float = param(3.0, "Fracture surface: neighbourhood radius of the local quadric fit", unit="mm",
                              gt=0, le=20)
@@ -215,12 +215,6 @@ class MatchFractureSurfacesParams(Params):
                                 unit="mm", gt=0, le=5)
     min_area_mm2: float = param(20.0, "Fracture surface: drop rough patches smaller than this", unit="mm2",
                                 ge=0, le=10000)
-    voxel_mm: float = param(1.5, "Global match: fracture samples thinned to one per voxel of this size",
-                            unit="mm", gt=0, le=20)
-    seeds: tuple[int, ...] = param((0, 1, 2, 3), "Global match: one RANSAC run per seed (numpy generator)")
-    draws: int = param(20000, "Global match: RANSAC triples drawn per seed", ge=100, le=1000000)
-    fgr: bool = param(False, "Global match: add an Open3D fast global registration candidate (its pose "
-                      "varies from run to run: on, two runs may differ)")
     penetration_weight: float = param(1.0, "Refinement: weight of a probe inside the other fragment, "
                                       "relative to a contact sample", ge=0, le=1000)
     contact_mm: float = param(0.5, "Score: a fracture sample within this of the other fracture surface is in "
@@ -233,13 +227,46 @@ class MatchFractureSurfacesParams(Params):
                                unit="mm", gt=0, le=100)
 
 
+class MatchFractureSurfacesParams(FractureSurfaceParams):
+    voxel_mm: float = param(1.5, "Global match: fracture samples thinned to one per voxel of this size",
+                            unit="mm", gt=0, le=20)
+    seeds: tuple[int, ...] = param((0, 1, 2, 3), "Global match: one RANSAC run per seed (numpy generator)")
+    draws: int = param(20000, "Global match: RANSAC triples drawn per seed", ge=100, le=1000000)
+    fgr: bool = param(False, "Global match: add an Open3D fast global registration candidate (its pose "
+                      "varies from run to run: on, two runs may differ)")
+
+
+def checked_reference(fragments: Fragments, params: FractureSurfaceParams, node_type: str) -> str:
+    """The reference fragment's name (``params.reference`` or the largest), refused when unknown."""
+    reference = params.reference or largest_fragment(fragments)
+    if reference not in fragments.names:
+        raise ParamError(f"{node_type}.reference: no fragment {reference!r}; have {list(fragments.names)}")
+    return reference
+
+
+def fracture_options(params: FractureSurfaceParams):
+    """``assembly.FractureOptions`` from the node's fracture-surface params."""
+    from bonegraph.geometry.reduce.assembly import FractureOptions
+
+    return FractureOptions(radius_mm=params.radius_mm, roughness_mm=params.roughness_mm,
+                           min_area_mm2=params.min_area_mm2)
+
+
+def ambiguity_warning(name: str, onto: str, match) -> str:
+    """The warning of an ambiguous pose: which fragment, why, and what to do ("" when it is not)."""
+    if not match.ambiguous:
+        return ""
+    return (f"fragment {name!r} onto {onto!r}: ambiguous pose, {match.reason}; check it, "
+            "or reduce this fragment from landmarks (graphs/reduce.json)")
+
+
 @node("reduce.match_fracture_surfaces", version=2, inputs={"fragments": Fragments},
       outputs={"transforms": Transforms, "report": Table}, params=MatchFractureSurfacesParams,
       libraries=("open3d-cpu", "scipy"))
 def match_fracture_surfaces(*, fragments: Fragments, params: MatchFractureSurfacesParams) -> dict:
     """Poses from the fracture surfaces alone (no landmarks): rough faces found per fragment, matched by
     FPFH + seeded RANSAC, refined by ICP that penalises interpenetration; best-scoring match first."""
-    from bonegraph.geometry.reduce.assembly import FractureOptions, reduce_by_fracture_surfaces
+    from bonegraph.geometry.reduce.assembly import reduce_by_fracture_surfaces
     from bonegraph.geometry.reduce.surface_match import MatchOptions
 
     if len(fragments) < 2:
@@ -247,29 +274,90 @@ def match_fracture_surfaces(*, fragments: Fragments, params: MatchFractureSurfac
                              "or more, check the fragments input")
     if not params.seeds:
         raise ParamError("reduce.match_fracture_surfaces.seeds: empty; give at least one seed, e.g. [0, 1, 2, 3]")
-    reference = params.reference or largest_fragment(fragments)
-    if reference not in fragments.names:
-        raise ParamError(f"reduce.match_fracture_surfaces.reference: no fragment {reference!r}; "
-                         f"have {list(fragments.names)}")
-    fracture = FractureOptions(radius_mm=params.radius_mm, roughness_mm=params.roughness_mm,
-                               min_area_mm2=params.min_area_mm2)
+    reference = checked_reference(fragments, params, "reduce.match_fracture_surfaces")
     options = MatchOptions(voxel_mm=params.voxel_mm, seeds=tuple(params.seeds), draws=params.draws,
                            fgr=params.fgr, penetration_weight=params.penetration_weight,
                            contact_mm=params.contact_mm, min_score=params.min_score, margin=params.margin,
                            distinct_mm=params.distinct_mm)
     meshes = {name: (mesh.vertices, mesh.faces) for name, mesh in fragments.items()}
-    steps = reduce_by_fracture_surfaces(meshes, reference, fracture, options)
+    steps = reduce_by_fracture_surfaces(meshes, reference, fracture_options(params), options)
     matrices = {reference: np.eye(4)} | {step.name: step.matrix for step in steps}
     rows = [{"fragment": step.name, "onto": step.onto, "score": step.match.score, "final_score": step.final_score,
              "contact_fraction": step.match.contact_fraction,
              "penetration_fraction": step.match.penetration_fraction, "rms_mm": step.match.rms_mm,
              "second_score": step.match.second_score, "method": step.match.method,
              "candidates": step.match.candidates, "fracture_faces": step.fracture_faces,
-             "ambiguous": step.match.ambiguous,
-             "warning": (f"fragment {step.name!r} onto {step.onto!r}: ambiguous pose, {step.match.reason}; check it, "
-                         "or reduce this fragment from landmarks (graphs/reduce.json)") if step.match.ambiguous else ""}
+             "ambiguous": step.match.ambiguous, "warning": ambiguity_warning(step.name, step.onto, step.match)}
             for step in steps]
     return {"transforms": Transforms.from_dict(matrices), "report": Table(tuple(rows), "fracture-surface matching")}
+
+
+class MirrorTemplateParams(FractureSurfaceParams):
+    seeds: tuple[int, ...] = param((0, 1, 2, 3), "Template fit: one RANSAC run per seed (numpy generator)")
+    template_voxel_mm: float = param(3.0, "Template fit: cortex and template thinned to one point per voxel of "
+                                     "this size for the features", unit="mm", gt=0, le=20)
+    template_draws: int = param(8000, "Template fit: RANSAC triples drawn per seed", ge=100, le=1000000)
+    cortex_voxel_mm: float = param(2.0, "Template fit: the intact-cortex samples fitted by ICP, one face per "
+                                   "voxel of this size", unit="mm", gt=0, le=20)
+    template_contact_mm: float = param(1.0, "Template fit: a cortex sample within this of the mirrored template "
+                                       "fits it (the two sides differ by about this)", unit="mm", gt=0, le=20)
+    min_template_score: float = param(0.5, "Flag a fragment whose cortex fits the mirrored template below this "
+                                      "share of its area", ge=0, le=1)
+    max_refine_mm: float = param(5.0, "Refinement against the other fragments may move a fragment at most this "
+                                 "far from its template pose (RMS over its fracture samples)", unit="mm",
+                                 gt=0, le=100)
+
+
+@node("reduce.mirror_template", version=1, inputs={"fragments": Fragments, "template": Mesh},
+      outputs={"transforms": Transforms, "report": Table, "plane": Table}, params=MirrorTemplateParams,
+      libraries=("open3d-cpu", "scipy"))
+def mirror_template(*, fragments: Fragments, template: Mesh, params: MirrorTemplateParams) -> dict:
+    """Poses from the intact contralateral bone: mirrored across the mid-sagittal plane found from the
+    scan's symmetry, each fragment's intact cortex fitted onto it (FPFH + seeded RANSAC, ICP), then
+    the fragments refined against each other by their fracture surfaces (ICP that penalises
+    interpenetration)."""
+    from bonegraph.geometry.reduce.icp import pose_change
+    from bonegraph.geometry.reduce.mirror_reduction import MirrorOptions, reduce_by_mirrored_template
+    from bonegraph.geometry.reduce.surface_match import MatchOptions
+
+    if not len(fragments):
+        raise InputDataError("reduce.mirror_template: no fragments to reduce; check the fragments input")
+    if not params.seeds:
+        raise ParamError("reduce.mirror_template.seeds: empty; give at least one seed, e.g. [0, 1, 2, 3]")
+    reference = checked_reference(fragments, params, "reduce.mirror_template")
+    shared = {"min_score": params.min_score, "margin": params.margin, "distinct_mm": params.distinct_mm,
+              "penetration_weight": params.penetration_weight}
+    options = MirrorOptions(
+        cortex_voxel_mm=params.cortex_voxel_mm, max_refine_mm=params.max_refine_mm,
+        template=MatchOptions(voxel_mm=params.template_voxel_mm, seeds=tuple(params.seeds),
+                              draws=params.template_draws, contact_mm=params.template_contact_mm,
+                              **shared | {"min_score": params.min_template_score}),
+        fracture=MatchOptions(contact_mm=params.contact_mm, **shared))
+    meshes = {name: (mesh.vertices, mesh.faces) for name, mesh in fragments.items()}
+    result = reduce_by_mirrored_template(meshes, (template.vertices, template.faces), reference,
+                                         fracture_options(params), options)
+    matrices = {reference: np.eye(4)} | {step.name: step.matrix for step in result.steps}
+    fits = result.fits
+
+    def row(name: str, onto: str, match, final_score: float) -> dict:
+        vertices = fragments[name].vertices
+        moved_rms, _, moved_deg = pose_change(np.eye(4), matrices[name], vertices)
+        return {"fragment": name, "onto": onto, "template_score": fits[name].score,
+                "template_second_score": fits[name].second_score, "score": match.score, "final_score": final_score,
+                "method": match.method, "fracture_faces": result.fracture_faces[name],
+                "change_from_template_mm": pose_change(result.template_poses[name], matrices[name], vertices)[0],
+                "moved_rms_mm": moved_rms, "moved_deg": moved_deg, "ambiguous": match.ambiguous,
+                "warning": ambiguity_warning(name, onto, match)}
+
+    rows = [row(reference, "the mirrored template", fits[reference], float("nan"))]
+    rows += [row(step.name, step.onto or "the mirrored template", step.match, step.final_score)
+             for step in result.steps]
+    plane = result.plane
+    plane_row = {"normal_x": float(plane.normal[0]), "normal_y": float(plane.normal[1]),
+                 "normal_z": float(plane.normal[2]), "offset_mm": plane.offset_mm,
+                 "asymmetry_deg": plane.asymmetry_deg}
+    return {"transforms": Transforms.from_dict(matrices), "report": Table(tuple(rows), "mirrored-template reduction"),
+            "plane": Table((plane_row,), "mid-sagittal plane (n . x = offset, LPS mm)")}
 
 
 @node("reduce.apply", version=1, inputs={"fragments": Fragments, "transforms": Transforms},

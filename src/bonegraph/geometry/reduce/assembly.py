@@ -73,12 +73,18 @@ def match_onto_placed(samples, union: PlacedUnion, options: MatchOptions) -> tup
     match = match_surfaces(samples, (points[valid], normals[valid]), area, target, options)
     if match.method == "none":
         return match, ""
-    placed = apply_transform(match.matrix, samples.points)
+    return match, resting_on(samples, match.matrix, union, target)
+
+
+def resting_on(samples, pose: np.ndarray, union: PlacedUnion, target) -> str:
+    """Names of the placed fragments of ``union`` that the fracture ``samples`` placed by ``pose`` (4, 4)
+    rest on ("+"-joined, most contact area first; ``target``: the queries of union's free faces)."""
+    placed = apply_transform(pose, samples.points)
     closest, face_ids, _ = target.fracture.closest_points(placed)
     near = np.linalg.norm(placed - closest, axis=1) <= TAKEN_MM
     owners = union.owner[np.flatnonzero(union.free)[face_ids[near]]]
     contact = np.bincount(owners, weights=samples.areas[near], minlength=len(union.names))
-    return match, "+".join(union.names[i] for i in np.argsort(-contact, kind="stable") if contact[i] > 0)
+    return "+".join(union.names[i] for i in np.argsort(-contact, kind="stable") if contact[i] > 0)
 
 
 def taken_faces(vertices: np.ndarray, faces: np.ndarray, candidates: np.ndarray, other: SurfaceQuery) -> np.ndarray:
