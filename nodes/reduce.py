@@ -303,9 +303,12 @@ class MirrorTemplateParams(FractureSurfaceParams):
                                        "fits it (the two sides differ by about this)", unit="mm", gt=0, le=20)
     min_template_score: float = param(0.5, "Flag a fragment whose cortex fits the mirrored template below this "
                                       "share of its area", ge=0, le=1)
-    max_refine_mm: float = param(5.0, "Refinement against the other fragments may move a fragment at most this "
+    max_refine_mm: float = param(10.0, "Refinement against the other fragments may move a fragment at most this "
                                  "far from its template pose (RMS over its fracture samples)", unit="mm",
                                  gt=0, le=100)
+    template_slack: float = param(0.05, "Refinement against the other fragments whose fracture surfaces do not "
+                                  "mate (score below min_score) may lower the share of a fragment's cortex on "
+                                  "the mirrored template by at most this", ge=0, le=1)
 
 
 @node("reduce.mirror_template", version=1, inputs={"fragments": Fragments, "template": Mesh},
@@ -329,6 +332,7 @@ def mirror_template(*, fragments: Fragments, template: Mesh, params: MirrorTempl
               "penetration_weight": params.penetration_weight}
     options = MirrorOptions(
         cortex_voxel_mm=params.cortex_voxel_mm, max_refine_mm=params.max_refine_mm,
+        template_slack=params.template_slack,
         template=MatchOptions(voxel_mm=params.template_voxel_mm, seeds=tuple(params.seeds),
                               draws=params.template_draws, contact_mm=params.template_contact_mm,
                               **shared | {"min_score": params.min_template_score}),

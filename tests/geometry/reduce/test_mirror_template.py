@@ -124,3 +124,33 @@ def test_two_runs_give_the_same_poses_bit_for_bit(femur, two_pieces):
     for first, second in zip(two_pieces[3].steps, again.steps, strict=True):
         assert np.array_equal(first.matrix, second.matrix) and first.match.score == second.match.score
     assert np.array_equal(two_pieces[3].mirror, again.mirror)
+
+
+@pytest.mark.shared_data
+def test_a_hip_bone_goes_back_onto_the_other_hip_bone_and_its_fracture_surface_corrects_the_template(shared_data):
+    # the specimen's other hip bone as the template: a real contralateral side, not an exact mirror image
+    from bonegraph.geometry.mesh.cleaning import submesh
+    from bonegraph.geometry.mesh.topology import connected_components
+    from bonegraph.io.meshes import read_stl
+
+    path = shared_data / "staple_lhdl_ct_bones" / "pelvis_no_sacrum.stl"
+    vertices, faces = read_stl(path)
+    other = submesh(vertices, faces, connected_components(faces, len(vertices))[1] == 1)[:2]
+    sys.path.insert(0, str(Path(__file__).resolve().parents[3] / "bench"))
+    from bench_detect import cut_bone
+
+    va, fa, vb, fb, _, _ = cut_bone(path, None, 0, 35.0, 0)
+    parts = {"a": (va, fa), "b": (vb, fb)}
+    reference, moved = sorted(parts, key=lambda name: -len(parts[name][1]))
+    pose = random_pose(np.random.default_rng(4), parts[moved][0].mean(axis=0))
+    meshes = {reference: parts[reference], moved: (apply_transform(pose, parts[moved][0]), parts[moved][1])}
+    result = reduce_by_mirrored_template(meshes, other, reference, FractureOptions(), MirrorOptions())
+    (step,) = result.steps
+
+    def tre(matrix):
+        return float(np.sqrt(np.mean(np.sum((apply_transform(matrix, meshes[moved][0]) - parts[moved][0]) ** 2,
+                                            axis=1))))
+
+    assert tre(result.template_poses[moved]) > 1.0  # the two sides differ: the template alone is mm off
+    assert step.match.method == "template + contact icp" and tre(step.matrix) < 0.5, tre(step.matrix)
+    assert not step.match.ambiguous and result.plane.asymmetry_deg > 0.5

@@ -12,10 +12,13 @@ For a paired bone (pelvis, femur, tibia) whose other side is intact:
 3. the fragments are then refined against each other by their fracture surfaces, starting from
    their template poses: the pending fragment whose fracture surface rests most on the free
    fracture surfaces placed (``assembly``) goes next, refined by ``contact_icp`` (the
-   interpenetration penalty included) onto them. The refined pose is kept when it scores better
-   than the template pose and has moved the fracture samples by at most ``max_refine_mm`` (RMS):
-   a fracture surface may correct the template (the two sides are not exact mirror images), not
-   overrule it. At the end every pose is rescored against all the others (``assembly_check``).
+   interpenetration penalty included) onto them. The refined pose is kept when its fracture score
+   is better than the template pose's, it has moved the fracture samples by at most
+   ``max_refine_mm`` (RMS), and either the fracture surfaces mate (score at least ``min_score``)
+   or the share of its cortex on the mirrored template has dropped by at most ``template_slack``:
+   mating fracture surfaces correct the template (the two sides are not exact mirror images:
+   a real contralateral hip bone leaves a template pose 3–4 mm off), surfaces that do not mate
+   do not overrule it. At the end every pose is rescored against all the others (``assembly_check``).
 
 A pose is ambiguous when its template fit is (below ``min_score`` or a distinct pose as good: a
 symmetric fragment) or when the final check flags it.
@@ -23,6 +26,7 @@ symmetric fragment) or when the final check flags it.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -57,12 +61,14 @@ class MirrorOptions:
     """``cortex_voxel_mm``: cortex samples thinned to this; ``template``: the fit onto the mirrored
     template (its ``contact_mm`` allows for the two sides differing); ``fracture``: the refinement
     and scoring against the other fragments; ``max_refine_mm``: how far the refinement may move a
-    fragment from its template pose (RMS over its fracture samples, mm)."""
+    fragment from its template pose (RMS over its fracture samples, mm); ``template_slack``: how much
+    of its cortex's share on the template it may lose by it."""
 
     cortex_voxel_mm: float = 2.0
     template: MatchOptions = field(default_factory=lambda: MatchOptions(voxel_mm=3.0, draws=8000, contact_mm=1.0))
     fracture: MatchOptions = field(default_factory=MatchOptions)
-    max_refine_mm: float = 5.0
+    max_refine_mm: float = 10.0
+    template_slack: float = 0.05
 
 
 @dataclass(frozen=True)
@@ -89,10 +95,11 @@ def rms_apart(a: np.ndarray, b: np.ndarray, points: np.ndarray) -> float:
 
 
 def refined_step(fragments: Fragments, assembly: Assembly, name: str, start: np.ndarray, fit: SurfaceMatch,
-                 doubt: str, options: MirrorOptions) -> tuple[SurfaceMatch, str]:
+                 doubt: str, on_template: Callable[[np.ndarray], float], options: MirrorOptions
+                 ) -> tuple[SurfaceMatch, str]:
     """The match of fragment ``name`` from its template pose ``start`` (4, 4) (its ``fit`` onto the
-    template; ``doubt`` why that pose is ambiguous, "" if not) against the free fracture surfaces
-    placed, and the fragments it rests on."""
+    template; ``doubt`` why that pose is ambiguous, "" if not; ``on_template`` the share of its cortex
+    on the template at a pose) against the free fracture surfaces placed, and the fragments it rests on."""
     samples, match_options = fragments.samples[name], fragments.options
     union = placed_union(fragments.meshes, assembly.poses, assembly.free)
     if not union.free.any() or len(samples.points) < 3:
@@ -105,7 +112,9 @@ def refined_step(fragments: Fragments, assembly: Assembly, name: str, start: np.
                              iterations=match_options.iterations, facing_deg=match_options.facing_deg,
                              penetration_weight=match_options.penetration_weight)
     after = pose_score(samples, refined.matrix, target, area, match_options)
-    if after[0] > before[0] and rms_apart(refined.matrix, start, samples.points) <= options.max_refine_mm:
+    mates = after[0] >= match_options.min_score
+    if (after[0] > before[0] and rms_apart(refined.matrix, start, samples.points) <= options.max_refine_mm
+            and (mates or on_template(refined.matrix) >= on_template(start) - options.template_slack)):
         matrix, (score, contact, penetration), method = refined.matrix, after, "template + contact icp"
     else:
         matrix, (score, contact, penetration), method = start, before, "template"
@@ -143,9 +152,8 @@ def reduce_by_mirrored_template(
     template_vertices = np.asarray(template[0], dtype=np.float64)
     guess = first_guess(template_vertices, np.concatenate([v for v, _ in meshes.values()]))
     mirrored = template_of(apply_transform(guess, template_vertices), np.asarray(template[1])[:, ::-1])
-    fits = {name: fit_to_template(cortex_samples(v, f, masks[name], options.cortex_voxel_mm), mirrored,
-                                  options.template)
-            for name, (v, f) in meshes.items()}
+    cortex = {name: cortex_samples(v, f, masks[name], options.cortex_voxel_mm) for name, (v, f) in meshes.items()}
+    fits = {name: fit_to_template(cortex[name], mirrored, options.template) for name in meshes}
     to_reference = invert(fits[reference].matrix)
     mirror = compose(to_reference, guess)
     starts = {name: snapped(compose(to_reference, fit.matrix)) for name, fit in fits.items()}
@@ -157,8 +165,13 @@ def reduce_by_mirrored_template(
     while len(assembly.poses) < len(meshes):
         name = next_fragment(fragments, assembly, starts)
         doubt = fits[name].reason if fits[name].ambiguous else shared_doubt
-        assembly = with_placed(fragments, assembly, name,
-                               *refined_step(fragments, assembly, name, starts[name], fits[name], doubt, options))
+
+        def on_template(pose: np.ndarray, name: str = name) -> float:
+            return pose_score(cortex[name], compose(fits[reference].matrix, pose), mirrored.target,
+                              mirrored.area_mm2, options.template)[1]
+
+        assembly = with_placed(fragments, assembly, name, *refined_step(fragments, assembly, name, starts[name],
+                                                                        fits[name], doubt, on_template, options))
     steps = checked_steps(list(assembly.steps), meshes, masks, fragments.samples, reference, options.fracture)
     return MirrorReduction(plane_of(mirror, template_vertices.mean(axis=0)), mirror, fits, starts, steps,
                            {name: int(np.count_nonzero(mask)) for name, mask in masks.items()})
