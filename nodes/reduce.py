@@ -306,6 +306,8 @@ class MirrorTemplateParams(FractureSurfaceParams):
     max_refine_mm: float = param(10.0, "Refinement against the other fragments may move a fragment at most this "
                                  "far from its template pose (RMS over its fracture samples)", unit="mm",
                                  gt=0, le=100)
+    refine_voxel_mm: float = param(1.0, "Refinement against the other fragments: fracture samples and probes "
+                                   "thinned to one per voxel of this size", unit="mm", gt=0, le=20)
     template_slack: float = param(0.05, "Refinement against the other fragments whose fracture surfaces do not "
                                   "mate (score below min_score) may lower the share of a fragment's cortex on "
                                   "the mirrored template by at most this", ge=0, le=1)
@@ -332,7 +334,7 @@ def mirror_template(*, fragments: Fragments, template: Mesh, params: MirrorTempl
               "penetration_weight": params.penetration_weight}
     options = MirrorOptions(
         cortex_voxel_mm=params.cortex_voxel_mm, max_refine_mm=params.max_refine_mm,
-        template_slack=params.template_slack,
+        template_slack=params.template_slack, refine_voxel_mm=params.refine_voxel_mm,
         template=MatchOptions(voxel_mm=params.template_voxel_mm, seeds=tuple(params.seeds),
                               draws=params.template_draws, contact_mm=params.template_contact_mm,
                               **shared | {"min_score": params.min_template_score}),

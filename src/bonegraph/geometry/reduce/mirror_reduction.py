@@ -12,13 +12,14 @@ For a paired bone (pelvis, femur, tibia) whose other side is intact:
 3. the fragments are then refined against each other by their fracture surfaces, starting from
    their template poses: the pending fragment whose fracture surface rests most on the free
    fracture surfaces placed (``assembly``) goes next, refined by ``contact_icp`` (the
-   interpenetration penalty included) onto them. The refined pose is kept when its fracture score
-   is better than the template pose's, it has moved the fracture samples by at most
-   ``max_refine_mm`` (RMS), and either the fracture surfaces mate (score at least ``min_score``)
-   or the share of its cortex on the mirrored template has dropped by at most ``template_slack``:
-   mating fracture surfaces correct the template (the two sides are not exact mirror images:
-   a real contralateral hip bone leaves a template pose 3–4 mm off), surfaces that do not mate
-   do not overrule it. At the end every pose is rescored against all the others (``assembly_check``).
+   interpenetration penalty included; samples and probes thinned to ``refine_voxel_mm``) onto
+   them. The refined pose is kept when its fracture score is better than the template pose's, it
+   has moved the fracture samples by at most ``max_refine_mm`` (RMS), and either the fracture
+   surfaces mate (score at least ``min_score``) or the share of its cortex on the mirrored
+   template has dropped by at most ``template_slack``: mating fracture surfaces correct the
+   template (the two sides are not exact mirror images: a real contralateral hip bone leaves a
+   template pose 3–4 mm off), surfaces that do not mate do not overrule it. At the end every
+   pose is rescored against all the others (``assembly_check``).
 
 A pose is ambiguous when its template fit is (below ``min_score`` or a distinct pose as good: a
 symmetric fragment) or when the final check flags it.
@@ -41,7 +42,7 @@ from bonegraph.geometry.reduce.assembly import (
     with_placed,
 )
 from bonegraph.geometry.reduce.assembly_check import checked_steps
-from bonegraph.geometry.reduce.contact_icp import refine_contact
+from bonegraph.geometry.reduce.contact_icp import ContactSamples, refine_contact
 from bonegraph.geometry.reduce.fracture_surface import fracture_faces
 from bonegraph.geometry.reduce.placed_union import placed_union
 from bonegraph.geometry.reduce.rigid_transform import apply_transform, compose, invert, snapped
@@ -53,7 +54,7 @@ from bonegraph.geometry.reduce.surface_match import (
     pose_score,
 )
 from bonegraph.geometry.reduce.symmetry_plane import Plane, first_guess, plane_of
-from bonegraph.geometry.reduce.template_fit import cortex_samples, fit_to_template, template_of
+from bonegraph.geometry.reduce.template_fit import cortex_samples, fit_to_template, one_per_voxel, template_of
 
 
 @dataclass(frozen=True)
@@ -61,10 +62,12 @@ class MirrorOptions:
     """``cortex_voxel_mm``: cortex samples thinned to this; ``template``: the fit onto the mirrored
     template (its ``contact_mm`` allows for the two sides differing); ``fracture``: the refinement
     and scoring against the other fragments; ``max_refine_mm``: how far the refinement may move a
-    fragment from its template pose (RMS over its fracture samples, mm); ``template_slack``: how much
+    fragment from its template pose (RMS over its fracture samples, mm); ``refine_voxel_mm``: the
+    fracture samples and probes of the refinement thinned to this (mm); ``template_slack``: how much
     of its cortex's share on the template it may lose by it."""
 
     cortex_voxel_mm: float = 2.0
+    refine_voxel_mm: float = 1.0
     template: MatchOptions = field(default_factory=lambda: MatchOptions(voxel_mm=3.0, draws=8000, contact_mm=1.0))
     fracture: MatchOptions = field(default_factory=MatchOptions)
     max_refine_mm: float = 10.0
@@ -94,6 +97,12 @@ def rms_apart(a: np.ndarray, b: np.ndarray, points: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.sum((apply_transform(a, points) - apply_transform(b, points)) ** 2, axis=1))))
 
 
+def thinned(samples: ContactSamples, voxel_mm: float) -> ContactSamples:
+    """``samples`` with its points (and, apart, its probes) thinned to one per ``voxel_mm`` voxel."""
+    keep, probes = one_per_voxel(samples.points, voxel_mm), one_per_voxel(samples.probes, voxel_mm)
+    return ContactSamples(samples.points[keep], samples.normals[keep], samples.areas[keep], samples.probes[probes])
+
+
 def refined_step(fragments: Fragments, assembly: Assembly, name: str, start: np.ndarray, fit: SurfaceMatch,
                  doubt: str, on_template: Callable[[np.ndarray], float], options: MirrorOptions
                  ) -> tuple[SurfaceMatch, str]:
@@ -108,8 +117,9 @@ def refined_step(fragments: Fragments, assembly: Assembly, name: str, start: np.
     area = float(face_areas(union.vertices, union.faces[union.free]).sum())
     target = contact_target(union.vertices, union.faces, union.free)
     before = pose_score(samples, start, target, area, match_options)
-    refined = refine_contact(samples, start, target, distances_mm=match_options.distances_mm,
-                             iterations=match_options.iterations, facing_deg=match_options.facing_deg,
+    refined = refine_contact(thinned(samples, options.refine_voxel_mm), start, target,
+                             distances_mm=match_options.distances_mm, iterations=match_options.iterations,
+                             facing_deg=match_options.facing_deg,
                              penetration_weight=match_options.penetration_weight)
     after = pose_score(samples, refined.matrix, target, area, match_options)
     mates = after[0] >= match_options.min_score
