@@ -5,7 +5,8 @@
 - each fracture zone seen face-on (the zone of the first fragment of each pair, taken from
   the vertex scalar ``gap_partner`` = index of the counterpart fragment),
 - a histogram of the signed gap per pair, the deviation map (vertex scalar ``deviation_mm``
-  of ``evaluate.deviation``, when the fragments carry it) and the deviation histogram.
+  of ``evaluate.deviation``, when the fragments carry it) and the deviation histogram;
+- where the graph reduced the fragments, the fragments before and after the reduction.
 """
 
 from __future__ import annotations
@@ -42,6 +43,30 @@ def assembled_figures(fragments: Fragments, limit_mm: float) -> list[tuple[str, 
     for caption, azimuth in (("Assembled fragments, front", -60.0), ("Assembled fragments, back", 120.0)):
         png = render_layers(layers, rotation=view_rotation(azimuth, 20.0), title=caption, limit_mm=limit_mm)
         out.append((caption + " (fracture zones coloured by signed gap: red = overlap, blue = gap)", png))
+    return out
+
+
+def reduction_figures(before: Fragments, after: Fragments) -> list[tuple[str, bytes]]:
+    """The fragments as loaded and as the reduction placed them, the same view and scale, each
+    fragment in the same grey in both (the fragments of ``after`` found in ``before``)."""
+    names = [n for n in after.names if n in before.names]
+    if not names:
+        return []
+    budget = max(2_000, DEFAULT_DISPLAY_FACES // len(names))
+    rotation = view_rotation(-60.0, 20.0)
+    states = []
+    for fragments in (before, after):
+        layers = []
+        for i, name in enumerate(names):
+            v, f, _ = cluster_decimate(fragments[name].vertices, fragments[name].faces, None, budget)
+            layers.append(Layer(v, f, None, GREYS[i % len(GREYS)]))
+        states.append(layers)
+    screen = np.concatenate([layer.vertices for layers in states for layer in layers]) @ rotation.T
+    extent = (screen[:, :2].min(axis=0), screen[:, :2].max(axis=0))
+    out = []
+    for caption, layers in (("Before the reduction (as loaded)", states[0]), ("After the reduction", states[1])):
+        png = render_layers(layers, rotation=rotation, title=caption, extent=extent)
+        out.append((caption + ", front; both pictures at the same scale, each fragment in the same grey", png))
     return out
 
 

@@ -142,10 +142,12 @@ def render_layers(
     cmap_name: str = GAP_CMAP,
     size_px: tuple[int, int] = (640, 520),
     max_faces: int = DEFAULT_DISPLAY_FACES,
+    extent: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> bytes:
     """PNG of ``layers`` seen through ``rotation`` (3, 3); scalars mapped over ±``limit_mm``.
 
-    ``scalar_range`` (low, high) replaces the symmetric ±``limit_mm`` range (e.g. 0..max).
+    ``scalar_range`` (low, high) replaces the symmetric ±``limit_mm`` range (e.g. 0..max);
+    ``extent`` (low (2,), high (2,) mm on screen) fixes the frame, so two pictures share a scale.
     """
     plt = _pyplot()
     from matplotlib.collections import PolyCollection
@@ -158,8 +160,10 @@ def render_layers(
     ax = fig.add_axes((0.02, 0.02, 0.80, 0.90))
     collection = PolyCollection(polygons, facecolors=colors, edgecolors="none", antialiased=False)
     ax.add_collection(collection, autolim=False)
-    if len(polygons):
-        lo, hi = polygons.reshape(-1, 2).min(axis=0), polygons.reshape(-1, 2).max(axis=0)
+    if extent is None and len(polygons):
+        extent = polygons.reshape(-1, 2).min(axis=0), polygons.reshape(-1, 2).max(axis=0)
+    if extent is not None:
+        lo, hi = extent
         pad = 0.03 * (hi - lo).max()
         ax.set_xlim(lo[0] - pad, hi[0] + pad)
         ax.set_ylim(lo[1] - pad, hi[1] + pad)
