@@ -22,7 +22,7 @@ class ReportParams(Params):
 
 @node(
     "report.html",
-    version=2,
+    version=3,
     inputs={
         "fragments": Fragments,
         "reference": Fragments | None,
@@ -32,6 +32,7 @@ class ReportParams(Params):
         "deviation": Record | None,
         "pins": Table | None,
         "pin_meshes": Fragments | None,
+        "matches": Table | None,
     },
     outputs={"files": Files, "viewer": Table},
     params=ReportParams,
@@ -48,6 +49,7 @@ def report_html(
     params: ReportParams,
     overlap: OverlapMap | None = None,
     pin_meshes: Fragments | None = None,
+    matches: Table | None = None,
 ) -> dict:
     """report.html: tables per fragment and pair, a 3D view, pictures coloured by signed gap, histograms, warnings.
 
@@ -56,7 +58,9 @@ def report_html(
     ``gap_before`` from evaluate.gap_overlap after / before overlap removal, ``reference`` with
     the input fragments (faces before; the view's before state, coloured by their ``gap_mm`` when
     they come from evaluate.gap_overlap), ``overlap`` from overlap.detect on them (the overlap
-    regions the view highlights), ``pin_meshes`` from connect.pins. The ``viewer`` table says
+    regions the view highlights), ``pin_meshes`` from connect.pins, ``matches`` from
+    reduce.match_fracture_surfaces (its report: a table of each match's score, the ambiguous
+    poses also listed as warnings). The ``viewer`` table says
     whether the view is embedded and how many faces it shows (its warning, printed after the
     run, says why not when three.js is not installed). The per-node timings are
     added after the run with ``bonegraph.report.html.add_run_section(text, manifest)``.
@@ -74,6 +78,8 @@ def report_html(
         pins=list(pins.rows) if pins else None,
     )
     warnings = metric_warnings(metrics, params.deviation_warn_mm)
+    match_rows = list(matches.rows) if matches else None
+    warnings += [row["warning"] for row in match_rows or () if row.get("warning")]
     if gap is None:
         warnings.append("no gap/overlap evaluation was wired: the pictures show no fracture zones")
     figures = report_figures(
@@ -98,5 +104,5 @@ def report_html(
         except ViewerUnavailable as missing:
             warnings.append(str(missing))
             row = {"viewer": "unavailable", "warning": str(missing)}
-    text = build_report(metrics, figures, warnings, params.title, section)
+    text = build_report(metrics, figures, warnings, params.title, section, matches=match_rows)
     return {"files": Files({"report.html": text.encode("utf-8")}), "viewer": Table([row], title="3D viewer")}

@@ -22,13 +22,16 @@ def box(lo, hi, edge_mm: float = 1.25) -> Mesh:
 
 
 def report_files(
-    reference: Fragments, gap_before: dict, gap_after: dict, dev: dict, overlap=None, **params
+    reference: Fragments, gap_before: dict, gap_after: dict, dev: dict, overlap=None, matches: Table | None = None,
+    **params
 ) -> dict[str, bytes]:
     """The files of report.html on the outputs of evaluate.gap_overlap (before and after removal)
-    and evaluate.deviation, without pins; ``params`` as for ReportParams."""
+    and evaluate.deviation, without pins; ``matches`` a reduce.match_fracture_surfaces report;
+    ``params`` as for ReportParams."""
     measured = {"gap": gap_after["metrics"], "gap_before": gap_before["metrics"], "deviation": dev["metrics"]}
     files = report_html(
-        fragments=dev["fragments"], reference=reference, pins=None, overlap=overlap, params=ReportParams(**params),
+        fragments=dev["fragments"], reference=reference, pins=None, overlap=overlap, matches=matches,
+        params=ReportParams(**params),
         **measured,
     )
     return files["files"].files

@@ -14,7 +14,7 @@ import pytest
 from bonegraph_nodes.io_print import ExportPrintParams, export_print
 from bonegraph_nodes.measure import DeviationParams, GapOverlapParams, deviation, gap_overlap
 
-from bonegraph.artifacts import Fragments, Mesh
+from bonegraph.artifacts import Fragments, Mesh, Table
 from bonegraph.artifacts.stl import write_binary_stl
 from bonegraph.errors import InputDataError
 from bonegraph.report.html import RUN_MARKER, add_run_section, build_report
@@ -131,6 +131,25 @@ def test_report_is_self_contained_with_tables_and_pictures(evaluated):
     assert "lower|upper" in text and "160.000" in text  # pair row with the overlap volume before
     assert "Deviation map: distance of each output vertex" in text
     assert '<section id="warnings"><h2>Warnings</h2>\n<p class="ok">None.</p>' in text
+
+    assert 'id="matches"' not in text  # no match table wired: no reduction section
+
+
+def test_report_shows_the_match_table_and_warns_of_an_ambiguous_pose(evaluated):
+    before, gap_before, gap_after, dev = evaluated
+    warning = ("fragment 'upper' onto 'lower': ambiguous pose, score 0.31 below min_score 0.5; check it, "
+               "or reduce this fragment from landmarks (graphs/reduce.json)")
+    rows = ({"fragment": "upper", "onto": "lower", "score": 0.3125, "final_score": 0.2875, "contact_fraction": 0.4,
+             "penetration_fraction": 0.0875, "rms_mm": 0.21, "second_score": 0.25, "method": "ransac",
+             "candidates": 4, "fracture_faces": 812, "ambiguous": True, "warning": warning},)
+    text = report_files(before, gap_before, gap_after, dev, matches=Table(rows, "fracture-surface matching"),
+                        viewer=False)["report.html"].decode()
+    section = re.search(r'<section id="matches">.*?</section>', text, re.DOTALL).group(0)
+    cells = re.findall(r"<td[^>]*>([^<]*)</td>", section)
+    assert cells == ["upper", "lower", "0.312", "0.287", "0.400", "0.087", "0.210", "0.250", "812", "no"]
+    assert '<td class="bad">no</td>' in section  # the ambiguous pose is not trusted
+    warnings = re.search(r'<section id="warnings">.*?</section>', text, re.DOTALL).group(0)
+    assert f'<div class="warn">{warning.replace(chr(39), "&#x27;")}</div>' in warnings
 
 
 def test_run_section_is_added_and_replaced():

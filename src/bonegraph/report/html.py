@@ -1,9 +1,9 @@
 """report/html.py — one self-contained HTML report (opens offline: inline CSS, base64 PNGs).
 
 ``build_report(metrics, figures, warnings)`` writes the summary tables per fragment and per
-pair, the pins, the interactive 3D view when given (``report/viewer.py``), the pictures and the
-warnings. It holds no patient identifier: only fragment
-names and numbers go in.
+pair, the fracture-surface matches when given (``matches``), the pins, the interactive 3D view
+when given (``report/viewer.py``), the pictures and the warnings. It holds no patient
+identifier: only fragment names and numbers go in.
 
 The run manifest (per-node timings, cache hits) exists only after the scheduler has run
 every node, so a node cannot include it. After a run, call
@@ -105,6 +105,32 @@ SKIPPED_PIN_COLUMNS = [
     ("min_wall_mm", "wall there mm"),
     ("contact_area_mm2", "contact area mm²"),
 ]
+MATCH_COLUMNS = [
+    ("fragment", "fragment"),
+    ("onto", "onto"),
+    ("score", "score"),
+    ("final_score", "final score"),
+    ("contact_fraction", "contact"),
+    ("penetration_fraction", "penetration"),
+    ("rms_mm", "RMS mm"),
+    ("second_score", "runner-up score"),
+    ("fracture_faces", "fracture faces"),
+    ("trusted", "trusted"),
+]
+
+
+def matches_html(rows: list[dict]) -> str:
+    """The reduction section: one row per fragment put back by its fracture surface (reduction order)."""
+    shown = [{**row, "trusted": not row.get("ambiguous", False)} for row in rows]
+    return (
+        '<section id="matches"><h2>Reduction by fracture surfaces</h2>'
+        "<p>In reduction order, each fragment onto the fragments already placed. Score = contact fraction "
+        "(fracture area within the contact distance of the other fracture surface) − penetration fraction; "
+        "final score = rescored against all the others once every fragment is placed. A pose not trusted "
+        "(ambiguous) is listed under Warnings.</p>"
+        + (table_html(shown, MATCH_COLUMNS) if shown else "<p>No fragment was matched.</p>")
+        + "</section>"
+    )
 
 
 def build_report(
@@ -113,9 +139,11 @@ def build_report(
     warnings: list[str],
     title: str = "bonegraph report",
     viewer: str = "",
+    matches: list[dict] | None = None,
 ) -> str:
     """The report as one HTML string (see module doc); ``viewer`` is the 3D viewer's section
-    (``report.viewer.viewer_section``), put before the pictures, or empty."""
+    (``report.viewer.viewer_section``), put before the pictures, or empty; ``matches`` the rows of
+    reduce.match_fracture_surfaces' report (None: no such section)."""
     pins, skipped = placed_pins(metrics), metrics["pins"]["skipped"]
     fragment_rows = [
         {"name": name, **entry, **metrics["deviation"].get(name, {})}
@@ -142,6 +170,8 @@ def build_report(
         "where a zone lies inside its counterpart; coverage = share of the zone area within "
         "0.5 mm of the counterpart; overlap volumes are exact Boolean intersections.</p></section>",
     ]
+    if matches is not None:
+        parts.append(matches_html(matches))
     if pins or skipped:
         parts += [
             '<section id="pins"><h2>Pins</h2>',
