@@ -98,7 +98,7 @@ def test_every_shipped_graph_validates(path):
 
 def test_print_pipelines_write_the_same_layout():
     """Graphs that end in a print export share it: report.html + fragments/ + metrics.json."""
-    for name in ("labels_to_print", "stl_fix", "ct_to_print"):
+    for name in ("labels_to_print", "stl_fix", "ct_to_print", "ct_to_print_auto"):
         graph = load_graph(GRAPHS / f"{name}.json")
         types = {decl.type for decl in graph.nodes.values()}
         assert {"overlap.detect", "connect.pins", "evaluate.gap_overlap", "evaluate.deviation",
