@@ -22,6 +22,7 @@ import numpy as np
 from bonegraph.geometry.mesh.neighbourhood import grow, label_regions, vertex_adjacency
 from bonegraph.geometry.mesh.topology import face_areas, face_cross
 
+ROUGHNESS_MM = 0.12  # mm: the default rough-face threshold (FractureOptions and the match node share it)
 MIN_NEIGHBOURS = 6  # a quadric has 6 coefficients: fewer neighbours leave it undetermined
 
 
@@ -77,7 +78,7 @@ def fracture_faces(
     faces: np.ndarray,
     *,
     radius_mm: float = 3.0,
-    roughness_mm: float = 0.1,
+    roughness_mm: float = ROUGHNESS_MM,
     close_rings: int = 1,
     min_area_mm2: float = 20.0,
 ) -> np.ndarray:
@@ -86,11 +87,18 @@ def fracture_faces(
     faces = np.asarray(faces, dtype=np.int64)
     rough_vertex = vertex_roughness(vertices, faces, radius_mm)
     rough_face = rough_vertex[faces].mean(axis=1) >= roughness_mm
+    return tidy_surface(vertices, faces, rough_face, close_rings, min_area_mm2)
+
+
+def tidy_surface(vertices: np.ndarray, faces: np.ndarray, marked: np.ndarray, close_rings: int,
+                 min_area_mm2: float) -> np.ndarray:
+    """(m,) bool: the ``marked`` (m,) faces closed by ``close_rings`` vertex rings (dilated, then eroded), in
+    edge-connected groups of at least ``min_area_mm2``."""
     adjacency = vertex_adjacency(faces, len(vertices))
-    marked = np.zeros(len(vertices), dtype=bool)
-    marked[faces[rough_face].ravel()] = True
-    closed = ~grow(~grow(marked, adjacency, close_rings), adjacency, close_rings)
-    in_surface = closed[faces].all(axis=1) | rough_face
+    corners = np.zeros(len(vertices), dtype=bool)
+    corners[faces[marked].ravel()] = True
+    closed = ~grow(~grow(corners, adjacency, close_rings), adjacency, close_rings)
+    in_surface = closed[faces].all(axis=1) | marked
     return in_surface & large_regions(faces, in_surface, face_areas(vertices, faces), min_area_mm2)
 
 
