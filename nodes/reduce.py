@@ -13,6 +13,7 @@ import numpy as np
 from bonegraph.artifacts import Files, Fragments, InputPath, Table
 from bonegraph.artifacts.landmarks import Landmarks
 from bonegraph.artifacts.transform import Transforms
+from bonegraph.artifacts.volume import Volume
 from bonegraph.errors import InputDataError, InputFileError, ParamError
 from bonegraph.params import Params, param
 from bonegraph.registry import node
@@ -231,16 +232,32 @@ class MatchFractureSurfacesParams(Params):
                           ge=0, le=2)
     distinct_mm: float = param(2.0, "Poses further apart than this (RMS over the fracture samples) are distinct",
                                unit="mm", gt=0, le=100)
+    cortical_hu: float = param(700.0, "Fracture surface from the CT (volume input): faces whose densest HU "
+                               "0.5-1.5 mm beneath is below this", unit="HU", gt=-1000, le=4000)
+    contrast_hu: float = param(150.0, "Fracture surface from the CT: ... and exceeds the densest HU 3-5 mm "
+                               "beneath by less than this (no cortical shell)", unit="HU", gt=0, le=4000)
+    min_fracture_mm2: float = param(100.0, "A fragment with less fracture surface than this is not matched (an "
+                                    "intact bone): it keeps its input pose, with a warning", unit="mm2",
+                                    ge=0, le=100000)
+    max_fracture_fraction: float = param(0.6, "A fragment with more of its surface read as fracture than this is "
+                                         "not matched (the detector cannot tell its cortex, as on a thick-slice "
+                                         "CT): it keeps its input pose, with a warning", gt=0, le=1)
+    landmarks_hint: str = param("graphs/reduce.json", "What a warning suggests for reducing a doubtful "
+                                "fragment from landmarks (a graph, or a node)")
 
 
-@node("reduce.match_fracture_surfaces", version=2, inputs={"fragments": Fragments},
+@node("reduce.match_fracture_surfaces", version=3, inputs={"fragments": Fragments, "volume": Volume | None},
       outputs={"transforms": Transforms, "report": Table}, params=MatchFractureSurfacesParams,
       libraries=("open3d-cpu", "scipy"))
-def match_fracture_surfaces(*, fragments: Fragments, params: MatchFractureSurfacesParams) -> dict:
-    """Poses from the fracture surfaces alone (no landmarks): rough faces found per fragment, matched by
-    FPFH + seeded RANSAC, refined by ICP that penalises interpenetration; best-scoring match first."""
+def match_fracture_surfaces(*, fragments: Fragments, params: MatchFractureSurfacesParams,
+                            volume: Volume | None = None) -> dict:
+    """Poses from the fracture surfaces alone (no landmarks): fracture faces found per fragment (from the CT's
+    cortical shell when ``volume`` is given, the fragments in its LPS mm; else by roughness), matched by FPFH +
+    seeded RANSAC, refined by ICP that penalises interpenetration; best-scoring match first. A flagged match is
+    not applied: that fragment keeps its input pose and its row warns."""
     from bonegraph.geometry.reduce.assembly import FractureOptions, reduce_by_fracture_surfaces
     from bonegraph.geometry.reduce.surface_match import MatchOptions
+    from bonegraph.geometry.reduce.trusted_poses import decide
 
     if len(fragments) < 2:
         raise InputDataError(f"reduce.match_fracture_surfaces: {len(fragments)} fragment(s); matching needs two "
@@ -258,18 +275,55 @@ def match_fracture_surfaces(*, fragments: Fragments, params: MatchFractureSurfac
                            contact_mm=params.contact_mm, min_score=params.min_score, margin=params.margin,
                            distinct_mm=params.distinct_mm)
     meshes = {name: (mesh.vertices, mesh.faces) for name, mesh in fragments.items()}
-    steps = reduce_by_fracture_surfaces(meshes, reference, fracture, options)
-    matrices = {reference: np.eye(4)} | {step.name: step.matrix for step in steps}
-    rows = [{"fragment": step.name, "onto": step.onto, "score": step.match.score, "final_score": step.final_score,
-             "contact_fraction": step.match.contact_fraction,
-             "penetration_fraction": step.match.penetration_fraction, "rms_mm": step.match.rms_mm,
-             "second_score": step.match.second_score, "method": step.match.method,
-             "candidates": step.match.candidates, "fracture_faces": step.fracture_faces,
-             "ambiguous": step.match.ambiguous,
-             "warning": (f"fragment {step.name!r} onto {step.onto!r}: ambiguous pose, {step.match.reason}; check it, "
-                         "or reduce this fragment from landmarks (graphs/reduce.json)") if step.match.ambiguous else ""}
-            for step in steps]
+    masks, refused = fracture_masks(meshes, fracture, volume, params)
+    steps = reduce_by_fracture_surfaces(meshes, reference, fracture, options, masks)
+    decisions = decide(steps, {name: v for name, (v, _) in meshes.items()})
+    matrices = {reference: np.eye(4)} | {d.step.name: d.matrix for d in decisions}
+    rows = [{"fragment": d.step.name, "onto": d.step.onto, "score": d.step.match.score,
+             "final_score": d.step.final_score, "contact_fraction": d.step.match.contact_fraction,
+             "penetration_fraction": d.step.match.penetration_fraction, "rms_mm": d.step.match.rms_mm,
+             "second_score": d.step.match.second_score, "method": d.step.match.method,
+             "candidates": d.step.match.candidates, "fracture_faces": d.step.fracture_faces,
+             "ambiguous": d.step.match.ambiguous, "applied": not d.kept,
+             "match_change_rms_mm": d.change_rms_mm, "match_change_rotation_deg": d.change_rotation_deg,
+             "warning": (f"fragment {d.step.name!r}: not moved (kept at its input pose), its match onto "
+                         f"{d.step.onto or 'the others'!r} is doubtful: {refused.get(d.step.name, d.why)}; "
+                         f"the match would move it "
+                         f"{d.change_rms_mm:.1f} mm RMS / {d.change_rotation_deg:.0f} deg. Check it, or reduce it from "
+                         f"landmarks ({params.landmarks_hint})") if d.kept else ""}
+            for d in decisions]
     return {"transforms": Transforms.from_dict(matrices), "report": Table(tuple(rows), "fracture-surface matching")}
+
+
+def fracture_masks(meshes: dict, fracture, volume: Volume | None, params: MatchFractureSurfacesParams
+                   ) -> tuple[dict[str, np.ndarray], dict[str, str]]:
+    """(name -> (m,) bool fracture faces, name -> why a fragment's were dropped): from the CT's cortical shell,
+    or by roughness without a ``volume``; a fragment with less than ``min_fracture_mm2`` of them, or more than
+    ``max_fracture_fraction`` of its surface, gets none."""
+    from bonegraph.geometry.mesh.topology import face_areas
+    from bonegraph.geometry.reduce.cortical_shell import cortex_free_faces
+    from bonegraph.geometry.reduce.fracture_surface import fracture_faces
+
+    masks, refused = {}, {}
+    for name, (v, f) in meshes.items():
+        if volume is None:
+            found = fracture_faces(v, f, radius_mm=fracture.radius_mm, roughness_mm=fracture.roughness_mm,
+                                   close_rings=fracture.close_rings, min_area_mm2=fracture.min_area_mm2)
+        else:
+            found = cortex_free_faces(v, f, volume.voxels, volume.index_to_patient(), cortical_hu=params.cortical_hu,
+                                      contrast_hu=params.contrast_hu, close_rings=fracture.close_rings,
+                                      min_area_mm2=fracture.min_area_mm2)
+        areas = face_areas(v, f)
+        found_mm2, total_mm2 = float(areas[found].sum()), float(areas.sum())
+        if found_mm2 < params.min_fracture_mm2:
+            refused[name] = (f"{found_mm2:.0f} mm2 of fracture surface found, under min_fracture_mm2 "
+                             f"{params.min_fracture_mm2:g} (an intact bone?)")
+        elif found_mm2 > params.max_fracture_fraction * total_mm2:
+            refused[name] = (f"{found_mm2 / total_mm2:.0%} of its surface reads as fracture, over "
+                             f"max_fracture_fraction {params.max_fracture_fraction:g}: the fracture surface "
+                             "cannot be told from the cortex")
+        masks[name] = np.zeros_like(found) if name in refused else found
+    return masks, refused
 
 
 @node("reduce.apply", version=1, inputs={"fragments": Fragments, "transforms": Transforms},

@@ -14,6 +14,7 @@ from scipy.spatial.transform import Rotation
 import bonegraph.scheduler
 from bonegraph.artifacts import Fragments, Mesh
 from bonegraph.artifacts.stl import write_binary_stl
+from bonegraph.artifacts.volume import Volume
 from bonegraph.errors import ParamError
 from bonegraph.geometry.reduce.rigid_transform import apply_transform, from_rotation_translation
 from bonegraph.io.meshes import read_stl
@@ -87,3 +88,56 @@ def test_reduce_auto_graph_writes_the_reduced_fragments_and_transforms(parts, tm
     reduced, _ = read_stl(out / "fragments" / "top.stl")
     assert cKDTree(upper[0]).query(reduced)[0].max() < 0.2  # STL float32 and a pose within 0.05 mm RMS
     assert result.outputs["match"].rows[0]["fragment"] == "top"
+
+
+def tube_ct(pieces: list[tuple[np.ndarray, float, float]], spacing_mm: float = 0.6) -> Volume:
+    """A CT (HU) of tube pieces, each (pose (4, 4) from the tube's frame, z_low, z_high): the tube is the 60 mm
+    cylinder of ``parts`` (r 12 mm), a 1.5 mm cortical shell (1400 HU) round a cancellous core (250 HU), its
+    pieces cut from it at ``z_low + rough`` / ``z_high + rough`` (no rough offset at 0 and 60), 0 HU outside."""
+    corners = np.array([[x, y, z] for x in (-12, 12) for y in (-12, 12) for z in (0, 60)], dtype=np.float64)
+    placed = np.concatenate([apply_transform(pose, corners) for pose, _, _ in pieces])
+    origin, top = placed.min(axis=0) - 3.0, placed.max(axis=0) + 3.0
+    axes = [origin[k] + spacing_mm * np.arange(int(np.ceil((top[k] - origin[k]) / spacing_mm))) for k in range(3)]
+    points = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    hu = np.zeros(len(points), dtype=np.float32)
+    for pose, low, high in pieces:
+        x, y, z = (points @ np.linalg.inv(pose)[:3, :3].T + np.linalg.inv(pose)[:3, 3]).T
+        cut = rough(x, y)
+        bottom, roof = (0.0 if low == 0 else low + cut), (60.0 if high == 60 else high + cut)
+        r = np.hypot(x, y)
+        inside = (r <= 12.0) & (z >= bottom) & (z <= roof)
+        cortex = (r >= 10.5) | ((low == 0) & (z <= 1.5)) | ((high == 60) & (z >= 58.5))
+        hu[inside] = np.where(cortex[inside], 1400.0, 250.0)
+    return Volume(hu.reshape([len(a) for a in axes]), (spacing_mm,) * 3, origin)
+
+
+def test_with_the_ct_the_fracture_faces_come_from_the_cortex_and_the_piece_goes_back(parts):
+    lower, upper, moved = parts
+    volume = tube_ct([(np.eye(4), 0.0, 35.0), (DISPLACEMENT, 35.0, 60.0)])
+    fragments = Fragments.from_dict({"top": Mesh(*moved), "bottom": Mesh(*lower)})
+    out = reduce.match_fracture_surfaces(fragments=fragments, volume=volume,
+                                         params=reduce.MatchFractureSurfacesParams())
+    (row,) = out["report"].rows
+    error = apply_transform(out["transforms"]["top"], moved[0]) - upper[0]
+    assert np.sqrt(np.mean(np.sum(error**2, axis=1))) < 0.1, row
+    assert row["applied"] is True and row["warning"] == "" and row["score"] > 0.8
+    displaced = np.sqrt(np.mean(np.sum((moved[0] - upper[0]) ** 2, axis=1)))
+    assert abs(row["match_change_rms_mm"] - displaced) < 0.1  # the move reported is the way back
+
+
+def test_separate_intact_bones_stay_where_they_are_with_a_warning_each(parts):
+    import manifold3d
+
+    mesh = manifold3d.Manifold.cylinder(60.0, 12.0, 12.0, 96).refine_to_length(1.2).to_mesh64()
+    tube = np.asarray(mesh.vert_properties)[:, :3].astype(np.float64), np.asarray(mesh.tri_verts).astype(np.int32)
+    beside = from_rotation_translation(np.eye(3), [30.0, 0.0, 5.0])
+    volume = tube_ct([(np.eye(4), 0.0, 60.0), (beside, 0.0, 60.0)])
+    fragments = Fragments.from_dict({"left": Mesh(*tube), "right": Mesh(apply_transform(beside, tube[0]), tube[1])})
+    params = reduce.MatchFractureSurfacesParams(landmarks_hint="graphs/ct_to_print.json")
+    out = reduce.match_fracture_surfaces(fragments=fragments, volume=volume, params=params)
+    for name in ("left", "right"):
+        np.testing.assert_array_equal(out["transforms"][name], np.eye(4))
+    (row,) = out["report"].rows
+    assert row["applied"] is False
+    assert row["warning"].startswith("fragment 'right': not moved (kept at its input pose)")
+    assert "under min_fracture_mm2" in row["warning"] and "graphs/ct_to_print.json" in row["warning"]

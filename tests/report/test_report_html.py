@@ -141,13 +141,15 @@ def test_report_shows_the_match_table_and_warns_of_an_ambiguous_pose(evaluated):
                "or reduce this fragment from landmarks (graphs/reduce.json)")
     rows = ({"fragment": "upper", "onto": "lower", "score": 0.3125, "final_score": 0.2875, "contact_fraction": 0.4,
              "penetration_fraction": 0.0875, "rms_mm": 0.21, "second_score": 0.25, "method": "ransac",
-             "candidates": 4, "fracture_faces": 812, "ambiguous": True, "warning": warning},)
+             "candidates": 4, "fracture_faces": 812, "ambiguous": True, "applied": False,
+             "match_change_rms_mm": 41.25, "match_change_rotation_deg": 12.5, "warning": warning},)
     text = report_files(before, gap_before, gap_after, dev, matches=Table(rows, "fracture-surface matching"),
                         viewer=False)["report.html"].decode()
     section = re.search(r'<section id="matches">.*?</section>', text, re.DOTALL).group(0)
     cells = re.findall(r"<td[^>]*>([^<]*)</td>", section)
-    assert cells == ["upper", "lower", "0.312", "0.287", "0.400", "0.087", "0.210", "0.250", "812", "no"]
-    assert '<td class="bad">no</td>' in section  # the ambiguous pose is not trusted
+    assert cells == ["upper", "lower", "0.312", "0.287", "0.400", "0.087", "0.210", "0.250", "812", "41.250", "12.500",
+                     "no"]
+    assert '<td class="bad">no</td>' in section  # the ambiguous pose is not applied
     warnings = re.search(r'<section id="warnings">.*?</section>', text, re.DOTALL).group(0)
     assert f'<div class="warn">{warning.replace(chr(39), "&#x27;")}</div>' in warnings
 

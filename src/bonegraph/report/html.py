@@ -115,19 +115,21 @@ MATCH_COLUMNS = [
     ("rms_mm", "RMS mm"),
     ("second_score", "runner-up score"),
     ("fracture_faces", "fracture faces"),
-    ("trusted", "trusted"),
+    ("match_change_rms_mm", "match moves it mm RMS"),
+    ("match_change_rotation_deg", "and turns it deg"),
+    ("applied", "applied"),
 ]
 
 
 def matches_html(rows: list[dict]) -> str:
     """The reduction section: one row per fragment put back by its fracture surface (reduction order)."""
-    shown = [{**row, "trusted": not row.get("ambiguous", False)} for row in rows]
+    shown = [{**row, "applied": row.get("applied", not row.get("ambiguous", False))} for row in rows]
     return (
         '<section id="matches"><h2>Reduction by fracture surfaces</h2>'
         "<p>In reduction order, each fragment onto the fragments already placed. Score = contact fraction "
         "(fracture area within the contact distance of the other fracture surface) − penetration fraction; "
-        "final score = rescored against all the others once every fragment is placed. A pose not trusted "
-        "(ambiguous) is listed under Warnings.</p>"
+        "final score = rescored against all the others once every fragment is placed. A doubtful match "
+        "(ambiguous) is not applied: that fragment stays at its input pose, listed under Warnings.</p>"
         + (table_html(shown, MATCH_COLUMNS) if shown else "<p>No fragment was matched.</p>")
         + "</section>"
     )

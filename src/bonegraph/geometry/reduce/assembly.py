@@ -21,7 +21,7 @@ import numpy as np
 
 from bonegraph.geometry.mesh.topology import face_areas
 from bonegraph.geometry.reduce.assembly_check import checked_steps
-from bonegraph.geometry.reduce.fracture_surface import fracture_faces, large_regions
+from bonegraph.geometry.reduce.fracture_surface import ROUGHNESS_MM, fracture_faces, large_regions
 from bonegraph.geometry.reduce.icp import face_samples
 from bonegraph.geometry.reduce.placed_union import PlacedUnion, placed_union
 from bonegraph.geometry.reduce.rigid_transform import apply_transform
@@ -43,7 +43,7 @@ class FractureOptions:
     """``fracture_faces`` knobs (mm, mm²)."""
 
     radius_mm: float = 3.0
-    roughness_mm: float = 0.12
+    roughness_mm: float = ROUGHNESS_MM
     close_rings: int = 1
     min_area_mm2: float = 20.0
 
@@ -158,14 +158,17 @@ def reduce_by_fracture_surfaces(
     reference: str,
     fracture: FractureOptions,
     options: MatchOptions,
+    masks: dict[str, np.ndarray] | None = None,
 ) -> list[PlacedFragment]:
-    """Reduction order and poses of every fragment but ``reference`` (``meshes``: name -> (V (n, 3) mm, F)).
+    """Reduction order and poses of every fragment but ``reference`` (``meshes``: name -> (V (n, 3) mm, F);
+    ``masks``: name -> (m,) bool fracture faces found otherwise, e.g. from the CT; None: by roughness).
 
     Best match first; when the final check flags a pose, each step's runner-up is tried in its place
     (the rest best first again) and the assembly with the highest sum of final scores is kept."""
-    masks = {name: fracture_faces(v, f, radius_mm=fracture.radius_mm, roughness_mm=fracture.roughness_mm,
-                                  close_rings=fracture.close_rings, min_area_mm2=fracture.min_area_mm2)
-             for name, (v, f) in meshes.items()}
+    if masks is None:
+        masks = {name: fracture_faces(v, f, radius_mm=fracture.radius_mm, roughness_mm=fracture.roughness_mm,
+                                      close_rings=fracture.close_rings, min_area_mm2=fracture.min_area_mm2)
+                 for name, (v, f) in meshes.items()}
     fragments = Fragments(meshes, masks, {name: fragment_samples(*meshes[name], masks[name]) for name in meshes},
                           {name: face_areas(*meshes[name]) for name in meshes}, fracture, options)
     start = Assembly({reference: np.eye(4)}, dict(masks), ())
