@@ -9,9 +9,16 @@ Cases (inputs written under ``--work``, never into the project):
   volume into the host (``bench_remove.sunk_fragment_pair``: deeper than the fragment is thick);
 - ``lhdl_femur_r_shallow``: the femur mis-reduced less (0.5° tilt, 0.3 mm push): an overlap
   shallower than 1 mm, where the deviation goals (RMS ≤ 0.15 mm, max ≤ 1.0 mm) apply;
-- ``fsn_<case>_<bone>``: the FracSegNet pelvic label maps with two or more fragment labels;
+- ``fsn_<case>_<bone>``: the FracSegNet pelvic label maps with two or more fragment labels, also
+  reduced without landmarks (``graphs/variants/labels_to_print_auto.json``: the fragments sit near
+  their fractured positions, so a right reduction moves them little);
 - ``dicom_<series>``: both DICOM series, through ``graphs/ct_to_fragments.json`` (intact bone:
-  no fracture to fix, the meshes are what the CT holds).
+  no fracture to fix, the meshes are what the CT holds) and ``graphs/ct_to_print_auto.json``
+  (separate intact bones: every match should be refused, every piece left where it is).
+
+For the graphs that reduce without landmarks, each row also lists the matches (``matches``: per
+fragment its score, whether it was applied and what the match would move it by, mm RMS / deg) and
+the count of fragments left at their input pose.
 
 Graphs: ``stl_fix`` (mesh cases) and ``labels_to_print`` (label maps), each with its default
 projection removal and with the Boolean and the Laplacian swapped in by a variant file that
@@ -83,8 +90,11 @@ def write_variants(work: Path) -> None:
     avulsion = {"bonegraph": 1, "extends": str(GRAPHS / "variants" / "tibial_pcl_avulsion.json"),
                 "name": "tibial_pcl_avulsion"}
     (folder / "tibial_pcl_avulsion.json").write_text(json.dumps(avulsion, indent=1) + "\n")
-    ct = {"bonegraph": 1, "extends": str(GRAPHS / "ct_to_fragments.json"), "name": "ct_to_fragments"}
-    (folder / "ct_to_fragments.json").write_text(json.dumps(ct, indent=1) + "\n")
+    for name, path in (("ct_to_fragments", GRAPHS / "ct_to_fragments.json"),
+                       ("ct_to_print_auto", GRAPHS / "ct_to_print_auto.json"),
+                       ("labels_to_print_auto", GRAPHS / "variants" / "labels_to_print_auto.json")):
+        document = {"bonegraph": 1, "extends": str(path), "name": name}
+        (folder / f"{name}.json").write_text(json.dumps(document, indent=1) + "\n")
 
 
 def _lhdl_case(work: Path, bone: str, push_mm: float = 0.6, tilt_deg: float = 2.0, tag: str = "") -> Path:
@@ -135,10 +145,10 @@ def real_cases(work: Path) -> list[Case]:
     cases.append(Case("lhdl_femur_r_shallow", stl_fix, {"fragments": shallow}))
     for number, bone in FRACSEGNET:
         folder = DATA / "fracsegnet_pelvic_fracture_ct" / number
-        cases.append(Case(f"fsn_{number}_{bone}", labels, {
+        cases.append(Case(f"fsn_{number}_{bone}", (*labels, "labels_to_print_auto.json"), {
             "ct": folder / f"{number}_{bone}.nii.gz", "labels": folder / f"{number}_{bone}_mask.nii.gz"}))
     for series in ("vhf_pelvis_ct_dicom", "totalsegmentator_ct_dicom_j2k"):
-        cases.append(Case(f"dicom_{series.split('_')[0]}", ("ct_to_fragments.json",),
+        cases.append(Case(f"dicom_{series.split('_')[0]}", ("ct_to_fragments.json", "ct_to_print_auto.json"),
                           {"ct": DATA / series / "dicom"}))
     return cases
 
@@ -167,7 +177,25 @@ def run_case(case: Case, graph: str, work: Path) -> dict:
         row.update(measure(out, work / "cache" / case.name))
     elif code == 0:
         row["parts"] = len(list((out / "fragments").glob("*.stl")))
+    if code == 0:
+        row.update(_matches(out, work / "cache" / case.name))
     return row
+
+
+def _matches(out: Path, cache_root: Path) -> dict:
+    """The run's fracture-surface matches (its ``match`` node's report), if it has one: per fragment
+    "name score applied|kept rms_mm/deg", and how many were kept at their input pose."""
+    from bonegraph.cache import Cache
+
+    manifest = json.loads((out / "manifest.json").read_text())
+    nodes = [n for n in manifest["nodes"] if n["id"] == "match"]
+    if not nodes:
+        return {}
+    rows = Cache(cache_root).get(nodes[0]["outputs"]["report"]).rows
+    return {"matches": "; ".join(f"{r['fragment']} {r['score']:.3f} {'applied' if r['applied'] else 'kept'} "
+                                 f"{r['match_change_rms_mm']:.1f} mm/{r['match_change_rotation_deg']:.1f} deg"
+                                 for r in rows),
+            "kept_at_input_pose": sum(not r["applied"] for r in rows)}
 
 
 def _removal_input(out: Path, cache_root: Path):
@@ -267,7 +295,8 @@ def measure(out: Path, cache_root: Path) -> dict:
 
 COLUMNS = ("case", "graph", "finished", "seconds", "parts", "max_depth_before_mm", "residual_overlap_mm3",
            "min_clearance_mm", "min_wall_before_mm", "min_wall_after_mm", "new_thin_area_mm2", "deviation_rms_mm",
-           "deviation_max_mm", "far_field_max_mm", "volume_loss_max_pct", "pins_placed", "pins_skipped", "error")
+           "deviation_max_mm", "far_field_max_mm", "volume_loss_max_pct", "pins_placed", "pins_skipped",
+           "kept_at_input_pose", "matches", "error")
 
 
 def markdown(rows: list[dict]) -> str:

@@ -68,11 +68,11 @@ def test_a_displaced_piece_is_put_back_and_the_report_lists_the_match(tmp_path):
 
     (row,) = result.outputs["match"].rows
     assert row["fragment"] == moving and row["onto"] == reference
-    assert row["score"] > 0.8 and row["ambiguous"] is False
+    assert row["score"] > 0.8 and row["ambiguous"] is False and row["applied"] is True
     text = (out / "report.html").read_text()
     section = re.search(r'<section id="matches">.*?</section>', text, re.DOTALL).group(0)
     assert f"<td>{moving}</td><td>{reference}</td><td>{row['score']:.3f}</td>" in section
-    assert '<td class="ok">yes</td>' in section  # trusted
+    assert '<td class="ok">yes</td>' in section  # applied
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["print_problems"] == []
     assert list(metrics["pairs"]) == [f"{reference}|{moving}"]  # reduced: the pieces touch again

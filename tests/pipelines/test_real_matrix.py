@@ -31,7 +31,8 @@ ROWS = [pytest.param(case, graph, id=f"{case}-{graph}") for case, graphs in GRAP
 def matrix(shared_data, tmp_path_factory):
     work = tmp_path_factory.mktemp("real_matrix")
     write_variants(work)
-    return work, {case.name: case for case in real_cases(work) if case.name in GRAPHS}
+    wanted = set(GRAPHS) | {case for case, _ in AUTO_ROWS}
+    return work, {case.name: case for case in real_cases(work) if case.name in wanted}
 
 
 @pytest.mark.slow
@@ -47,3 +48,32 @@ def test_a_shipped_graph_finishes_clean_on_a_real_case(matrix, case, graph):
         assert row["residual_overlap_mm3"] < 0.001, row
         assert row["min_clearance_mm"] >= CLEARANCE_MM - 0.01, row
         assert row["volume_loss_max_pct"] < 50.0, row
+
+
+FAR_MM = 10.0  # the fragments of these cases sit where they broke (FracSegNet) or are intact bones (DICOM)
+AUTO_ROWS = [("fsn_004_LI", "labels_to_print_auto"), ("dicom_vhf", "ct_to_print_auto")]
+
+
+@pytest.mark.slow
+@pytest.mark.shared_data
+@pytest.mark.parametrize(("case", "graph"), AUTO_ROWS, ids=[f"{c}-{g}" for c, g in AUTO_ROWS])
+def test_reduction_without_landmarks_never_throws_a_real_fragment_far(matrix, case, graph):
+    """Every match is either applied and moves its fragment little, or refused with the fragment left
+    where the scan has it and a warning naming it."""
+    import json
+
+    import numpy as np
+
+    work, cases = matrix
+    row = run_case(cases[case], f"{graph}.json", work)
+    assert row["finished"], row["error"]
+    out = work / "out" / case / graph
+    matches = json.loads((out / "match.json").read_text())["rows"]
+    transforms = json.loads((out / "transforms.json").read_text())["transforms"]
+    assert matches
+    for match in matches:
+        if match["applied"]:
+            assert match["match_change_rms_mm"] < FAR_MM, match
+        else:
+            np.testing.assert_array_equal(transforms[match["fragment"]], np.eye(4).tolist())
+            assert match["warning"].startswith(f"fragment {match['fragment']!r}: not moved"), match
