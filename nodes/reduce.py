@@ -326,6 +326,56 @@ def fracture_masks(meshes: dict, fracture, volume: Volume | None, params: MatchF
     return masks, refused
 
 
+class FractureContactParams(Params):
+    radius_mm: float = param(3.0, "Fracture surface: neighbourhood radius of the local quadric fit", unit="mm",
+                             gt=0, le=20)
+    roughness_mm: float = param(0.12, "Fracture surface: faces whose quadric-fit residual (RMS) is at least this",
+                                unit="mm", gt=0, le=5)
+    min_area_mm2: float = param(20.0, "Fracture surface: drop rough patches smaller than this", unit="mm2",
+                                ge=0, le=10000)
+    min_fracture_mm2: float = param(100.0, "A fragment with less fracture surface than this keeps its coarse pose",
+                                    unit="mm2", ge=0, le=100000)
+    max_fracture_fraction: float = param(0.6, "A fragment with more of its surface read as fracture than this "
+                                         "keeps its coarse pose", gt=0, le=1)
+    penetration_weight: float = param(1.0, "Weight of a probe inside the other fragment, relative to a contact "
+                                      "sample", ge=0, le=1000)
+    contact_mm: float = param(0.5, "Score: a fracture sample within this of the other fracture surface is in "
+                              "contact; a probe deeper than this inside it penetrates", unit="mm", gt=0, le=10)
+    min_score: float = param(0.5, "Keep the coarse pose when the refined one scores below this (contact fraction "
+                             "minus penetration fraction)", ge=-1, le=1)
+
+
+@node("reduce.icp.fracture_contact", version=1, interface="reduce.icp", params=FractureContactParams,
+      libraries=("scipy",), **ICP_PORTS)
+def icp_fracture_contact(*, fragments: Fragments, transforms: Transforms, params: FractureContactParams) -> dict:
+    """Refine coarse poses (landmarks) on the fracture surfaces (rough faces) by ICP that penalises
+    interpenetration, no global search; a refinement scoring below min_score keeps the coarse pose."""
+    from bonegraph.geometry.reduce.assembly import FractureOptions
+    from bonegraph.geometry.reduce.refine_from_pose import refine_from_poses
+    from bonegraph.geometry.reduce.surface_match import MatchOptions
+
+    missing = [n for n in transforms.names if n not in fragments.names]
+    if missing:
+        raise InputDataError(f"reduce.icp.fracture_contact: transforms name fragments {missing} that are not in "
+                             f"the input; have {list(fragments.names)}")
+    meshes = {name: (fragments[name].vertices, fragments[name].faces) for name in transforms.names}
+    fracture = FractureOptions(radius_mm=params.radius_mm, roughness_mm=params.roughness_mm,
+                               min_area_mm2=params.min_area_mm2)
+    masks, refused = fracture_masks(meshes, fracture, None, params)
+    options = MatchOptions(penetration_weight=params.penetration_weight, contact_mm=params.contact_mm,
+                           min_score=params.min_score)
+    steps = refine_from_poses(meshes, masks, dict(transforms.items()), options)
+    matrices = {transforms.names[0]: transforms[transforms.names[0]]} | {r.name: r.matrix for r in steps}
+    rows = [{"fragment": r.name, "onto": r.onto, "score": r.score, "contact_fraction": r.contact_fraction,
+             "penetration_fraction": r.penetration_fraction, "rms_mm": r.rms_mm, "applied": r.applied,
+             "change_rms_mm": r.change_rms_mm, "change_rotation_deg": r.change_deg,
+             "warning": "" if r.applied else (f"fragment {r.name!r}: its coarse (landmark) pose is kept, the fracture "
+                                              f"surfaces do not refine it: {refused.get(r.name, r.why)}; check "
+                                              "the landmarks")}
+            for r in steps]
+    return {"transforms": Transforms.from_dict(matrices), "report": Table(tuple(rows), "fracture-contact refinement")}
+
+
 @node("reduce.apply", version=1, inputs={"fragments": Fragments, "transforms": Transforms},
       outputs={"fragments": Fragments})
 def apply(*, fragments: Fragments, transforms: Transforms, params) -> dict:

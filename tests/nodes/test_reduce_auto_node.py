@@ -141,3 +141,26 @@ def test_separate_intact_bones_stay_where_they_are_with_a_warning_each(parts):
     assert row["applied"] is False
     assert row["warning"].startswith("fragment 'right': not moved (kept at its input pose)")
     assert "under min_fracture_mm2" in row["warning"] and "graphs/ct_to_print.json" in row["warning"]
+
+
+@pytest.mark.parametrize(("offset_mm", "turn_deg", "applied"), [(1.5, 2.0, True), (25.0, 0.0, False)])
+def test_fracture_contact_refines_a_landmark_pose_or_keeps_it(parts, offset_mm, turn_deg, applied):
+    """A coarse pose 1.5 mm / 2 deg off is refined onto the truth; one 25 mm off touches nothing and is kept."""
+    from bonegraph.artifacts.transform import Transforms
+
+    lower, upper, moved = parts
+    turn = Rotation.from_rotvec(np.radians(turn_deg) * np.array([0.6, 0.0, 0.8])).as_matrix()
+    error = from_rotation_translation(turn, [offset_mm, 0.0, 0.0])
+    coarse = error @ np.linalg.inv(DISPLACEMENT)
+    fragments = Fragments.from_dict({"bottom": Mesh(*lower), "top": Mesh(*moved)})
+    out = reduce.icp_fracture_contact(fragments=fragments, transforms=Transforms.from_dict(
+        {"bottom": np.eye(4), "top": coarse}), params=reduce.FractureContactParams())
+    (row,) = out["report"].rows
+    assert row["applied"] is applied, row
+    if applied:
+        residual = apply_transform(out["transforms"]["top"], moved[0]) - upper[0]
+        assert np.sqrt(np.mean(np.sum(residual**2, axis=1))) < 0.05, row
+        assert row["score"] > 0.8 and row["warning"] == ""
+    else:
+        np.testing.assert_array_equal(out["transforms"]["top"], coarse)
+        assert row["warning"].startswith("fragment 'top': its coarse (landmark) pose is kept")
