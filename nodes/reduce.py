@@ -286,13 +286,21 @@ def match_fracture_surfaces(*, fragments: Fragments, params: MatchFractureSurfac
              "candidates": d.step.match.candidates, "fracture_faces": d.step.fracture_faces,
              "ambiguous": d.step.match.ambiguous, "applied": not d.kept,
              "match_change_rms_mm": d.change_rms_mm, "match_change_rotation_deg": d.change_rotation_deg,
-             "warning": (f"fragment {d.step.name!r}: not moved (kept at its input pose), its match onto "
-                         f"{d.step.onto or 'the others'!r} is doubtful: {refused.get(d.step.name, d.why)}; "
-                         f"the match would move it "
-                         f"{d.change_rms_mm:.1f} mm RMS / {d.change_rotation_deg:.0f} deg. Check it, or reduce it from "
-                         f"landmarks ({params.landmarks_hint})") if d.kept else ""}
+             "warning": kept_warning(d, refused.get(d.step.name), params.landmarks_hint) if d.kept else ""}
             for d in decisions]
     return {"transforms": Transforms.from_dict(matrices), "report": Table(tuple(rows), "fracture-surface matching")}
+
+
+def kept_warning(decision, refused: str | None, landmarks_hint: str) -> str:
+    """Why a fragment was left at its input pose (``refused``: why it was not matched at all), and what to do."""
+    step = decision.step
+    if refused or step.match.method == "none":
+        why = f"not matched: {refused or decision.why}"
+    else:
+        why = (f"its match onto {step.onto!r} is doubtful: {decision.why}; the match would move it "
+               f"{decision.change_rms_mm:.1f} mm RMS / {decision.change_rotation_deg:.0f} deg")
+    return (f"fragment {step.name!r}: not moved (kept at its input pose), {why}. Check it, or reduce it from "
+            f"landmarks ({landmarks_hint})")
 
 
 def fracture_masks(meshes: dict, fracture, volume: Volume | None, params: MatchFractureSurfacesParams
