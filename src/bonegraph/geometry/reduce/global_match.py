@@ -77,7 +77,9 @@ def ransac_pose(
     and ``target`` (t, 3) mm, and its count of matches within ``inlier_mm``.
 
     A triple is tried only when its three edges agree in length on both sides (ratio above
-    ``edge_ratio``); the winner is refitted on all its inliers (``fit_rigid``)."""
+    ``edge_ratio``); the winner is refitted on all its inliers (``fit_rigid``) unless they lie on a line or
+    a point (a sliver of fracture surface on a small piece), where the triple's pose is kept."""
+    from bonegraph.errors import InputDataError
     from bonegraph.geometry.reduce.rigid_fit import fit_rigid
 
     matched_source, matched_target = source[matches[:, 0]], target[matches[:, 1]]
@@ -100,7 +102,10 @@ def ransac_pose(
     if best_count >= 3:
         mapped = matched_source @ best[:3, :3].T + best[:3, 3]
         inliers = np.sum((mapped - matched_target) ** 2, axis=1) <= inlier_mm**2
-        best = fit_rigid(matched_source[inliers], matched_target[inliers]).matrix
+        try:
+            best = fit_rigid(matched_source[inliers], matched_target[inliers]).matrix
+        except InputDataError:  # degenerate inliers: the triple's pose is as good as they can tell
+            pass
     return best, max(best_count, 0)
 
 
