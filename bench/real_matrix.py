@@ -177,7 +177,7 @@ def run_case(case: Case, graph: str, work: Path) -> dict:
         row.update(measure(out, work / "cache" / case.name))
     elif code == 0:
         row["parts"] = len(list((out / "fragments").glob("*.stl")))
-    if code == 0:
+    if (out / "manifest.json").is_file():
         row.update(_matches(out, work / "cache" / case.name))
     return row
 
@@ -188,7 +188,7 @@ def _matches(out: Path, cache_root: Path) -> dict:
     from bonegraph.cache import Cache
 
     manifest = json.loads((out / "manifest.json").read_text())
-    nodes = [n for n in manifest["nodes"] if n["id"] == "match"]
+    nodes = [n for n in manifest["nodes"] if n["id"] == "match" and n.get("outputs")]
     if not nodes:
         return {}
     rows = Cache(cache_root).get(nodes[0]["outputs"]["report"]).rows

@@ -58,22 +58,24 @@ AUTO_ROWS = [("fsn_004_LI", "labels_to_print_auto"), ("dicom_vhf", "ct_to_print_
 @pytest.mark.shared_data
 @pytest.mark.parametrize(("case", "graph"), AUTO_ROWS, ids=[f"{c}-{g}" for c, g in AUTO_ROWS])
 def test_reduction_without_landmarks_never_throws_a_real_fragment_far(matrix, case, graph):
-    """Every match is either applied and moves its fragment little, or refused with the fragment left
-    where the scan has it and a warning naming it."""
-    import json
-
+    """Run up to the match: every match is either applied and moves its fragment little, or refused with
+    the fragment left where the scan has it and a warning naming it."""
     import numpy as np
 
+    import bonegraph.scheduler
+    from bonegraph.cache import Cache
+
     work, cases = matrix
-    row = run_case(cases[case], f"{graph}.json", work)
-    assert row["finished"], row["error"]
-    out = work / "out" / case / graph
-    matches = json.loads((out / "match.json").read_text())["rows"]
-    transforms = json.loads((out / "transforms.json").read_text())["transforms"]
+    cache = work / "cache" / case
+    result = bonegraph.scheduler.run(work / "graphs" / f"{graph}.json", until="match", executor="serial",
+                                     cache_dir=cache, inputs={k: str(v) for k, v in cases[case].inputs.items()})
+    (node,) = [n for n in result.manifest["nodes"] if n["id"] == "match"]
+    matches = Cache(cache).get(node["outputs"]["report"]).rows
+    transforms = Cache(cache).get(node["outputs"]["transforms"])
     assert matches
     for match in matches:
         if match["applied"]:
             assert match["match_change_rms_mm"] < FAR_MM, match
         else:
-            np.testing.assert_array_equal(transforms[match["fragment"]], np.eye(4).tolist())
+            np.testing.assert_array_equal(transforms[match["fragment"]], np.eye(4))
             assert match["warning"].startswith(f"fragment {match['fragment']!r}: not moved"), match
