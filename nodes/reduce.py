@@ -208,26 +208,37 @@ def unfitted_warning(name: str, onto: str, source, target, params: IcpParams) ->
             "again")
 
 
-class MatchFractureSurfacesParams(Params):
-    reference: str = param("", "Fragment that stays in place (empty: the largest by volume)")
+class FractureSurfaceParams(Params):
+    """What the fracture-surface nodes share: finding the fracture faces, scoring a pose."""
+
     radius_mm: float = param(3.0, "Fracture surface: neighbourhood radius of the local quadric fit", unit="mm",
                              gt=0, le=20)
-    roughness_mm: float = param(0.12, "Fracture surface: faces whose quadric-fit residual (RMS) is at least this",
-                                unit="mm", gt=0, le=5)
+    roughness_mm: float = param(0.12, "Fracture surface: faces whose quadric-fit residual (RMS) is at least this "
+                                "(fracture_surface.ROUGHNESS_MM)", unit="mm", gt=0, le=5)
     min_area_mm2: float = param(20.0, "Fracture surface: drop rough patches smaller than this", unit="mm2",
                                 ge=0, le=10000)
+    min_fracture_mm2: float = param(100.0, "A fragment with less fracture surface than this is not matched (an "
+                                    "intact bone): it keeps its input pose, with a warning", unit="mm2",
+                                    ge=0, le=100000)
+    max_fracture_fraction: float = param(0.6, "A fragment with more of its surface read as fracture than this is "
+                                         "not matched (the detector cannot tell its cortex, as on a thick-slice "
+                                         "CT): it keeps its input pose, with a warning", gt=0, le=1)
+    penetration_weight: float = param(1.0, "Refinement: weight of a probe inside the other fragment, "
+                                      "relative to a contact sample", ge=0, le=1000)
+    contact_mm: float = param(0.5, "Score: a fracture sample within this of the other fracture surface is in "
+                              "contact; a probe deeper than this inside it penetrates", unit="mm", gt=0, le=10)
+    min_score: float = param(0.5, "A pose scoring below this (contact fraction minus penetration fraction) is "
+                             "flagged and not applied", ge=-1, le=1)
+
+
+class MatchFractureSurfacesParams(FractureSurfaceParams):
+    reference: str = param("", "Fragment that stays in place (empty: the largest by volume)")
     voxel_mm: float = param(1.5, "Global match: fracture samples thinned to one per voxel of this size",
                             unit="mm", gt=0, le=20)
     seeds: tuple[int, ...] = param((0, 1, 2, 3), "Global match: one RANSAC run per seed (numpy generator)")
     draws: int = param(20000, "Global match: RANSAC triples drawn per seed", ge=100, le=1000000)
     fgr: bool = param(False, "Global match: add an Open3D fast global registration candidate (its pose "
                       "varies from run to run: on, two runs may differ)")
-    penetration_weight: float = param(1.0, "Refinement: weight of a probe inside the other fragment, "
-                                      "relative to a contact sample", ge=0, le=1000)
-    contact_mm: float = param(0.5, "Score: a fracture sample within this of the other fracture surface is in "
-                              "contact; a probe deeper than this inside it penetrates", unit="mm", gt=0, le=10)
-    min_score: float = param(0.5, "Flag a match scoring below this (contact fraction minus penetration fraction)",
-                             ge=-1, le=1)
     margin: float = param(0.1, "Flag a match when a pose more than distinct_mm away scores within this of it",
                           ge=0, le=2)
     distinct_mm: float = param(2.0, "Poses further apart than this (RMS over the fracture samples) are distinct",
@@ -236,12 +247,6 @@ class MatchFractureSurfacesParams(Params):
                                "0.5-1.5 mm beneath is below this", unit="HU", gt=-1000, le=4000)
     contrast_hu: float = param(150.0, "Fracture surface from the CT: ... and exceeds the densest HU 3-5 mm "
                                "beneath by less than this (no cortical shell)", unit="HU", gt=0, le=4000)
-    min_fracture_mm2: float = param(100.0, "A fragment with less fracture surface than this is not matched (an "
-                                    "intact bone): it keeps its input pose, with a warning", unit="mm2",
-                                    ge=0, le=100000)
-    max_fracture_fraction: float = param(0.6, "A fragment with more of its surface read as fracture than this is "
-                                         "not matched (the detector cannot tell its cortex, as on a thick-slice "
-                                         "CT): it keeps its input pose, with a warning", gt=0, le=1)
     landmarks_hint: str = param("graphs/reduce.json", "What a warning suggests for reducing a doubtful "
                                 "fragment from landmarks (a graph, or a node)")
 
@@ -303,11 +308,11 @@ def kept_warning(decision, refused: str | None, landmarks_hint: str) -> str:
             f"landmarks ({landmarks_hint})")
 
 
-def fracture_masks(meshes: dict, fracture, volume: Volume | None, params: MatchFractureSurfacesParams
+def fracture_masks(meshes: dict, fracture, volume: Volume | None, params: FractureSurfaceParams
                    ) -> tuple[dict[str, np.ndarray], dict[str, str]]:
     """(name -> (m,) bool fracture faces, name -> why a fragment's were dropped): from the CT's cortical shell,
-    or by roughness without a ``volume``; a fragment with less than ``min_fracture_mm2`` of them, or more than
-    ``max_fracture_fraction`` of its surface, gets none."""
+    or by roughness without a ``volume`` (with one, ``params`` gives the HU thresholds); a fragment with less
+    than ``min_fracture_mm2`` of them, or more than ``max_fracture_fraction`` of its surface, gets none."""
     from bonegraph.geometry.mesh.topology import face_areas
     from bonegraph.geometry.reduce.cortical_shell import cortex_free_faces
     from bonegraph.geometry.reduce.fracture_surface import fracture_faces
@@ -334,23 +339,8 @@ def fracture_masks(meshes: dict, fracture, volume: Volume | None, params: MatchF
     return masks, refused
 
 
-class FractureContactParams(Params):
-    radius_mm: float = param(3.0, "Fracture surface: neighbourhood radius of the local quadric fit", unit="mm",
-                             gt=0, le=20)
-    roughness_mm: float = param(0.12, "Fracture surface: faces whose quadric-fit residual (RMS) is at least this",
-                                unit="mm", gt=0, le=5)
-    min_area_mm2: float = param(20.0, "Fracture surface: drop rough patches smaller than this", unit="mm2",
-                                ge=0, le=10000)
-    min_fracture_mm2: float = param(100.0, "A fragment with less fracture surface than this keeps its coarse pose",
-                                    unit="mm2", ge=0, le=100000)
-    max_fracture_fraction: float = param(0.6, "A fragment with more of its surface read as fracture than this "
-                                         "keeps its coarse pose", gt=0, le=1)
-    penetration_weight: float = param(1.0, "Weight of a probe inside the other fragment, relative to a contact "
-                                      "sample", ge=0, le=1000)
-    contact_mm: float = param(0.5, "Score: a fracture sample within this of the other fracture surface is in "
-                              "contact; a probe deeper than this inside it penetrates", unit="mm", gt=0, le=10)
-    min_score: float = param(0.5, "Keep the coarse pose when the refined one scores below this (contact fraction "
-                             "minus penetration fraction)", ge=-1, le=1)
+class FractureContactParams(FractureSurfaceParams):
+    """reduce.icp.fracture_contact: a fragment not matched, or whose refinement is flagged, keeps its coarse pose."""
 
 
 @node("reduce.icp.fracture_contact", version=1, interface="reduce.icp", params=FractureContactParams,

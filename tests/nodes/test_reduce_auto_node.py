@@ -164,3 +164,12 @@ def test_fracture_contact_refines_a_landmark_pose_or_keeps_it(parts, offset_mm, 
     else:
         np.testing.assert_array_equal(out["transforms"]["top"], coarse)
         assert row["warning"].startswith("fragment 'top': its coarse (landmark) pose is kept")
+
+
+def test_the_roughness_threshold_is_one_default_everywhere():
+    from bonegraph.geometry.reduce.assembly import FractureOptions
+    from bonegraph.geometry.reduce.fracture_surface import ROUGHNESS_MM, fracture_faces
+
+    defaults = {reduce.MatchFractureSurfacesParams().roughness_mm, reduce.FractureContactParams().roughness_mm,
+                FractureOptions().roughness_mm, fracture_faces.__kwdefaults__["roughness_mm"]}
+    assert defaults == {ROUGHNESS_MM}
