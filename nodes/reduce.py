@@ -13,6 +13,7 @@ import numpy as np
 from bonegraph.artifacts import Files, Fragments, InputPath, Mesh, Table
 from bonegraph.artifacts.landmarks import Landmarks
 from bonegraph.artifacts.transform import Transforms
+from bonegraph.artifacts.volume import Volume
 from bonegraph.errors import InputDataError, InputFileError, ParamError
 from bonegraph.params import Params, param
 from bonegraph.registry import node
@@ -208,35 +209,60 @@ def unfitted_warning(name: str, onto: str, source, target, params: IcpParams) ->
 
 
 class FractureSurfaceParams(Params):
-    reference: str = param("", "Fragment that stays in place (empty: the largest by volume)")
+    """What the fracture-surface nodes share: finding the fracture faces, scoring a pose."""
+
     radius_mm: float = param(3.0, "Fracture surface: neighbourhood radius of the local quadric fit", unit="mm",
                              gt=0, le=20)
-    roughness_mm: float = param(0.12, "Fracture surface: faces whose quadric-fit residual (RMS) is at least this",
-                                unit="mm", gt=0, le=5)
+    roughness_mm: float = param(0.12, "Fracture surface: faces whose quadric-fit residual (RMS) is at least this "
+                                "(fracture_surface.ROUGHNESS_MM)", unit="mm", gt=0, le=5)
     min_area_mm2: float = param(20.0, "Fracture surface: drop rough patches smaller than this", unit="mm2",
                                 ge=0, le=10000)
     penetration_weight: float = param(1.0, "Refinement: weight of a probe inside the other fragment, "
                                       "relative to a contact sample", ge=0, le=1000)
     contact_mm: float = param(0.5, "Score: a fracture sample within this of the other fracture surface is in "
                               "contact; a probe deeper than this inside it penetrates", unit="mm", gt=0, le=10)
-    min_score: float = param(0.5, "Flag a match scoring below this (contact fraction minus penetration fraction)",
+    min_score: float = param(0.5, "Flag a pose scoring below this (contact fraction minus penetration fraction); "
+                             "the matching and the fracture-contact ICP then keep the fragment's input pose",
                              ge=-1, le=1)
+
+
+class ScreenedSurfaceParams(FractureSurfaceParams):
+    """... and which fragments' fracture surfaces are not to be matched at all."""
+
+    min_fracture_mm2: float = param(100.0, "A fragment with less fracture surface than this is not matched (an "
+                                    "intact bone): it keeps its input pose, with a warning", unit="mm2",
+                                    ge=0, le=100000)
+    max_fracture_fraction: float = param(0.6, "A fragment with more of its surface read as fracture than this is "
+                                         "not matched (the detector cannot tell its cortex, as on a thick-slice "
+                                         "CT): it keeps its input pose, with a warning", gt=0, le=1)
+
+
+class PlacingParams(Params):
+    """What the nodes that place every fragment share: the one that stays, when a pose is ambiguous."""
+
+    reference: str = param("", "Fragment that stays in place (empty: the largest by volume)")
     margin: float = param(0.1, "Flag a match when a pose more than distinct_mm away scores within this of it",
                           ge=0, le=2)
     distinct_mm: float = param(2.0, "Poses further apart than this (RMS over the fracture samples) are distinct",
                                unit="mm", gt=0, le=100)
 
 
-class MatchFractureSurfacesParams(FractureSurfaceParams):
+class MatchFractureSurfacesParams(ScreenedSurfaceParams, PlacingParams):
     voxel_mm: float = param(1.5, "Global match: fracture samples thinned to one per voxel of this size",
                             unit="mm", gt=0, le=20)
     seeds: tuple[int, ...] = param((0, 1, 2, 3), "Global match: one RANSAC run per seed (numpy generator)")
     draws: int = param(20000, "Global match: RANSAC triples drawn per seed", ge=100, le=1000000)
     fgr: bool = param(False, "Global match: add an Open3D fast global registration candidate (its pose "
                       "varies from run to run: on, two runs may differ)")
+    cortical_hu: float = param(700.0, "Fracture surface from the CT (volume input): faces whose densest HU "
+                               "0.5-1.5 mm beneath is below this", unit="HU", gt=-1000, le=4000)
+    contrast_hu: float = param(150.0, "Fracture surface from the CT: ... and exceeds the densest HU 3-5 mm "
+                               "beneath by less than this (no cortical shell)", unit="HU", gt=0, le=4000)
+    landmarks_hint: str = param("graphs/reduce.json", "What a warning suggests for reducing a doubtful "
+                                "fragment from landmarks (a graph, or a node)")
 
 
-def checked_reference(fragments: Fragments, params: FractureSurfaceParams, node_type: str) -> str:
+def checked_reference(fragments: Fragments, params: PlacingParams, node_type: str) -> str:
     """The reference fragment's name (``params.reference`` or the largest), refused when unknown."""
     reference = params.reference or largest_fragment(fragments)
     if reference not in fragments.names:
@@ -260,14 +286,18 @@ def ambiguity_warning(name: str, onto: str, match) -> str:
             "or reduce this fragment from landmarks (graphs/reduce.json)")
 
 
-@node("reduce.match_fracture_surfaces", version=2, inputs={"fragments": Fragments},
+@node("reduce.match_fracture_surfaces", version=3, inputs={"fragments": Fragments, "volume": Volume | None},
       outputs={"transforms": Transforms, "report": Table}, params=MatchFractureSurfacesParams,
       libraries=("open3d-cpu", "scipy"))
-def match_fracture_surfaces(*, fragments: Fragments, params: MatchFractureSurfacesParams) -> dict:
-    """Poses from the fracture surfaces alone (no landmarks): rough faces found per fragment, matched by
-    FPFH + seeded RANSAC, refined by ICP that penalises interpenetration; best-scoring match first."""
+def match_fracture_surfaces(*, fragments: Fragments, params: MatchFractureSurfacesParams,
+                            volume: Volume | None = None) -> dict:
+    """Poses from the fracture surfaces alone (no landmarks): fracture faces found per fragment (from the CT's
+    cortical shell when ``volume`` is given, the fragments in its LPS mm; else by roughness), matched by FPFH +
+    seeded RANSAC, refined by ICP that penalises interpenetration; best-scoring match first. A flagged match is
+    not applied: that fragment keeps its input pose and its row warns."""
     from bonegraph.geometry.reduce.assembly import reduce_by_fracture_surfaces
     from bonegraph.geometry.reduce.surface_match import MatchOptions
+    from bonegraph.geometry.reduce.trusted_poses import decide
 
     if len(fragments) < 2:
         raise InputDataError(f"reduce.match_fracture_surfaces: {len(fragments)} fragment(s); matching needs two "
@@ -275,24 +305,104 @@ def match_fracture_surfaces(*, fragments: Fragments, params: MatchFractureSurfac
     if not params.seeds:
         raise ParamError("reduce.match_fracture_surfaces.seeds: empty; give at least one seed, e.g. [0, 1, 2, 3]")
     reference = checked_reference(fragments, params, "reduce.match_fracture_surfaces")
+    fracture = fracture_options(params)
     options = MatchOptions(voxel_mm=params.voxel_mm, seeds=tuple(params.seeds), draws=params.draws,
                            fgr=params.fgr, penetration_weight=params.penetration_weight,
                            contact_mm=params.contact_mm, min_score=params.min_score, margin=params.margin,
                            distinct_mm=params.distinct_mm)
     meshes = {name: (mesh.vertices, mesh.faces) for name, mesh in fragments.items()}
-    steps = reduce_by_fracture_surfaces(meshes, reference, fracture_options(params), options)
-    matrices = {reference: np.eye(4)} | {step.name: step.matrix for step in steps}
-    rows = [{"fragment": step.name, "onto": step.onto, "score": step.match.score, "final_score": step.final_score,
-             "contact_fraction": step.match.contact_fraction,
-             "penetration_fraction": step.match.penetration_fraction, "rms_mm": step.match.rms_mm,
-             "second_score": step.match.second_score, "method": step.match.method,
-             "candidates": step.match.candidates, "fracture_faces": step.fracture_faces,
-             "ambiguous": step.match.ambiguous, "warning": ambiguity_warning(step.name, step.onto, step.match)}
-            for step in steps]
+    masks, refused = fracture_masks(meshes, fracture, volume, params)
+    steps = reduce_by_fracture_surfaces(meshes, reference, fracture, options, masks)
+    decisions = decide(steps, {name: v for name, (v, _) in meshes.items()})
+    matrices = {reference: np.eye(4)} | {d.step.name: d.matrix for d in decisions}
+    rows = [{"fragment": d.step.name, "onto": d.step.onto, "score": d.step.match.score,
+             "final_score": d.step.final_score, "contact_fraction": d.step.match.contact_fraction,
+             "penetration_fraction": d.step.match.penetration_fraction, "rms_mm": d.step.match.rms_mm,
+             "second_score": d.step.match.second_score, "method": d.step.match.method,
+             "candidates": d.step.match.candidates, "fracture_faces": d.step.fracture_faces,
+             "ambiguous": d.step.match.ambiguous, "applied": not d.kept,
+             "match_change_rms_mm": d.change_rms_mm, "match_change_rotation_deg": d.change_rotation_deg,
+             "warning": kept_warning(d, refused.get(d.step.name), params.landmarks_hint) if d.kept else ""}
+            for d in decisions]
     return {"transforms": Transforms.from_dict(matrices), "report": Table(tuple(rows), "fracture-surface matching")}
 
 
-class MirrorTemplateParams(FractureSurfaceParams):
+def kept_warning(decision, refused: str | None, landmarks_hint: str) -> str:
+    """Why a fragment was left at its input pose (``refused``: why it was not matched at all), and what to do."""
+    step = decision.step
+    if refused or step.match.method == "none":
+        why = f"not matched: {refused or decision.why}"
+    else:
+        why = (f"its match onto {step.onto!r} is doubtful: {decision.why}; the match would move it "
+               f"{decision.change_rms_mm:.1f} mm RMS / {decision.change_rotation_deg:.0f} deg")
+    return (f"fragment {step.name!r}: not moved (kept at its input pose), {why}. Check it, or reduce it from "
+            f"landmarks ({landmarks_hint})")
+
+
+def fracture_masks(meshes: dict, fracture, volume: Volume | None, params: ScreenedSurfaceParams
+                   ) -> tuple[dict[str, np.ndarray], dict[str, str]]:
+    """(name -> (m,) bool fracture faces, name -> why a fragment's were dropped): from the CT's cortical shell,
+    or by roughness without a ``volume`` (with one, ``params`` gives the HU thresholds); a fragment with less
+    than ``min_fracture_mm2`` of them, or more than ``max_fracture_fraction`` of its surface, gets none."""
+    from bonegraph.geometry.mesh.topology import face_areas
+    from bonegraph.geometry.reduce.cortical_shell import cortex_free_faces
+    from bonegraph.geometry.reduce.fracture_surface import fracture_faces
+
+    masks, refused = {}, {}
+    for name, (v, f) in meshes.items():
+        if volume is None:
+            found = fracture_faces(v, f, radius_mm=fracture.radius_mm, roughness_mm=fracture.roughness_mm,
+                                   close_rings=fracture.close_rings, min_area_mm2=fracture.min_area_mm2)
+        else:
+            found = cortex_free_faces(v, f, volume.voxels, volume.index_to_patient(), cortical_hu=params.cortical_hu,
+                                      contrast_hu=params.contrast_hu, close_rings=fracture.close_rings,
+                                      min_area_mm2=fracture.min_area_mm2)
+        areas = face_areas(v, f)
+        found_mm2, total_mm2 = float(areas[found].sum()), float(areas.sum())
+        if found_mm2 < params.min_fracture_mm2:
+            refused[name] = (f"{found_mm2:.0f} mm2 of fracture surface found, under min_fracture_mm2 "
+                             f"{params.min_fracture_mm2:g} (an intact bone?)")
+        elif found_mm2 > params.max_fracture_fraction * total_mm2:
+            refused[name] = (f"{found_mm2 / total_mm2:.0%} of its surface reads as fracture, over "
+                             f"max_fracture_fraction {params.max_fracture_fraction:g}: the fracture surface "
+                             "cannot be told from the cortex")
+        masks[name] = np.zeros_like(found) if name in refused else found
+    return masks, refused
+
+
+class FractureContactParams(ScreenedSurfaceParams):
+    """reduce.icp.fracture_contact: a fragment not matched, or whose refinement is flagged, keeps its coarse pose."""
+
+
+@node("reduce.icp.fracture_contact", version=1, interface="reduce.icp", params=FractureContactParams,
+      libraries=("scipy",), **ICP_PORTS)
+def icp_fracture_contact(*, fragments: Fragments, transforms: Transforms, params: FractureContactParams) -> dict:
+    """Refine coarse poses (landmarks) on the fracture surfaces (rough faces) by ICP that penalises
+    interpenetration, no global search; a refinement scoring below min_score keeps the coarse pose."""
+    from bonegraph.geometry.reduce.refine_from_pose import refine_from_poses
+    from bonegraph.geometry.reduce.surface_match import MatchOptions
+
+    missing = [n for n in transforms.names if n not in fragments.names]
+    if missing:
+        raise InputDataError(f"reduce.icp.fracture_contact: transforms name fragments {missing} that are not in "
+                             f"the input; have {list(fragments.names)}")
+    meshes = {name: (fragments[name].vertices, fragments[name].faces) for name in transforms.names}
+    masks, refused = fracture_masks(meshes, fracture_options(params), None, params)
+    options = MatchOptions(penetration_weight=params.penetration_weight, contact_mm=params.contact_mm,
+                           min_score=params.min_score)
+    steps = refine_from_poses(meshes, masks, dict(transforms.items()), options)
+    matrices = {transforms.names[0]: transforms[transforms.names[0]]} | {r.name: r.matrix for r in steps}
+    rows = [{"fragment": r.name, "onto": r.onto, "score": r.score, "contact_fraction": r.contact_fraction,
+             "penetration_fraction": r.penetration_fraction, "rms_mm": r.rms_mm, "applied": r.applied,
+             "change_rms_mm": r.change_rms_mm, "change_rotation_deg": r.change_deg,
+             "warning": "" if r.applied else (f"fragment {r.name!r}: its coarse (landmark) pose is kept, the fracture "
+                                              f"surfaces do not refine it: {refused.get(r.name, r.why)}; check "
+                                              "the landmarks")}
+            for r in steps]
+    return {"transforms": Transforms.from_dict(matrices), "report": Table(tuple(rows), "fracture-contact refinement")}
+
+
+class MirrorTemplateParams(FractureSurfaceParams, PlacingParams):
     seeds: tuple[int, ...] = param((0, 1, 2, 3), "Template fit: one RANSAC run per seed (numpy generator)")
     template_voxel_mm: float = param(3.0, "Template fit: cortex and template thinned to one point per voxel of "
                                      "this size for the features", unit="mm", gt=0, le=20)
