@@ -260,6 +260,9 @@ class MatchFractureSurfacesParams(ScreenedSurfaceParams, PlacingParams):
                                "beneath by less than this (no cortical shell)", unit="HU", gt=0, le=4000)
     landmarks_hint: str = param("graphs/reduce.json", "What a warning suggests for reducing a doubtful "
                                 "fragment from landmarks (a graph, or a node)")
+    max_fragments: int = param(12, "More fragments than this stop the node with an error: each step matches "
+                               "every pending fragment, so the cost grows with the square of the count (65 "
+                               "separate bones of a whole-body CT ran over 30 min)", ge=2, le=1000)
 
 
 def checked_reference(fragments: Fragments, params: PlacingParams, node_type: str) -> str:
@@ -302,6 +305,10 @@ def match_fracture_surfaces(*, fragments: Fragments, params: MatchFractureSurfac
     if len(fragments) < 2:
         raise InputDataError(f"reduce.match_fracture_surfaces: {len(fragments)} fragment(s); matching needs two "
                              "or more, check the fragments input")
+    if len(fragments) > params.max_fragments:
+        raise InputDataError(f"reduce.match_fracture_surfaces: {len(fragments)} fragments, more than max_fragments "
+                             f"{params.max_fragments} (separate intact bones?); crop the CT to the fractured bone, "
+                             "raise max_fragments, or reduce from landmarks")
     if not params.seeds:
         raise ParamError("reduce.match_fracture_surfaces.seeds: empty; give at least one seed, e.g. [0, 1, 2, 3]")
     reference = checked_reference(fragments, params, "reduce.match_fracture_surfaces")

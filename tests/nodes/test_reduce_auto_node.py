@@ -15,7 +15,7 @@ import bonegraph.scheduler
 from bonegraph.artifacts import Fragments, Mesh
 from bonegraph.artifacts.stl import write_binary_stl
 from bonegraph.artifacts.volume import Volume
-from bonegraph.errors import ParamError
+from bonegraph.errors import InputDataError, ParamError
 from bonegraph.geometry.reduce.rigid_transform import apply_transform, from_rotation_translation
 from bonegraph.io.meshes import read_stl
 from fracture_cases import split_by_height_field
@@ -64,6 +64,13 @@ def test_a_smooth_cut_is_flagged_with_a_warning_naming_the_fragment(parts):
                                             )["report"].rows
     assert row["ambiguous"] is True
     assert "fragment 'top'" in row["warning"] and "landmarks" in row["warning"]
+
+
+def test_more_fragments_than_max_fragments_stop_at_once_with_the_count(parts):
+    """A CT of separate intact bones (65 on the TotalSegmentator series) is refused before any matching."""
+    fragments = Fragments.from_dict({"bottom": Mesh(*parts[0]), "middle": Mesh(*parts[1]), "top": Mesh(*parts[2])})
+    with pytest.raises(InputDataError, match="3 fragments, more than max_fragments 2"):
+        reduce.match_fracture_surfaces(fragments=fragments, params=reduce.MatchFractureSurfacesParams(max_fragments=2))
 
 
 def test_an_unknown_reference_is_refused(parts):
