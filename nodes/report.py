@@ -33,6 +33,7 @@ class ReportParams(Params):
         "pins": Table | None,
         "pin_meshes": Fragments | None,
         "matches": Table | None,
+        "unreduced": Fragments | None,
     },
     outputs={"files": Files, "viewer": Table},
     params=ReportParams,
@@ -50,6 +51,7 @@ def report_html(
     overlap: OverlapMap | None = None,
     pin_meshes: Fragments | None = None,
     matches: Table | None = None,
+    unreduced: Fragments | None = None,
 ) -> dict:
     """report.html: tables per fragment and pair, a 3D view, pictures coloured by signed gap, histograms, warnings.
 
@@ -60,12 +62,13 @@ def report_html(
     they come from evaluate.gap_overlap), ``overlap`` from overlap.detect on them (the overlap
     regions the view highlights), ``pin_meshes`` from connect.pins, ``matches`` from
     reduce.match_fracture_surfaces (its report: a table of each match's score, the ambiguous
-    poses also listed as warnings). The ``viewer`` table says
+    poses also listed as warnings), ``unreduced`` with the fragments before the reduction (with
+    ``reference``, the reduced ones: the before / after reduction pictures). The ``viewer`` table says
     whether the view is embedded and how many faces it shows (its warning, printed after the
     run, says why not when three.js is not installed). The per-node timings are
     added after the run with ``bonegraph.report.html.add_run_section(text, manifest)``.
     """
-    from bonegraph.report.figures import deviation_scale_mm, report_figures
+    from bonegraph.report.figures import deviation_scale_mm, reduction_figures, report_figures
     from bonegraph.report.html import build_report
     from bonegraph.report.metrics import collect_metrics, metric_warnings
 
@@ -85,6 +88,8 @@ def report_html(
     figures = report_figures(
         fragments, list(metrics["pairs"]), deviation.data if deviation else None, params.limit_mm
     )
+    if unreduced is not None and reference is not None:
+        figures = reduction_figures(unreduced, reference) + figures
     section, row = "", {"viewer": "left out (viewer: false)"}
     if params.viewer:
         from bonegraph.report.viewer import ViewerUnavailable, viewer_section

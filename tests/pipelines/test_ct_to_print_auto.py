@@ -73,6 +73,8 @@ def test_a_displaced_piece_is_put_back_and_the_report_lists_the_match(tmp_path):
     section = re.search(r'<section id="matches">.*?</section>', text, re.DOTALL).group(0)
     assert f"<td>{moving}</td><td>{reference}</td><td>{row['score']:.3f}</td>" in section
     assert '<td class="ok">yes</td>' in section  # applied
+    captions = re.findall(r"<figcaption>(.*?)</figcaption>", text)
+    assert captions[0].startswith("Before the reduction (as loaded)") and captions[1].startswith("After the reduction")
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["print_problems"] == []
     assert list(metrics["pairs"]) == [f"{reference}|{moving}"]  # reduced: the pieces touch again
