@@ -12,6 +12,8 @@ Cases (inputs written under ``--work``, never into the project):
 - ``fsn_<case>_<bone>``: the FracSegNet pelvic label maps with two or more fragment labels, also
   reduced without landmarks (``graphs/variants/labels_to_print_auto.json``: the fragments sit near
   their fractured positions, so a right reduction moves them little);
+- ``fsn_002_LI_mirror``: FracSegNet 002's left hip bone fragments reduced onto its intact right one
+  (``graphs/reduce_mirror.json``; 004's other side is fractured too, no template);
 - ``dicom_<series>``: both DICOM series, through ``graphs/ct_to_fragments.json`` (intact bone:
   no fracture to fix, the meshes are what the CT holds) and ``graphs/ct_to_print_auto.json``
   (separate intact bones: every match should be refused, every piece left where it is).
@@ -91,6 +93,7 @@ def write_variants(work: Path) -> None:
                 "name": "tibial_pcl_avulsion"}
     (folder / "tibial_pcl_avulsion.json").write_text(json.dumps(avulsion, indent=1) + "\n")
     for name, path in (("ct_to_fragments", GRAPHS / "ct_to_fragments.json"),
+                       ("reduce_mirror", GRAPHS / "reduce_mirror.json"),
                        ("ct_to_print_auto", GRAPHS / "ct_to_print_auto.json"),
                        ("labels_to_print_auto", GRAPHS / "variants" / "labels_to_print_auto.json")):
         document = {"bonegraph": 1, "extends": str(path), "name": name}
@@ -112,6 +115,26 @@ def _lhdl_case(work: Path, bone: str, push_mm: float = 0.6, tilt_deg: float = 2.
         (folder / "proximal.stl").write_bytes(write_binary_stl(va, fa))
         (folder / "distal.stl").write_bytes(write_binary_stl(vb, fb))
     return folder
+
+
+def _mirror_case(work: Path, number: str, side: str, other: str) -> dict:
+    """Inputs of graphs/reduce_mirror.json: the fragment labels of ``side`` and the ``other`` side's
+    labels joined (the template), meshed as graphs/labels_to_print.json does, as binary STL."""
+    sys.path.insert(0, str(ROOT / "bench"))
+    from bench_reduce_mirror import joined, label_meshes
+
+    from bonegraph.artifacts.stl import write_binary_stl
+
+    folder = work / "inputs" / f"fsn_{number}_{side}_mirror"
+    if not folder.is_dir():
+        cache = work / "cache" / f"fsn_{number}_{side}_mirror"
+        fragments = label_meshes(number, side, cache)
+        (folder / "fragments").mkdir(parents=True)
+        for name, (v, f) in fragments.items():
+            (folder / "fragments" / f"{name}.stl").write_bytes(write_binary_stl(v, f))
+        template = joined(list(label_meshes(number, other, cache).values()))
+        (folder / "template.stl").write_bytes(write_binary_stl(*template))
+    return {"fragments": folder / "fragments", "template": folder / "template.stl"}
 
 
 def _sunk_case(work: Path, case: str) -> Path:
@@ -147,6 +170,7 @@ def real_cases(work: Path) -> list[Case]:
         folder = DATA / "fracsegnet_pelvic_fracture_ct" / number
         cases.append(Case(f"fsn_{number}_{bone}", (*labels, "labels_to_print_auto.json"), {
             "ct": folder / f"{number}_{bone}.nii.gz", "labels": folder / f"{number}_{bone}_mask.nii.gz"}))
+    cases.append(Case("fsn_002_LI_mirror", ("reduce_mirror.json",), _mirror_case(work, "002", "LI", "RI")))
     for series in ("vhf_pelvis_ct_dicom", "totalsegmentator_ct_dicom_j2k"):
         cases.append(Case(f"dicom_{series.split('_')[0]}", ("ct_to_fragments.json", "ct_to_print_auto.json"),
                           {"ct": DATA / series / "dicom"}))
@@ -192,10 +216,15 @@ def _matches(out: Path, cache_root: Path) -> dict:
     if not nodes:
         return {}
     rows = Cache(cache_root).get(nodes[0]["outputs"]["report"]).rows
-    return {"matches": "; ".join(f"{r['fragment']} {r['score']:.3f} {'applied' if r['applied'] else 'kept'} "
-                                 f"{r['match_change_rms_mm']:.1f} mm/{r['match_change_rotation_deg']:.1f} deg"
-                                 for r in rows),
-            "kept_at_input_pose": sum(not r["applied"] for r in rows)}
+
+    def described(r: dict) -> str:  # the matching's rows say applied / kept; the mirrored template's always apply
+        state = ("applied" if r.get("applied", True) else "kept") + (" flagged" if r.get("ambiguous") else "")
+        moved_mm = r.get("match_change_rms_mm", r.get("moved_rms_mm", 0.0))
+        moved_deg = r.get("match_change_rotation_deg", r.get("moved_deg", 0.0))
+        return f"{r['fragment']} {r['score']:.3f} {state} {moved_mm:.1f} mm/{moved_deg:.1f} deg"
+
+    return {"matches": "; ".join(described(r) for r in rows),
+            "kept_at_input_pose": sum(not r.get("applied", True) for r in rows)}
 
 
 def _removal_input(out: Path, cache_root: Path):
