@@ -217,14 +217,10 @@ def _matches(out: Path, cache_root: Path) -> dict:
         return {}
     rows = Cache(cache_root).get(nodes[0]["outputs"]["report"]).rows
 
-    def described(r: dict) -> str:  # the matching's rows say applied / kept; the mirrored template's always apply
-        state = ("applied" if r.get("applied", True) else "kept") + (" flagged" if r.get("ambiguous") else "")
-        moved_mm = r.get("match_change_rms_mm", r.get("moved_rms_mm", 0.0))
-        moved_deg = r.get("match_change_rotation_deg", r.get("moved_deg", 0.0))
-        return f"{r['fragment']} {r['score']:.3f} {state} {moved_mm:.1f} mm/{moved_deg:.1f} deg"
-
-    return {"matches": "; ".join(described(r) for r in rows),
-            "kept_at_input_pose": sum(not r.get("applied", True) for r in rows)}
+    return {"matches": "; ".join(f"{r['fragment']} {r['score']:.3f} {'applied' if r['applied'] else 'kept'} "
+                                 f"{r['match_change_rms_mm']:.1f} mm/{r['match_change_rotation_deg']:.1f} deg"
+                                 for r in rows),
+            "kept_at_input_pose": sum(not r["applied"] for r in rows)}
 
 
 def _removal_input(out: Path, cache_root: Path):

@@ -430,14 +430,14 @@ class MirrorTemplateParams(FractureSurfaceParams, PlacingParams):
                                   "the mirrored template by at most this", ge=0, le=1)
 
 
-@node("reduce.mirror_template", version=1, inputs={"fragments": Fragments, "template": Mesh},
+@node("reduce.mirror_template", version=2, inputs={"fragments": Fragments, "template": Mesh},
       outputs={"transforms": Transforms, "report": Table, "plane": Table}, params=MirrorTemplateParams,
       libraries=("open3d-cpu", "scipy"))
 def mirror_template(*, fragments: Fragments, template: Mesh, params: MirrorTemplateParams) -> dict:
     """Poses from the intact contralateral bone: mirrored across the mid-sagittal plane found from the
     scan's symmetry, each fragment's intact cortex fitted onto it (FPFH + seeded RANSAC, ICP), then
     the fragments refined against each other by their fracture surfaces (ICP that penalises
-    interpenetration)."""
+    interpenetration). A flagged pose is not applied: that fragment keeps its input pose and its row warns."""
     from bonegraph.geometry.reduce.icp import pose_change
     from bonegraph.geometry.reduce.mirror_reduction import MirrorOptions, reduce_by_mirrored_template
     from bonegraph.geometry.reduce.surface_match import MatchOptions
@@ -459,18 +459,23 @@ def mirror_template(*, fragments: Fragments, template: Mesh, params: MirrorTempl
     meshes = {name: (mesh.vertices, mesh.faces) for name, mesh in fragments.items()}
     result = reduce_by_mirrored_template(meshes, (template.vertices, template.faces), reference,
                                          fracture_options(params), options)
-    matrices = {reference: np.eye(4)} | {step.name: step.matrix for step in result.steps}
+    poses = {reference: np.eye(4)} | {step.name: step.matrix for step in result.steps}
+    flagged = {step.name for step in result.steps if step.match.ambiguous}  # doubtful: not applied
+    matrices = {name: np.eye(4) if name in flagged else pose for name, pose in poses.items()}
     fits = result.fits
 
     def row(name: str, onto: str, match, final_score: float) -> dict:
         vertices = fragments[name].vertices
-        moved_rms, _, moved_deg = pose_change(np.eye(4), matrices[name], vertices)
+        change_rms, _, change_deg = pose_change(np.eye(4), poses[name], vertices)
+        warning = ambiguity_warning(name, onto, match)
+        if name in flagged:
+            warning = f"{warning} (not moved: kept at its input pose; the pose found would move it {change_rms:.1f} mm)"
         return {"fragment": name, "onto": onto, "template_score": fits[name].score,
                 "template_second_score": fits[name].second_score, "score": match.score, "final_score": final_score,
                 "method": match.method, "fracture_faces": result.fracture_faces[name],
-                "change_from_template_mm": pose_change(result.template_poses[name], matrices[name], vertices)[0],
-                "moved_rms_mm": moved_rms, "moved_deg": moved_deg, "ambiguous": match.ambiguous,
-                "warning": ambiguity_warning(name, onto, match)}
+                "change_from_template_mm": pose_change(result.template_poses[name], poses[name], vertices)[0],
+                "ambiguous": match.ambiguous, "applied": name not in flagged, "match_change_rms_mm": change_rms,
+                "match_change_rotation_deg": change_deg, "warning": warning}
 
     rows = [row(reference, "the mirrored template", fits[reference], float("nan"))]
     rows += [row(step.name, step.onto or "the mirrored template", step.match, step.final_score)

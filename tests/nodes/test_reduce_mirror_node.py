@@ -55,6 +55,9 @@ def test_a_fragment_symmetric_on_the_template_is_flagged_with_a_warning_naming_i
     assert flagged, rows
     for row in flagged:
         assert f"fragment {row['fragment']!r}" in row["warning"] and "landmarks" in row["warning"]
+    assert rows["top"]["ambiguous"] and not rows["top"]["applied"]  # a doubtful pose is not applied
+    np.testing.assert_array_equal(out["transforms"]["top"], np.eye(4))
+    assert "kept at its input pose" in rows["top"]["warning"]
     (plane,) = out["plane"].rows
     assert abs(np.linalg.norm([plane["normal_x"], plane["normal_y"], plane["normal_z"]]) - 1.0) < 1e-9
 
@@ -96,6 +99,6 @@ def test_reduce_mirror_graph_writes_the_reduced_fragments_transforms_and_plane(s
     assert cKDTree(pieces[moved][0]).query(reduced)[0].max() < 1.0  # STL float32, the pose within ~0.3 mm RMS
     rows = {row["fragment"]: row for row in result.outputs["match"].rows}
     assert not rows[moved]["ambiguous"] and rows[moved]["warning"] == ""
-    assert rows[moved]["moved_rms_mm"] > 10.0  # the displacement was undone: it moved
+    assert rows[moved]["applied"] and rows[moved]["match_change_rms_mm"] > 10.0  # the displacement was undone
     (plane,) = result.outputs["plane"].rows
     assert plane_angle_deg(np.array([plane["normal_x"], plane["normal_y"], plane["normal_z"]]), NORMAL) < 0.05

@@ -51,7 +51,7 @@ def test_a_shipped_graph_finishes_clean_on_a_real_case(matrix, case, graph):
 
 
 FAR_MM = 10.0  # the fragments of these cases sit where they broke (FracSegNet) or are intact bones (DICOM)
-AUTO_ROWS = [("fsn_004_LI", "labels_to_print_auto"), ("dicom_vhf", "ct_to_print_auto")]
+AUTO_ROWS = [("fsn_004_LI", "labels_to_print_auto")]
 
 
 @pytest.mark.slow
@@ -79,3 +79,16 @@ def test_reduction_without_landmarks_never_throws_a_real_fragment_far(matrix, ca
         else:
             np.testing.assert_array_equal(transforms[match["fragment"]], np.eye(4))
             assert match["warning"].startswith(f"fragment {match['fragment']!r}: not moved"), match
+
+
+@pytest.mark.slow
+@pytest.mark.shared_data
+def test_a_ct_of_separate_intact_bones_stops_at_the_match_in_one_line(matrix):
+    """The VHF pelvis series holds 20 separate intact bones: ct_to_print_auto stops at its match with the
+    count and what to do (before max_fragments it matched them all, then the removal passed its time
+    limit on two of them)."""
+    work, cases = matrix
+    row = run_case(cases["dicom_vhf"], "ct_to_print_auto.json", work)
+    assert not row["finished"]
+    assert row["error"].startswith("bonegraph: error: node 'match' (reduce.match_fracture_surfaces)"), row
+    assert "more than max_fragments 12" in row["error"] and "crop the CT" in row["error"], row
