@@ -21,9 +21,10 @@ types can call on their normal path; two kinds of kernel are left to compile at 
 
 - kernels only a *fallback* reaches: a function passed as the argument of a parameter named
   ``fallback`` (by keyword, or by position where the called function's source is in the
-  package) is not followed, nor a function defined in the node for nothing but that argument
-  (``overlap.remove.project`` hands its Boolean cut to ``_remove(..., fallback)``: the cut's
-  seam repair, 5.8 s of compile, runs only for a pair the projection leaves unclean);
+  package), or as the method of a ``Fallback(...)`` (``split_choice``), is not followed, nor a
+  function defined in the node for nothing but that argument (``overlap.remove.project`` hands
+  its Boolean cut to ``_remove`` as ``Fallback(cut, 0.0)``: the cut's seam repair, 5.8 s of
+  compile, runs only for a pair the projection leaves unclean or newly thin);
 - kernels declared ``@kernel(..., ahead=False)`` (``geometry.spatial.kernels``): a kernel that
   only a rarely taken branch calls, whoever calls it.
 
@@ -45,6 +46,7 @@ from bonegraph.fingerprint import module_spec
 
 IN_PACKAGE = ("bonegraph", "bonegraph_nodes")
 FALLBACK = "fallback"   # the parameter name that marks a function as a fallback (module doc)
+FALLBACK_TYPE = "Fallback"  # ... and the call that wraps one (``split_choice.Fallback(method, thin_share)``)
 Kernel = tuple[str, str]  # (module, function name)
 Function = ast.FunctionDef | ast.AsyncFunctionDef
 
@@ -138,14 +140,17 @@ def _used_name(item: ast.AST) -> Kernel | None:
 def _uses(statement: ast.AST, items: list[ast.AST], defined: dict, imported: dict) -> frozenset[Kernel]:
     """The names ``statement`` (its nodes: ``items``) uses, except in what the reach walk does not
     follow: an argument bound to a parameter named ``fallback`` (by keyword, or by position where
-    the called function is in-package source), and a function defined in ``statement`` that is used
-    only as such an argument."""
+    the called function is in-package source) or the method of a ``Fallback(...)``, and a function
+    defined in ``statement`` that is used only as such an argument."""
     skipped: set[int] = set()
     for call in (item for item in items if isinstance(item, ast.Call)):
         callee = _callee(call.func, defined, imported)
         positional = [a.arg for a in callee.args.posonlyargs + callee.args.args] if callee is not None else []
         skipped |= {id(value) for value, parameter in zip(call.args, positional, strict=False) if parameter == FALLBACK}
         skipped |= {id(keyword.value) for keyword in call.keywords if keyword.arg == FALLBACK}
+        if isinstance(call.func, ast.Name) and call.func.id == FALLBACK_TYPE:
+            skipped |= {id(value) for value in call.args[:1]}
+            skipped |= {id(keyword.value) for keyword in call.keywords if keyword.arg == "method"}
     if skipped:
         loads = collections.defaultdict(list)
         for item in items:

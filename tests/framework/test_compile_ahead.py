@@ -31,6 +31,9 @@ def test_a_node_reaches_the_kernels_its_code_calls_and_no_others():
     assert {"tri_tri._test_pairs", "tri_tri._segments", "broadphase._pairs", "overlap_regions._edge_parity"} <= detect
     assert "seam_repair._repair" not in detect and "face_gaps._pair_gaps" not in detect
     assert {"face_gaps._pair_gaps", "seam_repair._repair"} <= kernels_of("overlap.remove.boolean")
+    # the projection's Boolean cut is its Fallback(cut, 0.0): its seam repair is left to its first call
+    assert "face_gaps._pair_gaps" in kernels_of("overlap.remove.project")
+    assert "seam_repair._repair" not in kernels_of("overlap.remove.project")
     assert kernels_of("reduce.paired_points") == {"rigid_fit._weighted_moments", "rigid_fit._residuals"}
     assert kernels_of("test.longest_edge") == {"overlap_check._longest_edge"}   # through `import ... as kernel`
     assert kernels_of("mesh.clean") == set() and kernels_of("test.const") == set()
