@@ -22,6 +22,9 @@ from bonegraph.geometry.reduce.symmetry_plane import plane_angle_deg, plane_of, 
 from bonegraph.geometry.reduce.template_fit import cortex_samples
 from bonegraph.geometry.spatial.signed_distance import SurfaceQuery
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[3] / "bench"))
+from bench_reduce_auto import random_pose  # noqa: E402  (the bench's seeded displacement, up to 30 mm / 45°)
+
 NORMAL = np.array([0.95, 0.2, 0.24]) / np.linalg.norm([0.95, 0.2, 0.24])
 
 
@@ -35,14 +38,6 @@ def test_plane_of_a_reflection_is_its_plane_and_a_leftover_turn_is_the_asymmetry
     assert plane_angle_deg(turned.normal, normal) < 1e-6 and abs(turned.asymmetry_deg - 2.0) < 1e-6
     with pytest.raises(ValueError, match="proper rotation"):
         plane_of(turn, np.zeros(3))
-
-
-def random_pose(rng: np.random.Generator, centre: np.ndarray) -> np.ndarray:
-    axis = rng.normal(size=3)
-    rotation = Rotation.from_rotvec(axis / np.linalg.norm(axis) * np.radians(rng.uniform(0.0, 45.0))).as_matrix()
-    shift = rng.normal(size=3)
-    shift *= rng.uniform(0.0, 30.0) / np.linalg.norm(shift)
-    return from_rotation_translation(rotation, centre + shift - rotation @ centre)
 
 
 @pytest.fixture(scope="module")
