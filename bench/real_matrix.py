@@ -13,7 +13,9 @@ Cases (inputs written under ``--work``, never into the project):
   reduced without landmarks (``graphs/variants/labels_to_print_auto.json``: the fragments sit near
   their fractured positions, so a right reduction moves them little);
 - ``fsn_002_LI_mirror``: FracSegNet 002's left hip bone fragments reduced onto its intact right one
-  (``graphs/reduce_mirror.json``; 004's other side is fractured too, no template);
+  (``graphs/reduce_mirror.json``; 004's other side is fractured too, no template), and the same
+  from the label map to printable parts (``fsn_002_LI_mirror_print``,
+  ``graphs/variants/labels_to_print_mirror.json``);
 - ``dicom_<series>``: both DICOM series, through ``graphs/ct_to_fragments.json`` (intact bone:
   no fracture to fix, the meshes are what the CT holds) and ``graphs/ct_to_print_auto.json``
   (separate intact bones: every match should be refused, every piece left where it is).
@@ -94,6 +96,7 @@ def write_variants(work: Path) -> None:
     (folder / "tibial_pcl_avulsion.json").write_text(json.dumps(avulsion, indent=1) + "\n")
     for name, path in (("ct_to_fragments", GRAPHS / "ct_to_fragments.json"),
                        ("reduce_mirror", GRAPHS / "reduce_mirror.json"),
+                       ("labels_to_print_mirror", GRAPHS / "variants" / "labels_to_print_mirror.json"),
                        ("ct_to_print_auto", GRAPHS / "ct_to_print_auto.json"),
                        ("labels_to_print_auto", GRAPHS / "variants" / "labels_to_print_auto.json")):
         document = {"bonegraph": 1, "extends": str(path), "name": name}
@@ -170,7 +173,11 @@ def real_cases(work: Path) -> list[Case]:
         folder = DATA / "fracsegnet_pelvic_fracture_ct" / number
         cases.append(Case(f"fsn_{number}_{bone}", (*labels, "labels_to_print_auto.json"), {
             "ct": folder / f"{number}_{bone}.nii.gz", "labels": folder / f"{number}_{bone}_mask.nii.gz"}))
-    cases.append(Case("fsn_002_LI_mirror", ("reduce_mirror.json",), _mirror_case(work, "002", "LI", "RI")))
+    mirror = _mirror_case(work, "002", "LI", "RI")
+    cases.append(Case("fsn_002_LI_mirror", ("reduce_mirror.json",), mirror))
+    folder = DATA / "fracsegnet_pelvic_fracture_ct" / "002"
+    cases.append(Case("fsn_002_LI_mirror_print", ("labels_to_print_mirror.json",), {
+        "ct": folder / "002_LI.nii.gz", "labels": folder / "002_LI_mask.nii.gz", "template": mirror["template"]}))
     for series in ("vhf_pelvis_ct_dicom", "totalsegmentator_ct_dicom_j2k"):
         cases.append(Case(f"dicom_{series.split('_')[0]}", ("ct_to_fragments.json", "ct_to_print_auto.json"),
                           {"ct": DATA / series / "dicom"}))

@@ -22,6 +22,7 @@ GRAPHS = {
     "lhdl_patella_r": ("stl_fix+project", "stl_fix+boolean", "stl_fix+laplacian"),
     "fsn_004_SA": ("labels_to_print+project", "labels_to_print+boolean", "labels_to_print+laplacian"),
     "dicom_vhf": ("ct_to_fragments",),
+    "fsn_002_LI_mirror_print": ("labels_to_print_mirror",),  # onto the mirrored intact other side
 }
 CLEARANCE_MM = 0.2
 ROWS = [pytest.param(case, graph, id=f"{case}-{graph}") for case, graphs in GRAPHS.items() for graph in graphs]
