@@ -28,6 +28,13 @@ def shell_hu(vertices: np.ndarray, faces: np.ndarray, voxels: np.ndarray, index_
              depths_mm: tuple[float, ...] = SHELL_MM) -> np.ndarray:
     """(m,) float32 HU: the densest CT sample at ``depths_mm`` beneath each face of (``vertices`` (n, 3) LPS mm,
     ``faces`` (m, 3), outward) in ``voxels`` (HU on the grid ``index_to_patient`` (4, 4) maps to LPS mm)."""
+    return samples_beneath(vertices, faces, voxels, index_to_patient, depths_mm).max(axis=0)
+
+
+def samples_beneath(vertices: np.ndarray, faces: np.ndarray, voxels: np.ndarray, index_to_patient: np.ndarray,
+                    depths_mm: tuple[float, ...]) -> np.ndarray:
+    """(len(depths_mm), m) float32 HU: the CT (trilinear) at each of ``depths_mm`` beneath each face
+    (arguments as for ``shell_hu``); the volume is read as it is, not copied."""
     from scipy.ndimage import map_coordinates
 
     vertices = np.asarray(vertices, dtype=np.float64)
@@ -38,8 +45,8 @@ def shell_hu(vertices: np.ndarray, faces: np.ndarray, voxels: np.ndarray, index_
     points = centroids[None] - np.asarray(depths_mm, dtype=np.float64)[:, None, None] * normals[None]
     to_index = np.linalg.inv(index_to_patient)
     index = points.reshape(-1, 3) @ to_index[:3, :3].T + to_index[:3, 3]
-    samples = map_coordinates(np.asarray(voxels, dtype=np.float32), index.T, order=1, mode="nearest")
-    return samples.reshape(len(depths_mm), len(faces)).max(axis=0)
+    samples = map_coordinates(np.asarray(voxels), index.T, output=np.float32, order=1, mode="nearest")
+    return samples.reshape(len(depths_mm), len(faces))
 
 
 def cortex_free_faces(
@@ -57,7 +64,7 @@ def cortex_free_faces(
     CT (``voxels``, ``index_to_patient`` as for ``shell_hu``): shell HU below ``cortical_hu`` and less than
     ``contrast_hu`` above the core HU."""
     faces = np.asarray(faces, dtype=np.int64)
-    shell = shell_hu(vertices, faces, voxels, index_to_patient, SHELL_MM)
-    core = shell_hu(vertices, faces, voxels, index_to_patient, CORE_MM)
+    samples = samples_beneath(vertices, faces, voxels, index_to_patient, SHELL_MM + CORE_MM)  # one pass
+    shell, core = samples[: len(SHELL_MM)].max(axis=0), samples[len(SHELL_MM) :].max(axis=0)
     soft = (shell < cortical_hu) & (shell - core < contrast_hu)
     return tidy_surface(vertices, faces, soft, close_rings, min_area_mm2)
