@@ -353,13 +353,11 @@ def fracture_masks(meshes: dict, fracture, volume: Volume | None, params: Screen
     than ``min_fracture_mm2`` of them, or more than ``max_fracture_fraction`` of its surface, gets none."""
     from bonegraph.geometry.mesh.topology import face_areas
     from bonegraph.geometry.reduce.cortical_shell import cortex_free_faces
-    from bonegraph.geometry.reduce.fracture_surface import fracture_faces
 
     masks, refused = {}, {}
     for name, (v, f) in meshes.items():
         if volume is None:
-            found = fracture_faces(v, f, radius_mm=fracture.radius_mm, roughness_mm=fracture.roughness_mm,
-                                   close_rings=fracture.close_rings, min_area_mm2=fracture.min_area_mm2)
+            found = fracture.faces(v, f)
         else:
             found = cortex_free_faces(v, f, volume.voxels, volume.index_to_patient(), cortical_hu=params.cortical_hu,
                                       contrast_hu=params.contrast_hu, close_rings=fracture.close_rings,

@@ -47,6 +47,11 @@ class FractureOptions:
     close_rings: int = 1
     min_area_mm2: float = 20.0
 
+    def faces(self, vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+        """(m,) bool: the rough fracture faces of (``vertices`` (n, 3) mm, ``faces`` (m, 3)) by these knobs."""
+        return fracture_faces(vertices, faces, radius_mm=self.radius_mm, roughness_mm=self.roughness_mm,
+                              close_rings=self.close_rings, min_area_mm2=self.min_area_mm2)
+
 
 @dataclass(frozen=True)
 class PlacedFragment:
@@ -172,9 +177,7 @@ def reduce_by_fracture_surfaces(
     Best match first; when the final check flags a pose, each step's runner-up is tried in its place
     (the rest best first again) and the assembly with the highest sum of final scores is kept."""
     if masks is None:
-        masks = {name: fracture_faces(v, f, radius_mm=fracture.radius_mm, roughness_mm=fracture.roughness_mm,
-                                      close_rings=fracture.close_rings, min_area_mm2=fracture.min_area_mm2)
-                 for name, (v, f) in meshes.items()}
+        masks = {name: fracture.faces(v, f) for name, (v, f) in meshes.items()}
     fragments = Fragments(meshes, masks, {name: fragment_samples(*meshes[name], masks[name]) for name in meshes},
                           {name: face_areas(*meshes[name]) for name in meshes}, fracture, options)
     start = Assembly({reference: np.eye(4)}, dict(masks), ())

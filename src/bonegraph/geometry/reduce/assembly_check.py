@@ -15,10 +15,9 @@ from dataclasses import replace
 
 import numpy as np
 
-from bonegraph.geometry.mesh.topology import face_areas
 from bonegraph.geometry.reduce.contact_icp import ContactSamples
 from bonegraph.geometry.reduce.placed_union import placed_union
-from bonegraph.geometry.reduce.surface_match import MatchOptions, contact_target, pose_score
+from bonegraph.geometry.reduce.surface_match import MatchOptions, free_target, pose_score
 
 
 def final_score(name: str, pose: np.ndarray, samples: ContactSamples, others: dict[str, np.ndarray],
@@ -29,8 +28,8 @@ def final_score(name: str, pose: np.ndarray, samples: ContactSamples, others: di
     union = placed_union(meshes, others, masks)
     if not union.free.any() or len(samples.points) == 0:
         return 0.0, 0.0, 0.0
-    area = float(face_areas(union.vertices, union.faces[union.free]).sum())
-    return pose_score(samples, pose, contact_target(union.vertices, union.faces, union.free), area, options)
+    target, area = free_target(union)
+    return pose_score(samples, pose, target, area, options)
 
 
 def checked_steps(steps: list, meshes: dict[str, tuple[np.ndarray, np.ndarray]], masks: dict[str, np.ndarray],

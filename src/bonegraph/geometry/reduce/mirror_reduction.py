@@ -42,15 +42,15 @@ from bonegraph.geometry.reduce.assembly import (
     with_placed,
 )
 from bonegraph.geometry.reduce.assembly_check import checked_steps
-from bonegraph.geometry.reduce.contact_icp import ContactSamples, refine_contact
-from bonegraph.geometry.reduce.fracture_surface import fracture_faces
+from bonegraph.geometry.reduce.contact_icp import ContactSamples
 from bonegraph.geometry.reduce.placed_union import placed_union
 from bonegraph.geometry.reduce.rigid_transform import apply_transform, compose, invert, snapped
 from bonegraph.geometry.reduce.surface_match import (
     MatchOptions,
     SurfaceMatch,
-    contact_target,
+    contact_refined,
     fragment_samples,
+    free_target,
     pose_score,
 )
 from bonegraph.geometry.reduce.symmetry_plane import Plane, first_guess, plane_of
@@ -114,21 +114,17 @@ def refined_step(fragments: Fragments, assembly: Assembly, name: str, start: np.
     if not union.free.any() or len(samples.points) < 3:
         return SurfaceMatch(start, 0.0, 0.0, 0.0, float("nan"), "template", fit.second_score, fit.candidates,
                             True, doubt or "no fracture surface to refine against: template pose kept"), ""
-    area = float(face_areas(union.vertices, union.faces[union.free]).sum())
-    target = contact_target(union.vertices, union.faces, union.free)
+    target, area = free_target(union)
     before = pose_score(samples, start, target, area, match_options)
-    refined = refine_contact(thinned(samples, options.refine_voxel_mm), start, target,
-                             distances_mm=match_options.distances_mm, iterations=match_options.iterations,
-                             facing_deg=match_options.facing_deg,
-                             penetration_weight=match_options.penetration_weight)
-    after = pose_score(samples, refined.matrix, target, area, match_options)
+    fit_icp = contact_refined(thinned(samples, options.refine_voxel_mm), start, target, match_options)
+    after = pose_score(samples, fit_icp.matrix, target, area, match_options)
     mates = after[0] >= match_options.min_score
-    if (after[0] > before[0] and rms_apart(refined.matrix, start, samples.points) <= options.max_refine_mm
-            and (mates or on_template(refined.matrix) >= on_template(start) - options.template_slack)):
-        matrix, (score, contact, penetration), method = refined.matrix, after, "template + contact icp"
+    if (after[0] > before[0] and rms_apart(fit_icp.matrix, start, samples.points) <= options.max_refine_mm
+            and (mates or on_template(fit_icp.matrix) >= on_template(start) - options.template_slack)):
+        matrix, (score, contact, penetration), method = fit_icp.matrix, after, "template + contact icp"
     else:
         matrix, (score, contact, penetration), method = start, before, "template"
-    match = SurfaceMatch(matrix, score, contact, penetration, refined.rms_mm, method, fit.second_score,
+    match = SurfaceMatch(matrix, score, contact, penetration, fit_icp.rms_mm, method, fit.second_score,
                          fit.candidates, bool(doubt), doubt)
     return match, resting_on(samples, matrix, union, target)
 
@@ -140,8 +136,7 @@ def next_fragment(fragments: Fragments, assembly: Assembly, starts: dict[str, np
     union = placed_union(fragments.meshes, assembly.poses, assembly.free)
     if not union.free.any():
         return pending[0]
-    target = contact_target(union.vertices, union.faces, union.free)
-    area = float(face_areas(union.vertices, union.faces[union.free]).sum())
+    target, area = free_target(union)
     contact = [pose_score(fragments.samples[name], starts[name], target, area, fragments.options)[1]
                if len(fragments.samples[name].points) else 0.0 for name in pending]
     return pending[int(np.argmax(contact))]
@@ -156,9 +151,7 @@ def reduce_by_mirrored_template(
 ) -> MirrorReduction:
     """Poses of the fragments ``meshes`` (name -> (V (n, 3) mm, F)) from the contralateral bone
     ``template`` (V, F) (closed, outward, in the same scan frame); ``reference`` stays. See the module doc."""
-    masks = {name: fracture_faces(v, f, radius_mm=fracture.radius_mm, roughness_mm=fracture.roughness_mm,
-                                  close_rings=fracture.close_rings, min_area_mm2=fracture.min_area_mm2)
-             for name, (v, f) in meshes.items()}
+    masks = {name: fracture.faces(v, f) for name, (v, f) in meshes.items()}
     template_vertices = np.asarray(template[0], dtype=np.float64)
     guess = first_guess(template_vertices, np.concatenate([v for v, _ in meshes.values()]))
     mirrored = template_of(apply_transform(guess, template_vertices), np.asarray(template[1])[:, ::-1])

@@ -13,11 +13,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bonegraph.geometry.mesh.topology import face_areas
-from bonegraph.geometry.reduce.contact_icp import refine_contact
 from bonegraph.geometry.reduce.icp import pose_change
 from bonegraph.geometry.reduce.placed_union import placed_union
-from bonegraph.geometry.reduce.surface_match import MatchOptions, contact_target, fragment_samples, pose_score
+from bonegraph.geometry.reduce.surface_match import (
+    MatchOptions,
+    contact_refined,
+    fragment_samples,
+    free_target,
+    pose_score,
+)
 
 
 @dataclass(frozen=True)
@@ -55,11 +59,8 @@ def refine_from_poses(meshes: dict[str, tuple[np.ndarray, np.ndarray]], masks: d
                                "too little fracture surface found", 0.0, 0.0))
             placed[name] = coarse[name]
             continue
-        target = contact_target(union.vertices, union.faces, union.free)
-        fit = refine_contact(samples, coarse[name], target, distances_mm=options.distances_mm,
-                             iterations=options.iterations, facing_deg=options.facing_deg,
-                             penetration_weight=options.penetration_weight)
-        area = float(face_areas(union.vertices, union.faces[union.free]).sum())
+        target, area = free_target(union)
+        fit = contact_refined(samples, coarse[name], target, options)
         score, contact, penetration = pose_score(samples, fit.matrix, target, area, options)
         why = "" if score >= options.min_score else f"poor fit: score {score:.2f} < min_score {options.min_score}"
         rms, _, angle = pose_change(coarse[name], fit.matrix, meshes[name][0])

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from bonegraph.geometry.mesh.neighbourhood import grow, vertex_adjacency
+from bonegraph.geometry.mesh.topology import face_areas
 from bonegraph.geometry.reduce.contact_icp import ContactSamples, ContactTarget, refine_contact
 from bonegraph.geometry.reduce.global_match import global_candidates
 from bonegraph.geometry.reduce.icp import face_samples
@@ -90,6 +91,18 @@ def contact_target(vertices: np.ndarray, faces: np.ndarray, fracture: np.ndarray
     return ContactTarget(SurfaceQuery(vertices, np.asarray(faces)[fracture]), SurfaceQuery(vertices, faces))
 
 
+def free_target(union) -> tuple[ContactTarget, float]:
+    """The queries on the free fracture faces of ``union`` (``placed_union.PlacedUnion``) and their area (mm²)."""
+    area = float(face_areas(union.vertices, union.faces[union.free]).sum())
+    return contact_target(union.vertices, union.faces, union.free), area
+
+
+def contact_refined(samples: ContactSamples, start: np.ndarray, target: ContactTarget, options: MatchOptions):
+    """``contact_icp.refine_contact`` of ``samples`` from ``start`` (4, 4) onto ``target`` with ``options``' knobs."""
+    return refine_contact(samples, start, target, distances_mm=options.distances_mm, iterations=options.iterations,
+                          facing_deg=options.facing_deg, penetration_weight=options.penetration_weight)
+
+
 def pose_score(samples: ContactSamples, pose: np.ndarray, target: ContactTarget, fixed_area_mm2: float,
                options: MatchOptions) -> tuple[float, float, float]:
     """(score, contact fraction, penetration fraction) of ``samples`` placed by ``pose`` (4, 4)."""
@@ -119,9 +132,7 @@ def match_surfaces(
                                    seeds=options.seeds, draws=options.draws, fgr=options.fgr)
     refined = []
     for candidate in candidates:
-        fit = refine_contact(samples, candidate.matrix, target, distances_mm=options.distances_mm,
-                             iterations=options.iterations, facing_deg=options.facing_deg,
-                             penetration_weight=options.penetration_weight)
+        fit = contact_refined(samples, candidate.matrix, target, options)
         refined.append((pose_score(samples, fit.matrix, target, fixed_area_mm2, options), fit, candidate.method))
     order = sorted(range(len(refined)), key=lambda i: (-refined[i][0][0], i))
     (score, contact, penetration), fit, method = refined[order[0]]
