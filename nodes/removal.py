@@ -47,6 +47,7 @@ penetration they need against the current meshes (they change them pair after pa
 from __future__ import annotations
 
 import collections
+import functools
 import time
 from typing import TYPE_CHECKING
 
@@ -593,10 +594,11 @@ def _projected(va, fa, vb, fb, share_a: float, params: RemoveParams, deadline, d
     return va, fa, vb, fb, {**details, **own, "fallback": "project"}
 
 
-def _cut(va, fa, vb, fb, share_a: float, names: tuple, params: RemoveParams, deadline, local: bool) -> tuple:
-    """The Boolean removal (default slivers and seam repair) of a pair the projection could not
-    clear, as a pair method's result (``fallback`` "boolean"); the pair as it came where the cut
-    would consume a fragment (the caller then keeps its own result)."""
+def _cut(params: RemoveParams, va, fa, vb, fb, share_a: float, names: tuple, deadline, local: bool) -> tuple:
+    """A pair method once ``params`` is bound (``functools.partial``): the Boolean removal (default
+    slivers and seam repair) of a pair the projection could not clear, as a pair method's result
+    (``fallback`` "boolean"); the pair as it came where the cut would consume a fragment (the
+    caller then keeps its own result)."""
     from bonegraph.geometry.removal.boolean_ops import FragmentConsumed, boolean_pair
     from bonegraph.geometry.removal.clearance_projection import project_pair
 
@@ -659,11 +661,8 @@ def remove_laplacian(*, fragments: Fragments, overlap: OverlapMap | None, params
     def projection(va, fa, vb, fb, share_a, names, deadline, local):
         return _projected(va, fa, vb, fb, share_a, params, deadline, {}, local)
 
-    def cut(va, fa, vb, fb, share_a, names, deadline, local):
-        return _cut(va, fa, vb, fb, share_a, names, params, deadline, local)
-
     instead = "overlap.remove.project or overlap.remove.boolean"
-    fallbacks = (Fallback(projection), Fallback(cut, 0.0))
+    fallbacks = (Fallback(projection), Fallback(functools.partial(_cut, params), 0.0))
     return _remove(fragments, overlap, params, method, True, instead, "overlap.remove.laplacian", fallbacks)
 
 
@@ -694,13 +693,9 @@ def remove_project(*, fragments: Fragments, overlap: OverlapMap | None, params: 
         va, fa, vb, fb, details = _same_faces(result, fa, fb)
         return va, fa, vb, fb, {**details, "fallback": ""}
 
-    def cut(va, fa, vb, fb, share_a, names, deadline, local):
-        return _cut(va, fa, vb, fb, share_a, names, params, deadline, local)
-
     instead, variant = "overlap.remove.boolean", "overlap.remove.project"
-    return _remove(
-        fragments, overlap, params, method, True, instead, variant, (Fallback(cut, 0.0),), True, local_split=True
-    )
+    fallbacks = (Fallback(functools.partial(_cut, params), 0.0),)
+    return _remove(fragments, overlap, params, method, True, instead, variant, fallbacks, True, local_split=True)
 
 
 @node(
