@@ -42,6 +42,7 @@ BONES = DATA / "staple_lhdl_ct_bones"
 sys.path.insert(0, str(ROOT / "bench"))
 
 from bench_detect import cut_bone, cut_bone_pieces  # noqa: E402
+from bench_fracture_hu import labelled_fragments  # noqa: E402
 from bench_reduce_auto import random_pose  # noqa: E402
 
 from bonegraph.geometry.mesh.cleaning import submesh  # noqa: E402
@@ -109,14 +110,10 @@ def lhdl_case(bone: str, pieces: int, seed: int) -> dict:
 
 
 def label_meshes(case: str, bone: str, cache: Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """The fragment labels of ``case`` ``bone`` (LI / RI) meshed as graphs/labels_to_print.json does."""
-    import bonegraph.scheduler
-
-    folder = DATA / "fracsegnet_pelvic_fracture_ct" / case
-    run = bonegraph.scheduler.run(ROOT / "graphs" / "labels_to_print.json", until="smooth", executor="serial",
-                                  inputs={"ct": str(folder / f"{case}_{bone}.nii.gz"),
-                                          "labels": str(folder / f"{case}_{bone}_mask.nii.gz")}, cache_dir=cache)
-    return {name: (mesh.vertices, mesh.faces) for name, mesh in run.artifact("smooth.fragments").items()}
+    """The fragment labels of ``case`` ``bone`` (LI / RI) meshed as graphs/labels_to_print.json does
+    (``bench_fracture_hu.labelled_fragments``)."""
+    fragments, _, _ = labelled_fragments(f"{case}_{bone}", cache)
+    return {name: (mesh.vertices, mesh.faces) for name, mesh in fragments.items()}
 
 
 def joined(meshes: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
