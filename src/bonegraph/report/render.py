@@ -17,6 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from bonegraph.geometry.mesh.topology import distinct_corners
+
 DEFAULT_DISPLAY_FACES = 40_000
 GAP_CMAP = "RdBu"  # signed gap: red = overlap, blue = gap
 GREYS = ((0.80, 0.78, 0.72), (0.68, 0.74, 0.80), (0.78, 0.70, 0.76), (0.72, 0.80, 0.70), (0.82, 0.74, 0.64))
@@ -55,11 +57,7 @@ def cluster_decimate(
         n_known = np.bincount(cluster, weights=known.astype(float), minlength=len(counts))
         merged_scalar = np.divide(total, n_known, out=np.full(len(counts), np.nan), where=n_known > 0)
     new_faces = cluster[faces]
-    keep = (
-        (new_faces[:, 0] != new_faces[:, 1])
-        & (new_faces[:, 1] != new_faces[:, 2])
-        & (new_faces[:, 2] != new_faces[:, 0])
-    )
+    keep = distinct_corners(new_faces)
     return merged, new_faces[keep], merged_scalar
 
 

@@ -26,6 +26,7 @@ from scipy.spatial import cKDTree
 from bonegraph.artifacts import Fragments, Mesh
 from bonegraph.artifacts.overlap import OverlapMap
 from bonegraph.geometry.mesh.decimation import decimate
+from bonegraph.geometry.mesh.topology import distinct_corners
 from bonegraph.report.figures import DEVIATION, GAP, pair_zones, zone_layer
 from bonegraph.report.render import GREYS, view_rotation
 
@@ -60,8 +61,7 @@ class ViewingMeshes:
         vertices, faces = decimate(mesh.vertices, mesh.faces, self.max_faces, name=name)
         nearest = cKDTree(mesh.vertices).query(vertices)[1]
         corners = nearest[faces]
-        whole = (corners[:, 0] != corners[:, 1]) & (corners[:, 1] != corners[:, 2]) & (corners[:, 0] != corners[:, 2])
-        kept, faces = np.unique(corners[whole], return_inverse=True)
+        kept, faces = np.unique(corners[distinct_corners(corners)], return_inverse=True)
         faces = faces.reshape(-1, 3)
         self.reductions.append((mesh.faces, kept, faces))
         return kept, faces

@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from bonegraph.errors import InputDataError
+from bonegraph.geometry.mesh.topology import distinct_corners
 from bonegraph.geometry.mesh.validation import checked_mesh
 
 
@@ -27,8 +28,7 @@ def welded(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndar
         return vertices, faces.astype(np.int32)
     unique, inverse = np.unique(vertices, axis=0, return_inverse=True)
     faces = inverse.reshape(-1)[np.asarray(faces, dtype=np.int64)]
-    keep = (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 2] != faces[:, 0])
-    faces = faces[keep]
+    faces = faces[distinct_corners(faces)]
     used, compact = np.unique(faces, return_inverse=True)
     return unique[used], compact.reshape(-1, 3).astype(np.int32)
 
@@ -55,8 +55,7 @@ def already_welded(vertices: np.ndarray, faces: np.ndarray) -> bool:
     key.sort()
     if np.any(key[1:] == key[:-1]):
         return False
-    distinct = (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 2] != faces[:, 0])
-    return bool(distinct.all() and np.bincount(faces.ravel(), minlength=len(vertices)).all())
+    return bool(distinct_corners(faces).all() and np.bincount(faces.ravel(), minlength=len(vertices)).all())
 
 
 def manifold_solid(vertices: np.ndarray, faces: np.ndarray, name: str = "mesh"):

@@ -64,6 +64,11 @@ class EdgeTopology:
         return int(np.count_nonzero(self.same_direction & (self.face_count == 2)))
 
 
+def distinct_corners(faces: np.ndarray) -> np.ndarray:
+    """(m,) bool: the faces (m, 3) whose three corners are three different vertices."""
+    return (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 2] != faces[:, 0])
+
+
 def directed_edges(faces: np.ndarray) -> np.ndarray:
     """(3m, 2) int64 half-edges ``(f[k], f[k+1])``, face-major: row 3*i+k belongs to face i."""
     faces = np.asarray(faces, dtype=np.int64)
