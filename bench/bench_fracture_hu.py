@@ -1,4 +1,4 @@
-"""bench_fracture_hu.py — fracture surfaces found from the CT (cortical_shell) and from roughness, on real fragments.
+"""bench_fracture_hu.py — fracture surfaces found facing a neighbour, from the CT and from roughness, on real fragments.
 
 The FracSegNet pelves in ../shared/data come with per-fragment labels. Each label is meshed as
 ``graphs/labels_to_print.json`` meshes it (marching cubes on the CT, cleaned, Taubin-smoothed) and
@@ -11,9 +11,12 @@ its faces are judged against two ground truths from the label map:
   small gap (and the cortex rim along the fracture line).
 
 Reported per fragment (area-weighted): recall of the contact faces, precision against the zone,
-the area marked (mm², of the fragment's total), seconds; for the CT method
-(``cortex_free_faces``) and the roughness method (``fracture_faces``, as the STL-only path runs
-it). Writes bench/results/fracture_hu.json.
+the area marked (mm², of the fragment's total), seconds; for the faces facing another fragment as
+segmented (``facing_faces`` at ``FACING_GAP_MM``, what ``labels_to_print_auto`` runs; both ground
+truths come from the same label map, so this scores how well the meshes keep what the labels say),
+the same faces with no cortex beneath (what ``ct_to_print_auto`` runs), the CT method
+(``cortex_free_faces``) and the roughness method (``fracture_faces``, as the STL-only path runs it).
+Writes bench/results/fracture_hu.json.
 
 Run: ``.venv/bin/python bench/bench_fracture_hu.py [--cases 004_LI ...] [--work out/fracture_hu]``
 """
@@ -33,6 +36,7 @@ RESULTS = ROOT / "bench" / "results"
 CASES = ("002_LI", "004_LI", "004_RI", "004_SA")
 CONTACT_MM = 1.0
 ZONE_MM = 3.0
+FACING_GAP_MM = 6.0  # the neighbour_gap_mm of labels_to_print_auto and ct_to_print_auto
 
 
 def labelled_fragments(case: str, cache_dir: Path):
@@ -76,6 +80,7 @@ def scores(found: np.ndarray, distance: np.ndarray, areas: np.ndarray) -> dict:
 def main() -> None:
     from bonegraph.geometry.mesh.topology import face_areas
     from bonegraph.geometry.reduce.cortical_shell import cortex_free_faces
+    from bonegraph.geometry.reduce.facing_surfaces import facing_faces
     from bonegraph.geometry.reduce.fracture_surface import fracture_faces
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -86,15 +91,21 @@ def main() -> None:
     rows = []
     for case in args.cases:
         fragments, volume, labels = labelled_fragments(case, args.work / "cache")
+        start = time.perf_counter()
+        facing = facing_faces({name: (mesh.vertices, mesh.faces) for name, mesh in fragments.items()},
+                              gap_mm=FACING_GAP_MM)
+        facing_seconds = (time.perf_counter() - start) / len(fragments)
         for value, name in labels.names.items():
             mesh = fragments[name]
             v, f = mesh.vertices, mesh.faces
             distance, areas = distance_to_other_labels(labels, value, v, f), face_areas(v, f)
             row = {"case": case, "fragment": name, "faces": len(f), "area_mm2": round(float(areas.sum()), 1),
                    "contact_mm2": round(float(areas[distance <= CONTACT_MM].sum()), 1)}
+            row["facing"] = scores(facing[name], distance, areas) | {"seconds": round(facing_seconds, 2)}
             start = time.perf_counter()
             found = cortex_free_faces(v, f, volume.voxels, volume.index_to_patient())
             row["ct"] = scores(found, distance, areas) | {"seconds": round(time.perf_counter() - start, 2)}
+            row["facing_ct"] = scores(found & facing[name], distance, areas)
             if not args.no_roughness:
                 start = time.perf_counter()
                 found = fracture_faces(v, f)

@@ -232,6 +232,11 @@ class ScreenedSurfaceParams(FractureSurfaceParams):
     min_fracture_mm2: float = param(100.0, "A fragment with less fracture surface than this is not matched (an "
                                     "intact bone): it keeps its input pose, with a warning", unit="mm2",
                                     ge=0, le=100000)
+    neighbour_gap_mm: float = param(0.0, "Fracture surface from the fragments as scanned: the faces that face "
+                                    "another fragment within this gap (facing_surfaces; for fragments meshed "
+                                    "from one CT or label map, in its frame). With the volume input too, only "
+                                    "those with no cortex beneath (a joint's cortical surfaces face each other "
+                                    "as well). 0: off, the roughness or the CT alone", unit="mm", ge=0, le=50)
     max_fracture_fraction: float = param(0.6, "A fragment with more of its surface read as fracture than this is "
                                          "not matched (the detector cannot tell its cortex, as on a thick-slice "
                                          "CT): it keeps its input pose, with a warning", gt=0, le=1)
@@ -254,6 +259,8 @@ class MatchFractureSurfacesParams(ScreenedSurfaceParams, PlacingParams):
     draws: int = param(20000, "Global match: RANSAC triples drawn per seed", ge=100, le=1000000)
     fgr: bool = param(False, "Global match: add an Open3D fast global registration candidate (its pose "
                       "varies from run to run: on, two runs may differ)")
+    try_input_pose: bool = param(True, "Global match: the fragment's input pose is a candidate too, as it is and "
+                                 "refined (fragments meshed from one scan lie near their place)")
     cortical_hu: float = param(700.0, "Fracture surface from the CT (volume input): faces whose densest HU "
                                "0.5-1.5 mm beneath is below this", unit="HU", gt=-1000, le=4000)
     contrast_hu: float = param(150.0, "Fracture surface from the CT: ... and exceeds the densest HU 3-5 mm "
@@ -289,7 +296,7 @@ def ambiguity_warning(name: str, onto: str, match) -> str:
             "or reduce this fragment from landmarks (graphs/reduce.json)")
 
 
-@node("reduce.match_fracture_surfaces", version=3, inputs={"fragments": Fragments, "volume": Volume | None},
+@node("reduce.match_fracture_surfaces", version=4, inputs={"fragments": Fragments, "volume": Volume | None},
       outputs={"transforms": Transforms, "report": Table}, params=MatchFractureSurfacesParams,
       libraries=("open3d-cpu", "scipy"))
 def match_fracture_surfaces(*, fragments: Fragments, params: MatchFractureSurfacesParams,
@@ -314,7 +321,8 @@ def match_fracture_surfaces(*, fragments: Fragments, params: MatchFractureSurfac
     reference = checked_reference(fragments, params, "reduce.match_fracture_surfaces")
     fracture = fracture_options(params)
     options = MatchOptions(voxel_mm=params.voxel_mm, seeds=tuple(params.seeds), draws=params.draws,
-                           fgr=params.fgr, penetration_weight=params.penetration_weight,
+                           fgr=params.fgr, input_pose=params.try_input_pose,
+                           penetration_weight=params.penetration_weight,
                            contact_mm=params.contact_mm, min_score=params.min_score, margin=params.margin,
                            distinct_mm=params.distinct_mm)
     meshes = {name: (mesh.vertices, mesh.faces) for name, mesh in fragments.items()}
@@ -348,20 +356,25 @@ def kept_warning(decision, refused: str | None, landmarks_hint: str) -> str:
 
 def fracture_masks(meshes: dict, fracture, volume: Volume | None, params: ScreenedSurfaceParams
                    ) -> tuple[dict[str, np.ndarray], dict[str, str]]:
-    """(name -> (m,) bool fracture faces, name -> why a fragment's were dropped): from the CT's cortical shell,
-    or by roughness without a ``volume`` (with one, ``params`` gives the HU thresholds); a fragment with less
-    than ``min_fracture_mm2`` of them, or more than ``max_fracture_fraction`` of its surface, gets none."""
+    """(name -> (m,) bool fracture faces, name -> why a fragment's were dropped): facing a neighbour when
+    ``neighbour_gap_mm`` is set, from the CT's cortical shell with a ``volume`` (``params`` gives the HU
+    thresholds; both: the faces both find), else by roughness; a fragment with less than
+    ``min_fracture_mm2`` of them, or more than ``max_fracture_fraction`` of its surface, gets none."""
     from bonegraph.geometry.mesh.topology import face_areas
     from bonegraph.geometry.reduce.cortical_shell import cortex_free_faces
+    from bonegraph.geometry.reduce.facing_surfaces import facing_faces
 
+    facing = (facing_faces(meshes, gap_mm=params.neighbour_gap_mm, close_rings=fracture.close_rings,
+                           min_area_mm2=fracture.min_area_mm2) if params.neighbour_gap_mm > 0 else None)
     masks, refused = {}, {}
     for name, (v, f) in meshes.items():
-        if volume is None:
-            found = fracture.faces(v, f)
-        else:
+        if volume is not None:
             found = cortex_free_faces(v, f, volume.voxels, volume.index_to_patient(), cortical_hu=params.cortical_hu,
                                       contrast_hu=params.contrast_hu, close_rings=fracture.close_rings,
                                       min_area_mm2=fracture.min_area_mm2)
+            found = found & facing[name] if facing is not None else found
+        else:
+            found = facing[name] if facing is not None else fracture.faces(v, f)
         areas = face_areas(v, f)
         found_mm2, total_mm2 = float(areas[found].sum()), float(areas.sum())
         if found_mm2 < params.min_fracture_mm2:

@@ -33,6 +33,13 @@ def _arrays(manifold) -> tuple[np.ndarray, np.ndarray]:
         mesh.tri_verts, dtype=np.int32)
 
 
+def shaft_cylinder() -> tuple[np.ndarray, np.ndarray]:
+    """A closed cylinder 60 mm long, 12 mm in radius, edges ~1.2 mm (V, F): a bone shaft to break."""
+    import manifold3d
+
+    return _arrays(manifold3d.Manifold.cylinder(60.0, 12.0, 12.0, 96).refine_to_length(1.2))
+
+
 def split_by_height_field(
     vertices: np.ndarray, faces: np.ndarray, z_cut: float, height, *, refine: int = 60
 ) -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:

@@ -12,7 +12,7 @@ from bonegraph.geometry.reduce.fracture_surface import ROUGHNESS_MM, fracture_fa
 from bonegraph.geometry.reduce.rigid_transform import apply_transform, from_rotation_translation, rotation_angle_deg
 from bonegraph.geometry.reduce.surface_match import MatchOptions
 from bonegraph.geometry.spatial.signed_distance import SurfaceQuery
-from fracture_cases import split_by_height_field
+from fracture_cases import shaft_cylinder, split_by_height_field
 
 DISPLACEMENT = from_rotation_translation(Rotation.from_rotvec([0.4, -0.5, 0.3]).as_matrix(), [20.0, -10.0, 8.0])
 
@@ -23,10 +23,7 @@ def rough(x: np.ndarray, y: np.ndarray) -> np.ndarray:
 
 @pytest.fixture(scope="module")
 def cylinder():
-    import manifold3d
-
-    mesh = manifold3d.Manifold.cylinder(60.0, 12.0, 12.0, 96).refine_to_length(1.2).to_mesh64()
-    return np.asarray(mesh.vert_properties)[:, :3].astype(np.float64), np.asarray(mesh.tri_verts).astype(np.int32)
+    return shaft_cylinder()
 
 
 def broken(cylinder, height):
@@ -208,3 +205,30 @@ def test_two_pieces_with_alike_cuts_are_told_apart_by_the_whole_assembly(cylinde
     for step in steps:
         error = apply_transform(step.matrix, moved[step.name][0]) - truth[step.name][0]
         assert np.sqrt(np.mean(np.sum(error**2, axis=1))) < 0.1 and not step.match.ambiguous
+
+
+
+
+AS_SCANNED = from_rotation_translation(Rotation.from_euler("x", 1.5, degrees=True).as_matrix(), [0.3, -0.2, 0.8])
+
+
+@pytest.mark.parametrize("input_pose", [True, False])
+def test_a_fragment_near_its_place_as_scanned_is_put_back_from_its_input_pose(cylinder, monkeypatch, input_pose):
+    """The global search misleads (its only candidate is 40 mm off, as FracSegNet 002's was); the input
+    pose, where the scan left the fragment 0.8 mm / 1.5 deg off its place, still puts it back."""
+    import bonegraph.geometry.reduce.surface_match as surface_match
+    from bonegraph.geometry.reduce.global_match import Candidate
+
+    far = from_rotation_translation(Rotation.from_rotvec([0.0, 1.2, 0.0]).as_matrix(), [40.0, 0.0, 0.0])
+    monkeypatch.setattr(surface_match, "global_candidates", lambda *_, **__: [Candidate(far, "ransac seed 0")])
+    lower, upper = split_by_height_field(*cylinder, 30.0, rough, refine=80)
+    scanned = (apply_transform(AS_SCANNED, upper[0]), upper[1])
+    (step,) = reduce_by_fracture_surfaces({"lower": lower, "upper": scanned}, "lower", FractureOptions(),
+                                          MatchOptions(input_pose=input_pose))
+    error = apply_transform(step.matrix, scanned[0]) - upper[0]
+    tre = float(np.sqrt(np.mean(np.sum(error**2, axis=1))))
+    if input_pose:
+        assert step.match.method == "input pose refined" and not step.match.ambiguous, step.match
+        assert tre < 0.05 and step.match.score > 0.8 and step.match.candidates == 3, (tre, step.match)
+    else:
+        assert step.match.ambiguous and "poor match" in step.match.reason, (tre, step.match)

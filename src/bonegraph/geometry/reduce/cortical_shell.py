@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from bonegraph.geometry.reduce.fracture_surface import tidy_surface, vertex_normals
+from bonegraph.geometry.reduce.fracture_surface import smooth_face_normals, tidy_surface
 
 SHELL_MM = (0.5, 1.0, 1.5)  # depths below the face where the cortex's peak lies
 CORE_MM = (3.0, 4.0, 5.0)   # depths below the face in the cancellous core (or out through a thin plate)
@@ -39,8 +39,7 @@ def samples_beneath(vertices: np.ndarray, faces: np.ndarray, voxels: np.ndarray,
 
     vertices = np.asarray(vertices, dtype=np.float64)
     faces = np.asarray(faces, dtype=np.int64)
-    normals = vertex_normals(vertices, faces)[faces].mean(axis=1)
-    normals /= np.maximum(np.linalg.norm(normals, axis=1), 1e-12)[:, None]
+    normals = smooth_face_normals(vertices, faces)
     centroids = vertices[faces].mean(axis=1)
     points = centroids[None] - np.asarray(depths_mm, dtype=np.float64)[:, None, None] * normals[None]
     to_index = np.linalg.inv(index_to_patient)

@@ -73,6 +73,13 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return normals / np.where(length > 0, length, 1.0)[:, None]
 
 
+def smooth_face_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(m, 3) unit outward normals of the faces, each the mean of its corners' ``vertex_normals`` (so the
+    marching-cubes staircase does not tilt it)."""
+    normals = vertex_normals(vertices, faces)[faces].mean(axis=1)
+    return normals / np.maximum(np.linalg.norm(normals, axis=1), 1e-12)[:, None]
+
+
 def fracture_faces(
     vertices: np.ndarray,
     faces: np.ndarray,

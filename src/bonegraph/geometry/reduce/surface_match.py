@@ -10,7 +10,9 @@ pose:
   fixed solid;
 - **score** = contact fraction − penetration fraction (at most 1).
 
-The best-scoring candidate wins. The match is *ambiguous* when its score is below
+With ``input_pose`` the fragment's input pose is a candidate too, scored as it is and refined
+(fragments meshed from one scan lie near their place, and a refinement can slide a flat contact
+away from it). The best-scoring candidate wins. The match is *ambiguous* when its score is below
 ``min_score`` (too little fracture surface, or none that fits), or when a candidate whose pose
 differs from the winner's by more than ``distinct_mm`` (RMS over the moving fracture samples)
 scores within ``margin`` of it (a symmetric fragment: two poses fit as well).
@@ -24,8 +26,8 @@ import numpy as np
 
 from bonegraph.geometry.mesh.neighbourhood import grow, vertex_adjacency
 from bonegraph.geometry.mesh.topology import face_areas
-from bonegraph.geometry.reduce.contact_icp import ContactSamples, ContactTarget, refine_contact
-from bonegraph.geometry.reduce.global_match import global_candidates
+from bonegraph.geometry.reduce.contact_icp import ContactFit, ContactSamples, ContactTarget, refine_contact
+from bonegraph.geometry.reduce.global_match import Candidate, global_candidates
 from bonegraph.geometry.reduce.icp import face_samples
 from bonegraph.geometry.reduce.rigid_transform import apply_transform
 from bonegraph.geometry.spatial.signed_distance import SurfaceQuery
@@ -49,6 +51,7 @@ class MatchOptions:
     min_score: float = 0.5
     margin: float = 0.1
     distinct_mm: float = 2.0
+    input_pose: bool = False
 
 
 @dataclass(frozen=True)
@@ -130,10 +133,15 @@ def match_surfaces(
         return unmatched()
     candidates = global_candidates((samples.points, samples.normals), fixed_samples, voxel_mm=options.voxel_mm,
                                    seeds=options.seeds, draws=options.draws, fgr=options.fgr)
+    if options.input_pose:
+        candidates = [Candidate(np.eye(4), "input pose refined"), *candidates]
     refined = []
     for candidate in candidates:
         fit = contact_refined(samples, candidate.matrix, target, options)
         refined.append((pose_score(samples, fit.matrix, target, fixed_area_mm2, options), fit, candidate.method))
+    if options.input_pose:
+        as_input = ContactFit(np.eye(4), float("nan"), 0, 0)
+        refined.append((pose_score(samples, as_input.matrix, target, fixed_area_mm2, options), as_input, "input pose"))
     order = sorted(range(len(refined)), key=lambda i: (-refined[i][0][0], i))
     (score, contact, penetration), fit, method = refined[order[0]]
     best_points = apply_transform(fit.matrix, samples.points)
@@ -150,4 +158,4 @@ def match_surfaces(
         reason = (f"two poses more than {options.distinct_mm} mm apart fit about as well "
                   f"(scores {score:.2f} and {second:.2f}): a symmetric fracture surface")
     return SurfaceMatch(fit.matrix, score, contact, penetration, fit.rms_mm, method, second,
-                        len(candidates), bool(reason), reason)
+                        len(refined), bool(reason), reason)

@@ -82,6 +82,14 @@ class SurfaceQuery:
             return np.zeros(0)
         return self._scene.compute_distance(self._tensor(points), nthreads=THREADS).numpy().astype(np.float64)
 
+    def first_hit(self, points: np.ndarray, directions: np.ndarray) -> np.ndarray:
+        """(k,) float64 mm along the unit ``directions`` (k, 3) from ``points`` (k, 3) mm to the first
+        surface hit, inf where the ray meets nothing."""
+        if len(points) == 0:
+            return np.zeros(0)
+        rays = np.concatenate([self._tensor(points).numpy(), np.asarray(directions, dtype=np.float32)], axis=1)
+        return self._scene.cast_rays(self._core.Tensor(rays), nthreads=THREADS)["t_hit"].numpy().astype(np.float64)
+
     def occupancy(self, points: np.ndarray, rays: int = 1) -> np.ndarray:
         """(k,) bool: True where ``points`` (k, 3) mm lie inside the closed surface.
 
