@@ -8,7 +8,8 @@ own resolution (~1.4 mm edges; no decimation):
   (3) or 70 mm apart (4) along the long axis around the middle, each tilted 25–45°.
 The largest piece is the reference and stays; every other is displaced by a seeded random pose
 (rotation about its centroid, uniform angle up to 45° about a random axis, and a translation of
-up to 30 mm), then all are reduced together by the node's algorithm with its defaults.
+up to 30 mm), then all are reduced together by the node's algorithm with its defaults (the input pose a
+candidate too, as ``try_input_pose`` makes it).
 
 Per case: TRE (mm, RMS over all the vertices of a moved piece against its true placement; the
 worst piece), rotation error (°, the worst piece), the lowest match score and any flag, the
@@ -54,12 +55,13 @@ from bonegraph.geometry.spatial.signed_distance import SurfaceQuery  # noqa: E40
 from bonegraph.io.meshes import read_stl  # noqa: E402
 
 
-def random_pose(rng: np.random.Generator, centre: np.ndarray) -> np.ndarray:
-    """(4, 4): a rotation of up to 45° about ``centre`` (3,) mm, then a shift of up to 30 mm."""
+def random_pose(rng: np.random.Generator, centre: np.ndarray, max_deg: float = 45.0, max_mm: float = 30.0
+                ) -> np.ndarray:
+    """(4, 4): a rotation of up to ``max_deg`` about ``centre`` (3,) mm, then a shift of up to ``max_mm``."""
     axis = rng.normal(size=3)
-    rotation = Rotation.from_rotvec(axis / np.linalg.norm(axis) * np.radians(rng.uniform(0.0, 45.0))).as_matrix()
+    rotation = Rotation.from_rotvec(axis / np.linalg.norm(axis) * np.radians(rng.uniform(0.0, max_deg))).as_matrix()
     shift = rng.normal(size=3)
-    shift *= rng.uniform(0.0, 30.0) / np.linalg.norm(shift)
+    shift *= rng.uniform(0.0, max_mm) / np.linalg.norm(shift)
     return from_rotation_translation(rotation, centre + shift - rotation @ centre)
 
 
@@ -101,7 +103,7 @@ def run_case(bone: str, pieces: int, seed: int) -> dict:
     meshes = {n: (apply_transform(displacements[n], v), f) if n in displacements else (v, f)
               for n, (v, f) in parts.items()}
     start = time.perf_counter()
-    steps = reduce_by_fracture_surfaces(meshes, reference, FractureOptions(), MatchOptions())
+    steps = reduce_by_fracture_surfaces(meshes, reference, FractureOptions(), MatchOptions(input_pose=True))
     seconds = time.perf_counter() - start
     tre, rotation, reduced = {}, {}, {reference: parts[reference]}
     for step in steps:

@@ -55,7 +55,7 @@ Function = ast.FunctionDef | ast.AsyncFunctionDef
 class _Module:
     """What the reach walk needs of one module's source."""
 
-    uses: dict[str, frozenset[Kernel]]    # top-level function or class -> the names it uses
+    uses: dict[str, tuple[Kernel, ...]]   # top-level function or class -> the names it uses, in source order
     kernels: frozenset[str]               # its ``@kernel(...)`` functions
     imported: dict[str, tuple[str, str]]  # local name -> (module, name); name "" for a module
 
@@ -137,8 +137,9 @@ def _used_name(item: ast.AST) -> Kernel | None:
     return None
 
 
-def _uses(statement: ast.AST, items: list[ast.AST], defined: dict, imported: dict) -> frozenset[Kernel]:
-    """The names ``statement`` (its nodes: ``items``) uses, except in what the reach walk does not
+def _uses(statement: ast.AST, items: list[ast.AST], defined: dict, imported: dict) -> tuple[Kernel, ...]:
+    """The names ``statement`` (its nodes: ``items``) uses, each once, in source order (the order
+    the calls are written stands in for the order they run), except in what the reach walk does not
     follow: an argument bound to a parameter named ``fallback`` (by keyword, or by position where
     the called function is in-package source) or the method of a ``Fallback(...)``, and a function
     defined in ``statement`` that is used only as such an argument."""
@@ -164,7 +165,9 @@ def _uses(statement: ast.AST, items: list[ast.AST], defined: dict, imported: dic
             if id(item) not in skipped:
                 items.append(item)
                 todo.extend(ast.iter_child_nodes(item))
-    return frozenset(name for name in map(_used_name, items) if name is not None)
+    located = sorted((getattr(item, "lineno", 0), getattr(item, "col_offset", 0), name)
+                     for item in items if (name := _used_name(item)) is not None)
+    return tuple(dict.fromkeys(name for *_, name in located))
 
 
 @functools.cache
@@ -191,33 +194,36 @@ def _module(name: str) -> _Module | None:
 
 @functools.cache
 def node_kernels(module: str, function: str) -> tuple[Kernel, ...]:
-    """The kernels the node function ``module.function`` can reach, nearest first (fewest steps
-    from the function, then by name): the names its body uses, followed breadth first through
-    the module's own definitions and in-package imports (a module used as ``module.name``
-    reaches that name); a fallback's and ``ahead=False`` kernels left out (module doc). Nearest
-    first stands in for first use (``AheadQueue``)."""
-    found: list[tuple[int, Kernel]] = []
-    depth: dict[Kernel, int] = {(module, function): 0}
-    queue = collections.deque([(module, function)])
-    while queue:
-        current = queue.popleft()
+    """The kernels the node function ``module.function`` can reach, in the order a depth-first walk
+    meets them: the names its body uses in source order, each followed through the module's own
+    definitions and in-package imports (a module used as ``module.name`` reaches that name) before
+    the next; a fallback's and ``ahead=False`` kernels left out (module doc). The order the calls
+    are written stands in for first use (``AheadQueue``): the detect node's search kernels come
+    before the overlap regions' kernels it calls last."""
+    found: list[Kernel] = []
+    seen: set[Kernel] = set()
+    stack = [(module, function)]
+    while stack:
+        current = stack.pop()
+        if current in seen:
+            continue
+        seen.add(current)
         name, member = current
         source = _module(name)
         if source is None or member not in source.uses:
             continue
         if member in source.kernels:
-            found.append((depth[current], current))
-        for used, attribute in sorted(source.uses[member]):
-            reached = None
+            found.append(current)
+        reached = []
+        for used, attribute in source.uses[member]:
             if used in source.uses:
-                reached = (name, used)
+                reached.append((name, used))
             elif used in source.imported:
                 target, imported_member = source.imported[used]
-                reached = (target, imported_member or attribute) if imported_member or attribute else None
-            if reached is not None and reached not in depth:
-                depth[reached] = depth[current] + 1
-                queue.append(reached)
-    return tuple(kernel for _, kernel in sorted(found))
+                if imported_member or attribute:
+                    reached.append((target, imported_member or attribute))
+        stack.extend(reversed([r for r in reached if r not in seen]))
+    return tuple(found)
 
 
 def kernel_label(kernel: Kernel) -> str:

@@ -232,3 +232,12 @@ def test_a_fragment_near_its_place_as_scanned_is_put_back_from_its_input_pose(cy
         assert tre < 0.05 and step.match.score > 0.8 and step.match.candidates == 3, (tre, step.match)
     else:
         assert step.match.ambiguous and "poor match" in step.match.reason, (tre, step.match)
+
+
+def test_a_fragment_already_in_place_as_scanned_is_not_moved(cylinder):
+    """Nothing scores more than margin above the input pose of a fragment in place: it stays exactly there."""
+    lower, upper = split_by_height_field(*cylinder, 30.0, rough, refine=80)
+    (step,) = reduce_by_fracture_surfaces({"lower": lower, "upper": upper}, "lower", FractureOptions(),
+                                          MatchOptions(input_pose=True))
+    assert step.match.method == "input pose" and not step.match.ambiguous, step.match
+    assert np.array_equal(step.matrix, np.eye(4)) and step.match.score > 0.8

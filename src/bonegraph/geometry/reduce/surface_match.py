@@ -12,7 +12,9 @@ pose:
 
 With ``input_pose`` the fragment's input pose is a candidate too, scored as it is and refined
 (fragments meshed from one scan lie near their place, and a refinement can slide a flat contact
-away from it). The best-scoring candidate wins. The match is *ambiguous* when its score is below
+away from it). The best-scoring candidate wins, except that the input pose as it is is only left
+for a pose scoring more than ``margin`` above it: the scan is evidence too, and a few per cent more
+contact is not reason enough to turn a fragment by degrees. The match is *ambiguous* when its score is below
 ``min_score`` (too little fracture surface, or none that fits), or when a candidate whose pose
 differs from the winner's by more than ``distinct_mm`` (RMS over the moving fracture samples)
 scores within ``margin`` of it (a symmetric fragment: two poses fit as well).
@@ -142,7 +144,8 @@ def match_surfaces(
     if options.input_pose:
         as_input = ContactFit(np.eye(4), float("nan"), 0, 0)
         refined.append((pose_score(samples, as_input.matrix, target, fixed_area_mm2, options), as_input, "input pose"))
-    order = sorted(range(len(refined)), key=lambda i: (-refined[i][0][0], i))
+    bonus = [options.margin if method == "input pose" else 0.0 for _, _, method in refined]
+    order = sorted(range(len(refined)), key=lambda i: (-(refined[i][0][0] + bonus[i]), i))
     (score, contact, penetration), fit, method = refined[order[0]]
     best_points = apply_transform(fit.matrix, samples.points)
     second = float("nan")
