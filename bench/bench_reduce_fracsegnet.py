@@ -1,4 +1,4 @@
-"""bench_reduce_fracsegnet.py — reduction without landmarks on real fracture surfaces: FracSegNet fragments moved off their place, put back.
+"""bench_reduce_fracsegnet.py — automatic reduction on real fracture surfaces: FracSegNet fragments moved, put back.
 
 The FracSegNet pelves in ../shared/data come with per-fragment labels, and in these scans the
 fragments still touch (200–950 mm² of voxel contact per fragment, ``bench_fracture_hu``), so where
@@ -51,7 +51,7 @@ MIN_FRACTURE_MM2 = 100.0  # the node's min_fracture_mm2
 def run_case(case: str, meshes: dict, masks: dict, scale: str, seed: int) -> dict:
     """One reduction of ``case``'s fragments (``meshes`` as scanned, fracture ``masks``) after moving
     every matchable one but the largest by a ``scale`` pose drawn from ``seed``."""
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng([seed, list(SCALES).index(scale)])  # the scales draw apart
     reference = max(meshes, key=lambda n: abs(signed_volume(*meshes[n])))
     moved_names = [n for n in sorted(meshes) if n != reference and masks[n].any()]
     max_deg, max_mm = SCALES[scale]

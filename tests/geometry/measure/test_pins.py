@@ -15,9 +15,9 @@ from bonegraph.geometry.measure.pins import (
     frame_along,
     hole_surface_samples,
     place_pins,
-    vertex_normals,
 )
 from bonegraph.geometry.mesh.solid import manifold_solid, solid_arrays
+from bonegraph.geometry.mesh.topology import vertex_normals
 
 
 def box(lo, hi, edge_mm=1.25):

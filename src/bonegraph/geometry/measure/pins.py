@@ -27,19 +27,8 @@ import numpy as np
 from bonegraph.errors import InputDataError
 from bonegraph.geometry.measure.gap_distance import boxes_touch, near_signed_distance, vertex_areas
 from bonegraph.geometry.mesh.solid import manifold_solid, solid_arrays
+from bonegraph.geometry.mesh.topology import vertex_normals
 from bonegraph.geometry.spatial.signed_distance import SurfaceQuery
-
-
-def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """(n, 3) unit area-weighted vertex normals (zero rows for isolated vertices)."""
-    tri = vertices[faces]
-    face_n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])  # length = 2 * area
-    ids = faces.ravel()
-    normals = np.column_stack(
-        [np.bincount(ids, weights=np.repeat(face_n[:, k], 3), minlength=len(vertices)) for k in range(3)]
-    )
-    length = np.linalg.norm(normals, axis=1, keepdims=True)
-    return np.divide(normals, length, out=np.zeros_like(normals), where=length > 0)
 
 
 def frame_along(axis: np.ndarray) -> np.ndarray:

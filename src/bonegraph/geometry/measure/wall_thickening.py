@@ -36,7 +36,8 @@ def thicken_walls(
     """Offset the walls of the closed mesh (V (n, 3) mm, F (m, 3)) thinner than ``min_wall_mm``."""
     from bonegraph.geometry.measure.wall_thickness import vertex_thickness
     from bonegraph.geometry.mesh.neighbourhood import UmbrellaOperator, grow, vertex_adjacency
-    from bonegraph.geometry.mesh.smoothing import revert_new_self_intersections, vertex_normals
+    from bonegraph.geometry.mesh.smoothing import revert_new_self_intersections
+    from bonegraph.geometry.mesh.topology import vertex_normals
 
     faces = np.asarray(faces, dtype=np.int64)
     x = np.array(vertices, dtype=np.float64)

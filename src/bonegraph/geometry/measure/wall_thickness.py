@@ -33,7 +33,7 @@ def ray_thickness(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, 
     surface hit, and a corner of the face hit (the other side of the wall); inf and -1 where the
     vertex has no normal (unreferenced) or the ray leaves the part without a hit (open mesh)."""
     from bonegraph.backends import open3d
-    from bonegraph.geometry.mesh.smoothing import vertex_normals
+    from bonegraph.geometry.mesh.topology import vertex_normals
     from bonegraph.geometry.spatial.raycast_scene import centred_scene
 
     vertices = np.asarray(vertices, dtype=np.float64)

@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from bonegraph.geometry.mesh.topology import edge_topology, face_areas, signed_volume
+from bonegraph.geometry.mesh.topology import edge_topology, face_areas, signed_volume, vertex_normals
 
 
 def umbrella_operator(faces: np.ndarray, n_vertices: int, mask: np.ndarray | None = None) -> sp.csr_matrix:
@@ -139,20 +139,6 @@ def hc_smooth(
         b = p - (alpha * original + (1.0 - alpha) * q)
         q = p - (beta * b + (1.0 - beta) * (operator @ b))
     return _pinned(q, original, mask)
-
-
-def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """(n, 3) unit area-weighted vertex normals (zero for unreferenced vertices)."""
-    faces = np.asarray(faces, dtype=np.int64)
-    tri = vertices[faces]
-    face_normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    corners = faces.reshape(-1)
-    normals = np.stack(
-        [np.bincount(corners, np.repeat(face_normal[:, k], 3), minlength=len(vertices)) for k in range(3)],
-        axis=1,
-    )
-    length = np.linalg.norm(normals, axis=1, keepdims=True)
-    return np.divide(normals, length, out=np.zeros_like(normals), where=length > 0)
 
 
 def restore_volume(

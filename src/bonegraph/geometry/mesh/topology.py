@@ -241,6 +241,18 @@ def face_cross(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return cross
 
 
+def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(n, 3) unit area-weighted vertex normals of (``vertices`` (n, 3), ``faces`` (m, 3)); zero rows for
+    unreferenced vertices."""
+    faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    cross = face_cross(np.asarray(vertices, dtype=np.float64), faces)
+    corners = faces.reshape(-1)
+    normals = np.stack([np.bincount(corners, np.repeat(cross[:, k], 3), minlength=len(vertices)) for k in range(3)],
+                       axis=1)
+    length = np.linalg.norm(normals, axis=1, keepdims=True)
+    return np.divide(normals, length, out=np.zeros_like(normals), where=length > 0)
+
+
 def face_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """(m,) float64 mm² area of each face."""
     cross = face_cross(np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64).reshape(-1, 3))

@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from bonegraph.geometry.mesh.neighbourhood import grow, label_regions, vertex_adjacency
-from bonegraph.geometry.mesh.topology import face_areas, face_cross
+from bonegraph.geometry.mesh.topology import face_areas, vertex_normals
 
 ROUGHNESS_MM = 0.12  # mm: the default rough-face threshold (FractureOptions and the match node share it)
 MIN_NEIGHBOURS = 6  # a quadric has 6 coefficients: fewer neighbours leave it undetermined
@@ -61,16 +61,6 @@ def vertex_roughness(vertices: np.ndarray, faces: np.ndarray, radius_mm: float, 
     roughness = np.sqrt(np.add.reduceat(residual**2, starts) / counts)
     roughness[counts < MIN_NEIGHBOURS] = 0.0
     return roughness
-
-
-def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """(n,) unit area-weighted vertex normals (n, 3) of (``vertices`` (n, 3), ``faces`` (m, 3))."""
-    cross = face_cross(vertices, faces)
-    normals = np.zeros_like(vertices)
-    for corner in range(3):
-        np.add.at(normals, faces[:, corner], cross)
-    length = np.linalg.norm(normals, axis=1)
-    return normals / np.where(length > 0, length, 1.0)[:, None]
 
 
 def smooth_face_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
