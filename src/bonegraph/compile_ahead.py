@@ -3,8 +3,8 @@
 On a fresh clone the first call of each ``@kernel`` (``geometry.spatial.kernels``) compiles it:
 ~20 s for the demo, most of it in ``overlap.detect`` and ``overlap.remove.*``, while the nodes
 before them (phantom, meshing, cleaning, ICP) keep one of the machine's cores busy and leave the
-other idle. So when a run first has work to do and the machine has a spare core (its load
-average leaves one: ``executors.spare_core``), the pool executor gives an ``AheadCompiler`` the
+other idle. So when a run first has work to do and the machine has a spare core (most of
+one sat idle over a tenth of a second: ``executors.spare_core``), the pool executor gives an ``AheadCompiler`` the
 kernels of the nodes still to come: one extra worker process compiles them one after another,
 first use first, into numba's on-disk cache, each only while a node that can call it has not
 finished. A node that calls a kernel while it compiles there waits for that compile (the

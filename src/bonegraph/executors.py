@@ -217,12 +217,40 @@ class PoolExecutor:
         self.shutdown()
 
 
+IDLE_SAMPLE_S = 0.1  # how long spare_core watches the processor
+SPARE_CORE = 0.9  # ... and how much of a core must sit idle meanwhile
+
+
 def spare_core() -> bool:
-    """Whether the machine has a core nobody uses (1-minute load average at most cores - 1): only
-    then does compiling ahead gain; on a busy machine its extra process and the kernels a run
-    ends up not calling cost more than the overlap saves (cold demo at load 3-4.6: 56-58 s with
-    it, 44-52 s without)."""
-    return os.getloadavg()[0] <= (os.cpu_count() or 1) - 1
+    """Whether the machine has a core nobody uses (``idle_cores`` at least ``SPARE_CORE``; where
+    /proc/stat is not there, the 1-minute load average at most cores - 1): only then does compiling
+    ahead gain; on a busy machine its extra process and the kernels a run ends up not calling cost
+    more than the overlap saves (cold demo at load 3-4.6: 56-58 s with it, 44-52 s without). The load
+    average alone misjudged an idle machine: this one's stays near 1 with every core idle."""
+    idle = idle_cores(IDLE_SAMPLE_S)
+    if idle is None:
+        return os.getloadavg()[0] <= (os.cpu_count() or 1) - 1
+    return idle >= SPARE_CORE
+
+
+def idle_cores(sample_s: float) -> float | None:
+    """How many cores sat idle (or waiting on I/O) over the next ``sample_s`` seconds, from the
+    processor times in /proc/stat (Linux); None where they cannot be read."""
+
+    def times() -> tuple[float, float]:
+        with open("/proc/stat", encoding="ascii") as stat:
+            fields = [float(value) for value in stat.readline().split()[1:]]
+        return fields[3] + fields[4], sum(fields)
+
+    try:
+        idle_before, total_before = times()
+        time.sleep(sample_s)
+        idle_after, total_after = times()
+    except (OSError, ValueError, IndexError):
+        return None
+    if total_after <= total_before:
+        return None
+    return (os.cpu_count() or 1) * (idle_after - idle_before) / (total_after - total_before)
 
 
 def _start_worker(parent_pid: int, report) -> None:

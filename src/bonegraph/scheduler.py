@@ -272,11 +272,13 @@ class Scheduler:
                     progress.update(node_id, "hit")
                     continue
                 task = self._task(node_id, state, refs, node_id in forced)
+                if self.executor.compiles_ahead and not self._compiling_ahead:
+                    # the run's first miss: its kernels and those to come, decided before the pool's
+                    # workers start (their imports would fill the cores spare_core looks at)
+                    self._compiling_ahead = True
+                    self._compile_ahead([node_id, *waiting])
                 progress.update(node_id, "running")
                 running[self.executor.submit(task)] = node_id
-                if self.executor.compiles_ahead and not self._compiling_ahead:
-                    self._compiling_ahead = True   # the run's first miss: its kernels and those to come
-                    self._compile_ahead([node_id, *waiting])
             if not running:
                 if len(waiting) == before:
                     raise BonegraphError(f"scheduler stalled with {waiting} waiting (a bug: please report)")

@@ -263,3 +263,26 @@ def test_a_kernel_outside_bonegraph_is_refused_not_imported():
     with pytest.raises(ValueError, match="bonegraph modules only"):
         declared_kernel("this", "s")
     assert "this" not in sys.modules
+
+
+@pytest.mark.parametrize(("idle", "load", "spare"), [(1.4, 1.0, True), (0.3, 0.0, False), (None, 0.5, True),
+                                                     (None, 5.0, False)])
+def test_a_spare_core_is_one_that_sits_idle_the_load_average_only_where_that_cannot_be_read(
+        monkeypatch, idle, load, spare):
+    """An idle machine whose load average stays near 1 (this one's) still has a spare core."""
+    from bonegraph import executors
+
+    monkeypatch.setattr(executors, "idle_cores", lambda _: idle)
+    monkeypatch.setattr(executors.os, "getloadavg", lambda: (load, load, load))
+    monkeypatch.setattr(executors.os, "cpu_count", lambda: 2)
+    assert executors.spare_core() is spare
+
+
+def test_idle_cores_counts_at_most_every_core():
+    from bonegraph.executors import idle_cores
+
+    idle = idle_cores(0.05)
+    if not sys.platform.startswith("linux"):
+        assert idle is None or idle >= 0.0
+        return
+    assert 0.0 <= idle <= (os.cpu_count() or 1) + 1e-9
