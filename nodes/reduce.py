@@ -217,6 +217,11 @@ class FractureSurfaceParams(Params):
                                 "(fracture_surface.ROUGHNESS_MM)", unit="mm", gt=0, le=5)
     min_area_mm2: float = param(20.0, "Fracture surface: drop rough patches smaller than this", unit="mm2",
                                 ge=0, le=10000)
+    neighbour_gap_mm: float = param(0.0, "Fracture surface from the fragments as scanned: the faces that face "
+                                    "another fragment within this gap (facing_surfaces; for fragments meshed "
+                                    "from one CT or label map, in its frame). With the volume input too, only "
+                                    "those with no cortex beneath (a joint's cortical surfaces face each other "
+                                    "as well). 0: off, the roughness or the CT alone", unit="mm", ge=0, le=50)
     penetration_weight: float = param(1.0, "Refinement: weight of a probe inside the other fragment, "
                                       "relative to a contact sample", ge=0, le=1000)
     contact_mm: float = param(0.5, "Score: a fracture sample within this of the other fracture surface is in "
@@ -232,11 +237,6 @@ class ScreenedSurfaceParams(FractureSurfaceParams):
     min_fracture_mm2: float = param(100.0, "A fragment with less fracture surface than this is not matched (an "
                                     "intact bone): it keeps its input pose, with a warning", unit="mm2",
                                     ge=0, le=100000)
-    neighbour_gap_mm: float = param(0.0, "Fracture surface from the fragments as scanned: the faces that face "
-                                    "another fragment within this gap (facing_surfaces; for fragments meshed "
-                                    "from one CT or label map, in its frame). With the volume input too, only "
-                                    "those with no cortex beneath (a joint's cortical surfaces face each other "
-                                    "as well). 0: off, the roughness or the CT alone", unit="mm", ge=0, le=50)
     max_fracture_fraction: float = param(0.6, "A fragment with more of its surface read as fracture than this is "
                                          "not matched (the detector cannot tell its cortex, as on a thick-slice "
                                          "CT): it keeps its input pose, with a warning", gt=0, le=1)
@@ -250,6 +250,9 @@ class PlacingParams(Params):
                           ge=0, le=2)
     distinct_mm: float = param(2.0, "Poses further apart than this (RMS over the fracture samples) are distinct",
                                unit="mm", gt=0, le=100)
+    try_input_pose: bool = param(True, "The fragment's input pose is a candidate too (the matching: as it is "
+                                 "and refined; the mirror: as it is, where its fracture surfaces mate): "
+                                 "fragments meshed from one scan lie near their place")
 
 
 class MatchFractureSurfacesParams(ScreenedSurfaceParams, PlacingParams):
@@ -259,8 +262,6 @@ class MatchFractureSurfacesParams(ScreenedSurfaceParams, PlacingParams):
     draws: int = param(20000, "Global match: RANSAC triples drawn per seed", ge=100, le=1000000)
     fgr: bool = param(False, "Global match: add an Open3D fast global registration candidate (its pose "
                       "varies from run to run: on, two runs may differ)")
-    try_input_pose: bool = param(True, "Global match: the fragment's input pose is a candidate too, as it is and "
-                                 "refined (fragments meshed from one scan lie near their place)")
     cortical_hu: float = param(700.0, "Fracture surface from the CT (volume input): faces whose densest HU "
                                "0.5-1.5 mm beneath is below this", unit="HU", gt=-1000, le=4000)
     contrast_hu: float = param(150.0, "Fracture surface from the CT: ... and exceeds the densest HU 3-5 mm "
@@ -441,7 +442,7 @@ class MirrorTemplateParams(FractureSurfaceParams, PlacingParams):
                                   "the mirrored template by at most this", ge=0, le=1)
 
 
-@node("reduce.mirror_template", version=2, inputs={"fragments": Fragments, "template": Mesh},
+@node("reduce.mirror_template", version=3, inputs={"fragments": Fragments, "template": Mesh},
       outputs={"transforms": Transforms, "report": Table, "plane": Table}, params=MirrorTemplateParams,
       libraries=("open3d-cpu", "scipy"))
 def mirror_template(*, fragments: Fragments, template: Mesh, params: MirrorTemplateParams) -> dict:
@@ -449,6 +450,7 @@ def mirror_template(*, fragments: Fragments, template: Mesh, params: MirrorTempl
     scan's symmetry, each fragment's intact cortex fitted onto it (FPFH + seeded RANSAC, ICP), then
     the fragments refined against each other by their fracture surfaces (ICP that penalises
     interpenetration). A flagged pose is not applied: that fragment keeps its input pose and its row warns."""
+    from bonegraph.geometry.reduce.facing_surfaces import facing_faces
     from bonegraph.geometry.reduce.icp import pose_change
     from bonegraph.geometry.reduce.mirror_reduction import MirrorOptions, reduce_by_mirrored_template
     from bonegraph.geometry.reduce.surface_match import MatchOptions
@@ -466,10 +468,13 @@ def mirror_template(*, fragments: Fragments, template: Mesh, params: MirrorTempl
         template=MatchOptions(voxel_mm=params.template_voxel_mm, seeds=tuple(params.seeds),
                               draws=params.template_draws, contact_mm=params.template_contact_mm,
                               **shared | {"min_score": params.min_template_score}),
-        fracture=MatchOptions(contact_mm=params.contact_mm, **shared))
+        fracture=MatchOptions(contact_mm=params.contact_mm, input_pose=params.try_input_pose, **shared))
     meshes = {name: (mesh.vertices, mesh.faces) for name, mesh in fragments.items()}
-    result = reduce_by_mirrored_template(meshes, (template.vertices, template.faces), reference,
-                                         fracture_options(params), options)
+    fracture = fracture_options(params)
+    masks = (facing_faces(meshes, gap_mm=params.neighbour_gap_mm, close_rings=fracture.close_rings,
+                          min_area_mm2=fracture.min_area_mm2) if params.neighbour_gap_mm > 0 else None)
+    result = reduce_by_mirrored_template(meshes, (template.vertices, template.faces), reference, fracture, options,
+                                         masks)
     poses = {reference: np.eye(4)} | {step.name: step.matrix for step in result.steps}
     flagged = {step.name for step in result.steps if step.match.ambiguous}  # doubtful: not applied
     matrices = {name: np.eye(4) if name in flagged else pose for name, pose in poses.items()}

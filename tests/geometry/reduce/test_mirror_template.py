@@ -149,3 +149,26 @@ def test_a_hip_bone_goes_back_onto_the_other_hip_bone_and_its_fracture_surface_c
     assert tre(result.template_poses[moved]) > 1.0  # the two sides differ: the template alone is mm off
     assert step.match.method == "template + contact icp" and tre(step.matrix) < 0.5, tre(step.matrix)
     assert not step.match.ambiguous and result.plane.asymmetry_deg > 0.5
+
+
+@pytest.mark.shared_data
+@pytest.mark.parametrize("input_pose", [True, False])
+def test_a_piece_still_in_contact_as_scanned_keeps_its_pose_not_the_templates(femur, input_pose):
+    """The template tilted 2° (the two sides differ): a piece the scan shows in place, its fracture surface
+    mated, stays exactly there with the input pose; without it, it takes the template path's pose."""
+    from bonegraph.geometry.reduce.surface_match import MatchOptions
+
+    path, _, (vertices, faces), _ = femur
+    tilt = from_rotation_translation(Rotation.from_rotvec(np.radians(2.0) * NORMAL[[1, 2, 0]]).as_matrix(),
+                                     np.zeros(3))
+    centre = vertices.mean(axis=0)
+    tilted = (apply_transform(tilt, vertices - centre) + centre, faces)
+    parts = pieces_of(path, 2)
+    options = MirrorOptions(fracture=MatchOptions(input_pose=input_pose))
+    (step,) = reduce_by_mirrored_template(parts, tilted, "a", FractureOptions(), options).steps
+    if input_pose:
+        assert step.match.method == "input pose" and not step.match.ambiguous, step.match
+        assert np.array_equal(step.matrix, np.eye(4)) and step.match.score > 0.8
+    else:
+        assert step.match.method.startswith("template"), step.match
+        assert not np.array_equal(step.matrix, np.eye(4))

@@ -21,6 +21,11 @@ For a paired bone (pelvis, femur, tibia) whose other side is intact:
    template pose 3–4 mm off), surfaces that do not mate do not overrule it. At the end every
    pose is rescored against all the others (``assembly_check``).
 
+With ``fracture.input_pose``, a fragment whose fracture surfaces mate as it lies (its input pose
+scores at least ``min_score`` against the fragments placed, and no less than ``margin`` under the
+template path's pose) keeps its input pose, trusted: a fragment the scan shows still in contact
+needs no template, which only places the ones that have come away.
+
 A pose is ambiguous when its template fit is (below ``min_score`` or a distinct pose as good: a
 symmetric fragment) or when the final check flags it.
 """
@@ -124,6 +129,10 @@ def refined_step(fragments: Fragments, assembly: Assembly, name: str, start: np.
         matrix, (score, contact, penetration), method = fit_icp.matrix, after, "template + contact icp"
     else:
         matrix, (score, contact, penetration), method = start, before, "template"
+    as_scanned = pose_score(samples, np.eye(4), target, area, match_options) if match_options.input_pose else None
+    if (as_scanned is not None and as_scanned[0] >= match_options.min_score
+            and as_scanned[0] >= score - match_options.margin):
+        matrix, (score, contact, penetration), method, doubt = np.eye(4), as_scanned, "input pose", ""
     match = SurfaceMatch(matrix, score, contact, penetration, fit_icp.rms_mm, method, fit.second_score,
                          fit.candidates, bool(doubt), doubt)
     return match, resting_on(samples, matrix, union, target)
@@ -148,10 +157,13 @@ def reduce_by_mirrored_template(
     reference: str,
     fracture: FractureOptions,
     options: MirrorOptions,
+    masks: dict[str, np.ndarray] | None = None,
 ) -> MirrorReduction:
     """Poses of the fragments ``meshes`` (name -> (V (n, 3) mm, F)) from the contralateral bone
-    ``template`` (V, F) (closed, outward, in the same scan frame); ``reference`` stays. See the module doc."""
-    masks = {name: fracture.faces(v, f) for name, (v, f) in meshes.items()}
+    ``template`` (V, F) (closed, outward, in the same scan frame); ``reference`` stays; ``masks``
+    (name -> (m,) bool) their fracture faces, found by ``fracture`` when not given. See the module doc."""
+    if masks is None:
+        masks = {name: fracture.faces(v, f) for name, (v, f) in meshes.items()}
     template_vertices = np.asarray(template[0], dtype=np.float64)
     guess = first_guess(template_vertices, np.concatenate([v for v, _ in meshes.values()]))
     mirrored = template_of(apply_transform(guess, template_vertices), np.asarray(template[1])[:, ::-1])
