@@ -5,14 +5,16 @@ Cases with ground truth, built in the run (LHDL, own resolution, ``bench_detect`
   oblique plane (normal 16° off x, 60 mm off the centroid); the bone cut into 2 or 3 rough pieces;
 - ``pelvis``: one hip bone of ``pelvis_no_sacrum`` cut in 2, the template the *other* hip bone of
   the same specimen (a real contralateral side: the plane is not known, the sides differ).
-Every piece but the largest is displaced by a seeded pose (up to 30 mm / 45°, ``bench_reduce_auto``).
+Every piece but the largest is displaced by a seeded pose (up to 30 mm / 45°, ``bench_reduce_auto``),
+then reduced with the node's defaults (the input pose tried too).
 Per case: TRE (mm, RMS over the piece's vertices; the worst piece), rotation error (°), the TRE
 of the template poses before the fracture-surface refinement, the plane's angle (°) and offset
 error (mm) against the known one, flags, seconds per fragment (all of them: each is fitted).
 
 FracSegNet pelves (no ground truth): the fragment labels of one hip bone meshed as
 ``graphs/labels_to_print.json`` does (crop, marching cubes at the HU half-maximum, clean,
-Taubin), the other hip bone's labels meshed alike and mirrored as the template (002: the
+Taubin), their fracture faces found facing a neighbour as scanned (6 mm, as
+``labels_to_print_mirror`` finds them), the other hip bone's labels meshed alike and mirrored as the template (002: the
 intact right ilium for the left's 3 fragments; 004: both sides fractured, so the other side's
 fragments, as they lie, make the template). Per fragment: its fit on the template, its pose
 change (RMS mm over its vertices, °), and the gap between matched fracture faces: the faces of
@@ -42,21 +44,24 @@ BONES = DATA / "staple_lhdl_ct_bones"
 sys.path.insert(0, str(ROOT / "bench"))
 
 from bench_detect import cut_bone, cut_bone_pieces  # noqa: E402
-from bench_fracture_hu import labelled_fragments  # noqa: E402
+from bench_fracture_hu import FACING_GAP_MM, labelled_fragments  # noqa: E402
 from bench_reduce_auto import random_pose  # noqa: E402
 
 from bonegraph.geometry.mesh.cleaning import submesh  # noqa: E402
 from bonegraph.geometry.mesh.topology import connected_components, signed_volume  # noqa: E402
 from bonegraph.geometry.reduce.assembly import FractureOptions  # noqa: E402
+from bonegraph.geometry.reduce.facing_surfaces import facing_faces  # noqa: E402
 from bonegraph.geometry.reduce.icp import pose_change  # noqa: E402
 from bonegraph.geometry.reduce.mirror_reduction import MirrorOptions, reduce_by_mirrored_template  # noqa: E402
 from bonegraph.geometry.reduce.rigid_transform import apply_transform, rotation_angle_deg  # noqa: E402
+from bonegraph.geometry.reduce.surface_match import MatchOptions  # noqa: E402
 from bonegraph.geometry.reduce.symmetry_plane import plane_angle_deg, reflection  # noqa: E402
 from bonegraph.geometry.spatial.signed_distance import SurfaceQuery  # noqa: E402
 from bonegraph.io.meshes import read_stl  # noqa: E402
 
 NORMAL = np.array([0.95, 0.2, 0.24]) / np.linalg.norm([0.95, 0.2, 0.24])
 TOUCH_MM = 1.0  # a fragment's face this close to a neighbour in the scan is on their shared fracture
+NODE_OPTIONS = MirrorOptions(fracture=MatchOptions(input_pose=True))  # the node's defaults (try_input_pose)
 
 
 def shell(path: Path, index: int) -> tuple[np.ndarray, np.ndarray]:
@@ -85,7 +90,7 @@ def lhdl_case(bone: str, pieces: int, seed: int) -> dict:
     poses = {n: random_pose(rng, v.mean(axis=0)) for n, (v, _) in parts.items() if n != reference}
     meshes = {n: (apply_transform(poses[n], v), f) if n in poses else (v, f) for n, (v, f) in parts.items()}
     start = time.perf_counter()
-    result = reduce_by_mirrored_template(meshes, template, reference, FractureOptions(), MirrorOptions())
+    result = reduce_by_mirrored_template(meshes, template, reference, FractureOptions(), NODE_OPTIONS)
     seconds = time.perf_counter() - start
 
     def tre(matrix, name):
@@ -152,7 +157,8 @@ def fracsegnet_case(case: str, side: str, template_side: str, cache: Path) -> di
     template = joined(list(label_meshes(case, template_side, cache).values()))
     reference = max(fragments, key=lambda n: abs(signed_volume(*fragments[n])))
     start = time.perf_counter()
-    result = reduce_by_mirrored_template(fragments, template, reference, FractureOptions(), MirrorOptions())
+    masks = facing_faces(fragments, gap_mm=FACING_GAP_MM)  # as labels_to_print_mirror finds them
+    result = reduce_by_mirrored_template(fragments, template, reference, FractureOptions(), NODE_OPTIONS, masks)
     seconds = time.perf_counter() - start
     poses = {reference: np.eye(4)} | {s.name: s.matrix for s in result.steps}
     rows = {reference: {"template_score": result.fits[reference].score, "role": "reference"}}
