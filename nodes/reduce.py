@@ -250,6 +250,8 @@ class PlacingParams(Params):
                           ge=0, le=2)
     distinct_mm: float = param(2.0, "Poses further apart than this (RMS over the fracture samples) are distinct",
                                unit="mm", gt=0, le=100)
+    landmarks_hint: str = param("graphs/reduce.json", "What a warning suggests for reducing a doubtful "
+                                "fragment from landmarks (a graph, or a node)")
     try_input_pose: bool = param(True, "The fragment's input pose is a candidate too (the matching: as it is "
                                  "and refined; the mirror: as it is, where its fracture surfaces mate): "
                                  "fragments meshed from one scan lie near their place")
@@ -266,8 +268,6 @@ class MatchFractureSurfacesParams(ScreenedSurfaceParams, PlacingParams):
                                "0.5-1.5 mm beneath is below this", unit="HU", gt=-1000, le=4000)
     contrast_hu: float = param(150.0, "Fracture surface from the CT: ... and exceeds the densest HU 3-5 mm "
                                "beneath by less than this (no cortical shell)", unit="HU", gt=0, le=4000)
-    landmarks_hint: str = param("graphs/reduce.json", "What a warning suggests for reducing a doubtful "
-                                "fragment from landmarks (a graph, or a node)")
     max_fragments: int = param(12, "More fragments than this stop the node with an error: each step matches "
                                "every pending fragment, so the cost grows with the square of the count (65 "
                                "separate bones of a whole-body CT ran over 30 min)", ge=2, le=1000)
@@ -289,12 +289,12 @@ def fracture_options(params: FractureSurfaceParams):
                            min_area_mm2=params.min_area_mm2)
 
 
-def ambiguity_warning(name: str, onto: str, match) -> str:
+def ambiguity_warning(name: str, onto: str, match, landmarks_hint: str) -> str:
     """The warning of an ambiguous pose: which fragment, why, and what to do ("" when it is not)."""
     if not match.ambiguous:
         return ""
     return (f"fragment {name!r} onto {onto!r}: ambiguous pose, {match.reason}; check it, "
-            "or reduce this fragment from landmarks (graphs/reduce.json)")
+            f"or reduce this fragment from landmarks ({landmarks_hint})")
 
 
 @node("reduce.match_fracture_surfaces", version=4, inputs={"fragments": Fragments, "volume": Volume | None},
@@ -483,7 +483,7 @@ def mirror_template(*, fragments: Fragments, template: Mesh, params: MirrorTempl
     def row(name: str, onto: str, match, final_score: float) -> dict:
         vertices = fragments[name].vertices
         change_rms, _, change_deg = pose_change(np.eye(4), poses[name], vertices)
-        warning = ambiguity_warning(name, onto, match)
+        warning = ambiguity_warning(name, onto, match, params.landmarks_hint)
         if name in flagged:
             warning = f"{warning} (not moved: kept at its input pose; the pose found would move it {change_rms:.1f} mm)"
         return {"fragment": name, "onto": onto, "template_score": fits[name].score,
