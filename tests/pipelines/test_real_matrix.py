@@ -52,7 +52,20 @@ def test_a_shipped_graph_finishes_clean_on_a_real_case(matrix, case, graph):
 
 
 FAR_MM = 10.0  # the fragments of these cases sit where they broke (FracSegNet) or are intact bones (DICOM)
-AUTO_ROWS = [("fsn_004_LI", "labels_to_print_auto")]
+AUTO_ROWS = [("fsn_004_LI", "labels_to_print_auto"), ("fsn_004_SA", "labels_to_print_auto")]
+
+
+def match_until_match(matrix, case: str, graph: str):
+    """(the match node's report rows, its transforms) of ``graph`` run on ``case`` up to its match."""
+    import bonegraph.scheduler
+    from bonegraph.cache import Cache
+
+    work, cases = matrix
+    cache = work / "cache" / case
+    result = bonegraph.scheduler.run(work / "graphs" / f"{graph}.json", until="match", executor="serial",
+                                     cache_dir=cache, inputs={k: str(v) for k, v in cases[case].inputs.items()})
+    (node,) = [n for n in result.manifest["nodes"] if n["id"] == "match"]
+    return Cache(cache).get(node["outputs"]["report"]).rows, Cache(cache).get(node["outputs"]["transforms"])
 
 
 @pytest.mark.slow
@@ -63,16 +76,7 @@ def test_reduction_without_landmarks_never_throws_a_real_fragment_far(matrix, ca
     the fragment left where the scan has it and a warning naming it."""
     import numpy as np
 
-    import bonegraph.scheduler
-    from bonegraph.cache import Cache
-
-    work, cases = matrix
-    cache = work / "cache" / case
-    result = bonegraph.scheduler.run(work / "graphs" / f"{graph}.json", until="match", executor="serial",
-                                     cache_dir=cache, inputs={k: str(v) for k, v in cases[case].inputs.items()})
-    (node,) = [n for n in result.manifest["nodes"] if n["id"] == "match"]
-    matches = Cache(cache).get(node["outputs"]["report"]).rows
-    transforms = Cache(cache).get(node["outputs"]["transforms"])
+    matches, transforms = match_until_match(matrix, case, graph)
     assert matches
     for match in matches:
         if match["applied"]:
@@ -80,6 +84,18 @@ def test_reduction_without_landmarks_never_throws_a_real_fragment_far(matrix, ca
         else:
             np.testing.assert_array_equal(transforms[match["fragment"]], np.eye(4))
             assert match["warning"].startswith(f"fragment {match['fragment']!r}: not moved"), match
+
+
+@pytest.mark.slow
+@pytest.mark.shared_data
+def test_a_real_fragment_in_contact_as_scanned_is_confirmed_by_its_fracture_surfaces(matrix):
+    """FracSegNet 004 SA's two sacral fragments touch on ~950 mm² in the scan: the faces facing each other
+    mate there, so the match is trusted and leaves the fragment where the scan has it (before the faces
+    facing a neighbour, it was refused: 61 % of the fragment read as fracture)."""
+    matches, _ = match_until_match(matrix, "fsn_004_SA", "labels_to_print_auto")
+    (match,) = matches
+    assert match["applied"] and not match["ambiguous"] and match["score"] >= 0.5, match
+    assert match["match_change_rms_mm"] < 0.5, match
 
 
 @pytest.mark.slow
