@@ -302,10 +302,11 @@ def ambiguity_warning(name: str, onto: str, match, landmarks_hint: str) -> str:
       libraries=("open3d-cpu", "scipy"))
 def match_fracture_surfaces(*, fragments: Fragments, params: MatchFractureSurfacesParams,
                             volume: Volume | None = None) -> dict:
-    """Poses from the fracture surfaces alone (no landmarks): fracture faces found per fragment (from the CT's
-    cortical shell when ``volume`` is given, the fragments in its LPS mm; else by roughness), matched by FPFH +
-    seeded RANSAC, refined by ICP that penalises interpenetration; best-scoring match first. A flagged match is
-    not applied: that fragment keeps its input pose and its row warns."""
+    """Poses from the fracture surfaces alone (no landmarks): fracture faces found per fragment (facing a
+    neighbour as scanned with ``neighbour_gap_mm``; from the CT's cortical shell when ``volume`` is given, the
+    fragments in its LPS mm; else by roughness), matched by FPFH + seeded RANSAC (and from the input pose,
+    ``try_input_pose``), refined by ICP that penalises interpenetration; best-scoring match first. A flagged
+    match is not applied: that fragment keeps its input pose and its row warns."""
     from bonegraph.geometry.reduce.assembly import reduce_by_fracture_surfaces
     from bonegraph.geometry.reduce.surface_match import MatchOptions
     from bonegraph.geometry.reduce.trusted_poses import decide
