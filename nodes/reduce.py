@@ -450,11 +450,13 @@ def mirror_template(*, fragments: Fragments, template: Mesh, params: MirrorTempl
     """Poses from the intact contralateral bone: mirrored across the mid-sagittal plane found from the
     scan's symmetry, each fragment's intact cortex fitted onto it (FPFH + seeded RANSAC, ICP), then
     the fragments refined against each other by their fracture surfaces (ICP that penalises
-    interpenetration). A flagged pose is not applied: that fragment keeps its input pose and its row warns."""
+    interpenetration). A flagged pose is not applied, nor one resting on a fragment so kept (trusted_poses):
+    that fragment keeps its input pose and its row warns."""
     from bonegraph.geometry.reduce.facing_surfaces import facing_faces
     from bonegraph.geometry.reduce.icp import pose_change
     from bonegraph.geometry.reduce.mirror_reduction import MirrorOptions, reduce_by_mirrored_template
     from bonegraph.geometry.reduce.surface_match import MatchOptions
+    from bonegraph.geometry.reduce.trusted_poses import decide
 
     if not len(fragments):
         raise InputDataError("reduce.mirror_template: no fragments to reduce; check the fragments input")
@@ -477,21 +479,23 @@ def mirror_template(*, fragments: Fragments, template: Mesh, params: MirrorTempl
     result = reduce_by_mirrored_template(meshes, (template.vertices, template.faces), reference, fracture, options,
                                          masks)
     poses = {reference: np.eye(4)} | {step.name: step.matrix for step in result.steps}
-    flagged = {step.name for step in result.steps if step.match.ambiguous}  # doubtful: not applied
-    matrices = {name: np.eye(4) if name in flagged else pose for name, pose in poses.items()}
+    # doubtful, or resting on a doubtful one: not applied (trusted_poses, as the matching decides)
+    kept = {d.step.name: d.why for d in decide(result.steps, {n: fragments[n].vertices for n in poses}) if d.kept}
+    matrices = {name: np.eye(4) if name in kept else pose for name, pose in poses.items()}
     fits = result.fits
 
     def row(name: str, onto: str, match, final_score: float) -> dict:
         vertices = fragments[name].vertices
         change_rms, _, change_deg = pose_change(np.eye(4), poses[name], vertices)
         warning = ambiguity_warning(name, onto, match, params.landmarks_hint)
-        if name in flagged:
-            warning = f"{warning} (not moved: kept at its input pose; the pose found would move it {change_rms:.1f} mm)"
+        if name in kept:
+            warning = (f"{warning or f'fragment {name!r} onto {onto!r}: {kept[name]}'} (not moved: kept at its "
+                       f"input pose; the pose found would move it {change_rms:.1f} mm)")
         return {"fragment": name, "onto": onto, "template_score": fits[name].score,
                 "template_second_score": fits[name].second_score, "score": match.score, "final_score": final_score,
                 "method": match.method, "fracture_faces": result.fracture_faces[name],
                 "change_from_template_mm": pose_change(result.template_poses[name], poses[name], vertices)[0],
-                "ambiguous": match.ambiguous, "applied": name not in flagged, "match_change_rms_mm": change_rms,
+                "ambiguous": match.ambiguous, "applied": name not in kept, "match_change_rms_mm": change_rms,
                 "match_change_rotation_deg": change_deg, "warning": warning}
 
     rows = [row(reference, "the mirrored template", fits[reference], float("nan"))]

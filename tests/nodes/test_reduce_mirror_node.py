@@ -102,3 +102,39 @@ def test_reduce_mirror_graph_writes_the_reduced_fragments_transforms_and_plane(s
     assert rows[moved]["applied"] and rows[moved]["match_change_rms_mm"] > 10.0  # the displacement was undone
     (plane,) = result.outputs["plane"].rows
     assert plane_angle_deg(np.array([plane["normal_x"], plane["normal_y"], plane["normal_z"]]), NORMAL) < 0.05
+
+
+def test_a_fragment_refined_onto_a_kept_one_is_kept_too(monkeypatch):
+    """The mirror decides as the matching does (trusted_poses): "c" was refined onto "b", whose pose is
+    flagged and not applied, so c's pose holds only beside where b is not: c stays too, and says why."""
+    import manifold3d
+
+    from bonegraph.geometry.reduce import mirror_reduction
+    from bonegraph.geometry.reduce.assembly import PlacedFragment
+    from bonegraph.geometry.reduce.surface_match import SurfaceMatch
+    from bonegraph.geometry.reduce.symmetry_plane import Plane
+
+    def box(x: float) -> Mesh:
+        mesh = manifold3d.Manifold.cube([10.0, 10.0, 10.0]).translate([x, 0.0, 0.0]).to_mesh64()
+        return Mesh(np.asarray(mesh.vert_properties)[:, :3].astype(np.float64), np.asarray(mesh.tri_verts))
+
+    def match(ambiguous: bool) -> SurfaceMatch:
+        return SurfaceMatch(np.eye(4), 0.9, 0.9, 0.0, 0.1, "template + contact icp", float("nan"), 4, ambiguous,
+                            "two poses fit about as well" if ambiguous else "")
+
+    moved = from_rotation_translation(np.eye(3), [0.0, 5.0, 0.0])
+    steps = [PlacedFragment("b", "a", moved, match(True), 10, 0.9),
+             PlacedFragment("c", "b", moved, match(False), 10, 0.9)]
+    fits = {name: match(False) for name in "abc"}
+    result = mirror_reduction.MirrorReduction(Plane(np.array([1.0, 0.0, 0.0]), 0.0), np.eye(4), fits,
+                                              {name: np.eye(4) for name in "abc"}, steps, dict.fromkeys("abc", 10))
+    monkeypatch.setattr(mirror_reduction, "reduce_by_mirrored_template", lambda *_, **__: result)
+    fragments = Fragments.from_dict({"a": box(0.0), "b": box(10.0), "c": box(20.0)})
+    out = reduce.mirror_template(fragments=fragments, template=box(-40.0),
+                                 params=reduce.MirrorTemplateParams(reference="a"))
+    rows = {row["fragment"]: row for row in out["report"].rows}
+    assert not rows["b"]["applied"] and not rows["c"]["applied"], rows
+    for name in "bc":
+        np.testing.assert_array_equal(out["transforms"][name], np.eye(4))
+    assert "rests on 'b', kept at its input pose" in rows["c"]["warning"], rows["c"]["warning"]
+    assert rows["c"]["warning"].startswith("fragment 'c' onto 'b'")
