@@ -48,7 +48,7 @@ from bench_fracture_hu import FACING_GAP_MM, labelled_fragments  # noqa: E402
 from bench_reduce_auto import random_pose  # noqa: E402
 
 from bonegraph.geometry.mesh.cleaning import submesh  # noqa: E402
-from bonegraph.geometry.mesh.topology import connected_components, signed_volume  # noqa: E402
+from bonegraph.geometry.mesh.topology import connected_components, side_by_side, signed_volume  # noqa: E402
 from bonegraph.geometry.reduce.assembly import FractureOptions  # noqa: E402
 from bonegraph.geometry.reduce.facing_surfaces import facing_faces  # noqa: E402
 from bonegraph.geometry.reduce.icp import pose_change  # noqa: E402
@@ -121,12 +121,6 @@ def label_meshes(case: str, bone: str, cache: Path) -> dict[str, tuple[np.ndarra
     return {name: (mesh.vertices, mesh.faces) for name, mesh in fragments.items()}
 
 
-def joined(meshes: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
-    offsets = np.cumsum([0] + [len(v) for v, _ in meshes])
-    return (np.concatenate([v for v, _ in meshes]),
-            np.concatenate([f + o for (_, f), o in zip(meshes, offsets, strict=False)]))
-
-
 def interface_gaps(meshes: dict, poses: dict) -> dict[str, dict]:
     """Per touching pair: the gap (mean / p95 mm) of the faces on their shared fracture in the scan,
     in the scan's pose and at ``poses``."""
@@ -154,7 +148,7 @@ def interface_gaps(meshes: dict, poses: dict) -> dict[str, dict]:
 
 def fracsegnet_case(case: str, side: str, template_side: str, cache: Path) -> dict:
     fragments = label_meshes(case, side, cache)
-    template = joined(list(label_meshes(case, template_side, cache).values()))
+    template = side_by_side(list(label_meshes(case, template_side, cache).values()))
     reference = max(fragments, key=lambda n: abs(signed_volume(*fragments[n])))
     start = time.perf_counter()
     masks = facing_faces(fragments, gap_mm=FACING_GAP_MM)  # as labels_to_print_mirror finds them

@@ -124,9 +124,10 @@ def _mirror_case(work: Path, number: str, side: str, other: str) -> dict:
     """Inputs of graphs/reduce_mirror.json: the fragment labels of ``side`` and the ``other`` side's
     labels joined (the template), meshed as graphs/labels_to_print.json does, as binary STL."""
     sys.path.insert(0, str(ROOT / "bench"))
-    from bench_reduce_mirror import joined, label_meshes
+    from bench_reduce_mirror import label_meshes
 
     from bonegraph.artifacts.stl import write_binary_stl
+    from bonegraph.geometry.mesh.topology import side_by_side
 
     folder = work / "inputs" / f"fsn_{number}_{side}_mirror"
     if not folder.is_dir():
@@ -135,7 +136,7 @@ def _mirror_case(work: Path, number: str, side: str, other: str) -> dict:
         (folder / "fragments").mkdir(parents=True)
         for name, (v, f) in fragments.items():
             (folder / "fragments" / f"{name}.stl").write_bytes(write_binary_stl(v, f))
-        template = joined(list(label_meshes(number, other, cache).values()))
+        template = side_by_side(list(label_meshes(number, other, cache).values()))
         (folder / "template.stl").write_bytes(write_binary_stl(*template))
     return {"fragments": folder / "fragments", "template": folder / "template.stl"}
 

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from bonegraph.geometry.removal.neighbour_settle import settle_against, side_by_side
+from bonegraph.geometry.mesh.topology import side_by_side
+from bonegraph.geometry.removal.neighbour_settle import settle_against
 from bonegraph.geometry.removal.overlap_check import pair_check, passes_check
 from overlap_cases import arrays
 

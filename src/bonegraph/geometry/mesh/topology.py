@@ -69,6 +69,14 @@ def distinct_corners(faces: np.ndarray) -> np.ndarray:
     return (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 2] != faces[:, 0])
 
 
+def side_by_side(meshes: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
+    """One (V, F) holding every mesh (V (n, 3) mm, F (m, 3)) of ``meshes``, faces renumbered."""
+    offsets = np.cumsum([0] + [len(v) for v, _ in meshes[:-1]])
+    vertices = np.concatenate([v for v, _ in meshes])
+    faces = np.concatenate([f + offset for (_, f), offset in zip(meshes, offsets, strict=True)])
+    return vertices, faces
+
+
 def directed_edges(faces: np.ndarray) -> np.ndarray:
     """(3m, 2) int64 half-edges ``(f[k], f[k+1])``, face-major: row 3*i+k belongs to face i."""
     faces = np.asarray(faces, dtype=np.int64)

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from bonegraph.geometry.mesh.topology import side_by_side
 from bonegraph.geometry.reduce.fracture_surface import smooth_face_normals, tidy_surface
 from bonegraph.geometry.spatial.signed_distance import SurfaceQuery
 
@@ -59,8 +60,4 @@ def others_surface(meshes: dict[str, tuple[np.ndarray, np.ndarray]], name: str) 
     """One query surface of every fragment of ``meshes`` but ``name`` (None when there is none)."""
     others = [(np.asarray(v, dtype=np.float64), np.asarray(f, dtype=np.int64))
               for other, (v, f) in meshes.items() if other != name and len(f)]
-    if not others:
-        return None
-    offsets = np.cumsum([0] + [len(v) for v, _ in others[:-1]])
-    return SurfaceQuery(np.concatenate([v for v, _ in others]),
-                        np.concatenate([f + offset for (_, f), offset in zip(others, offsets, strict=True)]))
+    return SurfaceQuery(*side_by_side(others)) if others else None

@@ -13,17 +13,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from bonegraph.geometry.mesh.topology import side_by_side
 from bonegraph.geometry.removal.clearance_projection import project_pair
 from bonegraph.geometry.removal.pair_setup import RemovalPair
 from bonegraph.geometry.removal.time_limit import NO_DEADLINE, Deadline
-
-
-def side_by_side(meshes: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
-    """One (V, F) holding every mesh (V (n, 3) mm, F (m, 3)) of ``meshes``, faces renumbered."""
-    offsets = np.cumsum([0] + [len(v) for v, _ in meshes[:-1]])
-    vertices = np.concatenate([v for v, _ in meshes])
-    faces = np.concatenate([f + offset for (_, f), offset in zip(meshes, offsets, strict=True)])
-    return vertices, faces
 
 
 def settle_against(
