@@ -3,14 +3,14 @@
 On a fresh clone the first call of each ``@kernel`` (``geometry.spatial.kernels``) compiles it:
 ~20 s for the demo, most of it in ``overlap.detect`` and ``overlap.remove.*``, while the nodes
 before them (phantom, meshing, cleaning, ICP) keep one of the machine's cores busy and leave the
-other idle. So when a run first has work to do and the machine has a spare core (most of
-one sat idle over a tenth of a second: ``executors.spare_core``), the pool executor gives an ``AheadCompiler`` the
-kernels of the nodes still to come: one extra worker process compiles them one after another,
-first use first, into numba's on-disk cache, each only while a node that can call it has not
-finished. A node that calls a kernel while it compiles there waits for that compile (the
-kernel's file lock) and then only loads it: a node waits for its own kernels only; the extra
-worker skips a kernel a node is compiling, so both compile side by side. When the run ends the
-extra worker is stopped; what it did not compile is left to later runs.
+other idle. So when a run first has work to do and the machine has a spare core (most of one
+sat idle over a tenth of a second: ``executors.spare_core``), the pool executor gives an
+``AheadCompiler`` the kernels of the nodes still to come: one extra worker process compiles them
+one after another, first use first, into numba's on-disk cache, each only while a node that can
+call it has not finished. A node that calls a kernel while it compiles there waits for that
+compile (the kernel's file lock) and then only loads it: a node waits for its own kernels only;
+the extra worker skips a kernel a node is compiling, so both compile side by side. When the run
+ends the extra worker is stopped; what it did not compile is left to later runs.
 
 Which kernels a node type uses is read from the source with ``ast``, nothing imported: from its
 node function, every name it uses is followed to the function or class it names, in its module
