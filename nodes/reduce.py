@@ -364,19 +364,20 @@ def fracture_masks(meshes: dict, fracture, volume: Volume | None, params: Screen
     ``min_fracture_mm2`` of them, or more than ``max_fracture_fraction`` of its surface, gets none."""
     from bonegraph.geometry.mesh.topology import face_areas
     from bonegraph.geometry.reduce.cortical_shell import cortex_free_faces
-    from bonegraph.geometry.reduce.facing_surfaces import facing_faces
 
-    facing = (facing_faces(meshes, gap_mm=params.neighbour_gap_mm, close_rings=fracture.close_rings,
-                           min_area_mm2=fracture.min_area_mm2) if params.neighbour_gap_mm > 0 else None)
+    facing = facing_masks(meshes, fracture, params)
     masks, refused = {}, {}
     for name, (v, f) in meshes.items():
         if volume is not None:
             found = cortex_free_faces(v, f, volume.voxels, volume.index_to_patient(), cortical_hu=params.cortical_hu,
                                       contrast_hu=params.contrast_hu, close_rings=fracture.close_rings,
                                       min_area_mm2=fracture.min_area_mm2)
-            found = found & facing[name] if facing is not None else found
+            if facing is not None:
+                found &= facing[name]
+        elif facing is not None:
+            found = facing[name]
         else:
-            found = facing[name] if facing is not None else fracture.faces(v, f)
+            found = fracture.faces(v, f)
         areas = face_areas(v, f)
         found_mm2, total_mm2 = float(areas[found].sum()), float(areas.sum())
         if found_mm2 < params.min_fracture_mm2:
@@ -388,6 +389,17 @@ def fracture_masks(meshes: dict, fracture, volume: Volume | None, params: Screen
                              "cannot be told from the cortex")
         masks[name] = np.zeros_like(found) if name in refused else found
     return masks, refused
+
+
+def facing_masks(meshes: dict, fracture, params: FractureSurfaceParams) -> dict[str, np.ndarray] | None:
+    """name -> (m,) bool: the faces facing a neighbour within ``neighbour_gap_mm`` as scanned (tidied by
+    ``fracture``'s rings and patch size), or None when ``neighbour_gap_mm`` is 0 (off)."""
+    from bonegraph.geometry.reduce.facing_surfaces import facing_faces
+
+    if params.neighbour_gap_mm <= 0:
+        return None
+    return facing_faces(meshes, gap_mm=params.neighbour_gap_mm, close_rings=fracture.close_rings,
+                        min_area_mm2=fracture.min_area_mm2)
 
 
 class FractureContactParams(ScreenedSurfaceParams):
@@ -452,7 +464,6 @@ def mirror_template(*, fragments: Fragments, template: Mesh, params: MirrorTempl
     the fragments refined against each other by their fracture surfaces (ICP that penalises
     interpenetration). A flagged pose is not applied, nor one resting on a fragment so kept (trusted_poses):
     that fragment keeps its input pose and its row warns."""
-    from bonegraph.geometry.reduce.facing_surfaces import facing_faces
     from bonegraph.geometry.reduce.icp import pose_change
     from bonegraph.geometry.reduce.mirror_reduction import MirrorOptions, reduce_by_mirrored_template
     from bonegraph.geometry.reduce.surface_match import MatchOptions
@@ -474,10 +485,8 @@ def mirror_template(*, fragments: Fragments, template: Mesh, params: MirrorTempl
         fracture=MatchOptions(contact_mm=params.contact_mm, input_pose=params.try_input_pose, **shared))
     meshes = {name: (mesh.vertices, mesh.faces) for name, mesh in fragments.items()}
     fracture = fracture_options(params)
-    masks = (facing_faces(meshes, gap_mm=params.neighbour_gap_mm, close_rings=fracture.close_rings,
-                          min_area_mm2=fracture.min_area_mm2) if params.neighbour_gap_mm > 0 else None)
     result = reduce_by_mirrored_template(meshes, (template.vertices, template.faces), reference, fracture, options,
-                                         masks)
+                                         facing_masks(meshes, fracture, params))
     poses = {reference: np.eye(4)} | {step.name: step.matrix for step in result.steps}
     # doubtful, or resting on a doubtful one: not applied (trusted_poses, as the matching decides)
     kept = {d.step.name: d.why for d in decide(result.steps, {n: fragments[n].vertices for n in poses}) if d.kept}
@@ -489,8 +498,8 @@ def mirror_template(*, fragments: Fragments, template: Mesh, params: MirrorTempl
         change_rms, _, change_deg = pose_change(np.eye(4), poses[name], vertices)
         warning = ambiguity_warning(name, onto, match, params.landmarks_hint)
         if name in kept:
-            warning = (f"{warning or f'fragment {name!r} onto {onto!r}: {kept[name]}'} (not moved: kept at its "
-                       f"input pose; the pose found would move it {change_rms:.1f} mm)")
+            why = warning or f"fragment {name!r} onto {onto!r}: {kept[name]}"
+            warning = f"{why} (not moved: kept at its input pose; the pose found would move it {change_rms:.1f} mm)"
         return {"fragment": name, "onto": onto, "template_score": fits[name].score,
                 "template_second_score": fits[name].second_score, "score": match.score, "final_score": final_score,
                 "method": match.method, "fracture_faces": result.fracture_faces[name],

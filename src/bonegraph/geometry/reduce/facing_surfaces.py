@@ -41,12 +41,12 @@ def facing_faces(
     found = {}
     for name, (vertices, faces) in meshes.items():
         others = others_surface(meshes, name)
-        faces = np.asarray(faces, dtype=np.int64)
+        vertices, faces = np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64)
         if others is None or len(faces) == 0:
             found[name] = np.zeros(len(faces), dtype=bool)
             continue
-        centroids = np.asarray(vertices, dtype=np.float64)[faces].mean(axis=1)
-        normals = smooth_face_normals(np.asarray(vertices, dtype=np.float64), faces)
+        centroids = vertices[faces].mean(axis=1)
+        normals = smooth_face_normals(vertices, faces)
         ahead = others.first_hit(centroids + RAY_START_MM * normals, normals) + RAY_START_MM
         closest, _, other_normals = others.closest_points(centroids)
         touching = ((np.linalg.norm(closest - centroids, axis=1) <= contact_mm)
