@@ -66,7 +66,7 @@ def pins(*, fragments: Fragments, params: PinParams) -> dict:
     lists them (``status`` skipped, ``reason``, the best site and its wall, a ``warning``) and
     the fragments go on. ``required`` stops the run there instead; ``enabled`` false cuts nothing.
     """
-    from bonegraph.geometry.measure.pins import PinSettings, place_pins
+    from bonegraph.geometry.connect.pins import PinSettings, place_pins
 
     if not params.enabled:
         return {"fragments": fragments, "pins": Fragments.from_dict({}), "table": Table((), "pins")}

@@ -1,1 +1,1 @@
-"""geometry.measure — measurements of the result: gaps, wall thickness (and thickening), pins."""
+"""geometry.measure — measurements of the result: gaps, wall thickness (and thickening)."""

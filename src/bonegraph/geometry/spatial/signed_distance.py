@@ -85,10 +85,18 @@ class SurfaceQuery:
     def first_hit(self, points: np.ndarray, directions: np.ndarray) -> np.ndarray:
         """(k,) float64 mm along the unit ``directions`` (k, 3) from ``points`` (k, 3) mm to the first
         surface hit, inf where the ray meets nothing."""
+        return self.first_hit_faces(points, directions)[0]
+
+    def first_hit_faces(self, points: np.ndarray, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(t (k,) mm, face ids (k,) int64)`` of the first surface hit along the unit ``directions``
+        (k, 3) from ``points`` (k, 3) mm: inf and -1 where the ray meets nothing."""
         if len(points) == 0:
-            return np.zeros(0)
+            return np.zeros(0), np.zeros(0, dtype=np.int64)
         rays = np.concatenate([self._tensor(points).numpy(), np.asarray(directions, dtype=np.float32)], axis=1)
-        return self._scene.cast_rays(self._core.Tensor(rays), nthreads=THREADS)["t_hit"].numpy().astype(np.float64)
+        hits = self._scene.cast_rays(self._core.Tensor(rays), nthreads=THREADS)
+        t = hits["t_hit"].numpy().astype(np.float64)
+        ids = hits["primitive_ids"].numpy().astype(np.int64)
+        return t, np.where(np.isfinite(t), ids, -1)
 
     def occupancy(self, points: np.ndarray, rays: int = 1) -> np.ndarray:
         """(k,) bool: True where ``points`` (k, 3) mm lie inside the closed surface.

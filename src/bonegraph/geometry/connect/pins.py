@@ -1,4 +1,4 @@
-"""geometry/measure/pins.py — cylindrical pins across fracture interfaces, and the holes they need.
+"""geometry/connect/pins.py — cylindrical pins across fracture interfaces, and the holes they need.
 
 For a pair of assembled fragments A, B the *contact zone* is the part of A within
 ``contact_mm`` of B (signed distance, overlap included). Pins are placed at the

@@ -10,7 +10,7 @@ import pytest
 import trimesh
 
 from bonegraph.errors import InputDataError
-from bonegraph.geometry.measure.pins import (
+from bonegraph.geometry.connect.pins import (
     PinSettings,
     frame_along,
     hole_surface_samples,

@@ -1,0 +1,162 @@
+"""geometry/connect/assembly_plan.py — the order in which the printed fragments go together, and how.
+
+Worked out backwards, as a disassembly: the base (the reduction reference, else the largest
+fragment) stays; of the others, the smallest that slides out of all the rest along one proved
+direction (``slide_direction``) comes out first, and so on, so a fragment trapped between two
+others stays until they are gone and is placed first. Reversed, that is the assembly: each
+fragment slides in along the opposite of its ``direction_out``, free of every fragment placed
+before it. When no remaining fragment is free, the one that the rays find least in the way is
+drafted (``drafting``: the volume the others sweep through it, grown by the clearance) and proved
+again; with drafting off, or a draft deeper than ``max_draft_mm``, it is reported blocked in one
+line and the plan goes on without it.
+
+Shapes: vertices (n, 3) float64 mm, faces (m, 3) int; directions (3,) unit.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from bonegraph.geometry.connect.drafting import draft_fragment
+from bonegraph.geometry.connect.slide_direction import SlideChoice, SlideSettings, slide_direction
+from bonegraph.geometry.connect.sweep import clear_travel, slide_out
+from bonegraph.geometry.measure.gap_distance import boxes_touch
+from bonegraph.geometry.mesh.topology import signed_volume
+
+Mesh = tuple[np.ndarray, np.ndarray]
+DRAFT_ROUNDS = 3  # drafts of one fragment at most, each on what the previous left in the way
+
+
+@dataclass(frozen=True)
+class PlanSettings:
+    """Plan rules: the ``slide`` search, ``base`` (empty: the largest), drafting and its limits (mm)."""
+
+    slide: SlideSettings = field(default_factory=SlideSettings)
+    base: str = ""
+    draft: bool = True
+    clearance_mm: float = 0.2
+    max_draft_mm: float = 2.0
+
+
+@dataclass(frozen=True)
+class PlanStep:
+    """One fragment placed: ``direction_out`` (3,) unit (None for the base), the fragments it goes
+    ``onto`` (touching ones placed before it), its ``travel_mm`` until clear, the least clearance
+    ``min_gap_mm`` on the way, ``status`` (base | free | drafted | blocked), the ``drafted_mm3``
+    removed and its ``draft_depth_mm``, a one-line ``warning`` when blocked, ``seconds`` spent."""
+
+    fragment: str
+    direction_out: np.ndarray | None
+    onto: tuple[str, ...]
+    travel_mm: float = 0.0
+    min_gap_mm: float | None = None
+    status: str = "base"
+    drafted_mm3: float = 0.0
+    draft_depth_mm: float = 0.0
+    warning: str = ""
+    seconds: float = 0.0
+
+    def record(self) -> dict:
+        """The step as JSON data (``direction_out`` a list or None)."""
+        out = {k: getattr(self, k) for k in self.__dataclass_fields__}
+        out["direction_out"] = None if self.direction_out is None else [float(x) for x in self.direction_out]
+        out["onto"] = list(self.onto)
+        return out
+
+
+@dataclass(frozen=True)
+class AssemblyPlan:
+    """``steps`` first placed first, and the ``fragments`` {name: (V, F)} as drafted."""
+
+    steps: list[PlanStep]
+    fragments: dict[str, Mesh]
+
+    @property
+    def assembles(self) -> bool:
+        return all(step.status != "blocked" for step in self.steps)
+
+    @property
+    def problems(self) -> list[str]:
+        return [step.warning for step in self.steps if step.status == "blocked"]
+
+
+def touching(a: Mesh, others: dict[str, Mesh], contact_mm: float) -> dict[str, Mesh]:
+    """The ``others`` whose box comes within ``contact_mm`` of ``a``'s (the candidates it rests on)."""
+    return {name: mesh for name, mesh in others.items() if boxes_touch(a[0], mesh[0], contact_mm)}
+
+
+def blocked_warning(name: str, choice: SlideChoice, why: str) -> str:
+    met = choice.sweep
+    return (f"{name!r} cannot slide out of {met.met!r}: along the best direction tried it meets it after "
+            f"{met.met_at_mm:.2f} mm ({choice.tried} directions proved); {why}")
+
+
+def free_step(name: str, choice: SlideChoice, onto: tuple[str, ...], seconds: float) -> PlanStep:
+    return PlanStep(name, choice.direction, onto, choice.sweep.travel_mm, choice.sweep.min_gap_mm, "free",
+                    seconds=seconds)
+
+
+def drafted_step(
+    name: str, meshes: dict[str, Mesh], others: dict[str, Mesh], choice: SlideChoice, onto: tuple[str, ...],
+    s: PlanSettings, started: float,
+) -> PlanStep:
+    """Draft ``name`` along ``choice.direction`` (up to ``DRAFT_ROUNDS`` times) and prove it; the
+    drafted mesh replaces it in ``meshes``. A draft deeper than ``s.max_draft_mm`` is refused."""
+    direction, travel = choice.direction, choice.sweep.travel_mm
+    mesh, volume, depth = meshes[name], 0.0, 0.0
+    for _ in range(DRAFT_ROUNDS):  # each round removes what the last proof still met
+        travel = clear_travel(mesh[0], [v for v, _ in others.values()], direction)
+        draft = draft_fragment(mesh, others, direction, travel, s.clearance_mm, name)
+        volume += draft.volume_mm3
+        depth = max(depth, draft.depth_mm)
+        if depth > s.max_draft_mm:
+            why = (f"freeing it along ({', '.join(f'{x:.2f}' for x in direction)}) would cut {depth:.2f} mm deep "
+                   f"(max_draft_mm {s.max_draft_mm}); raise max_draft_mm or reduce the fracture differently")
+            return PlanStep(name, direction, onto, travel, choice.sweep.min_gap_mm, "blocked",
+                            warning=blocked_warning(name, choice, why), seconds=time.perf_counter() - started)
+        mesh = (draft.vertices, draft.faces)
+        sweep = slide_out(mesh, others, direction, s.slide.min_gap_mm, s.slide.min_step_mm)
+        if sweep.free:
+            meshes[name] = mesh
+            return PlanStep(name, direction, onto, sweep.travel_mm, sweep.min_gap_mm, "drafted", volume, depth,
+                            seconds=time.perf_counter() - started)
+    why = f"{DRAFT_ROUNDS} drafts ({volume:.1f} mm³) did not free it"
+    return PlanStep(name, direction, onto, travel, choice.sweep.min_gap_mm, "blocked",
+                    warning=blocked_warning(name, choice, why), seconds=time.perf_counter() - started)
+
+
+def plan_assembly(fragments: dict[str, Mesh], s: PlanSettings) -> AssemblyPlan:
+    """The assembly plan of ``fragments`` {name: (V, F)} in their assembled pose (module doc)."""
+    meshes = dict(fragments)
+    volumes = {name: abs(signed_volume(*mesh)) for name, mesh in meshes.items()}
+    base = s.base or max(volumes, key=volumes.get)
+    present = list(meshes)
+    taken_out: list[PlanStep] = []
+    while len(present) > 1:  # one fragment out per round (a handful of rounds)
+        stuck = {}
+        for name in sorted((n for n in present if n != base), key=volumes.get):
+            started = time.perf_counter()
+            others = {n: meshes[n] for n in present if n != name}
+            neighbours = touching(meshes[name], others, s.slide.contact_mm)
+            choice = slide_direction(meshes[name], neighbours, others, s.slide)
+            onto = tuple(n for n in present if n in neighbours)
+            if choice.sweep.free:
+                step = free_step(name, choice, onto, time.perf_counter() - started)
+                break
+            stuck[name] = (choice, others, onto, started)
+        else:
+            name = min(stuck, key=lambda n: stuck[n][0].blocked_mm2)
+            choice, others, onto, started = stuck[name]
+            if s.draft:
+                step = drafted_step(name, meshes, others, choice, onto, s, started)
+            else:
+                why = "set draft true to cut the undercut away"
+                step = PlanStep(name, choice.direction, onto, choice.sweep.travel_mm, choice.sweep.min_gap_mm,
+                                "blocked", warning=blocked_warning(name, choice, why),
+                                seconds=time.perf_counter() - started)
+        present.remove(name)
+        taken_out.append(step)
+    return AssemblyPlan([PlanStep(base, None, ()), *reversed(taken_out)], meshes)
