@@ -12,7 +12,7 @@ PROJECT = Path(__file__).resolve().parents[1]
 PACKAGES = {"bonegraph": PROJECT / "src" / "bonegraph", "bonegraph_nodes": PROJECT / "nodes"}
 # geometry/'s sub-packages from the bottom up: a step imports the layers before it, never its own level
 # (removal sits above measure: its methods and their node check and trim the walls they leave)
-GEOMETRY_LAYERS = (("spatial",), ("mesh",), ("reduce", "overlap", "measure"), ("removal",))
+GEOMETRY_LAYERS = (("spatial",), ("mesh",), ("reduce", "overlap", "measure"), ("removal",), ("printing",))
 
 
 def package_modules(packages: dict[str, Path]) -> dict[str, Path]:
