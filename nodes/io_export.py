@@ -125,7 +125,7 @@ def export_ply(*, fragments: Fragments, params: ExportParams) -> dict:
 
 @node(
     "io.export_3mf",
-    version=1,
+    version=2,
     inputs={"fragments": Fragments},
     outputs={"files": Files, "report": Table},
     params=Export3MFParams,

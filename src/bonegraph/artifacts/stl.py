@@ -20,3 +20,9 @@ def write_binary_stl(vertices: np.ndarray, faces: np.ndarray, header: bytes = b"
     records["v"] = triangles
     head = header[:80].ljust(80, b" ")
     return head + np.uint32(len(records)).tobytes() + records.tobytes()
+
+
+def binary_stl_corners(data: bytes) -> np.ndarray:
+    """(3m, 3) float32 mm triangle corners of binary STL ``data`` (what ``write_binary_stl`` wrote)."""
+    count = int(np.frombuffer(data[80:84], dtype="<u4")[0])
+    return np.frombuffer(data, dtype=STL_RECORD, count=count, offset=84)["v"].reshape(-1, 3)
