@@ -21,7 +21,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from importlib import metadata
 
-from bonegraph import js_libraries
+from bonegraph import executables, js_libraries
 from bonegraph.artifacts.base import Artifact
 from bonegraph.params import NoParams, Params
 
@@ -69,11 +69,15 @@ class NodeSpec:
 
     def library_versions(self) -> dict[str, str]:
         """Installed versions of the declared libraries (``"missing"`` when absent); an
-        ``npm:`` name is a JavaScript library (``bonegraph.js_libraries``)."""
+        ``npm:`` name is a JavaScript library (``bonegraph.js_libraries``), a ``bin:`` name a
+        program on PATH (``bonegraph.executables``)."""
         out = {}
         for name in self.libraries:
             if name.startswith("npm:"):
                 out[name] = js_libraries.library_version(name[4:]) or "missing"
+                continue
+            if name.startswith("bin:"):
+                out[name] = executables.program_version(name[4:]) or "missing"
                 continue
             try:
                 out[name] = metadata.version(name)
