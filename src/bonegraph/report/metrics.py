@@ -16,6 +16,9 @@ Stable keys (documented; tools may rely on them, new keys may be added beside th
   too little contact): ``pair`` (``a|b``), ``pin``, ``reason``, the best site tried ``x_mm`` /
   ``y_mm`` / ``z_mm`` and its ``min_wall_mm`` (null when no site was tried), ``contact_area_mm2``.
   Pin names start with ``pin_``, so ``skipped`` names no pin.
+- ``assembly``: the plan of ``connect.assembly`` (``sequence``, ``assembles``, ``problems``,
+  ``seconds``), each step of its ``sequence`` with ``pins``, the names of the placed pins that join
+  its fragment to one it goes onto (they go in with it); ``null`` when no plan was given.
 
 Inputs are the ``Record`` documents of ``evaluate.gap_overlap`` ({"pairs": {"a|b": stats}})
 and ``evaluate.deviation`` ({"fragments": {name: {"overall": ..., "outside_zone": ...}}}).
@@ -108,14 +111,29 @@ def collect_metrics(
     gap_before: dict | None = None,
     deviation: dict | None = None,
     pins: list[dict] | None = None,
+    assembly: dict | None = None,
 ) -> dict:
-    """The metrics document (see module doc for the keys)."""
+    """The metrics document (see module doc for the keys); ``assembly`` the connect.assembly plan's data."""
     return {
         "fragments": fragment_metrics(fragments, reference),
         "pairs": pair_metrics(gap, gap_before),
         "deviation": deviation_metrics(deviation),
         "pins": pin_metrics(pins or []),
+        "assembly": {**assembly, "sequence": assembly_steps(assembly, pins or [])} if assembly else None,
     }
+
+
+def assembly_steps(plan: dict, pin_rows: list[dict]) -> list[dict]:
+    """The steps of an assembly plan's ``sequence``, each with ``pins``: the placed pins (rows of the
+    connect.pins table) between its fragment and a fragment in its ``onto``, in table order."""
+    placed = [row for row in pin_rows if row.get("status") != "skipped"]
+    return [{**step, "pins": [row["pin"] for row in placed if _joins_onto(row, step)]} for step in plan["sequence"]]
+
+
+def _joins_onto(row: dict, step: dict) -> bool:
+    """Whether the pin of ``row`` joins the step's fragment to one of those it goes onto."""
+    a, b = row["fragment_a"], row["fragment_b"]
+    return (a == step["fragment"] and b in step["onto"]) or (b == step["fragment"] and a in step["onto"])
 
 
 SKIPPED_PIN_KEYS = ("pin", "reason", "x_mm", "y_mm", "z_mm", "min_wall_mm", "contact_area_mm2")
@@ -138,7 +156,8 @@ def placed_pins(metrics: dict) -> list[dict]:
 
 
 def metric_warnings(metrics: dict, deviation_warn_mm: float = 0.5) -> list[str]:
-    """Plain-language warnings: open or non-manifold parts, residual overlap, large deviation, pins skipped."""
+    """Plain-language warnings: open or non-manifold parts, residual overlap, large deviation, pins skipped,
+    the assembly plan's problems."""
     warnings = []
     for name, entry in metrics["fragments"].items():
         if not entry["watertight"]:
@@ -157,4 +176,6 @@ def metric_warnings(metrics: dict, deviation_warn_mm: float = 0.5) -> list[str]:
             )
     for entry in metrics["pins"]["skipped"]:
         warnings.append(f"pair {entry['pair']}: {entry['pin'] or 'no pin'} skipped: {entry['reason']}")
+    for problem in (metrics["assembly"] or {}).get("problems", []):
+        warnings.append(f"assembly: {problem}")
     return warnings
