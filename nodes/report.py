@@ -22,7 +22,7 @@ class ReportParams(Params):
 
 @node(
     "report.html",
-    version=3,
+    version=4,
     inputs={
         "fragments": Fragments,
         "reference": Fragments | None,
@@ -34,6 +34,7 @@ class ReportParams(Params):
         "pin_meshes": Fragments | None,
         "matches": Table | None,
         "unreduced": Fragments | None,
+        "assembly": Record | None,
     },
     outputs={"files": Files, "viewer": Table},
     params=ReportParams,
@@ -52,6 +53,7 @@ def report_html(
     pin_meshes: Fragments | None = None,
     matches: Table | None = None,
     unreduced: Fragments | None = None,
+    assembly: Record | None = None,
 ) -> dict:
     """report.html: tables per fragment and pair, a 3D view, pictures coloured by signed gap, histograms, warnings.
 
@@ -63,9 +65,11 @@ def report_html(
     regions the view highlights), ``pin_meshes`` from connect.pins, ``matches`` from
     reduce.match_fracture_surfaces (its report: a table of each match's score, the ambiguous
     poses also listed as warnings), ``unreduced`` with the fragments before the reduction (with
-    ``reference``, the reduced ones: the before / after reduction pictures). The ``viewer`` table says
-    whether the view is embedded and how many faces it shows (its warning, printed after the
-    run, says why not when three.js is not installed). The per-node timings are
+    ``reference``, the reduced ones: the before / after reduction pictures), ``assembly`` from
+    connect.assembly (its plan: the Assembly section, the steps with their pins, the view's assembly
+    slider taking the parts out last placed first; its problems also listed as warnings). The
+    ``viewer`` table says whether the view is embedded and how many faces it shows (its warning,
+    printed after the run, says why not when three.js is not installed). The per-node timings are
     added after the run with ``bonegraph.report.html.add_run_section(text, manifest)``.
     """
     from bonegraph.report.figures import deviation_scale_mm, reduction_figures, report_figures
@@ -79,6 +83,7 @@ def report_html(
         gap_before=gap_before.data if gap_before else None,
         deviation=deviation.data if deviation else None,
         pins=list(pins.rows) if pins else None,
+        assembly=assembly.data if assembly else None,
     )
     warnings = metric_warnings(metrics, params.deviation_warn_mm)
     match_rows = list(matches.rows) if matches else None

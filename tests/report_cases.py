@@ -8,7 +8,7 @@ import trimesh
 from bonegraph_nodes.io_print import ExportPrintParams, export_print
 from bonegraph_nodes.report import ReportParams, report_html
 
-from bonegraph.artifacts import Fragments, Mesh, Table
+from bonegraph.artifacts import Fragments, Mesh, Record, Table
 
 
 def box(lo, hi, edge_mm: float = 1.25) -> Mesh:
@@ -23,18 +23,63 @@ def box(lo, hi, edge_mm: float = 1.25) -> Mesh:
 
 def report_files(
     reference: Fragments, gap_before: dict, gap_after: dict, dev: dict, overlap=None, matches: Table | None = None,
-    **params
+    pins: Table | None = None, pin_meshes: Fragments | None = None, assembly: Record | None = None, **params
 ) -> dict[str, bytes]:
     """The files of report.html on the outputs of evaluate.gap_overlap (before and after removal)
-    and evaluate.deviation, without pins; ``matches`` a reduce.match_fracture_surfaces report;
-    ``params`` as for ReportParams."""
+    and evaluate.deviation; ``matches`` a reduce.match_fracture_surfaces report, ``pins`` /
+    ``pin_meshes`` connect.pins' table and meshes, ``assembly`` a connect.assembly plan (all None:
+    not wired); ``params`` as for ReportParams."""
     measured = {"gap": gap_after["metrics"], "gap_before": gap_before["metrics"], "deviation": dev["metrics"]}
     files = report_html(
-        fragments=dev["fragments"], reference=reference, pins=None, overlap=overlap, matches=matches,
-        params=ReportParams(**params),
+        fragments=dev["fragments"], reference=reference, pins=pins, overlap=overlap, matches=matches,
+        pin_meshes=pin_meshes, assembly=assembly, params=ReportParams(**params),
         **measured,
     )
     return files["files"].files
+
+
+def three_blocks() -> Fragments:
+    """Three blocks 0.2 mm apart: ``lower`` (20 x 20 x 10 mm), ``side`` beside it and ``upper`` on it."""
+    return Fragments.from_dict(
+        {
+            "lower": box([0, 0, 0], [20, 20, 10]),
+            "side": box([20.2, 0, 0], [30, 20, 20]),
+            "upper": box([0, 0, 10.2], [20, 20, 20]),
+        }
+    )
+
+
+THREE_BLOCK_PINS = (  # pins of three_blocks: lower-side and lower-upper placed, side-upper skipped
+    {"pin": "pin_lower-side_1", "fragment_a": "lower", "fragment_b": "side", "status": "placed"},
+    {"pin": "pin_lower-upper_1", "fragment_a": "lower", "fragment_b": "upper", "status": "placed"},
+    {"pin": None, "fragment_a": "side", "fragment_b": "upper", "status": "skipped", "reason": "too little contact"},
+)
+
+
+def three_block_pin_meshes() -> Fragments:
+    """The meshes of the two placed THREE_BLOCK_PINS, each across its interface."""
+    return Fragments.from_dict(
+        {"pin_lower-side_1": box([15, 9, 4], [25, 11, 6], 0.5), "pin_lower-upper_1": box([9, 9, 5], [11, 11, 15], 0.5)}
+    )
+
+
+def three_block_plan(blocked: bool = False) -> Record:
+    """A connect.assembly plan of three_blocks: lower first, side in along -x, upper in along -z onto
+    both; ``blocked``: upper has no free direction (its best one tried tilted)."""
+    upper = {"fragment": "upper", "direction_out": [0.0, 0.0, 1.0], "onto": ["lower", "side"], "travel_mm": 5.0,
+             "drafted_mm3": 0.0, "status": "free", "min_clearance_mm": 0.2, "warning": ""}
+    if blocked:
+        upper.update(direction_out=[0.6, 0.0, 0.8], drafted_mm3=3.1, status="blocked",
+                     warning="upper: every direction out hits side (best tried: 3.1 mm³ in the way)")
+    sequence = [
+        {"fragment": "lower", "direction_out": None, "onto": [], "travel_mm": 0.0, "drafted_mm3": 0.0,
+         "status": "base", "min_clearance_mm": None, "warning": ""},
+        {"fragment": "side", "direction_out": [1.0, 0.0, 0.0], "onto": ["lower"], "travel_mm": 5.2,
+         "drafted_mm3": 0.0, "status": "free", "min_clearance_mm": 0.2, "warning": ""},
+        upper,
+    ]
+    problems = ["upper is blocked: no free direction out"] if blocked else []
+    return Record({"sequence": sequence, "assembles": not blocked, "problems": problems, "seconds": 1.4})
 
 
 def export_alone(

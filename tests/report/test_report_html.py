@@ -155,7 +155,7 @@ def test_report_shows_the_match_table_and_warns_of_an_ambiguous_pose(evaluated):
 
 
 def test_run_section_is_added_and_replaced():
-    metrics = {"fragments": {}, "pairs": {}, "deviation": {}, "pins": {"skipped": []}}
+    metrics = {"fragments": {}, "pairs": {}, "deviation": {}, "pins": {"skipped": []}, "assembly": None}
     text = build_report(metrics, [], [])
     manifest = {
         "graph": {

@@ -1,7 +1,8 @@
 """report/html.py — one self-contained HTML report (opens offline: inline CSS, base64 PNGs).
 
 ``build_report(metrics, figures, warnings)`` writes the summary tables per fragment and per
-pair, the fracture-surface matches when given (``matches``), the pins, the interactive 3D view
+pair, the fracture-surface matches when given (``matches``), the pins, the assembly plan when
+``metrics["assembly"]`` holds one (its steps in order, a one-line verdict), the interactive 3D view
 when given (``report/viewer.py``), the pictures and the warnings. It holds no patient
 identifier: only fragment names and numbers go in.
 
@@ -16,6 +17,7 @@ from __future__ import annotations
 
 import base64
 import html
+import math
 import re
 
 from bonegraph.report.metrics import placed_pins
@@ -135,6 +137,68 @@ def matches_html(rows: list[dict]) -> str:
     )
 
 
+ASSEMBLY_COLUMNS = [
+    ("step", "step"),
+    ("fragment", "fragment"),
+    ("direction_in", "goes in along"),
+    ("direction_out", "comes out along"),
+    ("travel_mm", "travel mm"),
+    ("drafted_mm3", "drafted mm³"),
+    ("pins", "its pins"),
+    ("min_clearance_mm", "least clearance mm"),
+    ("status", "status"),
+    ("warning", "warning"),
+]
+AXIS_TOLERANCE_DEG = 10.0  # a direction this close to an axis is named by it
+
+
+def direction_text(vector: list[float] | None) -> str | None:
+    """A unit vector (mesh / STL frame) as ``(0.60, 0.00, -0.80)``, with ``along -z`` added when it lies
+    within AXIS_TOLERANCE_DEG of an axis; None stays None."""
+    if vector is None:
+        return None
+    text = "(" + ", ".join(f"{round(c, 2) + 0.0:.2f}" for c in vector) + ")"  # + 0.0: no "-0.00"
+    axis = max(range(3), key=lambda k: abs(vector[k]))
+    if abs(vector[axis]) >= math.cos(math.radians(AXIS_TOLERANCE_DEG)):
+        text += f" along {'+' if vector[axis] > 0 else '-'}{'xyz'[axis]}"
+    return text
+
+
+def assembly_verdict(plan: dict) -> str:
+    """One line: the parts go together in N steps, or why they do not (the plan's problems)."""
+    if plan["assembles"]:
+        return f"The parts go together in {len(plan['sequence'])} steps."
+    return "Does not assemble: " + ("; ".join(plan["problems"]) or "a fragment is blocked")
+
+
+def assembly_row(number: int, step: dict) -> dict:
+    """The table row of assembly step ``number`` (from 1): its directions in and out as text, its pins listed."""
+    out = step["direction_out"]
+    return {
+        **step,
+        "step": number,
+        "direction_in": direction_text(None if out is None else [-c for c in out]),
+        "direction_out": direction_text(out),
+        "pins": ", ".join(step["pins"]) or None,
+        "warning": step["warning"] or None,
+    }
+
+
+def assembly_html(plan: dict) -> str:
+    """The Assembly section of ``metrics["assembly"]``: the verdict and one row per step in order."""
+    rows = [assembly_row(number, step) for number, step in enumerate(plan["sequence"], start=1)]
+    return (
+        '<section id="assembly"><h2>Assembly</h2>'
+        f'<p class="{"ok" if plan["assembles"] else "bad"}">{html.escape(assembly_verdict(plan))}</p>'
+        "<p>The order in which the printed parts go together: the first is the base, each next one slides in "
+        "along its direction (a unit vector in the STL frame) by its travel, with its pins (a pin goes in with "
+        "the later-placed fragment of its interface). Drafted: volume taken off so that the part slides free; "
+        "blocked: no direction is free, the one shown is the best tried.</p>"
+        + table_html(rows, ASSEMBLY_COLUMNS)
+        + "</section>"
+    )
+
+
 def build_report(
     metrics: dict,
     figures: list[tuple[str, bytes]],
@@ -187,6 +251,8 @@ def build_report(
             else "",
             "</section>",
         ]
+    if metrics["assembly"] is not None:
+        parts.append(assembly_html(metrics["assembly"]))
     parts += [
         viewer,
         '<section id="pictures"><h2>Pictures</h2>',
