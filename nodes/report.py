@@ -103,7 +103,7 @@ def report_html(
         try:
             meta, packed = viewer_scene(
                 fragments, reference, overlap, pin_meshes, list(pins.rows) if pins else [],
-                list(metrics["pairs"]), params.viewer_faces,
+                list(metrics["pairs"]), params.viewer_faces, (metrics["assembly"] or {}).get("sequence"),
             )
             section = viewer_section(meta, packed, params.limit_mm, deviation_scale_mm(fragments))
             row = {

@@ -1,5 +1,6 @@
-"""report.html's Assembly section on three blocks (``report_cases``): each step's pins, the steps in
-order with their directions, the verdict, a blocked step's warning, the plan in the metrics."""
+"""report.html's Assembly section and the assembly slider's scene, on three blocks (``report_cases``):
+each step's pins, the steps in order with their directions, the verdict, a blocked step's warning,
+the plan in the metrics and the slider's moves, last placed first."""
 
 from __future__ import annotations
 
@@ -11,7 +12,8 @@ from bonegraph_nodes.measure import DeviationParams, GapOverlapParams, deviation
 from bonegraph.artifacts import Table
 from bonegraph.report.html import direction_text
 from bonegraph.report.metrics import assembly_steps, collect_metrics, metric_warnings
-from report_cases import THREE_BLOCK_PINS, report_files, three_block_plan, three_blocks
+from bonegraph.report.viewer_scene import ASSEMBLY_MARGIN, viewer_scene
+from report_cases import THREE_BLOCK_PINS, report_files, three_block_pin_meshes, three_block_plan, three_blocks
 
 
 @pytest.fixture(scope="module")
@@ -90,3 +92,17 @@ def test_a_blocked_step_shows_its_warning_and_the_plan_does_not_assemble(measure
 
 def test_no_plan_no_section(measured):
     assert 'id="assembly"' not in report_text(measured, None)
+
+
+def test_the_slider_takes_the_last_placed_out_first_with_its_pins(measured):
+    blocks = measured[0]
+    steps = assembly_steps(three_block_plan().data, list(THREE_BLOCK_PINS))
+    meta, _ = viewer_scene(blocks, None, None, three_block_pin_meshes(), list(THREE_BLOCK_PINS), [], 60_000, steps)
+    margin = ASSEMBLY_MARGIN * meta["radius"]
+    assert meta["assembly"] == [
+        {"fragment": "upper", "meshes": ["upper", "pin_lower-upper_1"], "direction": [0.0, 0.0, 1.0],
+         "distance_mm": pytest.approx(5.0 + margin, abs=1e-4)},
+        {"fragment": "side", "meshes": ["side", "pin_lower-side_1"], "direction": [1.0, 0.0, 0.0],
+         "distance_mm": pytest.approx(5.2 + margin, abs=1e-4)},
+    ]
+    assert viewer_scene(blocks, None, None, None, [], [], 60_000)[0]["assembly"] == []  # no plan: no slider

@@ -4,7 +4,9 @@ Two blocks overlapping by 0.4 mm before removal and 0.2 mm apart after it: the c
 hiding a fragment, the explode slider, the before / after switch and the clipping plane change
 the pixels, the fracture face's pixels have the legend's colours for +0.2 mm after and -0.4 mm
 before (and the highlight colour where the overlap was), two clicks measure 10 mm, nothing is
-requested but data: and blob: URLs, and no console error. A broken mesh payload and an outside
+requested but data: and blob: URLs, and no console error. On three blocks with an assembly plan, the
+assembly slider takes the last placed out first along its direction by its distance, its pin with
+it, the base staying put; without a plan there is no such slider. A broken mesh payload and an outside
 request make the same checks fail. The screenshot is kept in pytest's tmp dir.
 """
 
@@ -21,9 +23,9 @@ import pytest
 from bonegraph_nodes.measure import DeviationParams, GapOverlapParams, deviation, gap_overlap
 from bonegraph_nodes.overlap import DetectParams, overlap_detect
 
-from bonegraph.artifacts import Fragments
+from bonegraph.artifacts import Fragments, Table
 from devtools import HAVE_CHROMIUM, DevTools
-from report_cases import box, report_files
+from report_cases import THREE_BLOCK_PINS, box, report_files, three_block_pin_meshes, three_block_plan, three_blocks
 
 pytestmark = [
     pytest.mark.browser,
@@ -112,15 +114,13 @@ def clicked(browser: DevTools, selector: str) -> None:
 def test_viewer_draws_and_answers_its_controls(browser, tmp_path, report_text):
     assert open_viewer(browser, tmp_path, report_text) == []
     shown = sample(browser)
+    assert browser.evaluate("document.querySelector('#viewer input[name=assembly]')") is None  # no plan
     clicked(browser, "#viewer input[name=part][value=upper]")
     hidden = sample(browser)
     assert changed(shown, hidden) > 0.03
     clicked(browser, "#viewer input[name=part][value=upper]")
     assert changed(shown, sample(browser)) < 0.001  # back as it was
-    browser.evaluate(
-        "(() => { const s = document.querySelector('#viewer input[name=explode]'); s.value = 100;"
-        " s.dispatchEvent(new Event('input')); })()"
-    )
+    slide(browser, "explode", 100)
     exploded = sample(browser)
     assert changed(shown, exploded) > 0.03
     clicked(browser, "#viewer input[name=stage][value=before]")
@@ -131,6 +131,52 @@ def test_viewer_draws_and_answers_its_controls(browser, tmp_path, report_text):
     png = browser.screenshot(tmp_path / "viewer_screenshot.png", "#viewer")
     assert png.startswith(b"\x89PNG") and len(png) > 20_000
     assert browser.errors() == []
+
+
+def slide(browser: DevTools, name: str, value: int) -> None:
+    """Set the range input ``name`` of the viewer to ``value`` as a user would."""
+    browser.evaluate(
+        f"(() => {{ const s = document.querySelector('#viewer input[name={name}]'); s.value = {value};"
+        " s.dispatchEvent(new Event('input')); })()"
+    )
+
+
+def test_the_assembly_slider_takes_the_last_placed_out_first(browser, tmp_path):
+    blocks = three_blocks()
+    gap = gap_overlap(fragments=blocks, overlap=None, params=GapOverlapParams())
+    dev = deviation(fragments=gap["fragments"], reference=blocks, params=DeviationParams())
+    plan = three_block_plan()
+    text = report_files(blocks, gap, gap, dev, pins=Table(THREE_BLOCK_PINS, "pins"),
+                        pin_meshes=three_block_pin_meshes(), assembly=plan)["report.html"].decode()
+    assert open_viewer(browser, tmp_path, text) == []
+    moves = {m["fragment"]: m for m in browser.evaluate(
+        "JSON.parse(document.getElementById('viewer-scene').textContent).assembly")}
+    travel = {step["fragment"]: step["travel_mm"] for step in plan.data["sequence"]}
+    assert set(moves) == {"upper", "side"} and moves["upper"]["distance_mm"] > travel["upper"]
+
+    def shift(name: str) -> np.ndarray:
+        return np.array(browser.evaluate(f"bonegraphViewer.shift({json.dumps(name)})"))
+
+    assembled = sample(browser)
+    assert browser.evaluate("document.querySelector('#viewer input[name=assembly]').max") == "200"
+    slide(browser, "assembly", 50)  # half of the first move: upper (placed last) half out
+    np.testing.assert_allclose(shift("upper"), [0, 0, moves["upper"]["distance_mm"] / 2], atol=1e-4)
+    slide(browser, "assembly", 100)  # upper out along +z by its travel and the margin, its pin with it
+    for name in ("upper", "pin_lower-upper_1"):
+        np.testing.assert_allclose(shift(name), [0, 0, moves["upper"]["distance_mm"]], atol=1e-4)
+    for name in ("lower", "side", "pin_lower-side_1"):
+        np.testing.assert_allclose(shift(name), 0, atol=1e-6)
+    assert changed(assembled, sample(browser)) > 0.01
+    slide(browser, "assembly", 200)  # then side out along +x; the base stays
+    np.testing.assert_allclose(shift("side"), [moves["side"]["distance_mm"], 0, 0], atol=1e-4)
+    np.testing.assert_allclose(shift("upper"), [0, 0, moves["upper"]["distance_mm"]], atol=1e-4)
+    np.testing.assert_allclose(shift("lower"), 0, atol=1e-6)
+    assert browser.evaluate("document.querySelector('#viewer .assembly-out').textContent") == "out: upper, side"
+    browser.evaluate("document.getElementById('viewer').scrollIntoView()")
+    png = browser.screenshot(tmp_path / "assembly_screenshot.png", "#viewer")
+    assert png.startswith(b"\x89PNG") and browser.errors() == []
+    slide(browser, "assembly", 0)
+    assert changed(assembled, sample(browser)) < 0.001  # all back in place
 
 
 def colour_at_centre(browser: DevTools) -> tuple[list[int], list[int] | None]:

@@ -102,8 +102,12 @@
     const clip = new THREE.Plane(new THREE.Vector3(1, 0, 0), 0);
     const centre = new THREE.Vector3(...meta.centre);
 
-    const state = { stage: "after", colour: "gap", lit: true, highlight: true, explode: 0, hidden: new Set() };
+    const state = { stage: "after", colour: "gap", lit: true, highlight: true, explode: 0, assembly: 0, hidden: new Set() };
     const srgb = (rgb) => new THREE.Color().setRGB(rgb[0], rgb[1], rgb[2], THREE.SRGBColorSpace);
+
+    // the assembly slider's moves, last placed first: move i runs while the slider goes from i to i + 1
+    const moves = meta.assembly.map((move, i) => ({ ...move, index: i, out: new THREE.Vector3(...move.direction) }));
+    const moveOf = new Map(moves.flatMap((move) => move.meshes.map((name) => [name, move])));
 
     const parts = meta.meshes.map((mesh) => {
       const { position, index, scalars } = meshArrays(buffer, mesh);
@@ -119,7 +123,8 @@
       const object = new THREE.Mesh(geometry, materials.lit);
       object.name = mesh.name;
       scene.add(object);
-      return { mesh, object, materials, scalars, base: srgb(mesh.color), direction: new THREE.Vector3(...mesh.explode) };
+      const direction = new THREE.Vector3(...mesh.explode);
+      return { mesh, object, materials, scalars, base: srgb(mesh.color), direction, move: moveOf.get(mesh.name) };
     });
 
     // the colour scales as linear-light THREE.Colors, and the legend drawn from the same table
@@ -159,12 +164,16 @@
       }
     }
 
+    // how far move ``move`` has come out: 0 (in place) .. 1 (its travel and the margin)
+    const taken = (move) => Math.min(1, Math.max(0, state.assembly - move.index));
+
     function update() {
       for (const part of parts) {
         const shown = part.mesh.state === state.stage && !state.hidden.has(part.mesh.name);
         part.object.visible = shown;
         part.object.material = state.lit ? part.materials.lit : part.materials.flat;
         part.object.position.copy(part.direction).multiplyScalar(state.explode * meta.explode_mm);
+        if (part.move) part.object.position.addScaledVector(part.move.out, part.move.distance_mm * taken(part.move));
         if (shown) paint(part);
       }
       drawLegend();
@@ -227,6 +236,19 @@
     const explode = element("input", { type: "range", name: "explode", min: 0, max: 100, value: 0 });
     explodeBox.append(explode);
     explode.addEventListener("input", () => { state.explode = Number(explode.value) / 100; update(); });
+
+    if (moves.length) {
+      const assemblyBox = fieldset("Assembly (last placed comes out first)");
+      const slider = element("input", { type: "range", name: "assembly", min: 0, max: 100 * moves.length, value: 0 });
+      const out = element("div", { class: "assembly-out" }, "all in place");
+      assemblyBox.append(slider, out);
+      slider.addEventListener("input", () => {
+        state.assembly = Number(slider.value) / 100;
+        const taking = moves.filter((move) => taken(move) > 0).map((move) => move.fragment);
+        out.textContent = taking.length ? `out: ${taking.join(", ")}` : "all in place";
+        update();
+      });
+    }
 
     const clipBox = fieldset("Clipping plane");
     const clipOn = choice(clipBox, "checkbox", "clip", "on", "cut the view", false);
@@ -299,7 +321,7 @@
     function drawMeasure() {
       const ends = picks.map((p) => p.marker.getWorldPosition(new THREE.Vector3()));
       line.geometry.setFromPoints(ends.length === 2 ? ends : []);
-      // a part's only transform is its explode shift, so its local point is the assembled position
+      // a part's only transform is its explode and assembly shift, so its local point is the assembled position
       readout.textContent = picks.length === 2 ? `${picks[0].local.distanceTo(picks[1].local).toFixed(2)} mm` : picks.length ? "one point: click another" : "–";
       readout.dataset.mm = picks.length === 2 ? picks[0].local.distanceTo(picks[1].local).toFixed(4) : "";
       render();
@@ -328,6 +350,8 @@
       canvas: renderer.domElement,
       get frames() { return frames; },
       setView: (name) => setView(meta.presets.find((p) => p.name === name)),
+      // [x, y, z] mm: how far the output mesh ``name`` is shifted from its assembled position
+      shift: (name) => parts.find((p) => p.mesh.name === name && p.mesh.state === "after").object.position.toArray(),
       // viewport coordinates (CSS px) of a point of the assembled scene, for tests and scripts
       project(x, y, z) {
         const p = new THREE.Vector3(x, y, z).project(camera);

@@ -1,7 +1,7 @@
 """report/viewer_scene.py — the 3D viewer's scene: meshes reduced for viewing, their per-vertex
 scalars, explode directions and camera presets, packed as one compressed binary buffer.
 
-``viewer_scene(fragments, reference, overlap, pin_meshes, pin_rows, pairs, max_faces)`` returns
+``viewer_scene(fragments, reference, overlap, pin_meshes, pin_rows, pairs, max_faces, assembly)`` returns
 ``(meta, packed)``. Every mesh with more than ``max_faces`` faces is reduced by quadric edge
 collapse (``geometry.mesh.decimation``; the exported STL keeps full resolution), its vertices then
 put on input vertices, so its scalars are carried exactly and a mesh with the same faces (before /
@@ -14,6 +14,11 @@ into its neighbours, 0 outside). ``meta["meshes"][i]["arrays"][name] = [byte off
 A fragment's explode direction is the sum, over its interfaces, of the unit normal pointing
 away from the counterpart (the mean normal of its fracture zone facing that counterpart,
 else the line between the two centroids); a pin moves with the mean of its two fragments.
+
+``meta["assembly"]`` drives the assembly slider: the steps of an assembly plan
+(``metrics.assembly_steps``) but the base, last placed first, each the ``meshes`` that come out
+together (the fragment and its pins), its unit ``direction`` out and ``distance_mm``, its travel
+plus a margin of ASSEMBLY_MARGIN × the scene's radius; empty without a plan.
 """
 
 from __future__ import annotations
@@ -33,6 +38,7 @@ from bonegraph.report.render import GREYS, view_rotation
 PIN_COLOR = (0.45, 0.47, 0.52)
 VIEWS = (("front", -60.0), ("back", 120.0))  # azimuths of the report's assembled pictures, 20 deg up
 ELEVATION_DEG = 20.0
+ASSEMBLY_MARGIN = 0.2  # of the scene's radius: how far past its travel a part is taken out, to be seen clear
 
 
 class ViewingMeshes:
@@ -110,6 +116,20 @@ def camera_presets(fragments: Fragments, pairs: list[str], centre: np.ndarray, r
     return presets
 
 
+def assembly_moves(steps: list[dict], margin_mm: float) -> list[dict]:
+    """The assembly slider's moves (see module doc) of the plan's ``steps``, each with its ``pins``."""
+    return [
+        {
+            "fragment": step["fragment"],
+            "meshes": [step["fragment"], *step["pins"]],
+            "direction": np.round(step["direction_out"], 6).tolist(),
+            "distance_mm": round(step["travel_mm"] + margin_mm, 4),
+        }
+        for step in reversed(steps)
+        if step["direction_out"] is not None
+    ]
+
+
 def _preset(name: str, target, toward, up, distance: float, hide: list[str] | None = None) -> dict:
     return {
         "name": name,
@@ -146,8 +166,10 @@ def viewer_scene(
     pin_rows: list[dict],
     pairs: list[str],
     max_faces: int,
+    assembly: list[dict] | None = None,
 ) -> tuple[dict, bytes]:
-    """The scene's description and its packed arrays (see module doc)."""
+    """The scene's description and its packed arrays (see module doc); ``assembly`` the steps of an
+    assembly plan with their pins (``metrics.assembly_steps``), None without a plan."""
     directions = explode_directions(fragments, pairs)
     packer, meshes, viewing = _Packer(), [], ViewingMeshes(max_faces)
 
@@ -193,5 +215,6 @@ def viewer_scene(
         "radius": round(radius, 4),
         "explode_mm": round(0.6 * radius, 3),
         "presets": camera_presets(fragments, pairs, centre, radius),
+        "assembly": assembly_moves(assembly or [], ASSEMBLY_MARGIN * radius),
     }
     return meta, packer.packed()
