@@ -1,8 +1,12 @@
-"""Connector nodes: cylindrical pins across the fracture interfaces, holes cut in both fragments."""
+"""Connector nodes: the assembly plan (order, one slide direction per fragment, undercuts drafted),
+and cylindrical pins across the fracture interfaces along it, holes cut in both fragments."""
 
 from __future__ import annotations
 
-from bonegraph.artifacts import Fragments, Mesh, Table
+import time
+
+from bonegraph.artifacts import Fragments, Mesh, Record, Table
+from bonegraph.errors import InputDataError
 from bonegraph.params import Params, param
 from bonegraph.registry import node
 
@@ -48,16 +52,111 @@ class PinParams(Params):
     seed: int = param(0, "Seed of the k-means split of a contact zone into several pins", ge=0)
 
 
+class AssemblyParams(Params):
+    base: str = param("", "Fragment placed first and never moved (empty: the largest)")
+    draft: bool = param(
+        True, "Cut away the undercut that locks a fragment in (false: report it blocked in one line)"
+    )
+    clearance_mm: float = param(
+        0.2, "Print clearance the draft leaves around the material that sweeps past", unit="mm", gt=0, le=2
+    )
+    max_draft_mm: float = param(
+        2.0, "Deepest draft allowed (Hausdorff distance of the cut); deeper ones leave the fragment blocked",
+        unit="mm", gt=0, le=50,
+    )
+    min_gap_mm: float = param(
+        0.1, "Least distance a fragment keeps to the placed ones along its whole slide", unit="mm", gt=0, le=2
+    )
+    min_step_mm: float = param(
+        0.05, "Shortest step of the exact slide proof (below min_gap_mm)", unit="mm", gt=0, le=1
+    )
+    contact_mm: float = param(
+        1.0, "Faces this near another fragment form the contact whose normals prune the directions",
+        unit="mm", gt=0, le=10,
+    )
+    directions: int = param(2000, "Candidate directions over the sphere", ge=50, le=100_000)
+    keep: int = param(16, "Of them ray-tested (the least undercut)", ge=1, le=1000)
+    proofs: int = param(2, "Free directions proved per fragment, the largest clearance kept", ge=1, le=20)
+    max_tries: int = param(8, "Directions proved at most per fragment before it counts as locked", ge=1, le=100)
+
+
+@node(
+    "connect.assembly",
+    version=1,
+    inputs={"fragments": Fragments},
+    outputs={"fragments": Fragments, "plan": Record, "table": Table},
+    params=AssemblyParams,
+    libraries=("manifold3d", "open3d-cpu", "numba"),
+)
+def assembly(*, fragments: Fragments, params: AssemblyParams) -> dict:
+    """The order the printed fragments go together in and the one direction each slides in along.
+
+    Worked out as a disassembly (``geometry.connect.assembly_plan``): the ``base`` stays; of the
+    rest, the smallest fragment that slides out of all the others along a direction proved free by
+    an exact swept test (``min_gap_mm`` kept all the way until its box is clear) comes out first.
+    Where every direction is locked by an undercut, the material the others sweep through the
+    fragment, grown by ``clearance_mm``, is cut off it (``draft``), no deeper than ``max_draft_mm``.
+    ``plan`` holds ``sequence`` (first placed first: fragment, direction_out unit (3,) in the mesh
+    frame, onto, travel_mm, min_clearance_mm, status base | free | drafted | blocked, drafted_mm3,
+    draft_depth_mm, warning, seconds), ``assembles``, ``problems`` and ``seconds``; the table has one
+    row per step (a blocked one with its one-line warning). Drafted fragments replace the input ones.
+    """
+    from bonegraph.geometry.connect.assembly_plan import PlanSettings, plan_assembly
+    from bonegraph.geometry.connect.slide_direction import SlideSettings
+
+    if params.min_step_mm >= params.min_gap_mm:
+        raise InputDataError(
+            f"connect.assembly: min_step_mm {params.min_step_mm} must be below min_gap_mm {params.min_gap_mm}"
+        )
+    if params.base and params.base not in fragments.names:
+        raise InputDataError(
+            f"connect.assembly: base {params.base!r} is not a fragment (there are {', '.join(fragments.names)}); "
+            "set base to one of them or leave it empty for the largest"
+        )
+    started = time.perf_counter()
+    slide = SlideSettings(**params.model_dump(include=set(SlideSettings.__dataclass_fields__)))
+    settings = PlanSettings(slide, params.base, params.draft, params.clearance_mm, params.max_draft_mm)
+    plan = plan_assembly({name: (m.vertices, m.faces) for name, m in fragments.items()}, settings)
+    drafted = {
+        name: mesh if plan.fragments[name][0] is mesh.vertices else Mesh(*plan.fragments[name])
+        for name, mesh in fragments.items()
+    }
+    sequence = [step.record() for step in plan.steps]
+    record = {"sequence": sequence, "assembles": plan.assembles, "problems": plan.problems,
+              "seconds": time.perf_counter() - started}
+    rows = [{**step, "direction_out": None if step["direction_out"] is None else
+             ", ".join(f"{x:.4f}" for x in step["direction_out"]), "onto": ", ".join(step["onto"])}
+            for step in sequence]
+    return {"fragments": Fragments.from_dict(drafted), "plan": Record(record), "table": Table(tuple(rows), "assembly")}
+
+
+def plan_axes(plan: Record, names: list[str]) -> dict[frozenset, object]:
+    """{frozenset((a, b)): unit direction (3,)} for every pair of planned fragments: the direction of
+    the one placed later (its pins must be parallel to the way it slides in)."""
+    import numpy as np
+
+    order = {step["fragment"]: (i, step["direction_out"]) for i, step in enumerate(plan.data.get("sequence", []))}
+    axes = {}
+    for i, a in enumerate(names):
+        for b in names[i + 1 :]:
+            if a in order and b in order:
+                _, direction = max(order[a], order[b], key=lambda entry: entry[0])
+                if direction is not None:
+                    axes[frozenset((a, b))] = np.asarray(direction, dtype=np.float64)
+    return axes
+
+
 @node(
     "connect.pins",
-    version=3,
-    inputs={"fragments": Fragments},
+    version=4,
+    inputs={"fragments": Fragments, "plan": Record | None},
     outputs={"fragments": Fragments, "pins": Fragments, "table": Table},
     params=PinParams,
     libraries=("manifold3d", "open3d-cpu", "scipy"),
 )
-def pins(*, fragments: Fragments, params: PinParams) -> dict:
-    """Pin channels at the contact-zone centroid(s) of each interface, along the mean fracture normal.
+def pins(*, fragments: Fragments, params: PinParams, plan: Record | None = None) -> dict:
+    """Pin channels at the contact-zone centroid(s) of each interface, along the mean fracture normal,
+    or given a connect.assembly ``plan`` along the direction its later-placed fragment slides in.
 
     Holes (diameter + tolerance) are cut in both fragments by exact Boolean; each pin is a
     closed cylinder ``pin_<a>-<b>_<n>``. Pins are accessories: a pin whose hole would come
@@ -71,7 +170,8 @@ def pins(*, fragments: Fragments, params: PinParams) -> dict:
     if not params.enabled:
         return {"fragments": fragments, "pins": Fragments.from_dict({}), "table": Table((), "pins")}
     settings = PinSettings(**params.model_dump(exclude={"enabled"}))
-    result = place_pins({name: (m.vertices, m.faces) for name, m in fragments.items()}, settings)
+    axes = plan_axes(plan, fragments.names) if plan is not None else None
+    result = place_pins({name: (m.vertices, m.faces) for name, m in fragments.items()}, settings, axes)
     holed = {}
     for name, mesh in fragments.items():
         vertices, faces = result.fragments[name]

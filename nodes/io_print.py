@@ -62,21 +62,6 @@ def _apart_less_than_asked(row: dict) -> bool:
     return row["overlap_volume_mm3"] >= 1e-3 or row["min_surface_gap_mm"] < row["clearance_mm"] - CLEARANCE_SLACK_MM
 
 
-def assembly_plan(assembly: Record, pin_rows: list[dict]) -> dict:
-    """``assembly.data`` with a ``pins`` list on every step of its ``sequence``: the pins (from the
-    pin table's rows) joining that step's fragment to one it goes ``onto``."""
-    steps = []
-    for step in assembly.data.get("sequence", []):
-        onto = set(step.get("onto") or ())
-        joins = [
-            row["pin"] for row in pin_rows
-            if "pin" in row and {row.get("fragment_a"), row.get("fragment_b")} & onto
-            and step["fragment"] in (row.get("fragment_a"), row.get("fragment_b"))
-        ]
-        steps.append({**step, "pins": joins})
-    return {**assembly.data, "sequence": steps}
-
-
 def plate_files(parts: list[tuple[str, object, tuple]], plate, placements) -> dict[str, bytes]:
     """``plate.3mf``, ``plate_2.3mf``, ... : each plate's parts ``(name, mesh, colour)`` placed."""
     from bonegraph.io.threemf import threemf_bytes
@@ -260,6 +245,7 @@ def export_print(
         gap_before=gap_before.data if gap_before else None,
         deviation=deviation.data if deviation else None,
         pins=list(pin_table.rows) if pin_table else None,
+        assembly=assembly.data if assembly else None,
     )
     metrics["print"] = {stems.get(name, name): numbers for name, numbers in readiness.items()}
     metrics["print_problems"] = problems
@@ -301,9 +287,8 @@ def export_print(
     metrics["print_job"]["parts"] = {
         named[i][0]: {"plate": plate_names[plate[i]], **orientation[i]} for i in range(len(named))
     }
-    if assembly is not None:
-        plan = assembly_plan(assembly, list(pin_table.rows) if pin_table else [])
-        metrics["assembly"] = plan
-        files["assembly.json"] = (json.dumps(Record(plan).data, indent=2, sort_keys=True) + "\n").encode()
+    if metrics["assembly"] is not None:
+        plan = Record(metrics["assembly"]).data
+        files["assembly.json"] = (json.dumps(plan, indent=2, sort_keys=True) + "\n").encode()
     files["metrics.json"] = (json.dumps(Record(metrics).data, indent=2, sort_keys=True) + "\n").encode()
     return {"files": Files(files)}

@@ -478,9 +478,14 @@ def write_outputs(out_dir: Path, artifacts: dict[str, Artifact]) -> list[str]:
     staging = out_dir / f"{STAGING_PREFIX}{os.getpid()}-{uuid.uuid4().hex}"
     staging.mkdir()
     try:
-        produced = []
+        produced, written_by = [], {}
         for name, artifact in artifacts.items():
-            produced += artifact.export(staging, name)
+            for path in artifact.export(staging, name):
+                if path in written_by:
+                    raise UserError(f"graph outputs {written_by[path]!r} and {name!r} both write "
+                                    f"{path.relative_to(staging)}; rename one of the outputs")
+                written_by[path] = name
+                produced.append(path)
         moves = []
         for path in produced:
             relative = path.resolve().relative_to(staging.resolve())

@@ -144,6 +144,7 @@ ASSEMBLY_COLUMNS = [
     ("direction_out", "comes out along"),
     ("travel_mm", "travel mm"),
     ("drafted_mm3", "drafted mm³"),
+    ("draft_depth_mm", "draft depth mm"),
     ("pins", "its pins"),
     ("min_clearance_mm", "least clearance mm"),
     ("status", "status"),

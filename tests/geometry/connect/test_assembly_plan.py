@@ -46,7 +46,7 @@ def test_plane_cut_slides_along_the_cut_normal_with_nothing_drafted():
     angle = np.degrees(np.arccos(np.clip(upper.direction_out @ np.array([0.0, 0.0, 1.0]), -1, 1)))
     assert angle < 0.5
     assert upper.onto == ("lower",) and upper.drafted_mm3 == 0.0 and plan.assembles
-    assert upper.min_gap_mm == pytest.approx(assembly_cases.GAP, abs=0.01)
+    assert upper.min_clearance_mm == pytest.approx(assembly_cases.GAP, abs=0.01)
     assert upper.travel_mm == pytest.approx(0.0, abs=1e-9)  # a plane normal to it already parts them
     assert plan.fragments["upper"] is fragments["upper"]
     check_slides(plan, fragments)

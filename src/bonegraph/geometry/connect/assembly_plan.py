@@ -45,14 +45,14 @@ class PlanSettings:
 class PlanStep:
     """One fragment placed: ``direction_out`` (3,) unit (None for the base), the fragments it goes
     ``onto`` (touching ones placed before it), its ``travel_mm`` until clear, the least clearance
-    ``min_gap_mm`` on the way, ``status`` (base | free | drafted | blocked), the ``drafted_mm3``
+    ``min_clearance_mm`` on the way, ``status`` (base | free | drafted | blocked), the ``drafted_mm3``
     removed and its ``draft_depth_mm``, a one-line ``warning`` when blocked, ``seconds`` spent."""
 
     fragment: str
     direction_out: np.ndarray | None
     onto: tuple[str, ...]
     travel_mm: float = 0.0
-    min_gap_mm: float | None = None
+    min_clearance_mm: float | None = None
     status: str = "base"
     drafted_mm3: float = 0.0
     draft_depth_mm: float = 0.0

@@ -3,9 +3,11 @@
 For a pair of assembled fragments A, B the *contact zone* is the part of A within
 ``contact_mm`` of B (signed distance, overlap included). Pins are placed at the
 area-weighted centroid(s) of that zone (k-means clusters when the area asks for several),
-the axis along the zone's mean outward normal of A (so from A into B), half the pin in each
-fragment; a pin refused there moves to the cluster's sites farthest from the cortex, and an
-automatic count that still does not fit is lowered by one pin at a time.
+the axis along the zone's mean outward normal of A (so from A into B), or, given an assembly
+plan, along the direction in which the later-placed fragment of the pair slides in (every pin of
+that fragment parallel to it, so it can be seated), half the pin in each fragment; a pin refused
+there moves to the cluster's sites farthest from the cortex, and an automatic count that still
+does not fit is lowered by one pin at a time.
 Before anything is cut, the hole surface (diameter + diametral tolerance) is sampled and its
 signed distance to both fragments checked: every sample must lie in bone (or in the fracture
 gap) at least ``min_wall_mm`` from the outer cortex (the surface of the
@@ -53,11 +55,13 @@ class PinPlacement:
 
 
 def contact_clusters(
-    vertices: np.ndarray, faces: np.ndarray, distance: np.ndarray, contact_mm: float, count: int, seed: int
+    vertices: np.ndarray, faces: np.ndarray, distance: np.ndarray, contact_mm: float, count: int, seed: int,
+    axis: np.ndarray | None = None,
 ) -> list[tuple[np.ndarray, np.ndarray, float]]:
     """(sites (k, 3), axis (3,), area mm²) per cluster of A's contact zone (``distance`` (n,) to
     B): the candidate pin centres of the cluster, each zone point moved halfway across its local
-    gap/overlap along the axis, the one nearest the area-weighted centroid first."""
+    gap/overlap along the axis, the one nearest the area-weighted centroid first. The axis is the
+    cluster's mean normal, or the given unit ``axis`` (3,) for every cluster (turned from A into B)."""
     from scipy.cluster.vq import kmeans2
 
     zone = np.flatnonzero(distance <= contact_mm)
@@ -73,13 +77,16 @@ def contact_clusters(
         mine = labels == k
         w = areas[mine]
         centroid = (points[mine] * w[:, None]).sum(axis=0) / w.sum()
-        axis = (normals[mine] * w[:, None]).sum(axis=0)
-        if np.linalg.norm(axis) < 1e-6 * w.sum():
+        mean_normal = (normals[mine] * w[:, None]).sum(axis=0)
+        if axis is not None:
+            along = np.asarray(axis, dtype=np.float64) * (1.0 if mean_normal @ axis >= 0 else -1.0)
+        elif np.linalg.norm(mean_normal) < 1e-6 * w.sum():
             continue  # a zone folded onto itself has no direction to drill along
-        axis /= np.linalg.norm(axis)
-        sites = points[mine] + 0.5 * distance[zone][mine][:, None] * axis
+        else:
+            along = mean_normal / np.linalg.norm(mean_normal)
+        sites = points[mine] + 0.5 * distance[zone][mine][:, None] * along
         order = np.argsort(np.linalg.norm(points[mine] - centroid, axis=1), kind="stable")
-        clusters.append((sites[order], axis, float(w.sum())))
+        clusters.append((sites[order], along, float(w.sum())))
     return clusters
 
 
@@ -229,9 +236,11 @@ def refusal(wall: float, s: PinSettings) -> str:
 
 
 def plan_interface(
-    name_a: str, va: np.ndarray, fa: np.ndarray, name_b: str, vb: np.ndarray, fb: np.ndarray, s: PinSettings
+    name_a: str, va: np.ndarray, fa: np.ndarray, name_b: str, vb: np.ndarray, fb: np.ndarray, s: PinSettings,
+    axis: np.ndarray | None = None,
 ) -> tuple[list[tuple[PinPlacement, float]], list[dict]]:
-    """Checked placements (with their measured wall mm) for the interface A|B, and the pins skipped.
+    """Checked placements (with their measured wall mm) for the interface A|B, and the pins skipped;
+    every pin along the unit ``axis`` (3,) when given (the assembly direction), else its cluster's normal.
 
     No contact: nothing either way. Less contact than ``s.min_contact_area_mm2``: one skipped
     row. With an automatic count (``s.count`` 0) an interface whose pins do not all fit is
@@ -254,11 +263,12 @@ def plan_interface(
     half_depth = s.length_mm / 2 + s.tolerance_mm / 2
     while True:
         placed, refused = [], []
-        for n, (sites, axis, cluster_area) in enumerate(contact_clusters(va, fa, d_ab, s.contact_mm, count, s.seed), 1):
+        clusters = contact_clusters(va, fa, d_ab, s.contact_mm, count, s.seed, axis)
+        for n, (sites, along, cluster_area) in enumerate(clusters, 1):
             name = f"pin_{interface_name(name_a, name_b)}_{n}"
-            centre, wall = best_site(sites, axis, surfaces, hole_radius, half_depth, s)
+            centre, wall = best_site(sites, along, surfaces, hole_radius, half_depth, s)
             if wall >= s.min_wall_mm:
-                placed.append((PinPlacement(name, name_a, name_b, centre, axis, cluster_area), wall))
+                placed.append((PinPlacement(name, name_a, name_b, centre, along, cluster_area), wall))
             else:
                 refused.append(skipped_row(name, name_a, name_b, refusal(wall, s), cluster_area, centre, wall))
         if not refused:
@@ -276,9 +286,13 @@ def plan_interface(
     return placed, refused
 
 
-def place_pins(fragments: dict[str, tuple[np.ndarray, np.ndarray]], settings: PinSettings) -> PinResult:
+def place_pins(
+    fragments: dict[str, tuple[np.ndarray, np.ndarray]], settings: PinSettings,
+    axes: dict[frozenset, np.ndarray] | None = None,
+) -> PinResult:
     """Pins across every interface of ``fragments`` {name: (V, F)}; holes cut in both sides; the
-    pins that have no safe site are skipped (see ``plan_interface``)."""
+    pins that have no safe site are skipped (see ``plan_interface``). ``axes`` {frozenset((a, b)):
+    unit (3,)} fixes the axis of every pin of an interface (the assembly direction of its later part)."""
     import manifold3d
 
     names = list(fragments)
@@ -288,7 +302,8 @@ def place_pins(fragments: dict[str, tuple[np.ndarray, np.ndarray]], settings: Pi
         for b in names[i + 1 :]:
             (va, fa), (vb, fb) = fragments[a], fragments[b]
             if boxes_touch(va, vb, settings.contact_mm):
-                fitting, refused = plan_interface(a, va, fa, b, vb, fb, settings)
+                axis = (axes or {}).get(frozenset((a, b)))
+                fitting, refused = plan_interface(a, va, fa, b, vb, fb, settings, axis)
                 placed += fitting
                 skipped += refused
     hole_d = settings.diameter_mm + settings.tolerance_mm
