@@ -39,8 +39,11 @@ the far-field movement (input vertices of no face that comes within 3 mm of anot
 one edge ring around those, and away from every pin: a face is judged by its corners, edge midpoints
 and centroid, since on a coarse host, 3–5 mm edges, the corners of a face that passes within the
 clearance lie 7 mm away and must move with it), the deepest overlap before removal (mm, metrics.json),
-the largest volume loss (%), pins placed / skipped. Writes bench/results/real_matrix.json and
-prints a Markdown table.
+the largest volume loss (%), pins placed / skipped; the assembly plan (``assembly.json``: whether it
+assembles, fragments drafted and the mm³ cut, the plan's seconds) and the verdicts of the two
+independent checks the prints are judged by, ``../shared/tools/assembly_check.py`` (the parts slide
+apart along the plan, pins parallel to it) and ``print_check.py`` (PrusaSlicer and lib3mf read and
+slice the files), when they are there. Writes bench/results/real_matrix.json and prints a Markdown table.
 
 Run: ``.venv/bin/python bench/real_matrix.py [--only fi_ lhdl_femur] [--work out/real_matrix]``
 """
@@ -59,6 +62,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "data"
+JUDGES = ROOT.parent / "shared" / "tools"  # the independent assembly and print checks, where present
 RESULTS = ROOT / "bench" / "results"
 GRAPHS = ROOT / "graphs"
 LHDL_BONES = {"femur_r": None, "tibia_r": None, "pelvis_no_sacrum": 0, "patella_r": None, "talus_r": None}  # shell cut
@@ -207,10 +211,30 @@ def run_case(case: Case, graph: str, work: Path) -> dict:
            "seconds": round(time.perf_counter() - start, 1), "error": error}
     if code == 0 and (out / "metrics.json").is_file():
         row.update(measure(out, work / "cache" / case.name))
+        row.update(judged(out))
     elif code == 0:
         row["parts"] = len(list((out / "fragments").glob("*.stl")))
     if (out / "manifest.json").is_file():
         row.update(_matches(out, work / "cache" / case.name))
+    return row
+
+
+def judged(out: Path) -> dict:
+    """The assembly plan's figures and the independent checks' one-line verdicts on ``out``."""
+    row = {}
+    if (out / "assembly.json").is_file():
+        plan = json.loads((out / "assembly.json").read_text())
+        drafted = [step for step in plan["sequence"] if step["status"] == "drafted"]
+        row.update(assembles=plan["assembles"], drafted=len(drafted),
+                   drafted_mm3=round(sum(step["drafted_mm3"] for step in drafted), 1),
+                   draft_depth_max_mm=round(max((step["draft_depth_mm"] for step in drafted), default=0.0), 2),
+                   plan_seconds=round(plan["seconds"], 1))
+    for key, tool in (("assembly_check", "assembly_check.py"), ("print_check", "print_check.py")):
+        if (JUDGES / tool).is_file():
+            done = subprocess.run([sys.executable, str(JUDGES / tool), str(out)], capture_output=True, text=True,
+                                  timeout=RUN_TIMEOUT_S)
+            lines = done.stdout.strip().splitlines() or [done.stderr.strip()[-300:]]
+            row[key] = ("ok: " if done.returncode == 0 else "FAIL: ") + lines[0][:300]
     return row
 
 
@@ -329,6 +353,7 @@ def measure(out: Path, cache_root: Path) -> dict:
 COLUMNS = ("case", "graph", "finished", "seconds", "parts", "max_depth_before_mm", "residual_overlap_mm3",
            "min_clearance_mm", "min_wall_before_mm", "min_wall_after_mm", "new_thin_area_mm2", "deviation_rms_mm",
            "deviation_max_mm", "far_field_max_mm", "volume_loss_max_pct", "pins_placed", "pins_skipped",
+           "assembles", "drafted", "drafted_mm3", "draft_depth_max_mm", "plan_seconds", "assembly_check", "print_check",
            "kept_at_input_pose", "matches", "error")
 
 

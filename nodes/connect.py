@@ -4,6 +4,7 @@ and cylindrical pins across the fracture interfaces along it, holes cut in both 
 from __future__ import annotations
 
 import time
+from typing import Literal
 
 from bonegraph.artifacts import Fragments, Mesh, Record, Table
 from bonegraph.errors import InputDataError
@@ -57,6 +58,11 @@ class AssemblyParams(Params):
     draft: bool = param(
         True, "Cut away the undercut that locks a fragment in (false: report it blocked in one line)"
     )
+    draft_from: Literal["moving", "placed"] = param(
+        "moving",
+        "Which side the draft cuts: the fragment that slides in (moving), or the fragments it goes onto "
+        "(placed: a thin fragment that must keep its shape, as with the removal's split 0)",
+    )
     clearance_mm: float = param(
         0.2, "Print clearance the draft leaves around the material that sweeps past", unit="mm", gt=0, le=2
     )
@@ -95,10 +101,11 @@ def assembly(*, fragments: Fragments, params: AssemblyParams) -> dict:
     rest, the smallest fragment that slides out of all the others along a direction proved free by
     an exact swept test (``min_gap_mm`` kept all the way until its box is clear) comes out first.
     Where every direction is locked by an undercut, the material the others sweep through the
-    fragment, grown by ``clearance_mm``, is cut off it (``draft``), no deeper than ``max_draft_mm``.
+    fragment, grown by ``clearance_mm``, is cut off it (``draft``; ``draft_from`` placed cuts the
+    parts it goes onto instead), no deeper than ``max_draft_mm``.
     ``plan`` holds ``sequence`` (first placed first: fragment, direction_out unit (3,) in the mesh
     frame, onto, travel_mm, min_clearance_mm, status base | free | drafted | blocked, drafted_mm3,
-    draft_depth_mm, warning, seconds), ``assembles``, ``problems`` and ``seconds``; the table has one
+    draft_depth_mm, drafted_parts, warning, seconds), ``assembles``, ``problems`` and ``seconds``; the table has one
     row per step (a blocked one with its one-line warning). Drafted fragments replace the input ones.
     """
     from bonegraph.geometry.connect.assembly_plan import PlanSettings, plan_assembly
@@ -115,18 +122,19 @@ def assembly(*, fragments: Fragments, params: AssemblyParams) -> dict:
         )
     started = time.perf_counter()
     slide = SlideSettings(**params.model_dump(include=set(SlideSettings.__dataclass_fields__)))
-    settings = PlanSettings(slide, params.base, params.draft, params.clearance_mm, params.max_draft_mm)
+    settings = PlanSettings(slide, **params.model_dump(include={"base", "draft", "draft_from", "clearance_mm",
+                                                                "max_draft_mm"}))
     plan = plan_assembly({name: (m.vertices, m.faces) for name, m in fragments.items()}, settings)
     drafted = {
         name: mesh if plan.fragments[name][0] is mesh.vertices else Mesh(*plan.fragments[name])
         for name, mesh in fragments.items()
     }
     sequence = [step.record() for step in plan.steps]
+    rows = [{**step, "direction_out": None if step["direction_out"] is None else
+             ", ".join(f"{x:.4f}" for x in step["direction_out"]), "onto": ", ".join(step["onto"]),
+             "drafted_parts": ", ".join(step["drafted_parts"])} for step in sequence]
     record = {"sequence": sequence, "assembles": plan.assembles, "problems": plan.problems,
               "seconds": time.perf_counter() - started}
-    rows = [{**step, "direction_out": None if step["direction_out"] is None else
-             ", ".join(f"{x:.4f}" for x in step["direction_out"]), "onto": ", ".join(step["onto"])}
-            for step in sequence]
     return {"fragments": Fragments.from_dict(drafted), "plan": Record(record), "table": Table(tuple(rows), "assembly")}
 
 

@@ -4,10 +4,14 @@ Closed manifold3d solids in mm, refined to ~1 mm edges so rays and contacts see 
 the print clearance between touching parts is ``GAP`` (0.2 mm). Each returns {name: (V, F)}.
 - ``plane_cut``: a cylinder (r 8, h 40, axis z) cut by the plane z = 0: the upper part leaves along +z;
 - ``hooked``: a plate on a block with a hook (a stem and a foot 4 x 11.6 x 2 mm) reaching under a
-  lip of the block: the foot (92.8 mm³) is what locks the plate in;
+  lip of the block: the foot (92.8 mm³) is what locks the plate in, or the lip above it (134.4 mm³);
 - ``cup``: a cup holding a small slab at its bottom and a large plug above it: the slab is trapped
   until the plug is out, so it goes in first;
-- ``dovetail``: a plate whose dovetail tenon sits in a groove of the block closed at both ends.
+- ``dovetail``: a plate whose dovetail tenon sits in a groove of the block closed at both ends;
+- ``corner``: a block resting on the floor and against the wall of an L-shaped base: its contacts
+  face down and sideways, so one slide direction between them serves both (and all its pins).
+
+``slides_out_freely`` is the independent check: manifold3d intersections along the path.
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ import numpy as np
 GAP = 0.2
 EDGE = 1.0
 FOOT_MM3 = 4.0 * 11.6 * 2.0
+LIP_OVER_FOOT_MM3 = 4.0 * 12.0 * 2.8  # the block's lip the foot, grown by GAP, sweeps through going up
 
 
 def arrays(solid) -> tuple[np.ndarray, np.ndarray]:
@@ -70,3 +75,30 @@ def dovetail():
     block = box([0, 0, 0], [30, 20, 10]) - _tenon(GAP)
     plate = box([0, 0, 10 + GAP], [30, 20, 15]) + _tenon(0.0)
     return {"block": arrays(block), "plate": arrays(plate)}
+
+
+def corner():
+    base = box([0, 0, 0], [30, 20, 10]) + box([0, 0, 10], [8, 20, 30])
+    block = box([8 + GAP, 0, 10 + GAP], [28, 20, 25])
+    return {"base": arrays(base), "block": arrays(block)}
+
+
+def solid(mesh):
+    import manifold3d
+
+    vertices, faces = mesh
+    return manifold3d.Manifold(manifold3d.Mesh(vert_properties=vertices.astype(np.float32),
+                                               tri_verts=faces.astype(np.uint32)))
+
+
+def slides_out_freely(moving, fixed: list, direction: np.ndarray, step_mm: float = 0.1) -> bool:
+    """Whether ``moving`` (V, F) slides along ``direction`` until clear of ``fixed`` [(V, F)] without
+    any intersection above 0.001 mm³ (manifold3d, independent of the planner's kernels)."""
+    start = float((moving[0] @ direction).min())
+    clear = max(float((v @ direction).max()) for v, _ in fixed) - start
+    body, others = solid(moving), [solid(mesh) for mesh in fixed]
+    for t in np.arange(step_mm, clear + step_mm, step_mm):
+        moved = body.translate(tuple(float(x) for x in t * direction))
+        if max((moved ^ other).volume() for other in others) > 1e-3:
+            return False
+    return True

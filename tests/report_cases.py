@@ -67,15 +67,15 @@ def three_block_plan(blocked: bool = False) -> Record:
     """A connect.assembly plan of three_blocks: lower first, side in along -x, upper in along -z onto
     both; ``blocked``: upper has no free direction (its best one tried tilted)."""
     upper = {"fragment": "upper", "direction_out": [0.0, 0.0, 1.0], "onto": ["lower", "side"], "travel_mm": 5.0,
-             "drafted_mm3": 0.0, "status": "free", "min_clearance_mm": 0.2, "warning": ""}
+             "drafted_mm3": 0.0, "draft_depth_mm": 0.0, "status": "free", "min_clearance_mm": 0.2, "warning": ""}
     if blocked:
-        upper.update(direction_out=[0.6, 0.0, 0.8], drafted_mm3=3.1, status="blocked",
+        upper.update(direction_out=[0.6, 0.0, 0.8], drafted_mm3=3.1, draft_depth_mm=0.4, status="blocked",
                      warning="upper: every direction out hits side (best tried: 3.1 mm³ in the way)")
     sequence = [
         {"fragment": "lower", "direction_out": None, "onto": [], "travel_mm": 0.0, "drafted_mm3": 0.0,
-         "status": "base", "min_clearance_mm": None, "warning": ""},
+         "draft_depth_mm": 0.0, "status": "base", "min_clearance_mm": None, "warning": ""},
         {"fragment": "side", "direction_out": [1.0, 0.0, 0.0], "onto": ["lower"], "travel_mm": 5.2,
-         "drafted_mm3": 0.0, "status": "free", "min_clearance_mm": 0.2, "warning": ""},
+         "drafted_mm3": 0.0, "draft_depth_mm": 0.0, "status": "free", "min_clearance_mm": 0.2, "warning": ""},
         upper,
     ]
     problems = ["upper is blocked: no free direction out"] if blocked else []

@@ -49,6 +49,9 @@ def test_a_shipped_graph_finishes_clean_on_a_real_case(matrix, case, graph):
         assert row["residual_overlap_mm3"] < 0.001, row
         assert row["min_clearance_mm"] >= CLEARANCE_MM - 0.01, row
         assert row["volume_loss_max_pct"] < 50.0, row
+        assert row["assembles"], row  # the plan: every fragment slides in along one proved direction
+        for judge in ("assembly_check", "print_check"):  # the independent checks, where ../shared/tools has them
+            assert row.get(judge, "ok").startswith("ok"), row[judge]
 
 
 FAR_MM = 10.0  # the fragments of these cases sit where they broke (FracSegNet) or are intact bones (DICOM)

@@ -70,14 +70,14 @@ def test_the_section_lists_the_steps_in_order_with_the_verdict(measured):
     section = section_of(report_text(measured, three_block_plan()), "assembly")
     assert '<p class="ok">The parts go together in 3 steps.</p>' in section
     rows = [re.findall(r"<td[^>]*>([^<]*)</td>", row) for row in re.findall(r"<tr><td.*?</tr>", section)]
-    assert [row[:7] for row in rows] == [
-        ["1", "lower", "–", "–", "0.000", "0.000", "–"],
-        ["2", "side", "(-1.00, 0.00, 0.00) along -x", "(1.00, 0.00, 0.00) along +x", "5.200", "0.000",
+    assert [row[:8] for row in rows] == [
+        ["1", "lower", "–", "–", "0.000", "0.000", "0.000", "–"],
+        ["2", "side", "(-1.00, 0.00, 0.00) along -x", "(1.00, 0.00, 0.00) along +x", "5.200", "0.000", "0.000",
          "pin_lower-side_1"],
-        ["3", "upper", "(0.00, 0.00, -1.00) along -z", "(0.00, 0.00, 1.00) along +z", "5.000", "0.000",
+        ["3", "upper", "(0.00, 0.00, -1.00) along -z", "(0.00, 0.00, 1.00) along +z", "5.000", "0.000", "0.000",
          "pin_lower-upper_1"],
     ]
-    assert [row[8:] for row in rows] == [["base", "–"], ["free", "–"], ["free", "–"]]
+    assert [row[9:] for row in rows] == [["base", "–"], ["free", "–"], ["free", "–"]]
 
 
 def test_a_blocked_step_shows_its_warning_and_the_plan_does_not_assemble(measured):
@@ -85,8 +85,8 @@ def test_a_blocked_step_shows_its_warning_and_the_plan_does_not_assemble(measure
     section = section_of(text, "assembly")
     assert '<p class="bad">Does not assemble: upper is blocked: no free direction out</p>' in section
     upper = re.findall(r"<td[^>]*>([^<]*)</td>", re.findall(r"<tr><td.*?</tr>", section)[2])
-    assert upper[3] == "(0.60, 0.00, 0.80)" and upper[5] == "3.100"
-    assert upper[8:] == ["blocked", "upper: every direction out hits side (best tried: 3.1 mm³ in the way)"]
+    assert upper[3] == "(0.60, 0.00, 0.80)" and upper[5] == "3.100" and upper[6] == "0.400"
+    assert upper[9:] == ["blocked", "upper: every direction out hits side (best tried: 3.1 mm³ in the way)"]
     assert '<div class="warn">assembly: upper is blocked: no free direction out</div>' in section_of(text, "warnings")
 
 

@@ -9,33 +9,12 @@ import pytest
 import assembly_cases
 from bonegraph.geometry.connect.assembly_plan import PlanSettings, plan_assembly
 
-manifold3d = pytest.importorskip("manifold3d")
-
-
-def solid(mesh):
-    vertices, faces = mesh
-    return manifold3d.Manifold(manifold3d.Mesh(vert_properties=vertices.astype(np.float32),
-                                               tri_verts=faces.astype(np.uint32)))
-
-
-def slides_out_freely(moving, fixed: list, direction: np.ndarray, step_mm: float = 0.1) -> bool:
-    """Whether ``moving`` slides along ``direction`` until clear of ``fixed`` without any
-    intersection above 0.001 mm³ (manifold3d, independent of the planner's kernels)."""
-    start = float((moving[0] @ direction).min())
-    clear = max(float((v @ direction).max()) for v, _ in fixed) - start
-    body, others = solid(moving), [solid(mesh) for mesh in fixed]
-    for t in np.arange(step_mm, clear + step_mm, step_mm):
-        moved = body.translate(tuple(float(x) for x in t * direction))
-        if max((moved ^ other).volume() for other in others) > 1e-3:
-            return False
-    return True
-
 
 def check_slides(plan, fragments) -> None:
     """Every step after the base slides out of the fragments placed before it (as drafted)."""
     for i, step in enumerate(plan.steps[1:], 1):
         earlier = [plan.fragments[s.fragment] for s in plan.steps[:i]]
-        assert slides_out_freely(plan.fragments[step.fragment], earlier, np.asarray(step.direction_out)), step
+        assert assembly_cases.slides_out_freely(plan.fragments[step.fragment], earlier, np.asarray(step.direction_out)), step
 
 
 def test_plane_cut_slides_along_the_cut_normal_with_nothing_drafted():
@@ -72,7 +51,17 @@ def test_a_hook_is_drafted_away_by_its_foot_and_then_slides_out():
     assert 3.9 < step.draft_depth_mm < 4.5  # the foot reaches 4 mm under the lip
     assert step.direction_out @ np.array([0.0, 0.0, 1.0]) > np.cos(np.radians(1.0))
     check_slides(plan, fragments)
-    assert not slides_out_freely(fragments["plate"], [fragments["block"]], np.asarray(step.direction_out))
+    assert not assembly_cases.slides_out_freely(fragments["plate"], [fragments["block"]], np.asarray(step.direction_out))
+
+
+def test_drafting_the_placed_side_keeps_the_hooked_plate_whole_and_cuts_the_lip_above_its_foot():
+    fragments = assembly_cases.hooked()
+    plan = plan_assembly(fragments, PlanSettings(max_draft_mm=5.0, draft_from="placed"))
+    step = plan.steps[1]
+    assert (step.fragment, step.status, step.drafted_parts) == ("plate", "drafted", ("block",))
+    assert plan.fragments["plate"] is fragments["plate"]
+    assert step.drafted_mm3 == pytest.approx(assembly_cases.LIP_OVER_FOOT_MM3, rel=0.05)
+    check_slides(plan, fragments)
 
 
 def test_a_draft_deeper_than_allowed_is_refused_in_one_line():

@@ -5,10 +5,11 @@ fragment) stays; of the others, the smallest that slides out of all the rest alo
 direction (``slide_direction``) comes out first, and so on, so a fragment trapped between two
 others stays until they are gone and is placed first. Reversed, that is the assembly: each
 fragment slides in along the opposite of its ``direction_out``, free of every fragment placed
-before it. When no remaining fragment is free, the one that the rays find least in the way is
-drafted (``drafting``: the volume the others sweep through it, grown by the clearance) and proved
-again; with drafting off, or a draft deeper than ``max_draft_mm``, it is reported blocked in one
-line and the plan goes on without it.
+before it. When no remaining fragment is free, the one with the least material in the way along
+its best locked direction (as rays estimate it) is drafted (``drafting``: the volume the others
+sweep through it, grown by the clearance, or with ``draft_from`` placed the volume it sweeps through
+them, so that a thin fragment keeps its shape) and proved again; with drafting off, or a draft deeper
+than ``max_draft_mm``, it is reported blocked in one line and the plan goes on without it.
 
 Shapes: vertices (n, 3) float64 mm, faces (m, 3) int; directions (3,) unit.
 """
@@ -20,7 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from bonegraph.geometry.connect.drafting import draft_fragment
+from bonegraph.geometry.connect.drafting import Draft, draft_fragment
 from bonegraph.geometry.connect.slide_direction import SlideChoice, SlideSettings, slide_direction
 from bonegraph.geometry.connect.sweep import clear_travel, slide_out
 from bonegraph.geometry.measure.gap_distance import boxes_touch
@@ -37,6 +38,7 @@ class PlanSettings:
     slide: SlideSettings = field(default_factory=SlideSettings)
     base: str = ""
     draft: bool = True
+    draft_from: str = "moving"  # moving: the fragment is cut; placed: the parts it goes onto are
     clearance_mm: float = 0.2
     max_draft_mm: float = 2.0
 
@@ -46,7 +48,8 @@ class PlanStep:
     """One fragment placed: ``direction_out`` (3,) unit (None for the base), the fragments it goes
     ``onto`` (touching ones placed before it), its ``travel_mm`` until clear, the least clearance
     ``min_clearance_mm`` on the way, ``status`` (base | free | drafted | blocked), the ``drafted_mm3``
-    removed and its ``draft_depth_mm``, a one-line ``warning`` when blocked, ``seconds`` spent."""
+    removed, its ``draft_depth_mm`` and the ``drafted_parts`` cut, a one-line ``warning`` when
+    blocked, ``seconds`` spent."""
 
     fragment: str
     direction_out: np.ndarray | None
@@ -56,6 +59,7 @@ class PlanStep:
     status: str = "base"
     drafted_mm3: float = 0.0
     draft_depth_mm: float = 0.0
+    drafted_parts: tuple[str, ...] = ()
     warning: str = ""
     seconds: float = 0.0
 
@@ -64,6 +68,7 @@ class PlanStep:
         out = {k: getattr(self, k) for k in self.__dataclass_fields__}
         out["direction_out"] = None if self.direction_out is None else [float(x) for x in self.direction_out]
         out["onto"] = list(self.onto)
+        out["drafted_parts"] = list(self.drafted_parts)
         return out
 
 
@@ -99,30 +104,47 @@ def free_step(name: str, choice: SlideChoice, onto: tuple[str, ...], seconds: fl
                     seconds=seconds)
 
 
+def draft_round(
+    name: str, meshes: dict[str, Mesh], others: dict[str, Mesh], direction: np.ndarray, s: PlanSettings
+) -> dict[str, Draft]:
+    """One draft that frees ``name`` along ``direction``: cut from it the volume the ``others`` sweep
+    through it (``s.draft_from`` moving), or from each of the others the volume it sweeps through
+    them (placed: the fragment keeps its shape, the parts it goes onto take the cut)."""
+    travel = clear_travel(meshes[name][0], [v for v, _ in others.values()], direction)
+    if s.draft_from == "moving":
+        return {name: draft_fragment(meshes[name], others, direction, travel, s.clearance_mm, name)}
+    cuts = {other: draft_fragment(mesh, {name: meshes[name]}, -direction, travel, s.clearance_mm, other)
+            for other, mesh in others.items()}
+    return {other: cut for other, cut in cuts.items() if cut.volume_mm3 > 0}
+
+
 def drafted_step(
     name: str, meshes: dict[str, Mesh], others: dict[str, Mesh], choice: SlideChoice, onto: tuple[str, ...],
     s: PlanSettings, started: float,
 ) -> PlanStep:
-    """Draft ``name`` along ``choice.direction`` (up to ``DRAFT_ROUNDS`` times) and prove it; the
-    drafted mesh replaces it in ``meshes``. A draft deeper than ``s.max_draft_mm`` is refused."""
+    """Draft along ``choice.direction`` (up to ``DRAFT_ROUNDS`` times, ``draft_round``) and prove the
+    slide again; the drafted meshes replace theirs in ``meshes``. A draft deeper than
+    ``s.max_draft_mm`` is refused (nothing is cut)."""
     direction, travel = choice.direction, choice.sweep.travel_mm
-    mesh, volume, depth = meshes[name], 0.0, 0.0
+    drafted, volume, depth = {}, 0.0, 0.0
     for _ in range(DRAFT_ROUNDS):  # each round removes what the last proof still met
-        travel = clear_travel(mesh[0], [v for v, _ in others.values()], direction)
-        draft = draft_fragment(mesh, others, direction, travel, s.clearance_mm, name)
-        volume += draft.volume_mm3
-        depth = max(depth, draft.depth_mm)
+        current = {**meshes, **drafted}
+        cuts = draft_round(name, current, {n: current[n] for n in others}, direction, s)
+        volume += sum(cut.volume_mm3 for cut in cuts.values())
+        depth = max([depth, *(cut.depth_mm for cut in cuts.values())])
         if depth > s.max_draft_mm:
             why = (f"freeing it along ({', '.join(f'{x:.2f}' for x in direction)}) would cut {depth:.2f} mm deep "
                    f"(max_draft_mm {s.max_draft_mm}); raise max_draft_mm or reduce the fracture differently")
             return PlanStep(name, direction, onto, travel, choice.sweep.min_gap_mm, "blocked",
                             warning=blocked_warning(name, choice, why), seconds=time.perf_counter() - started)
-        mesh = (draft.vertices, draft.faces)
-        sweep = slide_out(mesh, others, direction, s.slide.min_gap_mm, s.slide.min_step_mm)
+        drafted.update({part: (cut.vertices, cut.faces) for part, cut in cuts.items()})
+        current = {**meshes, **drafted}
+        sweep = slide_out(current[name], {n: current[n] for n in others}, direction, s.slide.min_gap_mm,
+                          s.slide.min_step_mm)
         if sweep.free:
-            meshes[name] = mesh
+            meshes.update(drafted)
             return PlanStep(name, direction, onto, sweep.travel_mm, sweep.min_gap_mm, "drafted", volume, depth,
-                            seconds=time.perf_counter() - started)
+                            tuple(drafted), seconds=time.perf_counter() - started)
     why = f"{DRAFT_ROUNDS} drafts ({volume:.1f} mm³) did not free it"
     return PlanStep(name, direction, onto, travel, choice.sweep.min_gap_mm, "blocked",
                     warning=blocked_warning(name, choice, why), seconds=time.perf_counter() - started)
@@ -148,7 +170,7 @@ def plan_assembly(fragments: dict[str, Mesh], s: PlanSettings) -> AssemblyPlan:
                 break
             stuck[name] = (choice, others, onto, started)
         else:
-            name = min(stuck, key=lambda n: stuck[n][0].blocked_mm2)
+            name = min(stuck, key=lambda n: stuck[n][0].blocked_mm3)
             choice, others, onto, started = stuck[name]
             if s.draft:
                 step = drafted_step(name, meshes, others, choice, onto, s, started)

@@ -1,14 +1,15 @@
 """geometry/connect/directions.py — the candidate directions along which a part may slide out.
 
 1. ``sphere_directions``: near-uniform unit vectors over the sphere (Fibonacci lattice).
-2. ``Contact``: the moving part's faces within ``contact_mm`` of the fixed parts, with their
-   outward normals and areas (facing the fixed parts). Sliding along ``d`` opens the contact where
+2. ``Contact``: the moving part's faces within ``contact_mm`` of the fixed parts and facing them,
+   with their outward normals and areas. Sliding along ``d`` opens the contact where
    ``d · n < 0`` and drives into it where ``d · n > 0``: ``undercut_area`` sums the area turned to ``d``, so
    the directions that free the contact locally come first (pruning the sphere to ``keep``).
-3. ``blocked_area``: for each kept direction, rays from the moving part's vertices along ``d``
+3. ``blocked_volume``: for each kept direction, rays from the moving part's vertices along ``d``
    and from the fixed parts' vertices along ``−d`` (Open3D ray casting): a ray that meets the
-   other side is a point that will collide on the way out. The mm² of such vertices is what stands
-   in the way (0: nothing the rays see); the swept proof (``sweep``) then decides exactly.
+   other side is a point that will collide on the way out. Their area times the thinner solid
+   along the ray estimates the mm³ a draft would cut (0: nothing the rays see); the swept proof
+   (``sweep``) then decides exactly.
 
 Shapes: vertices (n, 3) float64 mm, faces (m, 3) int, directions (k, 3) unit.
 """
@@ -24,6 +25,8 @@ from bonegraph.geometry.mesh.topology import face_areas, face_cross
 from bonegraph.geometry.spatial.signed_distance import SurfaceQuery
 
 MAX_RAYS = 20_000  # ray origins per side and direction (an even subsample of larger parts)
+RAY_START_MM = 1e-3  # rays that measure a solid's depth start this far past the surface they leave
+FACING_COS = 0.5  # a contact face and the surface it faces are turned against each other within 60°
 
 
 def sphere_directions(count: int) -> np.ndarray:
@@ -66,16 +69,21 @@ def contact_faces(
     vertices: np.ndarray, faces: np.ndarray, others: list[tuple[SurfaceQuery, tuple]], contact_mm: float
 ) -> Contact:
     """The faces of (V, F) whose centroid lies within ``contact_mm`` of any of ``others``
-    [(query, (box lo (3,), box hi (3,)) mm)] (only centroids in a grown box are queried)."""
+    [(query, (box lo (3,), box hi (3,)) mm)] and that face it (its normal and the other surface's at
+    the closest point turned against each other within 60°, ``FACING_COS``: a face running past
+    another part's edge, such as a side wall just above a floor, is no contact).
+    Only centroids in a grown box are queried."""
     centroids = vertices[faces].mean(axis=1)
+    cross = face_cross(vertices, faces)
+    unit = cross / np.maximum(np.linalg.norm(cross, axis=1, keepdims=True), 1e-30)
     near = np.zeros(len(faces), dtype=bool)
     for query, (lo, hi) in others:
         ask = np.flatnonzero(np.all((centroids >= lo - contact_mm) & (centroids <= hi + contact_mm), axis=1))
-        near[ask[query.distance(centroids[ask]) <= contact_mm]] = True
-    cross = face_cross(vertices, faces[near])
-    areas = face_areas(vertices, faces[near])
-    normals = cross / np.maximum(np.linalg.norm(cross, axis=1, keepdims=True), 1e-30)
-    return Contact(normals, areas)
+        closest, _, their_normals = query.closest_points(centroids[ask])
+        close = np.linalg.norm(closest - centroids[ask], axis=1) <= contact_mm
+        facing = np.einsum("ij,ij->i", unit[ask], their_normals) < -FACING_COS
+        near[ask[close & facing]] = True
+    return Contact(unit[near], face_areas(vertices, faces[near]))
 
 
 def ray_origins(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -86,23 +94,43 @@ def ray_origins(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np
     return vertices[::stride], areas[::stride] * stride
 
 
-def blocked_area(
+def depth_behind(query: SurfaceQuery, points: np.ndarray, direction: np.ndarray) -> np.ndarray:
+    """(k,) mm of the solid of ``query`` from surface ``points`` (k, 3) along ``direction`` (3,) to
+    its other side (0 where the ray leaves the solid at once)."""
+    rays = np.broadcast_to(direction, points.shape)
+    depth = query.first_hit(points + RAY_START_MM * direction, rays)
+    return np.where(np.isfinite(depth), depth, 0.0)
+
+
+def blocked_volume(
     moving: tuple[np.ndarray, np.ndarray],
     moving_query: SurfaceQuery,
     fixed: list[tuple[np.ndarray, np.ndarray]],
     fixed_queries: list[SurfaceQuery],
     directions: np.ndarray,
 ) -> np.ndarray:
-    """(d,) mm² of ray origins that meet the other side when ``moving`` slides along each direction."""
+    """(d,) mm³ that stands in the way when ``moving`` slides along each direction, as rays see it.
+
+    A ray from a moving vertex along ``d`` that meets a fixed part, or from a fixed vertex along
+    ``−d`` that meets the moving part, marks material that collides; what a draft would cut there is
+    at most the thinner of the two solids along the ray (the moving one behind its vertex, the fixed
+    one beyond the hit), times the vertex's area. The sum ranks locked directions by the draft they
+    would need (a direction whose rays meet nothing scores 0)."""
     own_points, own_areas = ray_origins(*moving)
     their = [ray_origins(v, f) for v, f in fixed]
     blocked = np.zeros(len(directions))
     for i, d in enumerate(directions):  # one batch of rays per direction (tens), not per triangle
-        rays = np.broadcast_to(d, own_points.shape)
-        for query in fixed_queries:
-            hit = np.isfinite(query.first_hit(own_points, rays))
-            blocked[i] += own_areas[hit].sum()
-        for points, areas in their:
-            hit = np.isfinite(moving_query.first_hit(points, np.broadcast_to(-d, points.shape)))
-            blocked[i] += areas[hit].sum()
+        own_depth = None
+        for query, (points, areas) in zip(fixed_queries, their, strict=True):
+            reach = query.first_hit(own_points, np.broadcast_to(d, own_points.shape))
+            hit = np.isfinite(reach)
+            if hit.any():
+                own_depth = depth_behind(moving_query, own_points, -d) if own_depth is None else own_depth
+                theirs = depth_behind(query, own_points[hit] + reach[hit, None] * d, d)
+                blocked[i] += (own_areas[hit] * np.minimum(own_depth[hit], theirs)).sum()
+            reach = moving_query.first_hit(points, np.broadcast_to(-d, points.shape))
+            hit = np.isfinite(reach)
+            if hit.any():
+                mine = depth_behind(moving_query, points[hit] - reach[hit, None] * d, -d)
+                blocked[i] += (areas[hit] * np.minimum(depth_behind(query, points[hit], d), mine)).sum()
     return blocked

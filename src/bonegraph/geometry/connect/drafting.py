@@ -6,8 +6,8 @@ print clearance ``c``. With K = the hull of a cube of half-side ``c`` at 0 and a
 (a convex body holding the ball of radius ``c`` swept over the travel ``T``), the volume to
 remove is F ∩ (S ⊕ K). Since F and S do not overlap, every point of F in S ⊕ K lies in f ⊕ K
 for some face f of S (the segment from it to S crosses S's boundary), and only the faces of S
-that the slide meets matter: those hit by F's vertex rays along ``d`` and those whose vertices'
-rays along ``−d`` hit F, grown by ``RINGS`` edge rings. Each f ⊕ K is one convex hull; their union
+that the slide brings within the clearance of F matter (``swept_faces``: sampled along the
+path). Each f ⊕ K is one convex hull; their union
 is subtracted from F by exact Boolean (manifold3d). The cut is what the slide makes necessary,
 nothing outside it; its depth (the Hausdorff distance of the two surfaces) is reported.
 
@@ -20,11 +20,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bonegraph.geometry.mesh.neighbourhood import faces_touching, grow, vertex_adjacency
+from bonegraph.geometry.mesh.neighbourhood import faces_touching
 from bonegraph.geometry.mesh.solid import manifold_solid, solid_arrays
 from bonegraph.geometry.spatial.signed_distance import SurfaceQuery
 
-RINGS = 2  # edge rings of faces added around the faces the rays meet
 CUBE = np.array([[x, y, z] for x in (-1.0, 1.0) for y in (-1.0, 1.0) for z in (-1.0, 1.0)])
 
 
@@ -41,20 +40,27 @@ class Draft:
 
 
 def swept_faces(
-    moving: tuple[np.ndarray, np.ndarray], moving_query: SurfaceQuery,
-    fixed: tuple[np.ndarray, np.ndarray], fixed_query: SurfaceQuery, direction: np.ndarray, travel_mm: float,
+    moving_query: SurfaceQuery, moving_box: tuple[np.ndarray, np.ndarray], fixed: tuple[np.ndarray, np.ndarray],
+    direction: np.ndarray, travel_mm: float, clearance_mm: float,
 ) -> np.ndarray:
-    """Face ids of ``fixed`` that the slide of ``moving`` along ``direction`` over ``travel_mm`` meets."""
-    vm, _ = moving
+    """Face ids of ``fixed`` that come within ``clearance_mm`` of the moving part on its slide along
+    ``direction`` over ``travel_mm`` (its surface in ``moving_query``, its box ``moving_box``: only
+    the fixed corners in the box swept along the path are asked). Relative to the moving part
+    the fixed corners slide along ``−d``; sampled every ``clearance_mm`` of the path, a corner that
+    comes within the clearance somewhere lies within 1.5 × clearance of the moving part at a sample
+    (distance changes no faster than the travel); a face is met when a corner lies within that plus
+    its longest edge, since its interior may pass nearer than its corners."""
     vf, ff = fixed
-    t, hit = fixed_query.first_hit_faces(vm, np.broadcast_to(direction, vm.shape))
-    met = np.zeros(len(ff), dtype=bool)
-    met[hit[(hit >= 0) & (t <= travel_mm)]] = True
-    back = moving_query.first_hit(vf, np.broadcast_to(-direction, vf.shape)) <= travel_mm
-    met |= faces_touching(ff, back)
-    corners = np.zeros(len(vf), dtype=bool)
-    corners[ff[met].ravel()] = True
-    return np.flatnonzero(faces_touching(ff, grow(corners, vertex_adjacency(ff, len(vf)), RINGS)))
+    corners = vf[ff]
+    longest = float(np.linalg.norm(corners - np.roll(corners, 1, axis=1), axis=2).max())
+    reach = 1.5 * clearance_mm + longest
+    lo, hi = moving_box
+    ends = np.array([lo, hi, lo + travel_mm * direction, hi + travel_mm * direction])
+    ask = np.flatnonzero(np.all((vf >= ends.min(axis=0) - reach) & (vf <= ends.max(axis=0) + reach), axis=1))
+    near = np.zeros(len(vf), dtype=bool)
+    for t in np.arange(0.0, travel_mm + clearance_mm, clearance_mm):  # tens of path samples, one batch each
+        near[ask[moving_query.distance(vf[ask] - t * direction) <= reach]] = True
+    return np.flatnonzero(faces_touching(ff, near))
 
 
 def swept_hulls(vertices: np.ndarray, faces: np.ndarray, direction: np.ndarray, travel_mm: float, clearance_mm: float):
@@ -84,7 +90,8 @@ def draft_fragment(
     moving_query = SurfaceQuery(*moving)
     cutters, swept = [], 0
     for vf, ff in fixed.values():  # a handful of parts
-        ids = swept_faces(moving, moving_query, (vf, ff), SurfaceQuery(vf, ff), direction, travel_mm)
+        box = (moving[0].min(axis=0), moving[0].max(axis=0))
+        ids = swept_faces(moving_query, box, (vf, ff), direction, travel_mm, clearance_mm)
         if len(ids):
             cutters.append(swept_hulls(vf, ff[ids], direction, travel_mm, clearance_mm))
             swept += len(ids)

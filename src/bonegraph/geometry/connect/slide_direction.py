@@ -1,9 +1,9 @@
 """geometry/connect/slide_direction.py — the one direction along which a fragment leaves the others.
 
 Candidates cover the sphere (``directions.sphere_directions``), with the contact's mean opening
-direction (``Contact.mean_opening``: a plane cut's normal exactly); the ones that drive least into
-the contact zone are kept (``Contact.undercut_area``), ranked by what rays see in the way
-(``directions.blocked_area``) and then by how squarely they leave the contact. The best ranked
+direction (``Contact.mean_opening``: a plane cut's normal exactly); it and the ones that drive
+least into the contact zone are kept (``Contact.undercut_area``), ranked by what rays see in the way
+(``directions.blocked_volume``) and then by how squarely they leave the contact. The best ranked
 are proved by the exact slide (``sweep.slide_out``); among the proved ones the largest least
 clearance along the path wins (a path that never comes nearer than the assembled pose ends the
 search). Without contact (a part that touches nothing) the direction is away from the others'
@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bonegraph.geometry.connect.directions import blocked_area, contact_faces, sphere_directions
+from bonegraph.geometry.connect.directions import blocked_volume, contact_faces, sphere_directions
 from bonegraph.geometry.connect.sweep import Sweep, slide_out
 from bonegraph.geometry.spatial.signed_distance import SurfaceQuery
 
@@ -37,12 +37,12 @@ class SlideSettings:
 @dataclass(frozen=True)
 class SlideChoice:
     """The chosen unit ``direction`` (3,) out, its ``sweep``, the candidates' ``tried`` count, the
-    ``blocked_mm2`` rays saw along it and the contact area ``contact_mm2``."""
+    ``blocked_mm3`` rays saw along it and the contact area ``contact_mm2``."""
 
     direction: np.ndarray
     sweep: Sweep
     tried: int
-    blocked_mm2: float
+    blocked_mm3: float
     contact_mm2: float
 
 
@@ -52,7 +52,7 @@ def ranked_directions(
     others: list[tuple[np.ndarray, np.ndarray]],
     s: SlideSettings,
 ) -> tuple[np.ndarray, np.ndarray, float]:
-    """``(directions (k, 3), blocked mm² (k,), contact mm²)`` best first for ``moving`` against the
+    """``(directions (k, 3), blocked mm³ (k,), contact mm²)`` best first for ``moving`` against the
     ``neighbours`` it touches (``others``: every part left, for the no-contact case)."""
     queries = [SurfaceQuery(v, f) for v, f in neighbours]
     boxes = [(v.min(axis=0), v.max(axis=0)) for v, _ in neighbours]
@@ -63,8 +63,9 @@ def ranked_directions(
     candidates = np.concatenate([contact.mean_opening()[None], sphere_directions(s.directions)])
     candidates = candidates[np.linalg.norm(candidates, axis=1) > 0.5]
     undercut, opening = contact.undercut_area(candidates), contact.opening(candidates)
-    kept = np.lexsort((-opening, undercut))[: s.keep]
-    blocked = blocked_area(moving, SurfaceQuery(*moving), neighbours, queries, candidates[kept])
+    least_undercut = np.lexsort((-opening, undercut))[: s.keep]
+    kept = np.concatenate([[0], least_undercut[least_undercut != 0]])  # the mean opening always stays
+    blocked = blocked_volume(moving, SurfaceQuery(*moving), neighbours, queries, candidates[kept])
     order = np.lexsort((-opening[kept], undercut[kept], blocked))
     return candidates[kept][order], blocked[order], contact.area_mm2
 
@@ -76,8 +77,8 @@ def slide_direction(
     s: SlideSettings,
 ) -> SlideChoice:
     """The best proved direction for ``moving`` (V, F) out of ``others`` {name: (V, F)} (those it
-    touches in ``neighbours``); when none is free, the tried one that travels farthest before it
-    meets a part (``sweep.free`` False)."""
+    touches in ``neighbours``); when none is free, the tried one with the least material in the way
+    (the least draft, ``sweep.free`` False)."""
     directions, blocked, contact_area = ranked_directions(
         moving, list(neighbours.values()), list(others.values()), s
     )
@@ -90,6 +91,6 @@ def slide_direction(
     if free:
         sweep, k = max(free, key=lambda item: (round(item[0].min_gap_mm, 3), -item[1]))
     else:
-        sweep, k = max(stuck, key=lambda item: (item[0].met_at_mm, -item[1]))
+        sweep, k = min(stuck, key=lambda item: (blocked[item[1]], item[1]))
     tried = len(free) + len(stuck)
     return SlideChoice(directions[k], sweep, tried, float(blocked[k]), contact_area)
