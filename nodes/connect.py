@@ -58,10 +58,11 @@ class AssemblyParams(Params):
     draft: bool = param(
         True, "Cut away the undercut that locks a fragment in (false: report it blocked in one line)"
     )
-    draft_from: Literal["moving", "placed"] = param(
-        "moving",
-        "Which side the draft cuts: the fragment that slides in (moving), or the fragments it goes onto "
-        "(placed: a thin fragment that must keep its shape, as with the removal's split 0)",
+    draft_from: Literal["either", "moving", "placed"] = param(
+        "either",
+        "Which side the draft cuts: the fragment that slides in (moving), the fragments it goes onto "
+        "(placed: a thin fragment that must keep its shape, as with the removal's split 0), or either "
+        "(moving, else placed when that cut is too deep or thins a wall)",
     )
     clearance_mm: float = param(
         0.2, "Print clearance the draft leaves around the material that sweeps past", unit="mm", gt=0, le=2
@@ -69,6 +70,10 @@ class AssemblyParams(Params):
     max_draft_mm: float = param(
         2.0, "Deepest draft allowed (Hausdorff distance of the cut); deeper ones leave the fragment blocked",
         unit="mm", gt=0, le=50,
+    )
+    min_wall_mm: float = param(
+        0.8, "A draft that leaves a wall thinner than this where the part was thicker is not kept "
+        "(as io.export_print judges walls)", unit="mm", ge=0, le=10,
     )
     min_gap_mm: float = param(
         0.1, "Least distance a fragment keeps to the placed ones along its whole slide", unit="mm", gt=0, le=2
@@ -102,7 +107,8 @@ def assembly(*, fragments: Fragments, params: AssemblyParams) -> dict:
     an exact swept test (``min_gap_mm`` kept all the way until its box is clear) comes out first.
     Where every direction is locked by an undercut, the material the others sweep through the
     fragment, grown by ``clearance_mm``, is cut off it (``draft``; ``draft_from`` placed cuts the
-    parts it goes onto instead), no deeper than ``max_draft_mm``.
+    parts it goes onto instead), no deeper than ``max_draft_mm`` and thinning no wall below
+    ``min_wall_mm``.
     ``plan`` holds ``sequence`` (first placed first: fragment, direction_out unit (3,) in the mesh
     frame, onto, travel_mm, min_clearance_mm, status base | free | drafted | blocked, drafted_mm3,
     draft_depth_mm, drafted_parts, warning, seconds), ``assembles``, ``problems`` and ``seconds``; the table has one
@@ -123,7 +129,7 @@ def assembly(*, fragments: Fragments, params: AssemblyParams) -> dict:
     started = time.perf_counter()
     slide = SlideSettings(**params.model_dump(include=set(SlideSettings.__dataclass_fields__)))
     settings = PlanSettings(slide, **params.model_dump(include={"base", "draft", "draft_from", "clearance_mm",
-                                                                "max_draft_mm"}))
+                                                                "max_draft_mm", "min_wall_mm"}))
     plan = plan_assembly({name: (m.vertices, m.faces) for name, m in fragments.items()}, settings)
     drafted = {
         name: mesh if plan.fragments[name][0] is mesh.vertices else Mesh(*plan.fragments[name])

@@ -14,7 +14,8 @@ def check_slides(plan, fragments) -> None:
     """Every step after the base slides out of the fragments placed before it (as drafted)."""
     for i, step in enumerate(plan.steps[1:], 1):
         earlier = [plan.fragments[s.fragment] for s in plan.steps[:i]]
-        assert assembly_cases.slides_out_freely(plan.fragments[step.fragment], earlier, np.asarray(step.direction_out)), step
+        direction = np.asarray(step.direction_out)
+        assert assembly_cases.slides_out_freely(plan.fragments[step.fragment], earlier, direction), step
 
 
 def test_plane_cut_slides_along_the_cut_normal_with_nothing_drafted():
@@ -51,7 +52,8 @@ def test_a_hook_is_drafted_away_by_its_foot_and_then_slides_out():
     assert 3.9 < step.draft_depth_mm < 4.5  # the foot reaches 4 mm under the lip
     assert step.direction_out @ np.array([0.0, 0.0, 1.0]) > np.cos(np.radians(1.0))
     check_slides(plan, fragments)
-    assert not assembly_cases.slides_out_freely(fragments["plate"], [fragments["block"]], np.asarray(step.direction_out))
+    direction = np.asarray(step.direction_out)
+    assert not assembly_cases.slides_out_freely(fragments["plate"], [fragments["block"]], direction)
 
 
 def test_drafting_the_placed_side_keeps_the_hooked_plate_whole_and_cuts_the_lip_above_its_foot():
@@ -65,7 +67,7 @@ def test_drafting_the_placed_side_keeps_the_hooked_plate_whole_and_cuts_the_lip_
 
 
 def test_a_draft_deeper_than_allowed_is_refused_in_one_line():
-    plan = plan_assembly(assembly_cases.hooked(), PlanSettings(max_draft_mm=2.0))
+    plan = plan_assembly(assembly_cases.hooked(), PlanSettings(max_draft_mm=2.0, draft_from="moving"))
     (problem,) = plan.problems
     assert not plan.assembles and "\n" not in problem
     assert "'plate'" in problem and "'block'" in problem and "max_draft_mm 2.0" in problem

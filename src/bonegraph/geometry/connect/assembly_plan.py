@@ -7,9 +7,10 @@ others stays until they are gone and is placed first. Reversed, that is the asse
 fragment slides in along the opposite of its ``direction_out``, free of every fragment placed
 before it. When no remaining fragment is free, the one with the least material in the way along
 its best locked direction (as rays estimate it) is drafted (``drafting``: the volume the others
-sweep through it, grown by the clearance, or with ``draft_from`` placed the volume it sweeps through
-them, so that a thin fragment keeps its shape) and proved again; with drafting off, or a draft deeper
-than ``max_draft_mm``, it is reported blocked in one line and the plan goes on without it.
+sweep through it, grown by the clearance, or the volume it sweeps through them, so that a thin
+fragment keeps its shape: ``draft_from``) and proved again. A draft deeper than ``max_draft_mm`` or
+one that leaves a wall thinner than ``min_wall_mm`` where the part was thicker is not kept; with
+drafting off, or no draft kept, the fragment is reported blocked in one line and the plan goes on.
 
 Shapes: vertices (n, 3) float64 mm, faces (m, 3) int; directions (3,) unit.
 """
@@ -23,7 +24,7 @@ import numpy as np
 
 from bonegraph.geometry.connect.drafting import Draft, draft_fragment
 from bonegraph.geometry.connect.slide_direction import SlideChoice, SlideSettings, slide_direction
-from bonegraph.geometry.connect.sweep import clear_travel, slide_out
+from bonegraph.geometry.connect.sweep import Sweep, clear_travel, slide_out
 from bonegraph.geometry.measure.gap_distance import boxes_touch
 from bonegraph.geometry.mesh.topology import signed_volume
 
@@ -38,9 +39,10 @@ class PlanSettings:
     slide: SlideSettings = field(default_factory=SlideSettings)
     base: str = ""
     draft: bool = True
-    draft_from: str = "moving"  # moving: the fragment is cut; placed: the parts it goes onto are
+    draft_from: str = "either"  # moving: the fragment is cut; placed: the parts it goes onto; either: moving first
     clearance_mm: float = 0.2
     max_draft_mm: float = 2.0
+    min_wall_mm: float = 0.8
 
 
 @dataclass(frozen=True)
@@ -105,48 +107,77 @@ def free_step(name: str, choice: SlideChoice, onto: tuple[str, ...], seconds: fl
 
 
 def draft_round(
-    name: str, meshes: dict[str, Mesh], others: dict[str, Mesh], direction: np.ndarray, s: PlanSettings
+    name: str, meshes: dict[str, Mesh], others: list[str], direction: np.ndarray, side: str, clearance_mm: float
 ) -> dict[str, Draft]:
     """One draft that frees ``name`` along ``direction``: cut from it the volume the ``others`` sweep
-    through it (``s.draft_from`` moving), or from each of the others the volume it sweeps through
-    them (placed: the fragment keeps its shape, the parts it goes onto take the cut)."""
-    travel = clear_travel(meshes[name][0], [v for v, _ in others.values()], direction)
-    if s.draft_from == "moving":
-        return {name: draft_fragment(meshes[name], others, direction, travel, s.clearance_mm, name)}
-    cuts = {other: draft_fragment(mesh, {name: meshes[name]}, -direction, travel, s.clearance_mm, other)
-            for other, mesh in others.items()}
-    return {other: cut for other, cut in cuts.items() if cut.volume_mm3 > 0}
+    through it (``side`` moving), or from each of the others the volume it sweeps through them
+    (placed: the fragment keeps its shape, the parts it goes onto take the cut)."""
+    travel = clear_travel(meshes[name][0], [meshes[n][0] for n in others], direction)
+    if side == "moving":
+        return {name: draft_fragment(meshes[name], {n: meshes[n] for n in others}, direction, travel, clearance_mm,
+                                     name)}
+    cuts = {n: draft_fragment(meshes[n], {name: meshes[name]}, -direction, travel, clearance_mm, n) for n in others}
+    return {n: cut for n, cut in cuts.items() if cut.volume_mm3 > 0}
+
+
+def draft_refusal(cuts: dict[str, Draft], before: dict[str, Mesh], s: PlanSettings) -> str:
+    """Why a round of ``cuts`` cannot be kept ("" when it can): deeper than ``s.max_draft_mm``, or a
+    wall it leaves thinner than ``s.min_wall_mm`` where the part was thicker before."""
+    from bonegraph.geometry.measure.wall_thickness import thin_regions
+
+    for part, cut in cuts.items():
+        if cut.depth_mm > s.max_draft_mm:
+            return f"a cut {cut.depth_mm:.2f} mm deep in {part!r} (max_draft_mm {s.max_draft_mm})"
+        thin = [r for r in thin_regions(cut.vertices, cut.faces, s.min_wall_mm, before[part]) if r.new]
+        if thin:
+            return (f"walls down to {min(r.min_mm for r in thin):.2f} mm in {part!r} "
+                    f"(min_wall_mm {s.min_wall_mm})")
+    return ""
+
+
+def drafted_side(
+    name: str, meshes: dict[str, Mesh], others: list[str], direction: np.ndarray, side: str, s: PlanSettings
+) -> tuple[dict[str, Mesh], float, float, Sweep | None, str]:
+    """Draft ``side`` (up to ``DRAFT_ROUNDS`` rounds, each on what the last proof still met) until
+    ``name`` slides out: ``(drafted meshes, mm³, depth mm, the free sweep or None, why not)``."""
+    drafted, volume, depth = {}, 0.0, 0.0
+    for _ in range(DRAFT_ROUNDS):
+        current = {**meshes, **drafted}
+        cuts = draft_round(name, current, others, direction, side, s.clearance_mm)
+        refused = draft_refusal(cuts, current, s)
+        if refused:
+            return {}, volume, depth, None, f"drafting the {side} side would leave {refused}"
+        volume += sum(cut.volume_mm3 for cut in cuts.values())
+        depth = max([depth, *(cut.depth_mm for cut in cuts.values())])
+        drafted.update({part: (cut.vertices, cut.faces) for part, cut in cuts.items()})
+        current = {**meshes, **drafted}
+        sweep = slide_out(current[name], {n: current[n] for n in others}, direction, s.slide.min_gap_mm,
+                          s.slide.min_step_mm)
+        if sweep.free:
+            return drafted, volume, depth, sweep, ""
+    return {}, volume, depth, None, f"{DRAFT_ROUNDS} drafts of the {side} side ({volume:.1f} mm³) did not free it"
 
 
 def drafted_step(
     name: str, meshes: dict[str, Mesh], others: dict[str, Mesh], choice: SlideChoice, onto: tuple[str, ...],
     s: PlanSettings, started: float,
 ) -> PlanStep:
-    """Draft along ``choice.direction`` (up to ``DRAFT_ROUNDS`` times, ``draft_round``) and prove the
-    slide again; the drafted meshes replace theirs in ``meshes``. A draft deeper than
-    ``s.max_draft_mm`` is refused (nothing is cut)."""
-    direction, travel = choice.direction, choice.sweep.travel_mm
-    drafted, volume, depth = {}, 0.0, 0.0
-    for _ in range(DRAFT_ROUNDS):  # each round removes what the last proof still met
-        current = {**meshes, **drafted}
-        cuts = draft_round(name, current, {n: current[n] for n in others}, direction, s)
-        volume += sum(cut.volume_mm3 for cut in cuts.values())
-        depth = max([depth, *(cut.depth_mm for cut in cuts.values())])
-        if depth > s.max_draft_mm:
-            why = (f"freeing it along ({', '.join(f'{x:.2f}' for x in direction)}) would cut {depth:.2f} mm deep "
-                   f"(max_draft_mm {s.max_draft_mm}); raise max_draft_mm or reduce the fracture differently")
-            return PlanStep(name, direction, onto, travel, choice.sweep.min_gap_mm, "blocked",
-                            warning=blocked_warning(name, choice, why), seconds=time.perf_counter() - started)
-        drafted.update({part: (cut.vertices, cut.faces) for part, cut in cuts.items()})
-        current = {**meshes, **drafted}
-        sweep = slide_out(current[name], {n: current[n] for n in others}, direction, s.slide.min_gap_mm,
-                          s.slide.min_step_mm)
-        if sweep.free:
+    """Draft along ``choice.direction`` (``drafted_side``: the side ``s.draft_from`` names, or with
+    "either" the moving fragment and then the placed ones) and keep the first that frees it; its
+    meshes replace theirs in ``meshes``. Nothing is cut when no side works."""
+    direction = choice.direction
+    sides = ("moving", "placed") if s.draft_from == "either" else (s.draft_from,)
+    reasons = []
+    for side in sides:
+        drafted, volume, depth, sweep, why = drafted_side(name, meshes, list(others), direction, side, s)
+        if sweep is not None:
             meshes.update(drafted)
             return PlanStep(name, direction, onto, sweep.travel_mm, sweep.min_gap_mm, "drafted", volume, depth,
                             tuple(drafted), seconds=time.perf_counter() - started)
-    why = f"{DRAFT_ROUNDS} drafts ({volume:.1f} mm³) did not free it"
-    return PlanStep(name, direction, onto, travel, choice.sweep.min_gap_mm, "blocked",
+        reasons.append(why)
+    along = ", ".join(f"{x:.2f}" for x in direction)
+    why = f"along ({along}) {'; '.join(reasons)}; raise max_draft_mm or reduce the fracture differently"
+    return PlanStep(name, direction, onto, choice.sweep.travel_mm, choice.sweep.min_gap_mm, "blocked",
                     warning=blocked_warning(name, choice, why), seconds=time.perf_counter() - started)
 
 
