@@ -39,11 +39,12 @@ the far-field movement (input vertices of no face that comes within 3 mm of anot
 one edge ring around those, and away from every pin: a face is judged by its corners, edge midpoints
 and centroid, since on a coarse host, 3–5 mm edges, the corners of a face that passes within the
 clearance lie 7 mm away and must move with it), the deepest overlap before removal (mm, metrics.json),
-the largest volume loss (%), pins placed / skipped; the assembly plan (``assembly.json``: whether it
-assembles, fragments drafted and the mm³ cut, the plan's seconds) and the verdicts of the two
-independent checks the prints are judged by, ``../shared/tools/assembly_check.py`` (the parts slide
-apart along the plan, pins parallel to it) and ``print_check.py`` (PrusaSlicer and lib3mf read and
-slice the files), when they are there. Writes bench/results/real_matrix.json and prints a Markdown table.
+the largest volume loss (%), pins placed / skipped and the widest angle between two pins of one
+interface; the assembly plan (``assembly.json``: whether it assembles, fragments drafted and the
+mm³ cut, the plan's seconds) and the verdicts of the two independent checks the prints are judged
+by, ``../shared/tools/assembly_check.py`` (the parts slide apart along the plan, pins parallel to
+it) and ``print_check.py`` (PrusaSlicer and lib3mf read and slice the files), when they are there.
+Writes bench/results/real_matrix.json and prints a Markdown table.
 
 Run: ``.venv/bin/python bench/real_matrix.py [--only fi_ lhdl_femur] [--work out/real_matrix]``
 """
@@ -219,9 +220,24 @@ def run_case(case: Case, graph: str, work: Path) -> dict:
     return row
 
 
+def widest_pin_spread(metrics: dict) -> float:
+    """Degrees between the two least parallel pins of any one interface (0 with one pin or none)."""
+    from bonegraph.report.metrics import placed_pins
+
+    axes: dict[tuple, list] = {}
+    for pin in placed_pins(metrics):
+        axes.setdefault((pin["fragment_a"], pin["fragment_b"]), []).append([pin[f"axis_{c}"] for c in "xyz"])
+    spread = 0.0
+    for group in axes.values():
+        unit = np.asarray(group, dtype=np.float64)
+        cosines = np.abs(unit @ unit.T).min()
+        spread = max(spread, float(np.degrees(np.arccos(np.clip(cosines, -1.0, 1.0)))))
+    return spread
+
+
 def judged(out: Path) -> dict:
     """The assembly plan's figures and the independent checks' one-line verdicts on ``out``."""
-    row = {}
+    row = {"widest_pin_spread_deg": round(widest_pin_spread(json.loads((out / "metrics.json").read_text())), 2)}
     if (out / "assembly.json").is_file():
         plan = json.loads((out / "assembly.json").read_text())
         drafted = [step for step in plan["sequence"] if step["status"] == "drafted"]
@@ -353,7 +369,8 @@ def measure(out: Path, cache_root: Path) -> dict:
 COLUMNS = ("case", "graph", "finished", "seconds", "parts", "max_depth_before_mm", "residual_overlap_mm3",
            "min_clearance_mm", "min_wall_before_mm", "min_wall_after_mm", "new_thin_area_mm2", "deviation_rms_mm",
            "deviation_max_mm", "far_field_max_mm", "volume_loss_max_pct", "pins_placed", "pins_skipped",
-           "assembles", "drafted", "drafted_mm3", "draft_depth_max_mm", "plan_seconds", "assembly_check", "print_check",
+           "assembles", "widest_pin_spread_deg", "drafted", "drafted_mm3", "draft_depth_max_mm", "plan_seconds",
+           "assembly_check", "print_check",
            "kept_at_input_pose", "matches", "error")
 
 

@@ -102,3 +102,27 @@ def slides_out_freely(moving, fixed: list, direction: np.ndarray, step_mm: float
         if max((moved ^ other).volume() for other in others) > 1e-3:
             return False
     return True
+
+
+def exported_plan_problems(out) -> list[str]:
+    """What keeps the exported parts of a print folder ``out`` (OUT/assembly.json and
+    OUT/fragments/<name>.stl, read back by trimesh as a slicer welds them) from coming apart along
+    the plan: each fragment, last placed first, slid along its ``direction_out`` out of the ones
+    placed before it (``slides_out_freely``)."""
+    import json
+    from pathlib import Path
+
+    import trimesh
+
+    out = Path(out)
+    sequence = json.loads((out / "assembly.json").read_text())["sequence"]
+    meshes = {}
+    for step in sequence:
+        mesh = trimesh.load(out / "fragments" / f"{step['fragment']}.stl", process=True)
+        meshes[step["fragment"]] = (np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces))
+    problems = []
+    for i, step in enumerate(sequence[1:], 1):
+        earlier = [meshes[s["fragment"]] for s in sequence[:i]]
+        if not slides_out_freely(meshes[step["fragment"]], earlier, np.asarray(step["direction_out"])):
+            problems.append(f"{step['fragment']} meets a part placed before it along its direction_out")
+    return problems

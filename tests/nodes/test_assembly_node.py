@@ -17,8 +17,12 @@ from bonegraph.params import validate_params
 PIN = {"diameter_mm": 2.0, "length_mm": 6.0, "min_wall_mm": 1.0, "count": 2, "contact_mm": 0.5}
 
 
+def as_fragments(meshes: dict) -> Fragments:
+    return Fragments.from_dict({name: Mesh(*mesh) for name, mesh in meshes.items()})
+
+
 def corner() -> Fragments:
-    return Fragments.from_dict({name: Mesh(*mesh) for name, mesh in assembly_cases.corner().items()})
+    return as_fragments(assembly_cases.corner())
 
 
 def assembly(fragments: Fragments, **values) -> dict:
@@ -64,6 +68,16 @@ def test_the_corner_block_leaves_between_wall_and_floor_and_its_pins_follow():
     for name in pinned["pins"].names:  # each pin comes out of the base's hole with the block
         pin = pinned["pins"][name]
         assert assembly_cases.slides_out_freely((pin.vertices, pin.faces), [holed["base"]], direction)
+
+
+def test_the_pins_of_a_plane_cut_are_drilled_along_its_normal():
+    out = assembly(as_fragments(assembly_cases.plane_cut()))
+    (step,) = out["plan"].data["sequence"][1:]
+    assert step["status"] == "free" and step["drafted_mm3"] == 0.0
+    axes = pin_axes(pins(out["fragments"], out["plan"])["table"])
+    assert len(axes) == 2
+    assert max(degrees_between(axis, np.array([0.0, 0.0, 1.0])) for axis in axes) < 0.5
+    assert max(degrees_between(axis, np.asarray(step["direction_out"])) for axis in axes) < 1e-6
 
 
 def test_a_base_that_is_not_a_fragment_is_refused_in_one_line():

@@ -16,6 +16,7 @@ import networkx as nx
 import numpy as np
 import pytest
 
+from assembly_cases import exported_plan_problems
 from bonegraph.graph import load_graph
 from bonegraph.registry import discover
 from bonegraph.report.metrics import placed_pins
@@ -86,6 +87,7 @@ def test_the_demo_runs_print_ready(tmp_path):
     metrics = assert_printable_and_apart(out, pairs=2)
     assert metrics["print_problems"] == []
     assert placed_pins(metrics)
+    assert metrics["assembly"]["assembles"] and exported_plan_problems(out) == []
 
 
 @pytest.mark.parametrize("path", SHIPPED, ids=[p.relative_to(GRAPHS).as_posix() for p in SHIPPED])
@@ -139,6 +141,7 @@ def test_stl_fix_removes_the_real_interpenetration_of_a_tibial_avulsion(shared_d
     # README: Boolean host/fragment intersection 57.8 mm3
     (entry,) = metrics["pairs"].values()
     assert entry["overlap_volume_before_mm3"] == pytest.approx(57.8, rel=0.02)
+    assert metrics["assembly"]["assembles"] and exported_plan_problems(out) == []
 
 
 @pytest.mark.slow
@@ -151,6 +154,7 @@ def test_tibial_avulsion_variant_keeps_the_fragment_and_cuts_the_host(shared_dat
     assert metrics["deviation"]["462844_1"]["max_mm"] == 0.0          # the fragment is untouched
     assert metrics["deviation"]["462844_0"]["max_mm"] > 0.2           # the host gave way
     assert metrics["pins"] == {"skipped": []}                         # pins.enabled false: none tried
+    assert metrics["assembly"]["assembles"] and exported_plan_problems(out) == []
 
 
 @pytest.mark.slow
