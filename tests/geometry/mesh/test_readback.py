@@ -67,3 +67,22 @@ def test_an_stl_reads_back_as_its_float32_weld():
     data = write_binary_stl(v, f)
     back = weld_corners(binary_stl_corners(data))
     assert [a.tolist() for a in back] == [a.tolist() for a in as_read(v, f)]
+
+
+def test_two_solids_welded_along_an_edge_are_cut_apart_there_and_closed_again():
+    import manifold3d
+
+    def refined_cube(corner):
+        solid = manifold3d.Manifold.cube((10.0, 10.0, 10.0)).translate(corner).refine_to_length(1.0).to_mesh64()
+        return np.asarray(solid.vert_properties)[:, :3], np.asarray(solid.tri_verts).astype(np.int64)
+
+    (va, fa), (vb, fb) = refined_cube((0.0, 0.0, 0.0)), refined_cube((10.0, 10.0, 0.0))  # touching along z
+    v, f = np.vstack([va, vb]), np.vstack([fa, fb + len(va)])
+    welded = as_read(v, f)
+    assert any("non-manifold edges" in problem for problem in read_problems(*welded))
+    parts, notes = printable_shells("pair", v, f, 1.0)
+    assert notes["problems"] == [] and notes["repaired"]["refilled_faces"] > 0
+    assert [name for name, _, _ in parts] == ["pair", "pair_2"]
+    for _, pv, pf in parts:
+        assert read_problems(*as_read(pv, pf)) == []
+        assert abs(trimesh.Trimesh(pv, pf).volume - 1000.0) < 20.0  # one edge ring along the 10 mm edge, flat

@@ -30,6 +30,7 @@ from bonegraph.geometry.mesh.topology import signed_volume
 
 Mesh = tuple[np.ndarray, np.ndarray]
 DRAFT_ROUNDS = 3  # drafts of one fragment at most, each on what the previous left in the way
+DRAFT_DIRECTIONS = 3  # locked directions tried for a draft, least material in the way first
 
 
 @dataclass(frozen=True)
@@ -162,21 +163,24 @@ def drafted_step(
     name: str, meshes: dict[str, Mesh], others: dict[str, Mesh], choice: SlideChoice, onto: tuple[str, ...],
     s: PlanSettings, started: float,
 ) -> PlanStep:
-    """Draft along ``choice.direction`` (``drafted_side``: the side ``s.draft_from`` names, or with
-    "either" the moving fragment and then the placed ones) and keep the first that frees it; its
-    meshes replace theirs in ``meshes``. Nothing is cut when no side works."""
-    direction = choice.direction
+    """Draft along the ``DRAFT_DIRECTIONS`` locked directions with least material in the way, each
+    on the side ``s.draft_from`` names (with "either" the moving fragment, then the placed ones;
+    ``drafted_side``) and keep the first draft that frees it; its meshes replace theirs in
+    ``meshes``. Nothing is cut when none does; the reasons given are the best direction's."""
     sides = ("moving", "placed") if s.draft_from == "either" else (s.draft_from,)
     reasons = []
-    for side in sides:
-        drafted, volume, depth, sweep, why = drafted_side(name, meshes, list(others), direction, side, s)
-        if sweep is not None:
-            meshes.update(drafted)
-            return PlanStep(name, direction, onto, sweep.travel_mm, sweep.min_gap_mm, "drafted", volume, depth,
-                            tuple(drafted), seconds=time.perf_counter() - started)
-        reasons.append(why)
-    along = ", ".join(f"{x:.2f}" for x in direction)
-    why = f"along ({along}) {'; '.join(reasons)}; raise max_draft_mm or reduce the fracture differently"
+    for direction in choice.locked[:DRAFT_DIRECTIONS]:  # a few directions, each a few Boolean drafts
+        for side in sides:
+            drafted, volume, depth, sweep, why = drafted_side(name, meshes, list(others), direction, side, s)
+            if sweep is not None:
+                meshes.update(drafted)
+                return PlanStep(name, direction, onto, sweep.travel_mm, sweep.min_gap_mm, "drafted", volume,
+                                depth, tuple(drafted), seconds=time.perf_counter() - started)
+            reasons.append(why)
+    along = ", ".join(f"{x:.2f}" for x in choice.direction)
+    why = (f"along ({along}) {'; '.join(reasons[:len(sides)])} (and so along the next "
+           f"{min(DRAFT_DIRECTIONS, len(choice.locked)) - 1} directions); raise max_draft_mm or reduce the fracture "
+           "differently")
     return PlanStep(name, direction, onto, choice.sweep.travel_mm, choice.sweep.min_gap_mm, "blocked",
                     warning=blocked_warning(name, choice, why), seconds=time.perf_counter() - started)
 

@@ -37,13 +37,15 @@ class SlideSettings:
 @dataclass(frozen=True)
 class SlideChoice:
     """The chosen unit ``direction`` (3,) out, its ``sweep``, the candidates' ``tried`` count, the
-    ``blocked_mm3`` rays saw along it and the contact area ``contact_mm2``."""
+    ``blocked_mm3`` rays saw along it and the contact area ``contact_mm2``; when none is free,
+    ``locked`` (k, 3) the tried directions, least material in the way first (``direction`` first)."""
 
     direction: np.ndarray
     sweep: Sweep
     tried: int
     blocked_mm3: float
     contact_mm2: float
+    locked: np.ndarray
 
 
 def ranked_directions(
@@ -93,4 +95,6 @@ def slide_direction(
     else:
         sweep, k = min(stuck, key=lambda item: (blocked[item[1]], item[1]))
     tried = len(free) + len(stuck)
-    return SlideChoice(directions[k], sweep, tried, float(blocked[k]), contact_area)
+    locked = np.array([directions[j] for j in sorted((j for _, j in stuck), key=lambda j: (blocked[j], j))])
+    return SlideChoice(directions[k], sweep, tried, float(blocked[k]), contact_area,
+                       locked if not free else np.zeros((0, 3)))

@@ -6,14 +6,18 @@ degenerate, and what was a closed surface may read as holes, folds or several bo
 ``as_read(V, F)`` gives that reading; ``read_problems`` lists what a slicer would repair (zero-area
 facets, open or non-manifold edges and vertices, faces turned against their neighbours, a shell
 inside out); ``repaired`` collapses degenerate facets onto their shortest edge, drops the
-duplicate faces that leaves and orients the shells outward; ``printable_shells`` does all of it
-and splits the result into its shells (specks below a volume dropped).
+duplicate faces that leaves and orients the shells outward; where edges or vertices are still
+non-manifold (two sheets welded together along an edge), ``refilled`` cuts out the faces around
+them and closes the hole (PyMeshLab, flat), the smallest patch that reads clean; ``printable_shells``
+does all of it and splits the result into its shells (specks below a volume dropped).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from bonegraph.geometry.mesh.hole_filling import fill_holes
+from bonegraph.geometry.mesh.neighbourhood import faces_touching, grow, vertex_adjacency
 from bonegraph.geometry.mesh.topology import (
     connected_components,
     distinct_corners,
@@ -26,6 +30,8 @@ from bonegraph.geometry.mesh.topology import (
 )
 from bonegraph.io.meshes import weld_corners
 
+REFILL_RINGS = (1, 2, 3)  # edge rings cut out around a non-manifold spot, the fewest that read clean
+MIN_PIECE_FACES = 4  # pieces this small that the cut leaves apart are dropped with it
 FLOAT32_ULPS = 4  # a facet lower than this many float32 steps (at the mesh's largest coordinate) has no area
 REPAIR_ROUNDS = 4
 
@@ -108,6 +114,39 @@ def repaired(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.nd
     return vertices, faces, counts
 
 
+def compact(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(V, F) without the vertices no face uses (faces renumbered, int64)."""
+    used, index = np.unique(faces, return_inverse=True)
+    return vertices[used], index.reshape(-1, 3)
+
+
+def refilled(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """``(vertices, faces, faces cut out)``: the faces within ``REFILL_RINGS`` edge rings of every
+    non-manifold edge and vertex removed (with pieces under ``MIN_PIECE_FACES`` the cut leaves apart)
+    and the holes closed flat, with the fewest rings after which the part reads clean as welded;
+    unchanged (0 cut) when none does, or when the part has open edges of its own."""
+    topo = edge_topology(faces)
+    spots = np.zeros(len(vertices), dtype=bool)
+    spots[topo.nonmanifold_edges.ravel()] = True
+    spots[nonmanifold_vertices(faces, len(vertices), topo)] = True
+    if not spots.any() or topo.n_boundary_edges:
+        return vertices, faces, 0  # nothing welded together, or a real hole: not this repair's to close
+    adjacency = vertex_adjacency(faces, len(vertices))
+    for rings in REFILL_RINGS:
+        cut = faces_touching(faces, grow(spots, adjacency, rings))
+        kept_v, kept_f = compact(vertices, faces[~cut])
+        count, labels = connected_components(kept_f, len(kept_v))
+        big = np.bincount(labels, minlength=count) >= MIN_PIECE_FACES
+        kept_v, kept_f = compact(kept_v, kept_f[big[labels]])
+        if edge_topology(kept_f).n_nonmanifold_edges:
+            continue  # the cut did not reach every spot: more rings
+        filled_v, filled_f, _ = fill_holes(kept_v, kept_f, refine=False, fair_iterations=0)
+        filled_f, _ = orient_faces(filled_v, filled_f)
+        if not read_problems(*as_read(filled_v, filled_f)):
+            return filled_v, filled_f, int(cut.sum())
+    return vertices, faces, 0
+
+
 def printable_shells(
     name: str, vertices: np.ndarray, faces: np.ndarray, min_volume_mm3: float
 ) -> tuple[list[tuple[str, np.ndarray, np.ndarray]], dict]:
@@ -122,13 +161,17 @@ def printable_shells(
     found = read_problems(vertices, faces)
     if found:
         vertices, faces, counts = repaired(vertices, faces)
-        notes["repaired"] = {"problems": found, **counts}
         left = read_problems(vertices, faces)
         if left:
+            vertices, faces, counts["refilled_faces"] = refilled(vertices, faces)
+            vertices, faces = as_read(vertices, faces)
+            left = read_problems(vertices, faces)
+        notes["repaired"] = {"problems": found, **counts}
+        if left:
             notes["problems"].append(
-                f"{name}: print software reads its float32 STL with {', '.join(left)} even after welding and "
-                f"collapsing degenerate facets (before: {', '.join(found)}); repair it upstream (mesh.clean, "
-                "mesh.fill_holes)"
+                f"{name}: print software reads its float32 STL with {', '.join(left)} even after welding, "
+                f"collapsing degenerate facets and refilling the non-manifold spots (before: {', '.join(found)}); "
+                "repair it upstream (mesh.clean, mesh.fill_holes)"
             )
     count, labels = connected_components(faces, len(vertices))
     volume = np.bincount(labels, weights=signed_volumes(vertices, faces), minlength=count)
