@@ -200,6 +200,7 @@ def test_export_print_files_and_metrics_keys(evaluated):
         "fragments/upper.stl",
         "fragments/pin_lower-upper_1.stl",
         "assembly.3mf",
+        "plate.3mf",
         "metrics.json",
     }
     lower = dev["fragments"]["lower"]
