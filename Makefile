@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 # three.js for report.html's 3D viewer, pinned by package-lock.json (npm ci writes this file)
 JS     := node_modules/.package-lock.json
 
-.PHONY: demo test bench matrix setup browser lint
+.PHONY: demo test bench matrix setup clients lint
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -21,16 +21,20 @@ $(JS): package-lock.json
 
 setup: $(STAMP) $(JS)
 
-# Headless Chromium for the report's browser test (Debian package; needs root, else the test skips).
-browser:
-	@command -v chromium >/dev/null 2>&1 || { [ "$$(id -u)" = 0 ] && \
-	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null) || \
-	  echo "chromium not installed: the browser test will be skipped"; }
+# The real programs the tests drive, as Debian packages named like their commands: headless Chromium
+# (the report in a browser) and PrusaSlicer (it reads and slices the print files). Installed with
+# apt-get when root; else the tests that need a missing one skip and say so.
+CLIENTS := chromium prusa-slicer
+clients:
+	@missing=$$(for c in $(CLIENTS); do command -v $$c >/dev/null 2>&1 || printf '%s ' $$c; done); \
+	[ -z "$$missing" ] || { [ "$$(id -u)" = 0 ] && apt-get update -qq && \
+	  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$missing >/dev/null; } || \
+	  echo "$${missing}not installed (as root: apt-get install $${missing% }): the tests that drive them skip"
 
 demo: $(STAMP) $(JS)
 	$(VENV)/bin/bonegraph run graphs/demo.json --out out/demo
 
-test: $(STAMP) $(JS) browser
+test: $(STAMP) $(JS) clients
 	$(VENV)/bin/pytest -q
 
 bench: $(STAMP) $(JS)
