@@ -34,10 +34,17 @@ class LoadFragmentsParams(LoadMeshParams):
 
 
 def read_as_mesh(path, params: LoadMeshParams) -> Mesh:
-    """One file as a ``Mesh`` in LPS millimetres."""
+    """One file as a ``Mesh`` in LPS millimetres; a file whose every face is degenerate (a repeated
+    corner, or thinner than float32 resolution: ``readback.zero_area_faces``) is refused naming it."""
+    from bonegraph.geometry.mesh.readback import zero_area_faces
     from bonegraph.io.meshes import read_mesh
 
     found = read_mesh(path, max_bytes=int(params.max_file_mb * 2**20))
+    if zero_area_faces(found.vertices, found.faces).all():
+        raise InputFileError(
+            path, f"all {len(found.faces)} faces are degenerate (zero area), so the file holds no surface; "
+            "export it again from the segmentation (in mm) or leave the file out"
+        )
     vertices = found.vertices * UNIT_TO_MM[params.units]
     if params.frame == "RAS":
         vertices = vertices * np.array([-1.0, -1.0, 1.0])  # a rotation by 180 deg: winding is kept

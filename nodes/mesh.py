@@ -99,7 +99,7 @@ def clean(*, fragments: Fragments, params: CleanParams) -> dict:
     if not out:
         raise InputDataError(
             f"mesh.clean: every fragment is below min_faces={params.min_faces} / "
-            f"min_volume_mm3={params.min_volume_mm3}; lower them"
+            f"min_volume_mm3={params.min_volume_mm3} ({', '.join(fragments.names)}); lower them"
         )
     return {"fragments": Fragments.from_dict(out), "report": Table(tuple(rows), "mesh cleaning")}
 

@@ -388,21 +388,26 @@ def _mesh_cases(folder: Path) -> list[Case]:
         refused(
             "mesh/duplicate_faces_2m.stl",
             run_args(cleaned, mesh=duplicates),
-            "every fragment is below min_faces=20",
+            "every fragment is below min_faces=20 / min_volume_mm3=1.0 (duplicate_faces_2m)",
             ("io.load_fragments", "mesh.clean"),
         )
     )
-    flat = data / "all_faces_degenerate.stl"  # four triangles on one line: no area anywhere
     line = np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0]], dtype=np.float32)
-    flat.write_bytes(_binary_stl(np.stack([line + [3 * k, 0, 0] for k in range(4)])))
-    cases.append(
-        refused(
-            "mesh/all_faces_degenerate.stl",
-            run_args(cleaned, mesh=flat),
-            "all_faces_degenerate: all 4 faces are degenerate (zero area",
-            ("io.load_fragments", "mesh.clean"),
+    sliver = np.array([[0, 0, 0], [10, 0, 0], [5, 1e-6, 0]], dtype=np.float32)  # 1 µm high: below float32 at 10 mm
+    degenerate = {
+        "all_faces_degenerate.stl": np.stack([line + [3 * k, 0, 0] for k in range(4)]),  # no area anywhere
+        "all_faces_slivers.stl": np.stack([sliver + [0, 0, k] for k in range(4)]),
+    }
+    for file_name, triangles in degenerate.items():
+        (data / file_name).write_bytes(_binary_stl(triangles))
+        cases.append(
+            refused(
+                f"mesh/{file_name}",
+                run_args(cleaned, mesh=data / file_name),
+                f"{file_name}: all 4 faces are degenerate (zero area), so the file holds no surface; export it again",
+                ("io.load_fragments", "mesh.clean"),
+            )
         )
-    )
 
     export = _graph(
         folder,
