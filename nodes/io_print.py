@@ -109,16 +109,18 @@ def read_back_problems(files: dict[str, bytes], known: set[str]) -> list[str]:
 
 
 def print_job(plates: dict[str, bytes], names: dict[str, list[str]], setting: str, bed_mm) -> dict:
-    """metrics.json's ``print_job``: per plate its file and parts, and with ``setting`` auto and
-    prusa-slicer on PATH its estimates (``io.slicer``) or the slicer's error line."""
+    """metrics.json's ``print_job``: ``bed_mm``, per plate its file and parts, and with ``setting``
+    auto and prusa-slicer on PATH its estimates (``io.slicer``) or the slicer's error line;
+    ``slicer`` names the program, or says how to get the estimates."""
     from bonegraph.executables import program_version
     from bonegraph.io.slicer import INSTALL_HINT, PROGRAM, slice_plate, slicer_available
 
     sliced = setting == "auto" and slicer_available()
-    job = {"plates": [{"file": f, "parts": names[f], **(slice_plate(data, bed_mm) if sliced else {})}
+    job = {"bed_mm": list(bed_mm),
+           "plates": [{"file": f, "parts": names[f], **(slice_plate(data, bed_mm) if sliced else {})}
                       for f, data in plates.items()]}
     if setting == "off":
-        job["slicer"] = "not run (slice='off')"
+        job["slicer"] = "not sliced (slice='off'): slice='auto' gets print time and filament from prusa-slicer"
     else:
         job["slicer"] = f"{PROGRAM} {program_version(PROGRAM)}" if sliced else INSTALL_HINT
     return job
@@ -126,7 +128,7 @@ def print_job(plates: dict[str, bytes], names: dict[str, list[str]], setting: st
 
 @node(
     "io.export_print",
-    version=5,
+    version=6,
     inputs={
         "fragments": Fragments,
         "pins": Fragments | None,
@@ -138,7 +140,7 @@ def print_job(plates: dict[str, bytes], names: dict[str, list[str]], setting: st
         "removal": Table | None,
         "assembly": Record | None,
     },
-    outputs={"files": Files},
+    outputs={"files": Files, "print_job": Record},
     params=ExportPrintParams,
     libraries=("open3d-cpu", "bin:prusa-slicer"),
 )
@@ -171,8 +173,9 @@ def export_print(
     the report and coloured as in its 3D view. With ``slice`` auto and prusa-slicer on PATH every
     plate is sliced: ``print_job.plates[i]`` has file, parts, estimated_time_s, filament_mm,
     filament_cm3, filament_g (or the slicer's error line); without it ``print_job.slicer`` says how
-    to install it. Given ``assembly`` (``{"sequence": [{"fragment", "direction_out", "onto", ...}]}``),
-    assembly.json and ``metrics["assembly"]`` hold its plan with each step's ``pins``.
+    to install it. The ``print_job`` output is that record (metrics.json's ``print_job``), for
+    report.html's Print job section. Given ``assembly`` (``{"sequence": [{"fragment", "direction_out",
+    "onto", ...}]}``), assembly.json and ``metrics["assembly"]`` hold its plan with each step's ``pins``.
 
     metrics.json keys are documented in bonegraph.report.metrics (fragments.<name>.faces /
     watertight / volume_mm3, pairs.<a>|<b>.overlap_volume_before_mm3 ..., deviation.<name>.max_mm /
@@ -295,4 +298,4 @@ def export_print(
         plan = Record(metrics["assembly"]).data
         files["assembly.json"] = (json.dumps(plan, indent=2, sort_keys=True) + "\n").encode()
     files["metrics.json"] = (json.dumps(Record(metrics).data, indent=2, sort_keys=True) + "\n").encode()
-    return {"files": Files(files)}
+    return {"files": Files(files), "print_job": Record(metrics["print_job"])}

@@ -22,7 +22,7 @@ class ReportParams(Params):
 
 @node(
     "report.html",
-    version=4,
+    version=5,
     inputs={
         "fragments": Fragments,
         "reference": Fragments | None,
@@ -35,6 +35,7 @@ class ReportParams(Params):
         "matches": Table | None,
         "unreduced": Fragments | None,
         "assembly": Record | None,
+        "print_job": Record | None,
     },
     outputs={"files": Files, "viewer": Table},
     params=ReportParams,
@@ -54,6 +55,7 @@ def report_html(
     matches: Table | None = None,
     unreduced: Fragments | None = None,
     assembly: Record | None = None,
+    print_job: Record | None = None,
 ) -> dict:
     """report.html: tables per fragment and pair, a 3D view, pictures coloured by signed gap, histograms, warnings.
 
@@ -67,7 +69,9 @@ def report_html(
     poses also listed as warnings), ``unreduced`` with the fragments before the reduction (with
     ``reference``, the reduced ones: the before / after reduction pictures), ``assembly`` from
     connect.assembly (its plan: the Assembly section, the steps with their pins, the view's assembly
-    slider taking the parts out last placed first; its problems also listed as warnings). The
+    slider taking the parts out last placed first; its problems also listed as warnings), ``print_job``
+    from io.export_print (the Print job section: each plate's parts, print time and filament, or how
+    to get them; a plate the slicer refused also listed as a warning). The
     ``viewer`` table says whether the view is embedded and how many faces it shows (its warning,
     printed after the run, says why not when three.js is not installed). The per-node timings are
     added after the run with ``bonegraph.report.html.add_run_section(text, manifest)``.
@@ -90,6 +94,8 @@ def report_html(
     warnings += [row["warning"] for row in match_rows or () if row.get("warning")]
     if gap is None:
         warnings.append("no gap/overlap evaluation was wired: the pictures show no fracture zones")
+    plates = print_job.data["plates"] if print_job else []
+    warnings += [f"{plate['file']} does not slice: {plate['error']}" for plate in plates if plate.get("error")]
     figures = report_figures(
         fragments, list(metrics["pairs"]), deviation.data if deviation else None, params.limit_mm
     )
@@ -114,5 +120,6 @@ def report_html(
         except ViewerUnavailable as missing:
             warnings.append(str(missing))
             row = {"viewer": "unavailable", "warning": str(missing)}
-    text = build_report(metrics, figures, warnings, params.title, section, matches=match_rows)
+    text = build_report(metrics, figures, warnings, params.title, section, matches=match_rows,
+                        print_job=print_job.data if print_job else None)
     return {"files": Files({"report.html": text.encode("utf-8")}), "viewer": Table([row], title="3D viewer")}

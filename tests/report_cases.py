@@ -23,16 +23,17 @@ def box(lo, hi, edge_mm: float = 1.25) -> Mesh:
 
 def report_files(
     reference: Fragments, gap_before: dict, gap_after: dict, dev: dict, overlap=None, matches: Table | None = None,
-    pins: Table | None = None, pin_meshes: Fragments | None = None, assembly: Record | None = None, **params
+    pins: Table | None = None, pin_meshes: Fragments | None = None, assembly: Record | None = None,
+    print_job: Record | None = None, **params
 ) -> dict[str, bytes]:
     """The files of report.html on the outputs of evaluate.gap_overlap (before and after removal)
     and evaluate.deviation; ``matches`` a reduce.match_fracture_surfaces report, ``pins`` /
-    ``pin_meshes`` connect.pins' table and meshes, ``assembly`` a connect.assembly plan (all None:
-    not wired); ``params`` as for ReportParams."""
+    ``pin_meshes`` connect.pins' table and meshes, ``assembly`` a connect.assembly plan,
+    ``print_job`` io.export_print's record (all None: not wired); ``params`` as for ReportParams."""
     measured = {"gap": gap_after["metrics"], "gap_before": gap_before["metrics"], "deviation": dev["metrics"]}
     files = report_html(
         fragments=dev["fragments"], reference=reference, pins=pins, overlap=overlap, matches=matches,
-        pin_meshes=pin_meshes, assembly=assembly, params=ReportParams(**params),
+        pin_meshes=pin_meshes, assembly=assembly, print_job=print_job, params=ReportParams(**params),
         **measured,
     )
     return files["files"].files
@@ -82,11 +83,17 @@ def three_block_plan(blocked: bool = False) -> Record:
     return Record({"sequence": sequence, "assembles": not blocked, "problems": problems, "seconds": 1.4})
 
 
+def export_outputs(
+    fragments: Fragments, reference: Fragments | None = None, removal: Table | None = None, **params
+) -> dict:
+    """The outputs of io.export_print (files, print_job) for ``fragments`` with no pins and no measurements."""
+    nothing = dict.fromkeys(("pins", "gap", "gap_before", "deviation", "pin_table"))
+    return export_print(fragments=fragments, reference=reference, removal=removal, params=ExportPrintParams(**params),
+                        **nothing)
+
+
 def export_alone(
     fragments: Fragments, reference: Fragments | None = None, removal: Table | None = None, **params
 ) -> dict[str, bytes]:
     """The files io.export_print writes for ``fragments`` with no pins and no measurements."""
-    nothing = dict.fromkeys(("pins", "gap", "gap_before", "deviation", "pin_table"))
-    params = ExportPrintParams(**params)
-    files = export_print(fragments=fragments, reference=reference, removal=removal, params=params, **nothing)
-    return files["files"].files
+    return export_outputs(fragments, reference, removal, **params)["files"].files

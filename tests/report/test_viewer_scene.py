@@ -175,4 +175,4 @@ def test_without_three_the_report_has_no_viewer_and_says_why(measured, tmp_path,
 def test_report_node_declares_three_and_its_version_is_read():
     versions = get_node("report.html").library_versions()
     assert versions["npm:three"] == "0.170.0"
-    assert report_html.node_spec.version == 4
+    assert report_html.node_spec.version == 5

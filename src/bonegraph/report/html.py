@@ -2,8 +2,9 @@
 
 ``build_report(metrics, figures, warnings)`` writes the summary tables per fragment and per
 pair, the fracture-surface matches when given (``matches``), the pins, the assembly plan when
-``metrics["assembly"]`` holds one (its steps in order, a one-line verdict), the interactive 3D view
-when given (``report/viewer.py``), the pictures and the warnings. It holds no patient
+``metrics["assembly"]`` holds one (its steps in order, a one-line verdict), the print job when given
+(each plate's parts, print time and filament as the slicer estimates them, or how to get them), the
+interactive 3D view when given (``report/viewer.py``), the pictures and the warnings. It holds no patient
 identifier: only fragment names and numbers go in.
 
 The run manifest (per-node timings, cache hits) exists only after the scheduler has run
@@ -200,6 +201,55 @@ def assembly_html(plan: dict) -> str:
     )
 
 
+PLATE_COLUMNS = [
+    ("file", "plate"),
+    ("parts", "parts"),
+    ("print_time", "print time"),
+    ("filament_mm", "filament mm"),
+    ("filament_cm3", "filament cm³"),
+    ("filament_g", "filament g"),
+    ("error", "slicer error"),
+]
+DURATION_UNITS = (("h", 3600), ("min", 60), ("s", 1))
+
+
+def duration_text(seconds: float | None) -> str | None:
+    """``3725`` s as ``1 h 2 min 5 s`` (units that are 0 left out; ``0 s``); None stays None."""
+    if seconds is None:
+        return None
+    left, words = round(seconds), []
+    for unit, size in DURATION_UNITS:
+        if left >= size or (unit == "s" and not words):
+            words.append(f"{left // size} {unit}")
+            left %= size
+    return " ".join(words)
+
+
+def print_job_html(job: dict) -> str:
+    """The Print job section of io.export_print's ``print_job``: one row per plate (file, parts, the
+    slicer's print time and filament from its G-code, or its error line) and what sliced them, or
+    how to get the estimates when nothing did."""
+    plates = job["plates"]
+    rows = [{**plate, "parts": ", ".join(plate["parts"]), "print_time": duration_text(plate.get("estimated_time_s"))}
+            for plate in plates]
+    sliced = any("estimated_time_s" in plate or "error" in plate for plate in plates)
+    bed = " × ".join(f"{length:g}" for length in job["bed_mm"])
+    slicer = (
+        f"<p>Estimated by {html.escape(job['slicer'])} from the G-code of each plate (its default print, "
+        "filament and printer settings; the default filament has no density, so no grams).</p>"
+        if sliced
+        else f'<p class="warn">{html.escape(job["slicer"])}</p>'
+    )
+    return (
+        '<section id="print-job"><h2>Print job</h2>'
+        f"<p>{sum(len(plate['parts']) for plate in plates)} parts on {len(plates)} "
+        f"plate{'s' if len(plates) > 1 else ''} of {bed} mm, each part turned to its print orientation.</p>"
+        + slicer
+        + table_html(rows, PLATE_COLUMNS)
+        + "</section>"
+    )
+
+
 def build_report(
     metrics: dict,
     figures: list[tuple[str, bytes]],
@@ -207,10 +257,12 @@ def build_report(
     title: str = "bonegraph report",
     viewer: str = "",
     matches: list[dict] | None = None,
+    print_job: dict | None = None,
 ) -> str:
     """The report as one HTML string (see module doc); ``viewer`` is the 3D viewer's section
     (``report.viewer.viewer_section``), put before the pictures, or empty; ``matches`` the rows of
-    reduce.match_fracture_surfaces' report (None: no such section)."""
+    reduce.match_fracture_surfaces' report, ``print_job`` io.export_print's record of that name
+    (None: no such section)."""
     pins, skipped = placed_pins(metrics), metrics["pins"]["skipped"]
     fragment_rows = [
         {"name": name, **entry, **metrics["deviation"].get(name, {})}
@@ -254,6 +306,8 @@ def build_report(
         ]
     if metrics["assembly"] is not None:
         parts.append(assembly_html(metrics["assembly"]))
+    if print_job is not None:
+        parts.append(print_job_html(print_job))
     parts += [
         viewer,
         '<section id="pictures"><h2>Pictures</h2>',
