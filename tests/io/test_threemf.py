@@ -11,6 +11,7 @@ import pytest
 import trimesh
 
 from bonegraph.io.threemf import threemf_bytes, threemf_meshes
+from print_clients import lib3mf_read
 
 
 def parts():
@@ -40,17 +41,7 @@ def test_a_package_reads_back_with_its_names_float32_coordinates_and_placements(
 
 
 def test_lib3mf_reads_colours_and_placements_strictly_without_warning(tmp_path):
-    lib3mf = pytest.importorskip("lib3mf", reason="lib3mf not installed (pip install -e '.[test]')")
+    pytest.importorskip("lib3mf", reason="lib3mf not installed (pip install -e '.[test]')")
     path = tmp_path / "plate.3mf"
     path.write_bytes(threemf_bytes(parts(), colors=[(0.8, 0.78, 0.72), (0.45, 0.47, 0.52)], placements=placed()))
-    model = lib3mf.get_wrapper().CreateModel()
-    reader = model.QueryReader("3mf")
-    reader.SetStrictModeActive(True)
-    reader.ReadFromFile(str(path))
-    assert reader.GetWarningCount() == 0
-    objects, names = model.GetMeshObjects(), []
-    while objects.MoveNext():
-        mesh = objects.GetCurrentMeshObject()
-        assert mesh.IsManifoldAndOriented()
-        names.append(mesh.GetName())
-    assert names == ["sphere", 'pin "a"']
+    assert lib3mf_read(path) == (0, [("sphere", True), ('pin "a"', True)])
