@@ -77,11 +77,10 @@ def plate_files(parts: list[tuple[str, object, tuple]], plate, placements) -> di
     return files
 
 
-def read_back_problems(files: dict[str, bytes], known: set[str]) -> list[str]:
+def read_back_problems(files: dict[str, bytes]) -> list[str]:
     """What a slicer would find wrong in the written STL and 3MF ``files``: each STL welded by
     float32 position and each 3MF object must be one closed, manifold, outward body with no
-    zero-area facet; the parts named in ``known`` (their reading is a print problem already) are
-    not checked again."""
+    zero-area facet."""
     from bonegraph.artifacts.stl import binary_stl_corners
     from bonegraph.geometry.mesh.readback import read_problems
     from bonegraph.geometry.mesh.topology import connected_components
@@ -91,14 +90,12 @@ def read_back_problems(files: dict[str, bytes], known: set[str]) -> list[str]:
     found = []
     for path, data in files.items():
         if path.endswith(".stl"):
-            meshes = [(path, PurePosixPath(path).stem, *weld_corners(binary_stl_corners(data)))]
+            meshes = [(path, *weld_corners(binary_stl_corners(data)))]
         elif path.endswith(".3mf"):
-            meshes = [(f"{path}: {name}", name, v, f) for name, v, f, _ in threemf_meshes(data)]
+            meshes = [(f"{path}: {name}", v, f) for name, v, f, _ in threemf_meshes(data)]
         else:
             continue
-        for where, name, vertices, faces in meshes:
-            if name in known:
-                continue
+        for where, vertices, faces in meshes:
             problems = read_problems(vertices, faces)
             shells = connected_components(faces, len(vertices))[0]
             if shells > 1:
@@ -204,7 +201,7 @@ def export_print(
     clash = sorted(set(fragments.names) & set(pins.names if pins is not None else ()))
     if clash:
         raise InputDataError(f"io.export_print: pins and fragments share the names {clash}; rename one side")
-    readiness, problems, notes, readback, unreadable = {}, [], [], {}, set()
+    readiness, problems, notes, readback = {}, [], [], {}
     pin_surfaces = [(pin.vertices, pin.faces) for _, pin in pins.items()] if pins is not None else []
     colours = {name: GREYS[i % len(GREYS)] for i, name in enumerate(fragments.names)}  # as report.viewer_scene
     exported = []  # (name, mesh, colour, is a fragment)
@@ -225,7 +222,6 @@ def export_print(
         notes += noted
         shells, read = printable_shells(name, mesh.vertices, mesh.faces, params.min_volume_mm3)
         problems += read["problems"]
-        unreadable |= {shell for shell, _, _ in shells} if read["problems"] else set()
         notes += [f"{name}: a shell of {v} mm³ that reads as a separate body is dropped (< min_volume_mm3 "
                   f"{params.min_volume_mm3})" for v in read["dropped_mm3"]]
         readback[name] = {"repaired": read["repaired"], "dropped_mm3": read["dropped_mm3"],
@@ -283,7 +279,7 @@ def export_print(
         ) from None
     plates = plate_files(named, plate, placements)
     files.update(plates)
-    read_back = read_back_problems(files, {stems[name] for name in unreadable})
+    read_back = read_back_problems(files)
     if read_back:
         raise InputDataError(f"io.export_print: the written files do not read back clean: {'; '.join(read_back)}")
     plate_names = list(plates)
