@@ -280,8 +280,10 @@ def export_print(
     plates = plate_files(named, plate, placements)
     files.update(plates)
     read_back = read_back_problems(files)
-    if read_back:
-        raise InputDataError(f"io.export_print: the written files do not read back clean: {'; '.join(read_back)}")
+    if read_back and params.on_problem == "error":
+        raise InputDataError(f"io.export_print: the written files do not read back clean: {'; '.join(read_back)}"
+                             " (or set on_problem='warn' to export anyway)")
+    metrics["print_problems"] += read_back
     plate_names = list(plates)
     metrics["print_job"] = print_job(
         plates, {f: [named[i][0] for i in range(len(named)) if plate[i] == p] for p, f in enumerate(plate_names)},

@@ -236,7 +236,10 @@ def test_export_print_fails_loudly_on_an_open_or_thin_part():
     with pytest.raises(InputDataError, match=r"open: not watertight .*" + thin_wall):
         export_alone(fragments, min_wall_mm=0.8)
     files = export_alone(fragments, min_wall_mm=0.8, on_problem="warn")
-    assert len(json.loads(files["metrics.json"])["print_problems"]) == 2
+    problems = json.loads(files["metrics.json"])["print_problems"]
+    assert problems[0].startswith("open: not watertight") and sum(p.startswith("thin:") for p in problems) == 1
+    assert all(p.startswith("thin:") or "open" in p for p in problems)  # the rest: how the open part reads back
+    assert "assembly.3mf: open reads back with 5 open edges" in problems
 
 
 def test_export_print_sanitises_part_names():
