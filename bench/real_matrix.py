@@ -40,8 +40,9 @@ one edge ring around those, and away from every pin: a face is judged by its cor
 and centroid, since on a coarse host, 3–5 mm edges, the corners of a face that passes within the
 clearance lie 7 mm away and must move with it), the deepest overlap before removal (mm, metrics.json),
 the largest volume loss (%), pins placed / skipped and the widest angle between two pins of one
-interface; the assembly plan (``assembly.json``: whether it assembles, fragments drafted and the
-mm³ cut, the plan's seconds) and the verdicts of the two independent checks the prints are judged
+interface; whether PrusaSlicer sliced every plate (``slices``, where it is installed); the
+assembly plan (``assembly.json``: whether it assembles, fragments drafted and the mm³ cut, the
+plan's seconds) and the verdicts of the two independent checks the prints are judged
 by, ``../shared/tools/assembly_check.py`` (the parts slide apart along the plan, pins parallel to
 it) and ``print_check.py`` (PrusaSlicer and lib3mf read and slice the files), when they are there.
 Writes bench/results/real_matrix.json and prints a Markdown table.
@@ -237,7 +238,11 @@ def widest_pin_spread(metrics: dict) -> float:
 
 def judged(out: Path) -> dict:
     """The assembly plan's figures and the independent checks' one-line verdicts on ``out``."""
-    row = {"widest_pin_spread_deg": round(widest_pin_spread(json.loads((out / "metrics.json").read_text())), 2)}
+    metrics = json.loads((out / "metrics.json").read_text())
+    row = {"widest_pin_spread_deg": round(widest_pin_spread(metrics), 2)}
+    plates = (metrics.get("print_job") or {}).get("plates") or []
+    if plates and all("estimated_time_s" in plate or "error" in plate for plate in plates):  # prusa-slicer ran
+        row["slices"] = all(plate.get("estimated_time_s") is not None for plate in plates)
     if (out / "assembly.json").is_file():
         plan = json.loads((out / "assembly.json").read_text())
         drafted = [step for step in plan["sequence"] if step["status"] == "drafted"]
@@ -369,8 +374,8 @@ def measure(out: Path, cache_root: Path) -> dict:
 COLUMNS = ("case", "graph", "finished", "seconds", "parts", "max_depth_before_mm", "residual_overlap_mm3",
            "min_clearance_mm", "min_wall_before_mm", "min_wall_after_mm", "new_thin_area_mm2", "deviation_rms_mm",
            "deviation_max_mm", "far_field_max_mm", "volume_loss_max_pct", "pins_placed", "pins_skipped",
-           "assembles", "widest_pin_spread_deg", "drafted", "drafted_mm3", "draft_depth_max_mm", "plan_seconds",
-           "assembly_check", "print_check",
+           "assembles", "slices", "widest_pin_spread_deg", "drafted", "drafted_mm3", "draft_depth_max_mm",
+           "plan_seconds", "assembly_check", "print_check",
            "kept_at_input_pose", "matches", "error")
 
 

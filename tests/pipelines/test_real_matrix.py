@@ -51,6 +51,7 @@ def test_a_shipped_graph_finishes_clean_on_a_real_case(matrix, case, graph):
         assert row["volume_loss_max_pct"] < 50.0, row
         assert row["assembles"], row  # the plan: every fragment slides in along one proved direction
         assert row["widest_pin_spread_deg"] < 0.01, row  # every pin of an interface along it
+        assert row.get("slices", True), row  # every plate sliced, where prusa-slicer is installed
         for judge in ("assembly_check", "print_check"):  # the independent checks, where ../shared/tools has them
             assert row.get(judge, "ok").startswith("ok"), row[judge]
 
