@@ -65,7 +65,9 @@ class AssemblyParams(Params):
         "(moving, else placed when that cut is too deep or thins a wall)",
     )
     clearance_mm: float = param(
-        0.2, "Print clearance the draft leaves around the material that sweeps past", unit="mm", gt=0, le=2
+        0.15,
+        "Sliding clearance a draft leaves around the material that sweeps past (above min_gap_mm; the parts keep "
+        "the removal's clearance where they rest)", unit="mm", gt=0, le=2,
     )
     max_draft_mm: float = param(
         2.0, "Deepest draft allowed (Hausdorff distance of the cut); deeper ones leave the fragment blocked",
@@ -117,6 +119,11 @@ def assembly(*, fragments: Fragments, params: AssemblyParams) -> dict:
     from bonegraph.geometry.connect.assembly_plan import PlanSettings, plan_assembly
     from bonegraph.geometry.connect.slide_direction import SlideSettings
 
+    if params.clearance_mm <= params.min_gap_mm:
+        raise InputDataError(
+            f"connect.assembly: clearance_mm {params.clearance_mm} must be above min_gap_mm {params.min_gap_mm} "
+            "(a draft must leave more room than the slide proof asks for)"
+        )
     if params.min_step_mm >= params.min_gap_mm:
         raise InputDataError(
             f"connect.assembly: min_step_mm {params.min_step_mm} must be below min_gap_mm {params.min_gap_mm}"

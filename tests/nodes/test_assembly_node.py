@@ -85,6 +85,11 @@ def test_a_base_that_is_not_a_fragment_is_refused_in_one_line():
         assembly(corner(), base="femur")
 
 
+def test_a_draft_clearance_not_above_the_kept_gap_is_refused():
+    with pytest.raises(InputDataError, match="clearance_mm 0.1 must be above min_gap_mm 0.1"):
+        assembly(corner(), clearance_mm=0.1)
+
+
 def test_a_proof_step_not_below_the_kept_gap_is_refused():
     with pytest.raises(InputDataError, match="min_step_mm 0.2 must be below min_gap_mm 0.1"):
         assembly(corner(), min_step_mm=0.2)

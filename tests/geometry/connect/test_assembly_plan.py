@@ -58,7 +58,8 @@ def test_a_hook_is_drafted_away_by_its_foot_and_then_slides_out():
 
 def test_drafting_the_placed_side_keeps_the_hooked_plate_whole_and_cuts_the_lip_above_its_foot():
     fragments = assembly_cases.hooked()
-    plan = plan_assembly(fragments, PlanSettings(max_draft_mm=5.0, draft_from="placed"))
+    settings = PlanSettings(max_draft_mm=5.0, draft_from="placed", clearance_mm=assembly_cases.GAP)
+    plan = plan_assembly(fragments, settings)
     step = plan.steps[1]
     assert (step.fragment, step.status, step.drafted_parts) == ("plate", "drafted", ("block",))
     assert plan.fragments["plate"] is fragments["plate"]

@@ -1,12 +1,12 @@
 """geometry/connect/assembly_plan.py — the order in which the printed fragments go together, and how.
 
-Worked out backwards, as a disassembly: the base (the reduction reference, else the largest
+Worked out backwards, as a disassembly: the base (``base``, e.g. the reduction reference; else the largest
 fragment) stays; of the others, the smallest that slides out of all the rest along one proved
 direction (``slide_direction``) comes out first, and so on, so a fragment trapped between two
 others stays until they are gone and is placed first. Reversed, that is the assembly: each
 fragment slides in along the opposite of its ``direction_out``, free of every fragment placed
-before it. When no remaining fragment is free, the one with the least material in the way along
-its best locked direction (as rays estimate it) is drafted (``drafting``: the volume the others
+before it. When no remaining fragment is free, the first (least material in the way along its
+best locked direction, as rays estimate it) that a draft frees is drafted (``drafting``: the volume the others
 sweep through it, grown by the clearance, or the volume it sweeps through them, so that a thin
 fragment keeps its shape: ``draft_from``) and proved again. A draft deeper than ``max_draft_mm`` or
 one that leaves a wall thinner than ``min_wall_mm`` where the part was thicker is not kept; with
@@ -41,7 +41,7 @@ class PlanSettings:
     base: str = ""
     draft: bool = True
     draft_from: str = "either"  # moving: the fragment is cut; placed: the parts it goes onto; either: moving first
-    clearance_mm: float = 0.2
+    clearance_mm: float = 0.15
     max_draft_mm: float = 2.0
     min_wall_mm: float = 0.8
 
@@ -185,6 +185,26 @@ def drafted_step(
                     warning=blocked_warning(name, choice, why), seconds=time.perf_counter() - started)
 
 
+def locked_step(stuck: dict[str, tuple], meshes: dict[str, Mesh], s: PlanSettings) -> tuple[str, PlanStep]:
+    """When no fragment left is free: the first of the ``stuck`` ones {name: (choice, others, onto,
+    started)}, least material in the way first, that a draft frees (``drafted_step``); when none
+    is (or drafting is off), the least locked one, blocked."""
+    order = sorted(stuck, key=lambda n: stuck[n][0].blocked_mm3)
+    if s.draft:
+        first = None
+        for name in order:  # the few fragments left, each drafted at most a few times
+            step = drafted_step(name, meshes, stuck[name][1], stuck[name][0], stuck[name][2], s, stuck[name][3])
+            if step.status == "drafted":
+                return name, step
+            first = first or (name, step)
+        return first
+    choice, _, onto, started = stuck[order[0]]
+    why = "set draft true to cut the undercut away"
+    return order[0], PlanStep(order[0], choice.direction, onto, choice.sweep.travel_mm, choice.sweep.min_gap_mm,
+                              "blocked", warning=blocked_warning(order[0], choice, why),
+                              seconds=time.perf_counter() - started)
+
+
 def plan_assembly(fragments: dict[str, Mesh], s: PlanSettings) -> AssemblyPlan:
     """The assembly plan of ``fragments`` {name: (V, F)} in their assembled pose (module doc)."""
     meshes = dict(fragments)
@@ -205,15 +225,7 @@ def plan_assembly(fragments: dict[str, Mesh], s: PlanSettings) -> AssemblyPlan:
                 break
             stuck[name] = (choice, others, onto, started)
         else:
-            name = min(stuck, key=lambda n: stuck[n][0].blocked_mm3)
-            choice, others, onto, started = stuck[name]
-            if s.draft:
-                step = drafted_step(name, meshes, others, choice, onto, s, started)
-            else:
-                why = "set draft true to cut the undercut away"
-                step = PlanStep(name, choice.direction, onto, choice.sweep.travel_mm, choice.sweep.min_gap_mm,
-                                "blocked", warning=blocked_warning(name, choice, why),
-                                seconds=time.perf_counter() - started)
+            name, step = locked_step(stuck, meshes, s)
         present.remove(name)
         taken_out.append(step)
     return AssemblyPlan([PlanStep(base, None, ()), *reversed(taken_out)], meshes)
