@@ -21,7 +21,7 @@ import time
 import uuid
 from dataclasses import dataclass, field
 from importlib import metadata
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 
 import networkx as nx
 
@@ -473,7 +473,9 @@ def write_outputs(out_dir: Path, artifacts: dict[str, Artifact]) -> list[str]:
     """Export artefacts into a staging folder inside ``out_dir``, then move each file in.
 
     Every target must stay inside ``out_dir``: ``..``, absolute names and symlinks that
-    lead outside are refused, and nothing is moved until every export succeeded.
+    lead outside are refused, and nothing is moved until every export succeeded. Files an earlier
+    run wrote into the same folders and this one does not (``stale_outputs``) go, so a print
+    folder never mixes parts of two runs.
     """
     staging = out_dir / f"{STAGING_PREFIX}{os.getpid()}-{uuid.uuid4().hex}"
     staging.mkdir()
@@ -492,15 +494,43 @@ def write_outputs(out_dir: Path, artifacts: dict[str, Artifact]) -> list[str]:
             target = out_dir / relative
             _check_inside(out_dir, target)
             moves.append((path, target))
+        written = [str(target.relative_to(out_dir)) for _, target in moves]
+        stale = stale_outputs(out_dir, written)
         with uninterrupted():   # all of the run's files or none
             for source, target in moves:
                 target.parent.mkdir(parents=True, exist_ok=True)
                 os.replace(source, target)
-        return [str(target.relative_to(out_dir)) for _, target in moves]
+            for path in stale:
+                path.unlink(missing_ok=True)
+        return written
     except OSError as exc:
         raise UserError(f"--out {out_dir}: cannot write outputs ({exc.strerror})") from None
     finally:
         shutil.rmtree(staging, ignore_errors=True)
+
+
+def stale_outputs(out_dir: Path, written: list[str]) -> list[Path]:
+    """The files the previous run's manifest in ``out_dir`` lists as its outputs that this run,
+    writing ``written`` (paths relative to ``out_dir``), does not write again, in the folders it
+    writes into (a run stopped early with ``--until`` leaves the other folders alone). Only files
+    bonegraph wrote are ever named; none outside ``out_dir``."""
+    try:
+        previous = json.loads((out_dir / "manifest.json").read_text()).get("outputs") or []
+    except (OSError, ValueError, AttributeError):
+        return []
+    folders = {PurePosixPath(path).parent for path in written}
+    stale = []
+    for name in set(previous) - set(written):
+        if not isinstance(name, str) or PurePosixPath(name).parent not in folders:
+            continue
+        path = out_dir / name
+        try:
+            _check_inside(out_dir, path)
+        except InputFileError:
+            continue
+        if path.is_file() and not path.is_symlink():
+            stale.append(path)
+    return sorted(stale)
 
 
 def remove_dead_staging(out_dir: Path) -> None:

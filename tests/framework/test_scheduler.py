@@ -201,3 +201,23 @@ def test_manifest_errors_do_not_name_the_input_folder(tmp_path):
         run(path, tmp_path, inputs={"data": str(folder)}, executor="serial")
     assert "$inputs.data/data.txt: asked to fail" in (tmp_path / "out/manifest.json").read_text()
     assert "Doe_John" not in (tmp_path / "out/manifest.json").read_text()
+
+
+def test_a_rerun_into_the_same_folder_removes_the_files_the_last_run_wrote_and_this_one_does_not(tmp_path):
+    """A print folder never mixes two runs: a pin the last run placed and this one does not goes;
+    the user's own files, and folders this run does not write into (an --until run), stay."""
+    from bonegraph.artifacts import Files
+    from bonegraph.scheduler import write_outputs
+
+    out = tmp_path / "out"
+    out.mkdir()
+    first = write_outputs(out, {"print": Files({
+        "fragments/a.stl": b"a", "fragments/pin_a-b_1.stl": b"pin", "preview/a.stl": b"p", "plate_2.3mf": b"2"})})
+    (out / "manifest.json").write_text(json.dumps({"outputs": [*first, "../outside.txt"]}))
+    (out / "fragments" / "notes.txt").write_text("mine")
+    (tmp_path / "outside.txt").write_text("not ours")
+    second = write_outputs(out, {"print": Files({"fragments/a.stl": b"a2", "plate.3mf": b"1"})})
+    assert sorted(second) == ["fragments/a.stl", "plate.3mf"]
+    assert sorted(p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()) == [
+        "fragments/a.stl", "fragments/notes.txt", "manifest.json", "plate.3mf", "preview/a.stl"]
+    assert (tmp_path / "outside.txt").read_text() == "not ours"
