@@ -96,12 +96,12 @@ class AssemblyParams(Params):
 @node(
     "connect.assembly",
     version=1,
-    inputs={"fragments": Fragments},
+    inputs={"fragments": Fragments, "reference": Fragments | None},
     outputs={"fragments": Fragments, "plan": Record, "table": Table},
     params=AssemblyParams,
     libraries=("manifold3d", "open3d-cpu", "numba"),
 )
-def assembly(*, fragments: Fragments, params: AssemblyParams) -> dict:
+def assembly(*, fragments: Fragments, params: AssemblyParams, reference: Fragments | None = None) -> dict:
     """The order the printed fragments go together in and the one direction each slides in along.
 
     Worked out as a disassembly (``geometry.connect.assembly_plan``): the ``base`` stays; of the
@@ -109,8 +109,9 @@ def assembly(*, fragments: Fragments, params: AssemblyParams) -> dict:
     an exact swept test (``min_gap_mm`` kept all the way until its box is clear) comes out first.
     Where every direction is locked by an undercut, the material the others sweep through the
     fragment, grown by ``clearance_mm``, is cut off it (``draft``; ``draft_from`` placed cuts the
-    parts it goes onto instead), no deeper than ``max_draft_mm`` and thinning no wall below
-    ``min_wall_mm``.
+    parts it goes onto instead), no deeper than ``max_draft_mm``, thinning no wall below
+    ``min_wall_mm`` where the ``reference`` part (as io.export_print's reference; default the input)
+    was thicker, and reading back clean as an STL.
     ``plan`` holds ``sequence`` (first placed first: fragment, direction_out unit (3,) in the mesh
     frame, onto, travel_mm, min_clearance_mm, status base | free | drafted | blocked, drafted_mm3,
     draft_depth_mm, drafted_parts, warning, seconds), ``assembles``, ``problems`` and ``seconds``; the table has one
@@ -137,7 +138,8 @@ def assembly(*, fragments: Fragments, params: AssemblyParams) -> dict:
     slide = SlideSettings(**params.model_dump(include=set(SlideSettings.__dataclass_fields__)))
     settings = PlanSettings(slide, **params.model_dump(include={"base", "draft", "draft_from", "clearance_mm",
                                                                 "max_draft_mm", "min_wall_mm"}))
-    plan = plan_assembly({name: (m.vertices, m.faces) for name, m in fragments.items()}, settings)
+    judged = {name: (m.vertices, m.faces) for name, m in reference.items()} if reference is not None else None
+    plan = plan_assembly({name: (m.vertices, m.faces) for name, m in fragments.items()}, settings, judged)
     drafted = {
         name: mesh if plan.fragments[name][0] is mesh.vertices else Mesh(*plan.fragments[name])
         for name, mesh in fragments.items()

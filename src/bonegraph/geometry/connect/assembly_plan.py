@@ -122,13 +122,18 @@ def draft_round(
 
 
 def draft_refusal(cuts: dict[str, Draft], before: dict[str, Mesh], s: PlanSettings) -> str:
-    """Why a round of ``cuts`` cannot be kept ("" when it can): deeper than ``s.max_draft_mm``, or a
-    wall it leaves thinner than ``s.min_wall_mm`` where the part was thicker before."""
+    """Why a round of ``cuts`` cannot be kept ("" when it can): deeper than ``s.max_draft_mm``, a part
+    that would not read back clean from its STL even repaired (``readback.printable_shells``), or a
+    wall it leaves thinner than ``s.min_wall_mm`` where the part was thicker ``before`` (as the plan
+    received it)."""
     from bonegraph.geometry.measure.wall_thickness import thin_regions
+    from bonegraph.geometry.mesh.readback import printable_shells
 
     for part, cut in cuts.items():
         if cut.depth_mm > s.max_draft_mm:
             return f"a cut {cut.depth_mm:.2f} mm deep in {part!r} (max_draft_mm {s.max_draft_mm})"
+        if printable_shells(part, cut.vertices, cut.faces, 0.0)[1]["problems"]:  # as io.export_print reads it
+            return f"{part!r} not reading back clean from its STL"
         thin = [r for r in thin_regions(cut.vertices, cut.faces, s.min_wall_mm, before[part]) if r.new]
         if thin:
             return (f"walls down to {min(r.min_mm for r in thin):.2f} mm in {part!r} "
@@ -137,7 +142,8 @@ def draft_refusal(cuts: dict[str, Draft], before: dict[str, Mesh], s: PlanSettin
 
 
 def drafted_side(
-    name: str, meshes: dict[str, Mesh], others: list[str], direction: np.ndarray, side: str, s: PlanSettings
+    name: str, meshes: dict[str, Mesh], others: list[str], direction: np.ndarray, side: str, s: PlanSettings,
+    received: dict[str, Mesh],
 ) -> tuple[dict[str, Mesh], float, float, Sweep | None, str]:
     """Draft ``side`` (up to ``DRAFT_ROUNDS`` rounds, each on what the last proof still met) until
     ``name`` slides out: ``(drafted meshes, mm³, depth mm, the free sweep or None, why not)``."""
@@ -145,7 +151,7 @@ def drafted_side(
     for _ in range(DRAFT_ROUNDS):
         current = {**meshes, **drafted}
         cuts = draft_round(name, current, others, direction, side, s.clearance_mm)
-        refused = draft_refusal(cuts, current, s)
+        refused = draft_refusal(cuts, received, s)
         if refused:
             return {}, volume, depth, None, f"drafting the {side} side would leave {refused}"
         volume += sum(cut.volume_mm3 for cut in cuts.values())
@@ -161,7 +167,7 @@ def drafted_side(
 
 def drafted_step(
     name: str, meshes: dict[str, Mesh], others: dict[str, Mesh], choice: SlideChoice, onto: tuple[str, ...],
-    s: PlanSettings, started: float,
+    s: PlanSettings, started: float, received: dict[str, Mesh],
 ) -> PlanStep:
     """Draft along the ``DRAFT_DIRECTIONS`` locked directions with least material in the way, each
     on the side ``s.draft_from`` names (with "either" the moving fragment, then the placed ones;
@@ -171,7 +177,8 @@ def drafted_step(
     reasons = []
     for direction in choice.locked[:DRAFT_DIRECTIONS]:  # a few directions, each a few Boolean drafts
         for side in sides:
-            drafted, volume, depth, sweep, why = drafted_side(name, meshes, list(others), direction, side, s)
+            drafted, volume, depth, sweep, why = drafted_side(name, meshes, list(others), direction, side, s,
+                                                                received)
             if sweep is not None:
                 meshes.update(drafted)
                 return PlanStep(name, direction, onto, sweep.travel_mm, sweep.min_gap_mm, "drafted", volume,
@@ -185,7 +192,9 @@ def drafted_step(
                     warning=blocked_warning(name, choice, why), seconds=time.perf_counter() - started)
 
 
-def locked_step(stuck: dict[str, tuple], meshes: dict[str, Mesh], s: PlanSettings) -> tuple[str, PlanStep]:
+def locked_step(
+    stuck: dict[str, tuple], meshes: dict[str, Mesh], s: PlanSettings, received: dict[str, Mesh]
+) -> tuple[str, PlanStep]:
     """When no fragment left is free: the first of the ``stuck`` ones {name: (choice, others, onto,
     started)}, least material in the way first, that a draft frees (``drafted_step``); when none
     is (or drafting is off), the least locked one, blocked."""
@@ -193,7 +202,8 @@ def locked_step(stuck: dict[str, tuple], meshes: dict[str, Mesh], s: PlanSetting
     if s.draft:
         first = None
         for name in order:  # the few fragments left, each drafted at most a few times
-            step = drafted_step(name, meshes, stuck[name][1], stuck[name][0], stuck[name][2], s, stuck[name][3])
+            choice, others, onto, started = stuck[name]
+            step = drafted_step(name, meshes, others, choice, onto, s, started, received)
             if step.status == "drafted":
                 return name, step
             first = first or (name, step)
@@ -205,8 +215,12 @@ def locked_step(stuck: dict[str, tuple], meshes: dict[str, Mesh], s: PlanSetting
                               seconds=time.perf_counter() - started)
 
 
-def plan_assembly(fragments: dict[str, Mesh], s: PlanSettings) -> AssemblyPlan:
-    """The assembly plan of ``fragments`` {name: (V, F)} in their assembled pose (module doc)."""
+def plan_assembly(
+    fragments: dict[str, Mesh], s: PlanSettings, reference: dict[str, Mesh] | None = None
+) -> AssemblyPlan:
+    """The assembly plan of ``fragments`` {name: (V, F)} in their assembled pose (module doc); a
+    draft's walls are judged against ``reference`` {name: (V, F)} where it has the part (the parts
+    as the print export judges them), else against the fragment as received."""
     meshes = dict(fragments)
     volumes = {name: abs(signed_volume(*mesh)) for name, mesh in meshes.items()}
     base = s.base or max(volumes, key=volumes.get)
@@ -225,7 +239,7 @@ def plan_assembly(fragments: dict[str, Mesh], s: PlanSettings) -> AssemblyPlan:
                 break
             stuck[name] = (choice, others, onto, started)
         else:
-            name, step = locked_step(stuck, meshes, s)
+            name, step = locked_step(stuck, meshes, s, {**fragments, **(reference or {})})
         present.remove(name)
         taken_out.append(step)
     return AssemblyPlan([PlanStep(base, None, ()), *reversed(taken_out)], meshes)
