@@ -4,7 +4,8 @@ Closed manifold3d solids in mm, refined to ~1 mm edges so rays and contacts see 
 the print clearance between touching parts is ``GAP`` (0.2 mm). Each returns {name: (V, F)}.
 - ``plane_cut``: a cylinder (r 8, h 40, axis z) cut by the plane z = 0: the upper part leaves along +z;
 - ``hooked``: a plate on a block with a hook (a stem and a foot 4 x 11.6 x 2 mm) reaching under a
-  lip of the block: the foot (92.8 mm³) is what locks the plate in, or the lip above it (134.4 mm³);
+  lip of the block: the foot (92.8 mm³) is what locks the plate in, or the lip above it
+  (``lip_over_foot_mm3``);
 - ``cup``: a cup holding a small slab at its bottom and a large plug above it: the slab is trapped
   until the plug is out, so it goes in first;
 - ``dovetail``: a plate whose dovetail tenon sits in a groove of the block closed at both ends;
@@ -21,7 +22,6 @@ import numpy as np
 GAP = 0.2
 EDGE = 1.0
 FOOT_MM3 = 4.0 * 11.6 * 2.0
-LIP_OVER_FOOT_MM3 = 4.0 * 12.0 * 2.8  # the block's lip the foot, grown by GAP, sweeps through going up
 
 
 def arrays(solid) -> tuple[np.ndarray, np.ndarray]:
@@ -47,6 +47,12 @@ def plane_cut():
     lower = cylinder ^ box([-10, -10, -30], [10, 10, 0])
     upper = cylinder ^ box([-10, -10, GAP], [10, 10, 30])
     return {"lower": arrays(lower), "upper": arrays(upper)}
+
+
+def lip_over_foot_mm3(clearance_mm: float) -> float:
+    """mm³ of the block's lip (x from the stem's cavity at 14.2, z 7.2-10) that the foot, grown by
+    ``clearance_mm`` (< GAP), sweeps through going up."""
+    return (18.0 + clearance_mm - 14.2) * (11.6 + 2 * clearance_mm) * (10.0 - 7.0 - GAP)
 
 
 def hooked():

@@ -58,12 +58,13 @@ def test_a_hook_is_drafted_away_by_its_foot_and_then_slides_out():
 
 def test_drafting_the_placed_side_keeps_the_hooked_plate_whole_and_cuts_the_lip_above_its_foot():
     fragments = assembly_cases.hooked()
-    settings = PlanSettings(max_draft_mm=5.0, draft_from="placed", clearance_mm=assembly_cases.GAP)
-    plan = plan_assembly(fragments, settings)
+    clearance = 0.15  # not the cavity's 0.2 mm: the cut's faces do not fall on the cavity's walls
+    plan = plan_assembly(fragments, PlanSettings(max_draft_mm=5.0, draft_from="placed", clearance_mm=clearance))
     step = plan.steps[1]
     assert (step.fragment, step.status, step.drafted_parts) == ("plate", "drafted", ("block",))
     assert plan.fragments["plate"] is fragments["plate"]
-    assert step.drafted_mm3 == pytest.approx(assembly_cases.LIP_OVER_FOOT_MM3, rel=0.05)
+    assert step.direction_out @ np.array([0.0, 0.0, 1.0]) > np.cos(np.radians(1.0))
+    assert step.drafted_mm3 == pytest.approx(assembly_cases.lip_over_foot_mm3(clearance), rel=0.05)
     check_slides(plan, fragments)
 
 
